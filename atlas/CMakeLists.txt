@@ -1,0 +1,1 @@
+holocap_add_module(atlas DEPS holocap::core)

@@ -1,0 +1,1 @@
+holocap_add_module(calib DEPS holocap::core)

@@ -1,0 +1,1 @@
+holocap_add_module(fusion DEPS holocap::core)

@@ -1,0 +1,39 @@
+// The `holocap` CLI's subcommand interface. Each subcommand binds its CLI11 options to its own
+// members in Add*Command() and runs only when it was selected.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "core/status.h"
+
+namespace CLI {
+class App;
+}
+
+namespace holocap::server {
+
+struct GlobalOptions {
+  std::string log_level = "info";
+  std::string log_json;
+  bool quiet = false;
+  int device = -1;  // --device; -1: $HOLOCAP_DEVICE, else the first GPU, else device 0
+};
+
+class Command {
+ public:
+  explicit Command(CLI::App* subcommand) : subcommand_(subcommand) {}
+  virtual ~Command() = default;
+  // True when this subcommand was the one given on the command line.
+  bool Selected() const;
+  // Runtime failures return a Status (exit code 1); usage errors are CLI11's (exit code 2).
+  virtual Status Run(const GlobalOptions& global) = 0;
+
+ protected:
+  CLI::App* subcommand_;
+};
+
+// Each adds its subcommand to `app` and returns the object that runs it.
+std::unique_ptr<Command> AddDevicesCommand(CLI::App& app);
+
+}  // namespace holocap::server

@@ -1,0 +1,82 @@
+// `holocap devices [--json]`: the OpenCL platforms and devices, with the default marked.
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+
+#include "core/cl/context.h"
+#include "server/cli/command.h"
+
+namespace holocap::server {
+namespace {
+
+std::string Bytes(uint64_t b) {
+  if (b >= (1ull << 30)) return fmt::format("{:.1f} GiB", b / double(1ull << 30));
+  if (b >= (1ull << 20)) return fmt::format("{:.1f} MiB", b / double(1ull << 20));
+  return fmt::format("{:.0f} KiB", b / 1024.0);
+}
+
+class DevicesCommand final : public Command {
+ public:
+  explicit DevicesCommand(CLI::App& app)
+      : Command(app.add_subcommand("devices", "List OpenCL platforms and devices; * marks the default")) {
+    subcommand_->add_flag("--json", json_, "Print a JSON array instead of a table");
+  }
+
+  Status Run(const GlobalOptions& global) override {
+    HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl::DeviceInfo> devices, cl::ListDevices());
+    int selected = -1;
+    if (!devices.empty()) {
+      if (global.device >= 0) {
+        if (global.device >= static_cast<int>(devices.size()))
+          return NotFoundError(fmt::format("--device {}: there are {} devices", global.device, devices.size()));
+        selected = global.device;
+      } else {
+        HOLOCAP_ASSIGN_OR_RETURN(selected, cl::DefaultDeviceIndex(devices));
+      }
+    }
+    if (json_) {
+      nlohmann::json out = nlohmann::json::array();
+      for (const cl::DeviceInfo& d : devices) {
+        out.push_back({{"index", d.index}, {"default", d.index == selected}, {"platform", d.platform_name},
+                       {"platform_version", d.platform_version}, {"name", d.name}, {"vendor", d.vendor},
+                       {"type", d.type}, {"compute_units", d.compute_units},
+                       {"global_memory_bytes", d.global_memory_bytes}, {"local_memory_bytes", d.local_memory_bytes},
+                       {"max_allocation_bytes", d.max_allocation_bytes}, {"opencl_c_version", d.opencl_c_version},
+                       {"device_version", d.device_version}, {"driver_version", d.driver_version},
+                       {"int64_atomics", d.int64_atomics}, {"fp64", d.fp64}});
+      }
+      std::printf("%s\n", out.dump(2).c_str());
+      return OkStatus();
+    }
+    if (devices.empty()) {
+      std::printf("no OpenCL devices (install pocl-opencl-icd or a GPU vendor's ICD)\n");
+      return NotFoundError("no OpenCL device found");
+    }
+    int platform = -1;
+    for (const cl::DeviceInfo& d : devices) {
+      if (d.platform_index != platform) {
+        platform = d.platform_index;
+        std::printf("platform %d: %s (%s)\n", platform, d.platform_name.c_str(), d.platform_version.c_str());
+      }
+      std::printf("  %c [%d] %s\n", d.index == selected ? '*' : ' ', d.index, d.name.c_str());
+      std::printf("        type %s, %u compute units, global %s, local %s, max alloc %s\n", d.type.c_str(),
+                  d.compute_units, Bytes(d.global_memory_bytes).c_str(), Bytes(d.local_memory_bytes).c_str(),
+                  Bytes(d.max_allocation_bytes).c_str());
+      std::printf("        %s; %s; driver %s; int64 atomics %s\n", d.opencl_c_version.c_str(),
+                  d.device_version.c_str(), d.driver_version.c_str(), d.int64_atomics ? "yes" : "no");
+    }
+    std::printf("* default device; choose another with --device N or HOLOCAP_DEVICE=N\n");
+    return OkStatus();
+  }
+
+ private:
+  bool json_ = false;
+};
+
+}  // namespace
+
+std::unique_ptr<Command> AddDevicesCommand(CLI::App& app) { return std::make_unique<DevicesCommand>(app); }
+
+}  // namespace holocap::server

@@ -1,0 +1,72 @@
+// The `holocap` binary: one CLI with subcommands (CLI11). Exit codes: 0 success, 1 runtime
+// failure, 2 bad usage.
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include <cstdio>
+#include <vector>
+
+#include "core/log.h"
+#include "server/cli/command.h"
+#include "server/version.h"
+
+int main(int argc, char** argv) {
+  using namespace holocap;
+  CLI::App app{"holocap: live volumetric performance capture and offline reconstruction", "holocap"};
+  app.set_version_flag("--version", std::string("holocap ") + server::kVersion);
+  app.require_subcommand(0, 1);
+  app.fallthrough();
+
+  server::GlobalOptions global;
+  app.add_option("--log-level", global.log_level, "trace, debug, info, warn, error, critical or off")
+      ->capture_default_str();
+  app.add_option("--log-json", global.log_json, "Also append JSON-lines logs to this file");
+  app.add_flag("-q,--quiet", global.quiet, "Show only warnings and errors on stderr");
+  app.add_option("--device", global.device, "OpenCL device index from `holocap devices` (env HOLOCAP_DEVICE)")
+      ->check(CLI::NonNegativeNumber);
+
+  std::vector<std::unique_ptr<server::Command>> commands;
+  commands.push_back(server::AddDevicesCommand(app));
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ExtrasError& e) {
+    if (app.get_subcommands().empty() && !app.remaining().empty() && app.remaining().front()[0] != '-') {
+      std::fprintf(stderr, "holocap: error: unknown subcommand '%s' (see 'holocap --help' for the list)\n",
+                   app.remaining().front().c_str());
+    } else {
+      std::fprintf(stderr, "holocap: error: %s (see 'holocap --help')\n", e.what());
+    }
+    return 2;
+  } catch (const CLI::ParseError& e) {
+    std::fprintf(stderr, "holocap: error: %s (see 'holocap --help')\n", e.what());
+    return 2;
+  }
+  if (app.get_subcommands().empty()) {
+    std::fprintf(stderr, "holocap: error: a subcommand is required (see 'holocap --help')\n");
+    return 2;
+  }
+
+  if (Status s = InitLogging({.level = global.log_level, .json_path = global.log_json, .quiet = global.quiet});
+      !s.ok()) {
+    std::fprintf(stderr, "holocap: error: %s\n", s.message().c_str());
+    return s.code() == StatusCode::kInvalidArgument ? 2 : 1;
+  }
+  for (auto& command : commands) {
+    if (!command->Selected()) continue;
+    const Status s = command->Run(global);
+    if (!s.ok()) {
+      spdlog::error("{}", s.ToString());
+      spdlog::shutdown();
+      return 1;
+    }
+    return 0;
+  }
+  return 2;
+}

@@ -1,0 +1,57 @@
+#include "support/test_env.h"
+
+#include <cstdlib>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+namespace holocap::testing {
+
+namespace fs = std::filesystem;
+
+fs::path SourceDir() {
+  if (const char* s = std::getenv("HOLOCAP_SOURCE_DIR")) return s;
+  return fs::current_path();
+}
+
+fs::path BinaryDir() {
+  if (const char* s = std::getenv("HOLOCAP_BINARY_DIR")) return s;
+  return SourceDir() / "build";
+}
+
+fs::path SharedDataDir() {
+  if (const char* s = std::getenv("HOLOCAP_SHARED_DATA")) return s;
+  return SourceDir().parent_path() / "shared" / "data";
+}
+
+ScratchDir::ScratchDir(const std::string& tag) {
+  std::random_device rd;
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    fs::path p = fs::temp_directory_path() / (tag + "-" + std::to_string(rd()));
+    if (fs::create_directory(p)) {
+      path_ = p;
+      return;
+    }
+  }
+  ADD_FAILURE() << "cannot create a scratch directory";
+}
+
+ScratchDir::~ScratchDir() {
+  std::error_code ec;
+  if (!path_.empty()) fs::remove_all(path_, ec);
+}
+
+void WriteFile(const fs::path& path, const std::string& text) {
+  fs::create_directories(path.parent_path());
+  std::ofstream out(path, std::ios::binary);
+  out << text;
+}
+
+std::string ReadFile(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+}  // namespace holocap::testing

@@ -1,1 +1,7 @@
-holocap_add_module(calib DEPS holocap::core)
+# holocap::calib: the rig model and its file formats. Links holocap::core only (no OpenCL).
+set(CALIB_SOURCES
+  rig.cc)
+holocap_add_module(calib
+  SOURCES ${CALIB_SOURCES}
+  DEPS holocap::core
+  PRIVATE_DEPS yaml-cpp)

@@ -1,1 +1,10 @@
-holocap_add_module(capture DEPS holocap::core)
+# holocap::capture: frames, sequences (format v1), importers and the studio simulator.
+# Links holocap::calib and holocap::core only (no OpenCL).
+set(CAPTURE_SEQUENCE_SOURCES
+  )
+set(CAPTURE_SIMULATOR_SOURCES
+  )
+holocap_add_module(capture
+  SOURCES ${CAPTURE_SEQUENCE_SOURCES} ${CAPTURE_SIMULATOR_SOURCES}
+  DEPS holocap::calib holocap::core
+  PRIVATE_DEPS opencv_core opencv_imgcodecs opencv_imgproc yaml-cpp Threads::Threads)

@@ -1,9 +1,12 @@
 configure_file(version.h.in ${CMAKE_BINARY_DIR}/gen/server/version.h @ONLY)
 
 # holocap::server: wiring only — the CLI subcommands, later the Pipeline, processes and gateway.
+set(SERVER_CLI_SOURCES
+  cli/command.cc
+  cli/devices_command.cc)
 holocap_add_module(server
-  SOURCES cli/command.cc cli/devices_command.cc
-  DEPS holocap::core_cl CLI11::CLI11
+  SOURCES ${SERVER_CLI_SOURCES}
+  DEPS holocap::core_cl holocap::capture holocap::calib CLI11::CLI11
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
 
 add_executable(holocap main/holocap_main.cc)

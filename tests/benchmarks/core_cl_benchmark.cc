@@ -46,7 +46,7 @@ void BM_DepthToVertexDevice(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations() * n);
 }
-BENCHMARK(BM_DepthToVertexDevice)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_DepthToVertexDevice)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 void BM_DepthToVertexHostLoop(benchmark::State& state) {
   Fixture f;
@@ -62,7 +62,7 @@ void BM_DepthToVertexHostLoop(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations() * out.size());
 }
-BENCHMARK(BM_DepthToVertexHostLoop)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_DepthToVertexHostLoop)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 }  // namespace
 }  // namespace holocap

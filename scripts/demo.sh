@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# make demo: the most complete job holocap has, on the embedded sample.
+# Today: OpenCL devices → simulate the sample take (CesiumMan walk, 8 bars) → validate it.
+set -euo pipefail
+build=${1:-build}
+bin="$build/bin/holocap"
+sample="$build/sample/cesiumman-walk"
+
+echo "== OpenCL devices"
+"$bin" devices
+
+if [[ ! -f $sample/sequence.yaml ]]; then
+  echo "== Simulating the embedded sample into $sample"
+  rm -rf "$sample.partial"
+  "$bin" simulate --rig configs/rig/studio8-small.yaml --subject cesiumman --frames 60 --out "$sample.partial"
+  mv "$sample.partial" "$sample"
+else
+  echo "== Using the embedded sample at $sample"
+fi
+
+echo "== Checking the sample"
+"$bin" sequence check "$sample"
+
+echo
+echo "demo: result: $(cd "$sample" && pwd)  (a holocap sequence v1: 8 sensors, depth + colour + masks, ground-truth meshes)"

@@ -1,6 +1,6 @@
 # holocap::core: status, logging, config, camera model and maths. No OpenCL.
 holocap_add_module(core
-  SOURCES status.cc check.cc log.cc config.cc se3.cc camera_model.cc
+  SOURCES status.cc check.cc log.cc config.cc se3.cc camera_model.cc ply_io.cc
   DEPS Eigen3::Eigen fmt::fmt spdlog::spdlog
   PRIVATE_DEPS yaml-cpp nlohmann_json::nlohmann_json)
 

@@ -42,6 +42,16 @@ struct TimedPose {
   Transform world_T_sensor = Transform::Identity();
 };
 
+// "000042": the six-digit file stem of frame `frame` (more digits past 999999).
+std::string FrameStem(int64_t frame);
+
+// Reads a TUM trajectory ("timestamp tx ty tz qx qy qz qw" per line, '#' comments, metres,
+// Hamilton quaternion normalised on read). kNotFound for a missing file, kInvalidArgument naming
+// the line for a malformed one or a quaternion whose norm is not within 1e-3 of 1.
+Result<std::vector<TimedPose>> ReadTumTrajectory(const std::filesystem::path& path);
+// One TUM line (no newline), every number in its shortest exact decimal form.
+std::string FormatTumLine(const TimedPose& pose);
+
 class SequenceReader {
  public:
   // Reads and validates sequence.yaml, rig.yaml and frames.csv. Errors name the file and the line
@@ -67,6 +77,30 @@ class SequenceReader {
   std::filesystem::path ColorPath(int sensor_index, int64_t frame) const;  // .png, else .jpg if present
   std::filesystem::path MaskPath(int sensor_index, int64_t frame) const;
 
+  // Checks every frame's files against frames.csv (depth present for each present cell, no files
+  // for a dropped cell), decodes the first frame set's images (every image with `deep`), and the
+  // ground truth (trajectory line count; with `deep`, every mesh's vertex count). Problems are
+  // collected, not returned one by one, so `holocap sequence check` can list them all.
+  struct CheckOptions {
+    bool deep = false;
+    size_t max_problems = 50;  // stop collecting after this many (the counts stay exact)
+  };
+  struct CheckReport {
+    int64_t cells = 0;            // frame rows × sensors
+    int64_t dropped_cells = 0;    // empty cells in frames.csv
+    int64_t depth_images = 0;     // present depth files
+    int64_t color_images = 0;     // present colour files
+    int64_t mask_images = 0;      // present mask files
+    int64_t missing_images = 0;   // depth files missing for a present cell
+    int64_t stray_images = 0;     // files present for a dropped cell
+    int64_t decoded_images = 0;   // images decoded and checked
+    int64_t gt_meshes = 0;        // groundtruth/mesh/NNNNNN.ply files for frames of the sequence
+    bool gt_trajectory = false;
+    std::vector<std::string> problems;  // each names the file
+    bool ok() const { return problems.empty(); }
+  };
+  CheckReport Check(const CheckOptions& options) const;
+
  private:
   std::filesystem::path dir_;
   SequenceInfo info_;
@@ -88,8 +122,15 @@ class SequenceWriter {
                                                         const SequenceWriterOptions& options = {});
 
   // Writes every frame of the set (frames absent from the set are recorded as dropped) and
-  // appends its row. Frame numbers must increase. kDataLoss on a failed write (disk full).
+  // appends its row. Frame numbers must be 0, 1, 2, ... in order. Depth (and colour, mask when not
+  // empty) must have the rig's sizes and depth the rig's unit_m: kInvalidArgument otherwise.
+  // kDataLoss on a failed write (disk full).
   Status WriteFrameSet(const FrameSet& set);
+  // Copies an already encoded colour file (PNG or JPEG, extension kept) byte for byte as the
+  // colour image of a frame already written, after checking that it decodes to the rig's colour
+  // size with 3 channels (importers use it to avoid re-encoding). Errors as WriteFrameSet, and
+  // kNotFound / kDataLoss for the source file.
+  Status CopyColorFile(int sensor_index, int64_t frame, const std::filesystem::path& source);
   // groundtruth/mesh/NNNNNN.ply for frame `frame`.
   Status WriteGroundTruthMesh(int64_t frame, const TriangleMesh& mesh);
   // groundtruth/trajectory.txt, one TUM line per pose.

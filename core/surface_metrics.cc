@@ -1,0 +1,88 @@
+#include "core/surface_metrics.h"
+
+#include <algorithm>
+#include <cmath>
+#include <thread>
+
+#include "core/mesh_distance.h"
+#include "core/mesh_sampling.h"
+
+namespace holocap {
+namespace {
+
+// Distances from every point to `surface`, split over threads.
+std::vector<double> DistancesTo(const MeshDistance& surface, const std::vector<Eigen::Vector3d>& points) {
+  std::vector<double> out(points.size());
+  const size_t threads = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 16);
+  const size_t chunk = (points.size() + threads - 1) / threads;
+  std::vector<std::thread> pool;
+  for (size_t t = 0; t < threads; ++t) {
+    const size_t begin = t * chunk, end = std::min(points.size(), begin + chunk);
+    if (begin >= end) break;
+    pool.emplace_back([&, begin, end] {
+      for (size_t i = begin; i < end; ++i) out[i] = surface.Distance(points[i]);
+    });
+  }
+  for (std::thread& th : pool) th.join();
+  return out;
+}
+
+}  // namespace
+
+Result<SurfaceDistances> ComputeSurfaceDistances(const TriangleMesh& output, const TriangleMesh& ground_truth,
+                                                 const SurfaceDistanceOptions& options) {
+  Result<MeshSamples> output_samples = SampleMeshSurface(output, {.num_samples = options.num_samples, .seed = options.seed});
+  if (!output_samples.ok()) return output_samples.status().WithContext("output mesh");
+  Result<MeshSamples> gt_samples =
+      SampleMeshSurface(ground_truth, {.num_samples = options.num_samples, .seed = options.seed + 1});
+  if (!gt_samples.ok()) return gt_samples.status().WithContext("ground-truth mesh");
+  Result<MeshDistance> output_surface = MeshDistance::Build(output);
+  if (!output_surface.ok()) return output_surface.status().WithContext("output mesh");
+  Result<MeshDistance> gt_surface = MeshDistance::Build(ground_truth);
+  if (!gt_surface.ok()) return gt_surface.status().WithContext("ground-truth mesh");
+  SurfaceDistances d;
+  d.accuracy_m = DistancesTo(*gt_surface, output_samples->points);
+  d.completeness_m = DistancesTo(*output_surface, gt_samples->points);
+  return d;
+}
+
+double Quantile(std::vector<double> values, double q) {
+  if (values.empty()) return 0;
+  std::sort(values.begin(), values.end());
+  const double pos = std::clamp(q, 0.0, 1.0) * static_cast<double>(values.size() - 1);
+  const size_t lo = static_cast<size_t>(std::floor(pos));
+  const size_t hi = std::min(lo + 1, values.size() - 1);
+  return values[lo] + (pos - static_cast<double>(lo)) * (values[hi] - values[lo]);
+}
+
+SurfaceMetrics SummarizeSurfaceDistances(const SurfaceDistances& d) {
+  SurfaceMetrics m;
+  m.accuracy_samples = static_cast<int64_t>(d.accuracy_m.size());
+  m.completeness_samples = static_cast<int64_t>(d.completeness_m.size());
+  if (!d.accuracy_m.empty()) {
+    double sum = 0, sum2 = 0, max = 0;
+    for (double v : d.accuracy_m) {
+      sum += v;
+      sum2 += v * v;
+      max = std::max(max, v);
+    }
+    const double n = static_cast<double>(d.accuracy_m.size());
+    m.accuracy_mean_mm = 1e3 * sum / n;
+    m.accuracy_rms_mm = 1e3 * std::sqrt(sum2 / n);
+    m.accuracy_max_mm = 1e3 * max;
+    m.accuracy_median_mm = 1e3 * Quantile(d.accuracy_m, 0.5);
+    m.accuracy_p95_mm = 1e3 * Quantile(d.accuracy_m, 0.95);
+  }
+  if (!d.completeness_m.empty()) {
+    int64_t within5 = 0, within10 = 0;
+    for (double v : d.completeness_m) {
+      within5 += v <= 0.005;
+      within10 += v <= 0.010;
+    }
+    m.completeness_5mm = static_cast<double>(within5) / static_cast<double>(d.completeness_m.size());
+    m.completeness_10mm = static_cast<double>(within10) / static_cast<double>(d.completeness_m.size());
+  }
+  return m;
+}
+
+}  // namespace holocap

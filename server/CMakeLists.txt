@@ -3,7 +3,9 @@ configure_file(version.h.in ${CMAKE_BINARY_DIR}/gen/server/version.h @ONLY)
 # holocap::server: wiring only — the CLI subcommands, later the Pipeline, processes and gateway.
 set(SERVER_CLI_SOURCES
   cli/command.cc
-  cli/devices_command.cc)
+  cli/devices_command.cc
+  cli/eval_command.cc
+  cli/sequence_command.cc)
 holocap_add_module(server
   SOURCES ${SERVER_CLI_SOURCES}
   DEPS holocap::core_cl holocap::capture holocap::calib CLI11::CLI11

@@ -27,6 +27,8 @@ int main(int argc, char** argv) {
 
   std::vector<std::unique_ptr<server::Command>> commands;
   commands.push_back(server::AddDevicesCommand(app));
+  commands.push_back(server::AddEvalCommand(app));
+  commands.push_back(server::AddSequenceCommand(app));
 
   try {
     app.parse(argc, argv);

@@ -23,6 +23,7 @@ enum class StatusCode {
   kDeadlineExceeded,  // a timeout
   kDeviceError,       // OpenCL (or camera driver) failure
   kDataLoss,          // truncated or corrupt data, a failed write
+  kResourceExhausted, // a bounded pool or queue is full (brick pool, device memory)
   kInternal,          // a bug: should not happen
 };
 
@@ -61,6 +62,7 @@ inline Status UnavailableError(std::string m) { return {StatusCode::kUnavailable
 inline Status DeadlineExceededError(std::string m) { return {StatusCode::kDeadlineExceeded, std::move(m)}; }
 inline Status DeviceError(std::string m) { return {StatusCode::kDeviceError, std::move(m)}; }
 inline Status DataLossError(std::string m) { return {StatusCode::kDataLoss, std::move(m)}; }
+inline Status ResourceExhaustedError(std::string m) { return {StatusCode::kResourceExhausted, std::move(m)}; }
 inline Status InternalError(std::string m) { return {StatusCode::kInternal, std::move(m)}; }
 
 // A value of type T, or the Status that explains why there is none.

@@ -57,6 +57,9 @@ endfunction()
 function(holocap_add_test module)
   cmake_parse_arguments(ARG "" "" "DEPS" ${ARGN})
   set(target ${module}_test)
+  if(NOT ARG_UNPARSED_ARGUMENTS)
+    return()  # a module whose tests are not written yet
+  endif()
   add_executable(${target} ${ARG_UNPARSED_ARGUMENTS})
   target_link_libraries(${target} PRIVATE holocap_test_support ${ARG_DEPS} GTest::gtest GTest::gmock
                         GTest::gtest_main)

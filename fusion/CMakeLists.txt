@@ -1,1 +1,19 @@
-holocap_add_module(fusion DEPS holocap::core)
+# holocap::fusion: device views, the sparse TSDF volume, integration, raycasting, meshing.
+# Links holocap::core_cl; each .cl file is embedded and has a host twin and an Eigen reference test.
+set(FUSION_VIEWS_SOURCES
+  )
+set(FUSION_VIEWS_KERNELS
+  )
+set(FUSION_VOLUME_SOURCES
+  )
+set(FUSION_VOLUME_KERNELS
+  )
+set(FUSION_RAYCAST_SOURCES
+  )
+set(FUSION_RAYCAST_KERNELS
+  )
+holocap_add_module(fusion
+  SOURCES ${FUSION_VIEWS_SOURCES} ${FUSION_VOLUME_SOURCES} ${FUSION_RAYCAST_SOURCES}
+  KERNELS ${FUSION_VIEWS_KERNELS} ${FUSION_VOLUME_KERNELS} ${FUSION_RAYCAST_KERNELS}
+  KERNEL_HEADERS core/cl/kernels/common.clh core/cl/kernels/camera.clh fusion/kernels/tsdf_common.clh
+  DEPS holocap::capture holocap::calib holocap::core_cl)

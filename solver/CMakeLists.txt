@@ -1,1 +1,10 @@
-holocap_add_module(solver DEPS holocap::core)
+# holocap::solver: correspondences, rigid and non-rigid alignment. Links holocap::fusion.
+set(SOLVER_RIGID_SOURCES
+  )
+set(SOLVER_RIGID_KERNELS
+  )
+holocap_add_module(solver
+  SOURCES ${SOLVER_RIGID_SOURCES}
+  KERNELS ${SOLVER_RIGID_KERNELS}
+  KERNEL_HEADERS core/cl/kernels/common.clh core/cl/kernels/camera.clh fusion/kernels/tsdf_common.clh
+  DEPS holocap::fusion holocap::core_cl)

@@ -6,7 +6,7 @@ target_link_libraries(holocap_test_support PUBLIC holocap::core GTest::gtest GTe
 # One test binary per module; each folder's CMakeLists.txt lists its sources.
 add_subdirectory(core)
 add_subdirectory(core_cl)
-foreach(dir calib capture simulator)
+foreach(dir calib capture simulator eval fusion solver)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()

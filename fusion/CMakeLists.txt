@@ -1,13 +1,13 @@
 # holocap::fusion: device views, the sparse TSDF volume, integration, raycasting, meshing.
 # Links holocap::core_cl; each .cl file is embedded and has a host twin and an Eigen reference test.
 set(FUSION_VIEWS_SOURCES
-  )
+  device_views.cc build_views.cc)
 set(FUSION_VIEWS_KERNELS
-  )
+  kernels/build_views.cl)
 set(FUSION_VOLUME_SOURCES
-  )
+  tsdf_volume.cc)
 set(FUSION_VOLUME_KERNELS
-  )
+  kernels/tsdf_volume.cl)
 set(FUSION_RAYCAST_SOURCES
   )
 set(FUSION_RAYCAST_KERNELS

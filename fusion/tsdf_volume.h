@@ -17,6 +17,14 @@
 
 namespace holocap::fusion {
 
+// Host twin of brick_key()/brick_hash() in tsdf_common.clh.
+int64_t BrickKey(const Eigen::Vector3i& brick);
+uint32_t BrickHash(const Eigen::Vector3i& brick, int hash_mask);
+inline constexpr int kBrickSize = 8;
+inline constexpr int kBrickVoxels = 512;
+inline constexpr int64_t kHashEmptyKey = -1;
+inline constexpr int kHashMaxProbes = 64;
+
 struct TsdfVolumeOptions {
   float voxel_m = 0.005f;        // 5 mm (algorithm.md §12)
   float truncation_m = 0.025f;   // μ ≈ 5 voxels
@@ -72,6 +80,10 @@ class TsdfVolume {
 
   // Copies every allocated brick to the host (tests, references, streaming, meshing on the host).
   Result<HostBricks> Download() const;
+  // Inserts (or overwrites) bricks from the host: hash insertion happens on the host over a copy
+  // of the table, then the table and the voxels go back. For tests and for streaming bricks back
+  // in; kResourceExhausted when the pool cannot hold them (nothing is changed then).
+  Status Upload(const HostBricks& bricks);
 
  private:
   cl::Context context_;
@@ -83,6 +95,7 @@ class TsdfVolume {
   cl::Buffer<cl_int> brick_coords_;
   cl::Buffer<cl_int> counters_;
   cl::Buffer<VolumeParams> params_buffer_;
+  ::cl::Kernel reset_voxels_;
 };
 
 }  // namespace holocap::fusion

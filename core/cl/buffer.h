@@ -56,8 +56,11 @@ class Buffer {
     HOLOCAP_RETURN_IF_ERROR(Read(ctx, out));
     return out;
   }
-  // Fills every element with `value` on the device (no host copy).
+  // Fills every element with `value` on the device (no host copy). OpenCL allows pattern sizes
+  // of 1, 2, 4, …, 128 bytes only; other element types need a kernel.
   Status Fill(const Context& ctx, const T& value) const {
+    static_assert(sizeof(T) <= 128 && (sizeof(T) & (sizeof(T) - 1)) == 0,
+                  "clEnqueueFillBuffer needs a power-of-two pattern size");
     return HOLOCAP_CL(ctx.queue().enqueueFillBuffer(buffer_, value, 0, bytes()));
   }
 

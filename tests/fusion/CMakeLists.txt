@@ -1,8 +1,8 @@
 # fusion_test: each kernel against its plain C++/Eigen reference in tests/reference/.
 set(FUSION_VIEWS_TESTS
-  )
+  build_views_test.cc ../reference/build_views_reference.cc)
 set(FUSION_VOLUME_TESTS
-  )
+  tsdf_volume_test.cc)
 set(FUSION_RAYCAST_TESTS
   )
 holocap_add_test(fusion ${FUSION_VIEWS_TESTS} ${FUSION_VOLUME_TESTS} ${FUSION_RAYCAST_TESTS}

@@ -8,8 +8,17 @@ set(CAPTURE_SEQUENCE_SOURCES
   import/tum_importer.cc
   import/seven_scenes_importer.cc)
 set(CAPTURE_SIMULATOR_SOURCES
-  )
+  simulator/gltf_subject.cc
+  simulator/md2_subject.cc
+  simulator/mesh_subject.cc
+  simulator/rasterizer.cc
+  simulator/sensor_model.cc
+  simulator/simulate_sequence.cc
+  simulator/studio8_rig.cc
+  simulator/studio_simulator.cc
+  simulator/subject.cc)
+find_package(TinyGLTF REQUIRED)  # Debian's shared libtinygltf (README.Debian); simulator glTF loading
 holocap_add_module(capture
   SOURCES ${CAPTURE_SEQUENCE_SOURCES} ${CAPTURE_SIMULATOR_SOURCES}
   DEPS holocap::calib holocap::core
-  PRIVATE_DEPS opencv_core opencv_imgcodecs opencv_imgproc yaml-cpp Threads::Threads)
+  PRIVATE_DEPS opencv_core opencv_imgcodecs opencv_imgproc yaml-cpp Threads::Threads TinyGLTF::TinyGLTF spdlog::spdlog fmt::fmt)

@@ -5,7 +5,10 @@ set(SERVER_CLI_SOURCES
   cli/command.cc
   cli/devices_command.cc
   cli/eval_command.cc
-  cli/sequence_command.cc)
+  cli/sequence_command.cc
+  cli/simulate_command.cc)
+# simulate resolves its default rig and subject in the source tree when run from elsewhere.
+set_source_files_properties(cli/simulate_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 holocap_add_module(server
   SOURCES ${SERVER_CLI_SOURCES}
   DEPS holocap::core_cl holocap::capture holocap::calib CLI11::CLI11

@@ -37,5 +37,6 @@ class Command {
 std::unique_ptr<Command> AddDevicesCommand(CLI::App& app);
 std::unique_ptr<Command> AddEvalCommand(CLI::App& app);
 std::unique_ptr<Command> AddSequenceCommand(CLI::App& app);
+std::unique_ptr<Command> AddSimulateCommand(CLI::App& app);
 
 }  // namespace holocap::server

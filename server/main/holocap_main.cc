@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
   commands.push_back(server::AddDevicesCommand(app));
   commands.push_back(server::AddEvalCommand(app));
   commands.push_back(server::AddSequenceCommand(app));
+  commands.push_back(server::AddSimulateCommand(app));
 
   try {
     app.parse(argc, argv);

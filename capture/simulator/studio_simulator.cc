@@ -1,0 +1,223 @@
+#include "capture/simulator/studio_simulator.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <random>
+#include <thread>
+
+namespace holocap::capture {
+namespace {
+
+constexpr Rgb8 kBackground{40, 40, 44};
+constexpr uint64_t kTimingStream = 0x7469'6d69'6e67ull;  // "timing": drops and jitter
+
+// Runs fn(i) for i in [0, n) on `threads` threads.
+template <class Fn>
+void ParallelFor(int n, int threads, Fn&& fn) {
+  if (threads <= 1 || n <= 1) {
+    for (int i = 0; i < n; ++i) fn(i, 0);
+    return;
+  }
+  std::atomic<int> next{0};
+  std::vector<std::thread> pool;
+  const int t = std::min(threads, n);
+  for (int w = 0; w < t; ++w)
+    pool.emplace_back([&, w] {
+      for (int i = next++; i < n; i = next++) fn(i, w);
+    });
+  for (auto& th : pool) th.join();
+}
+
+}  // namespace
+
+Status StudioSimulatorOptions::Validate() const {
+  if (!(fps > 0 && fps <= 1000)) return InvalidArgumentError(fmt::format("fps = {} must be in (0, 1000]", fps));
+  if (!(drop_rate >= 0 && drop_rate < 1)) return InvalidArgumentError(fmt::format("drop rate = {} must be in [0, 1)", drop_rate));
+  if (!(jitter_ns >= 0 && jitter_ns < 1e9)) return InvalidArgumentError(fmt::format("jitter = {} ns must be in [0, 1e9)", jitter_ns));
+  if (threads < 0) return InvalidArgumentError(fmt::format("threads = {} must be >= 0", threads));
+  return sensor.Validate();
+}
+
+StudioSimulator::StudioSimulator(calib::Rig rig, std::unique_ptr<Subject> subject, const StudioSimulatorOptions& options)
+    : rig_(std::move(rig)), subject_(std::move(subject)), options_(options) {}
+
+Result<std::unique_ptr<StudioSimulator>> StudioSimulator::Create(calib::Rig rig, std::unique_ptr<Subject> subject,
+                                                                 const StudioSimulatorOptions& options) {
+  HOLOCAP_RETURN_IF_ERROR(options.Validate());
+  HOLOCAP_RETURN_IF_ERROR(rig.Validate());
+  if (rig.sensors.empty()) return InvalidArgumentError("the rig has no sensors");
+  if (!subject) return InvalidArgumentError("no subject");
+  auto sim = std::unique_ptr<StudioSimulator>(new StudioSimulator(std::move(rig), std::move(subject), options));
+  const int n = static_cast<int>(sim->rig_.sensors.size());
+  const int hw = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  sim->threads_ = std::min(n, options.threads > 0 ? options.threads : hw);
+  sim->depth_lookup_.resize(n);
+  sim->color_lookup_.resize(n);
+  for (int s = 0; s < n; ++s) {
+    const calib::Sensor& sensor = sim->rig_.sensors[s];
+    if (!sensor.depth.distortion.IsNone()) sim->depth_lookup_[s] = BuildDistortionLookup(sensor.depth);
+    if (!sensor.color.distortion.IsNone()) sim->color_lookup_[s] = BuildDistortionLookup(sensor.color);
+  }
+  if (options.render_floor) {
+    // 20 x 20 tiles of 0.25 m: small tiles, so the near-plane rule (RasterOptions::near_m) only
+    // removes tiles outside every field of view.
+    constexpr int kTiles = 20;
+    constexpr float kTile = 0.25f, kHalf = kTiles * kTile / 2;
+    for (int i = 0; i < kTiles; ++i)
+      for (int j = 0; j < kTiles; ++j) {
+        const int base = static_cast<int>(sim->floor_vertices_.size());
+        const float x0 = -kHalf + i * kTile, z0 = -kHalf + j * kTile;
+        sim->floor_vertices_.insert(sim->floor_vertices_.end(),
+                                    {{x0, 0, z0}, {x0 + kTile, 0, z0}, {x0 + kTile, 0, z0 + kTile}, {x0, 0, z0 + kTile}});
+        const Rgb8 c = (i + j) % 2 ? Rgb8{150, 150, 150} : Rgb8{95, 95, 100};
+        sim->floor_colors_.insert(sim->floor_colors_.end(), 4, c);
+        // Counter-clockwise seen from above (+y).
+        sim->floor_triangles_.emplace_back(base, base + 2, base + 1);
+        sim->floor_triangles_.emplace_back(base, base + 3, base + 2);
+      }
+  }
+  sim->scratch_.resize(sim->threads_);
+  return sim;
+}
+
+int64_t StudioSimulator::RigTimeNs(int64_t frame) const {
+  return static_cast<int64_t>(std::llround(static_cast<double>(frame) * 1e9 / options_.fps));
+}
+
+void StudioSimulator::BuildScene(double t_s, Scene* scene) const {
+  subject_->PositionsAt(t_s, &scene->vertices);
+  scene->subject_vertices = scene->vertices.size();
+  scene->subject_triangles = subject_->triangles().size();
+  scene->triangles = subject_->triangles();
+  const int offset = static_cast<int>(scene->subject_vertices);
+  scene->vertices.insert(scene->vertices.end(), floor_vertices_.begin(), floor_vertices_.end());
+  for (const Eigen::Vector3i& t : floor_triangles_) scene->triangles.push_back(t + Eigen::Vector3i::Constant(offset));
+  ComputeVertexNormals(scene->vertices, scene->triangles, &scene->normals);
+}
+
+void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene, ColorImage* out) const {
+  if (out->width() != buf.width || out->height() != buf.height) *out = ColorImage(buf.width, buf.height);
+  const Eigen::Vector3f light = Eigen::Vector3f(0.3f, 1.0f, 0.4f).normalized();
+  const auto& colors = subject_->vertex_colors();
+  const auto& uvs = subject_->uvs();
+  const auto& textured = subject_->triangle_textured();
+  const size_t nsv = scene.subject_vertices;
+  Rgb8* px = out->data();
+  for (size_t i = 0; i < buf.triangle.size(); ++i) {
+    const int32_t t = buf.triangle[i];
+    if (t < 0) { px[i] = kBackground; continue; }
+    const Eigen::Vector3i& tri = scene.triangles[t];
+    const float b1 = buf.b1[i], b2 = buf.b2[i], b0 = 1 - b1 - b2;
+    Eigen::Vector3f n = b0 * scene.normals[tri[0]] + b1 * scene.normals[tri[1]] + b2 * scene.normals[tri[2]];
+    n.normalize();
+    const float shade = 0.4f + 0.6f * std::max(0.0f, n.dot(light));
+    Eigen::Vector3f c;
+    if (static_cast<size_t>(t) < scene.subject_triangles && textured[t]) {
+      c = subject_->SampleTexture(b0 * uvs[tri[0]] + b1 * uvs[tri[1]] + b2 * uvs[tri[2]]);
+    } else {
+      auto col = [&](int v) {
+        const Rgb8& r = static_cast<size_t>(v) < nsv ? colors[v] : floor_colors_[v - nsv];
+        return Eigen::Vector3f(r.r, r.g, r.b);
+      };
+      c = b0 * col(tri[0]) + b1 * col(tri[1]) + b2 * col(tri[2]);
+    }
+    c = (shade * c).cwiseMin(255.0f).cwiseMax(0.0f);
+    px[i] = {static_cast<uint8_t>(c.x() + 0.5f), static_cast<uint8_t>(c.y() + 0.5f), static_cast<uint8_t>(c.z() + 0.5f)};
+  }
+}
+
+void StudioSimulator::RenderSensor(int s, int64_t frame, const Scene& scene, Scratch* scratch, Frame* out) const {
+  const calib::Sensor& sensor = rig_.sensors[s];
+  std::mt19937_64 rng(SensorStreamSeed(options_.seed, frame, s));
+  const RasterOptions raster;
+
+  // Depth camera.
+  const PinholeIntrinsics dk = PinholeIntrinsics::Of(sensor.depth);
+  TransformVertices(scene.vertices, sensor.world_T_depth.inverse(), &scratch->cam_vertices);
+  scratch->pinhole.Reset(dk.width, dk.height);
+  Rasterize(scratch->cam_vertices, scene.triangles, dk, raster, &scratch->pinhole);
+  const RasterBuffer* depth_buf = &scratch->pinhole;
+  if (!depth_lookup_[s].empty()) {
+    RemapToDistorted(scratch->pinhole, depth_lookup_[s], &scratch->distorted);
+    depth_buf = &scratch->distorted;
+  }
+  auto& tn = scratch->triangle_normals;
+  tn.resize(scene.triangles.size());
+  for (size_t t = 0; t < scene.triangles.size(); ++t) {
+    const Eigen::Vector3i& tri = scene.triangles[t];
+    const auto& v = scratch->cam_vertices;
+    tn[t] = (v[tri[1]] - v[tri[0]]).cross(v[tri[2]] - v[tri[0]]).normalized();
+  }
+  const DepthSensorSpec spec{sensor.depth_unit_m, sensor.min_depth_m, sensor.max_depth_m};
+  SimulateDepth(*depth_buf, tn, dk, spec, options_.sensor, &rng, &out->depth);
+  out->mask = Mask(dk.width, dk.height, 0);
+  const int32_t nst = static_cast<int32_t>(scene.subject_triangles);
+  for (size_t i = 0; i < depth_buf->triangle.size(); ++i) {
+    const int32_t t = depth_buf->triangle[i];
+    out->mask.data()[i] = t >= 0 && t < nst ? 255 : 0;
+  }
+
+  // Colour camera.
+  if (options_.render_color) {
+    const PinholeIntrinsics ck = PinholeIntrinsics::Of(sensor.color);
+    TransformVertices(scene.vertices, sensor.world_T_color().inverse(), &scratch->cam_vertices);
+    scratch->pinhole.Reset(ck.width, ck.height);
+    Rasterize(scratch->cam_vertices, scene.triangles, ck, raster, &scratch->pinhole);
+    const RasterBuffer* color_buf = &scratch->pinhole;
+    if (!color_lookup_[s].empty()) {
+      RemapToDistorted(scratch->pinhole, color_lookup_[s], &scratch->distorted);
+      color_buf = &scratch->distorted;
+    }
+    ShadeColor(*color_buf, scene, &out->color);
+    AddColorNoise(options_.sensor, &rng, &out->color);
+  } else {
+    out->color = ColorImage();
+  }
+}
+
+Result<SimulatedFrame> StudioSimulator::Render(int64_t frame) {
+  if (frame < 0) return InvalidArgumentError(fmt::format("frame {} must be >= 0", frame));
+  const int n = static_cast<int>(rig_.sensors.size());
+  SimulatedFrame result;
+  const int64_t rig_ns = RigTimeNs(frame);
+  result.time_s = rig_ns * 1e-9;
+  result.frame_set.index = frame;
+  result.frame_set.rig_time_ns = rig_ns;
+
+  // Timing: which sensors capture, and when (a stream separate from the noise).
+  std::vector<int> present;
+  std::vector<int64_t> capture_ns;
+  for (int s = 0; s < n; ++s) {
+    std::mt19937_64 timing(SensorStreamSeed(options_.seed ^ kTimingStream, frame, s));
+    const uint64_t r = timing();
+    const double u_drop = (r >> 11) * (1.0 / 9007199254740992.0);
+    const double g = GaussianFromBits(static_cast<uint32_t>(timing()));
+    if (u_drop < options_.drop_rate) continue;
+    present.push_back(s);
+    capture_ns.push_back(rig_ns + static_cast<int64_t>(std::llround(options_.jitter_ns * g)));
+  }
+
+  Scene shared;
+  const bool jitter = options_.jitter_ns > 0;
+  if (!jitter) BuildScene(result.time_s, &shared);
+  result.frame_set.frames.resize(present.size());
+  ParallelFor(static_cast<int>(present.size()), threads_, [&](int i, int worker) {
+    Scratch* scratch = &scratch_[worker];
+    const Scene* scene = &shared;
+    if (jitter) {
+      BuildScene(capture_ns[i] * 1e-9, &scratch->scene);
+      scene = &scratch->scene;
+    }
+    Frame& f = result.frame_set.frames[i];
+    f.sensor_index = present[i];
+    f.stamp_ns = capture_ns[i] - rig_.sensors[present[i]].time_offset_ns;
+    RenderSensor(present[i], frame, *scene, scratch, &f);
+  });
+  result.ground_truth = subject_->MeshAt(result.time_s);
+  return result;
+}
+
+}  // namespace holocap::capture

@@ -15,6 +15,7 @@ namespace {
 using ::testing::HasSubstr;
 namespace fs = std::filesystem;
 
+
 struct CliRun {
   int exit_code;
   std::string out;
@@ -23,7 +24,12 @@ struct CliRun {
 
 CliRun Holocap(const std::string& args) {
   testing::ScratchDir dir("holocap-seq-cli");
-  const std::string bin = (testing::BinaryDir() / "bin/holocap").string();
+  // The test binary lives in <build>/tests; holocap in <build>/bin. (HOLOCAP_BINARY_DIR, when the
+  // environment has it, names the same build.)
+  const fs::path build = std::getenv("HOLOCAP_BINARY_DIR") != nullptr
+                             ? testing::BinaryDir()
+                             : fs::read_symlink("/proc/self/exe").parent_path().parent_path();
+  const std::string bin = (build / "bin/holocap").string();
   const std::string cmd = bin + " " + args + " >" + (dir / "out").string() + " 2>" + (dir / "err").string();
   const int status = std::system(cmd.c_str());
   return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, testing::ReadFile(dir / "out"), testing::ReadFile(dir / "err")};

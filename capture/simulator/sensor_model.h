@@ -10,7 +10,8 @@
 //   4. axial Gaussian noise σ(z) = noise_sigma_at_1m_m · (z / 1 m)² (1.5 mm at 1 m, 6 mm at 2 m);
 //   5. outside the sensor's range [min_depth_m, max_depth_m] → 0;
 //   6. quantisation: counts = round(z / unit_m), 0 when that does not fit 16 bits.
-// Colour: additive Gaussian noise of `color_noise_sigma` 8-bit levels per channel, clamped.
+// Colour: additive Gaussian noise of `color_noise_sigma` 8-bit levels per channel, clamped (drawn
+// from a splitmix64 stream keyed by one draw of the sensor's generator).
 // With `enabled = false` the sensor is ideal: only steps 1 (no surface), 5 and 6 remain.
 //
 // Gaussian samples come from a 65536-entry inverse-CDF table indexed by a std::mt19937_64 stream

@@ -18,8 +18,9 @@ Status SimulateSequence(StudioSimulator* simulator, const std::filesystem::path&
   writer_options.overwrite = options.overwrite;
   HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<SequenceWriter> writer,
                            SequenceWriter::Create(out, info, simulator->rig(), writer_options));
+  SimulatedFrame frame;
   for (int64_t f = 0; f < options.frames; ++f) {
-    HOLOCAP_ASSIGN_OR_RETURN(SimulatedFrame frame, simulator->Render(f));
+    HOLOCAP_RETURN_IF_ERROR(simulator->RenderInto(f, &frame));
     HOLOCAP_RETURN_IF_ERROR(writer->WriteFrameSet(frame.frame_set));
     HOLOCAP_RETURN_IF_ERROR(writer->WriteGroundTruthMesh(f, frame.ground_truth));
     if (options.progress) options.progress(f + 1, options.frames);

@@ -12,6 +12,8 @@ namespace holocap::capture {
 namespace {
 
 constexpr Rgb8 kBackground{40, 40, 44};
+// Unit direction towards the light (from above, front-right).
+const Eigen::Vector3f kLight = Eigen::Vector3f(0.3f, 1.0f, 0.4f).normalized();
 constexpr uint64_t kTimingStream = 0x7469'6d69'6e67ull;  // "timing": drops and jitter
 
 // Runs fn(i) for i in [0, n) on `threads` threads.
@@ -78,6 +80,13 @@ Result<std::unique_ptr<StudioSimulator>> StudioSimulator::Create(calib::Rig rig,
         sim->floor_triangles_.emplace_back(base, base + 2, base + 1);
         sim->floor_triangles_.emplace_back(base, base + 3, base + 2);
       }
+    // The floor's normal is +y: each tile is flat-shaded with the same light as the subject.
+    const float shade = 0.4f + 0.6f * kLight.y();
+    for (size_t t = 0; t < sim->floor_triangles_.size(); ++t) {
+      const Rgb8 c = sim->floor_colors_[sim->floor_triangles_[t][0]];
+      auto s = [&](uint8_t v) { return static_cast<uint8_t>(std::min(255.0f, shade * v + 0.5f)); };
+      sim->floor_shaded_.push_back({s(c.r), s(c.g), s(c.b)});
+    }
   }
   sim->scratch_.resize(sim->threads_);
   return sim;
@@ -100,26 +109,29 @@ void StudioSimulator::BuildScene(double t_s, Scene* scene) const {
 
 void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene, ColorImage* out) const {
   if (out->width() != buf.width || out->height() != buf.height) *out = ColorImage(buf.width, buf.height);
-  const Eigen::Vector3f light = Eigen::Vector3f(0.3f, 1.0f, 0.4f).normalized();
+  const Eigen::Vector3f light = kLight;
   const auto& colors = subject_->vertex_colors();
   const auto& uvs = subject_->uvs();
   const auto& textured = subject_->triangle_textured();
-  const size_t nsv = scene.subject_vertices;
   Rgb8* px = out->data();
   for (size_t i = 0; i < buf.triangle.size(); ++i) {
     const int32_t t = buf.triangle[i];
     if (t < 0) { px[i] = kBackground; continue; }
+    if (static_cast<size_t>(t) >= scene.subject_triangles) {  // floor: flat tiles
+      px[i] = floor_shaded_[t - scene.subject_triangles];
+      continue;
+    }
     const Eigen::Vector3i& tri = scene.triangles[t];
     const float b1 = buf.b1[i], b2 = buf.b2[i], b0 = 1 - b1 - b2;
     Eigen::Vector3f n = b0 * scene.normals[tri[0]] + b1 * scene.normals[tri[1]] + b2 * scene.normals[tri[2]];
     n.normalize();
     const float shade = 0.4f + 0.6f * std::max(0.0f, n.dot(light));
     Eigen::Vector3f c;
-    if (static_cast<size_t>(t) < scene.subject_triangles && textured[t]) {
+    if (textured[t]) {
       c = subject_->SampleTexture(b0 * uvs[tri[0]] + b1 * uvs[tri[1]] + b2 * uvs[tri[2]]);
     } else {
       auto col = [&](int v) {
-        const Rgb8& r = static_cast<size_t>(v) < nsv ? colors[v] : floor_colors_[v - nsv];
+        const Rgb8& r = colors[v];
         return Eigen::Vector3f(r.r, r.g, r.b);
       };
       c = b0 * col(tri[0]) + b1 * col(tri[1]) + b2 * col(tri[2]);
@@ -153,7 +165,7 @@ void StudioSimulator::RenderSensor(int s, int64_t frame, const Scene& scene, Scr
   }
   const DepthSensorSpec spec{sensor.depth_unit_m, sensor.min_depth_m, sensor.max_depth_m};
   SimulateDepth(*depth_buf, tn, dk, spec, options_.sensor, &rng, &out->depth);
-  out->mask = Mask(dk.width, dk.height, 0);
+  if (out->mask.width() != dk.width || out->mask.height() != dk.height) out->mask = Mask(dk.width, dk.height);
   const int32_t nst = static_cast<int32_t>(scene.subject_triangles);
   for (size_t i = 0; i < depth_buf->triangle.size(); ++i) {
     const int32_t t = depth_buf->triangle[i];
@@ -179,9 +191,15 @@ void StudioSimulator::RenderSensor(int s, int64_t frame, const Scene& scene, Scr
 }
 
 Result<SimulatedFrame> StudioSimulator::Render(int64_t frame) {
+  SimulatedFrame result;
+  HOLOCAP_RETURN_IF_ERROR(RenderInto(frame, &result));
+  return result;
+}
+
+Status StudioSimulator::RenderInto(int64_t frame, SimulatedFrame* out) {
   if (frame < 0) return InvalidArgumentError(fmt::format("frame {} must be >= 0", frame));
   const int n = static_cast<int>(rig_.sensors.size());
-  SimulatedFrame result;
+  SimulatedFrame& result = *out;
   const int64_t rig_ns = RigTimeNs(frame);
   result.time_s = rig_ns * 1e-9;
   result.frame_set.index = frame;
@@ -217,7 +235,7 @@ Result<SimulatedFrame> StudioSimulator::Render(int64_t frame) {
     RenderSensor(present[i], frame, *scene, scratch, &f);
   });
   result.ground_truth = subject_->MeshAt(result.time_s);
-  return result;
+  return OkStatus();
 }
 
 }  // namespace holocap::capture

@@ -59,6 +59,9 @@ class StudioSimulator {
 
   // Renders frame `frame` (>= 0). Deterministic for a given seed.
   Result<SimulatedFrame> Render(int64_t frame);
+  // The same into `out`, reusing its image buffers when the sizes match (no page faults for a
+  // caller that renders frame after frame).
+  Status RenderInto(int64_t frame, SimulatedFrame* out);
 
   const calib::Rig& rig() const { return rig_; }
   const Subject& subject() const { return *subject_; }
@@ -93,7 +96,8 @@ class StudioSimulator {
   // Floor: static geometry appended after the subject.
   std::vector<Eigen::Vector3f> floor_vertices_;
   std::vector<Eigen::Vector3i> floor_triangles_;
-  std::vector<Rgb8> floor_colors_;
+  std::vector<Rgb8> floor_colors_;   // per floor vertex
+  std::vector<Rgb8> floor_shaded_;   // per floor triangle, shaded
   std::vector<Scratch> scratch_;
 };
 

@@ -9,14 +9,15 @@ namespace holocap::testing {
 
 namespace fs = std::filesystem;
 
+// The build system bakes both trees in (tests/CMakeLists.txt); the environment may override.
 fs::path SourceDir() {
   if (const char* s = std::getenv("HOLOCAP_SOURCE_DIR")) return s;
-  return fs::current_path();
+  return HOLOCAP_TEST_SOURCE_DIR;
 }
 
 fs::path BinaryDir() {
   if (const char* s = std::getenv("HOLOCAP_BINARY_DIR")) return s;
-  return SourceDir() / "build";
+  return HOLOCAP_TEST_BINARY_DIR;
 }
 
 fs::path SharedDataDir() {

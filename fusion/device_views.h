@@ -13,6 +13,7 @@
 
 #include "calib/rig.h"
 #include "capture/frame.h"
+#include "core/camera_model.h"
 #include "core/cl/buffer.h"
 #include "core/cl/camera_params.h"
 #include "core/cl/depth_to_vertex.h"
@@ -38,11 +39,28 @@ struct ViewLevel {
   cl::Buffer<cl_float> gradient;             // 2 floats per pixel: dI/du, dI/dv (per pixel)
 };
 
+// BuildViews' reusable per-view state, kept so that a steady stream of frames allocates nothing:
+// upload buffers and the host undistortion maps. Readers of DeviceViews can ignore it.
+struct ViewStaging {
+  cl::Buffer<cl_ushort> counts;               // level-0 depth counts as uploaded (masked, undistorted)
+  cl::Buffer<cl_uchar> rgb;                   // colour as uploaded: R, G, B bytes per pixel, undistorted
+  cl::Buffer<cl::CameraParams> color_camera;  // the colour camera (pinhole) for register_color
+  cl::CameraParams color_params{};            // host copy of color_camera
+  CameraModel depth_map_camera;               // the camera `depth_map` was built for
+  UndistortMap depth_map;
+  CameraModel color_map_camera;
+  UndistortMap color_map;
+  DepthImage host_depth;                      // masked / undistorted depth before upload
+  ColorImage host_color;                      // undistorted colour before upload
+};
+
 struct DeviceView {
   int sensor_index = 0;                        // index into Rig::sensors
   Transform world_T_depth = Transform::Identity();
+  bool has_color = false;                      // the frame carried a colour image
   cl::Buffer<cl_uint> color;                   // level-0 colour registered to depth: 0xAABBGGRR (R in the low byte); A = 255 valid, 0 none
   std::array<ViewLevel, kPyramidLevels> levels;
+  ViewStaging staging;
 };
 
 struct DeviceViews {
@@ -59,6 +77,10 @@ struct BuildViewsOptions {
   float normal_central_max_delta_m = 0.04f;
   float normal_one_sided_max_delta_m = 0.02f;
   bool use_masks = true;  // drop depth outside the foreground mask when a mask is present
+  // Pyramid: a coarse pixel averages the valid depths of its 2×2 block that lie within this of the
+  // block's nearest depth (3σ_d), so it never blends across a depth edge.
+  float pyramid_max_delta_m = 0.06f;
+  // kInvalidArgument naming the field when a value is not finite or out of its range.
   Status Validate() const;
 };
 
@@ -66,7 +88,17 @@ struct BuildViewsOptions {
 // match). Depth with lens distortion is undistorted on the host by nearest-neighbour remap (never
 // interpolated across edges), so the device model is pure pinhole. Pixels outside the sensor's
 // range_m are invalid.
-// Errors: kInvalidArgument (options, a frame whose size does not match the rig), kDeviceError.
+//
+// Host side, per frame: the mask (when present and options.use_masks) zeroes depth outside it, in
+// the captured image; then depth and colour are undistorted (RemapDepthNearest; colour by the same
+// nearest lookup) when their cameras have distortion. All uploads are enqueued first, then every
+// kernel of every view (fusion/kernels/build_views.cl), with no host wait between kernels and no
+// Finish: the results are ready for any later command on registry.context()'s in-order queue
+// (a blocking Read waits for them); call Finish() before timing.
+// Level-0 `color` and the intensity are 0 everywhere when a frame has no colour image.
+// Errors: kInvalidArgument (options, a sensor index outside the rig, a depth/colour/mask whose size
+// does not match the rig, a non-positive depth unit), kNotFound (kernels missing from the
+// registry: it must hold fusion::EmbeddedKernels()), kDeviceError.
 [[nodiscard]] Status BuildViews(cl::ProgramRegistry& registry, const capture::FrameSet& frame_set,
                                 const calib::Rig& rig, const BuildViewsOptions& options, DeviceViews* views);
 

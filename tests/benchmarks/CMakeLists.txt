@@ -5,3 +5,6 @@ set_target_properties(core_cl_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CM
 add_executable(simulator_benchmark simulator_benchmark.cc)
 target_link_libraries(simulator_benchmark PRIVATE holocap::capture benchmark::benchmark)
 set_target_properties(simulator_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+add_executable(fusion_views_benchmark fusion_views_benchmark.cc)
+target_link_libraries(fusion_views_benchmark PRIVATE holocap::fusion benchmark::benchmark)
+set_target_properties(fusion_views_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)

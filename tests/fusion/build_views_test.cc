@@ -29,7 +29,7 @@ constexpr double kIntensityAbsolute = 1e-6;  // intensity in [0, 1]; gradients a
 // The bound per pixel is kNormalPerCondition · κ with κ = (z/min|t|) / sin∠(tx, ty), capped below
 // by kNormalAbsolute.
 constexpr double kNormalAbsolute = 1e-5;
-constexpr double kNormalPerCondition = 2e-6;
+constexpr double kNormalPerCondition = 2e-7;
 // Ties: a colour sample whose projection lands within float rounding of a pixel border may pick
 // the neighbouring colour pixel. The maps' and pyramid's depth comparisons are exact (Sterbenz:
 // the difference of two floats within a factor 2 is exact), so their masks must be identical.

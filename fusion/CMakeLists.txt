@@ -5,9 +5,9 @@ set(FUSION_VIEWS_SOURCES
 set(FUSION_VIEWS_KERNELS
   kernels/build_views.cl)
 set(FUSION_VOLUME_SOURCES
-  tsdf_volume.cc)
+  tsdf_volume.cc integrate_volume.cc extract_mesh.cc)
 set(FUSION_VOLUME_KERNELS
-  kernels/tsdf_volume.cl)
+  kernels/tsdf_volume.cl kernels/integrate_volume.cl kernels/marching_cubes.cl)
 set(FUSION_RAYCAST_SOURCES
   )
 set(FUSION_RAYCAST_KERNELS

@@ -17,6 +17,8 @@ PACKAGES=(
   libdraco-dev libopenmesh-dev libsuitesparse-dev libceres-dev libboost-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
+  # peer library for the fusion benchmark (Open3D 0.16 VoxelBlockGrid; ~100 MB installed)
+  libopen3d-dev
 )
 
 missing=()

@@ -2,7 +2,7 @@
 set(FUSION_VIEWS_TESTS
   build_views_test.cc ../reference/build_views_reference.cc)
 set(FUSION_VOLUME_TESTS
-  tsdf_volume_test.cc)
+  tsdf_volume_test.cc integrate_volume_test.cc extract_mesh_test.cc ../reference/tsdf_reference.cc)
 set(FUSION_RAYCAST_TESTS
   )
 holocap_add_test(fusion ${FUSION_VIEWS_TESTS} ${FUSION_VOLUME_TESTS} ${FUSION_RAYCAST_TESTS}

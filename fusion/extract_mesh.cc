@@ -1,0 +1,106 @@
+#include "fusion/extract_mesh.h"
+
+#include <fmt/format.h>
+
+#include <cmath>
+
+#include "core/cl/buffer.h"
+#include "core/cl/cl_status.h"
+
+namespace holocap::fusion {
+namespace {
+
+template <class... Args>
+Status SetArgs(::cl::Kernel& k, const Args&... args) {
+  cl_uint index = 0;
+  Status status;
+  ((status.ok() ? (void)(status = HOLOCAP_CL(k.setArg(index++, args))) : (void)0), ...);
+  return status;
+}
+
+constexpr size_t kGroup = 512;  // MC_GROUP in marching_cubes.cl: one work-item per voxel of a brick
+
+}  // namespace
+
+Result<TriangleMesh> ExtractMesh(cl::ProgramRegistry& registry, const TsdfVolume& volume,
+                                 const ExtractMeshOptions& options) {
+  if (!std::isfinite(options.min_weight) || options.min_weight < 0)
+    return InvalidArgumentError(
+        fmt::format("ExtractMeshOptions.min_weight = {}: must be finite and >= 0", options.min_weight));
+  const cl::Context& ctx = registry.context();
+  if (ctx.info().max_work_group_size < kGroup)
+    return DeviceError(fmt::format("ExtractMesh: device '{}' allows {} work-items per group, marching cubes needs {}",
+                                   ctx.info().name, ctx.info().max_work_group_size, kGroup));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel classify, registry.GetKernel("marching_cubes", "mc_classify", {}));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel count, registry.GetKernel("marching_cubes", "mc_count", {}));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel emit_v, registry.GetKernel("marching_cubes", "mc_emit_vertices", {}));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel emit_t, registry.GetKernel("marching_cubes", "mc_emit_triangles", {}));
+  HOLOCAP_ASSIGN_OR_RETURN(const int n, volume.NumBricks());
+  TriangleMesh mesh;
+  if (n == 0) return mesh;
+  const auto& q = ctx.queue();
+  const size_t voxels = static_cast<size_t>(n) * kBrickVoxels;
+  HOLOCAP_ASSIGN_OR_RETURN(auto info, cl::Buffer<cl_uint>::Create(ctx, voxels));
+  HOLOCAP_ASSIGN_OR_RETURN(auto counts, cl::Buffer<cl_int>::Create(ctx, 2 * static_cast<size_t>(n)));
+  HOLOCAP_RETURN_IF_ERROR(info.Fill(ctx, 0u));
+  const cl_float min_weight = options.min_weight;
+  HOLOCAP_RETURN_IF_ERROR(SetArgs(classify, volume.hash_keys().get(), volume.hash_values().get(),
+                                  volume.brick_coords().get(), volume.voxels().get(), volume.params_buffer().get(),
+                                  min_weight, info.get()));
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(classify, ::cl::NullRange, ::cl::NDRange(voxels), ::cl::NDRange(kGroup))));
+  HOLOCAP_RETURN_IF_ERROR(SetArgs(count, info.get(), counts.get()));
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(count, ::cl::NullRange, ::cl::NDRange(voxels), ::cl::NDRange(kGroup))));
+
+  // Host prefix sums over bricks: the only round trip (2 ints per brick back, 4 per non-empty one out).
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_int> c, counts.Download(ctx));
+  std::vector<cl_int> active;
+  int64_t total_v = 0;
+  int64_t total_t = 0;
+  for (int s = 0; s < n; ++s) {
+    if (c[2 * s] == 0 && c[2 * s + 1] == 0) continue;
+    active.insert(active.end(), {s, static_cast<cl_int>(total_v), static_cast<cl_int>(total_t), 0});
+    total_v += c[2 * s];
+    total_t += c[2 * s + 1];
+  }
+  if (total_t == 0) return mesh;
+  if (3 * total_t > INT32_MAX || 3 * total_v > INT32_MAX)
+    return DeviceError(fmt::format("ExtractMesh: {} vertices / {} triangles exceed 32-bit indexing", total_v, total_t));
+  const size_t num_active = active.size() / 4;
+  HOLOCAP_ASSIGN_OR_RETURN(auto active_buf, cl::Buffer<cl_int>::Create(ctx, active.size(), CL_MEM_READ_ONLY));
+  HOLOCAP_RETURN_IF_ERROR(active_buf.Write(ctx, active));
+  HOLOCAP_ASSIGN_OR_RETURN(auto vertex_base, cl::Buffer<cl_int>::Create(ctx, voxels));
+  HOLOCAP_ASSIGN_OR_RETURN(auto positions, cl::Buffer<cl_float>::Create(ctx, 3 * total_v));
+  HOLOCAP_ASSIGN_OR_RETURN(auto normals, cl::Buffer<cl_float>::Create(ctx, 3 * total_v));
+  HOLOCAP_ASSIGN_OR_RETURN(auto colors, cl::Buffer<cl_uint>::Create(ctx, total_v));
+  HOLOCAP_ASSIGN_OR_RETURN(auto triangles, cl::Buffer<cl_int>::Create(ctx, 3 * total_t));
+  HOLOCAP_RETURN_IF_ERROR(SetArgs(emit_v, volume.hash_keys().get(), volume.hash_values().get(),
+                                  volume.brick_coords().get(), volume.voxels().get(), volume.params_buffer().get(),
+                                  min_weight, info.get(), active_buf.get(), vertex_base.get(), positions.get(),
+                                  normals.get(), colors.get()));
+  const ::cl::NDRange global(num_active * kGroup);
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(emit_v, ::cl::NullRange, global, ::cl::NDRange(kGroup))));
+  HOLOCAP_RETURN_IF_ERROR(SetArgs(emit_t, volume.hash_keys().get(), volume.hash_values().get(),
+                                  volume.brick_coords().get(), volume.params_buffer().get(), info.get(),
+                                  active_buf.get(), vertex_base.get(), triangles.get()));
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(emit_t, ::cl::NullRange, global, ::cl::NDRange(kGroup))));
+
+  mesh.vertices.resize(total_v);
+  mesh.triangles.resize(total_t);
+  static_assert(sizeof(Eigen::Vector3f) == 3 * sizeof(float) && sizeof(Eigen::Vector3i) == 3 * sizeof(int));
+  HOLOCAP_RETURN_IF_ERROR(positions.Read(ctx, std::span<cl_float>(mesh.vertices.data()->data(), 3 * total_v)));
+  HOLOCAP_RETURN_IF_ERROR(triangles.Read(ctx, std::span<cl_int>(mesh.triangles.data()->data(), 3 * total_t)));
+  if (options.normals) {
+    mesh.normals.resize(total_v);
+    HOLOCAP_RETURN_IF_ERROR(normals.Read(ctx, std::span<cl_float>(mesh.normals.data()->data(), 3 * total_v)));
+  }
+  if (options.colors) {
+    HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_uint> packed, colors.Download(ctx));
+    mesh.colors.resize(total_v);
+    for (int64_t i = 0; i < total_v; ++i)
+      mesh.colors[i] = {static_cast<uint8_t>(packed[i] & 255u), static_cast<uint8_t>((packed[i] >> 8) & 255u),
+                        static_cast<uint8_t>((packed[i] >> 16) & 255u)};
+  }
+  return mesh;
+}
+
+}  // namespace holocap::fusion

@@ -17,6 +17,7 @@
 #include "calib/rig.h"
 #include "capture/frame.h"
 #include "core/mesh.h"
+#include "core/trajectory.h"
 #include "core/status.h"
 
 namespace holocap::capture {
@@ -36,21 +37,12 @@ struct FrameRow {
   std::vector<std::optional<int64_t>> sensor_stamp_ns;  // per rig sensor; nullopt = dropped
 };
 
-// A pose line of groundtruth/trajectory.txt (TUM): world_T_depth of the moving sensor.
-struct TimedPose {
-  double timestamp_s = 0;
-  Transform world_T_sensor = Transform::Identity();
-};
+// A pose of groundtruth/trajectory.txt (TUM): world_T_depth of the moving sensor (core/trajectory.h).
+using ::holocap::TimedPose;
 
 // "000042": the six-digit file stem of frame `frame` (more digits past 999999).
 std::string FrameStem(int64_t frame);
 
-// Reads a TUM trajectory ("timestamp tx ty tz qx qy qz qw" per line, '#' comments, metres,
-// Hamilton quaternion normalised on read). kNotFound for a missing file, kInvalidArgument naming
-// the line for a malformed one or a quaternion whose norm is not within 1e-3 of 1.
-Result<std::vector<TimedPose>> ReadTumTrajectory(const std::filesystem::path& path);
-// One TUM line (no newline), every number in its shortest exact decimal form.
-std::string FormatTumLine(const TimedPose& pose);
 
 class SequenceReader {
  public:

@@ -229,51 +229,6 @@ Result<Frame> ReadFrame(const SequenceReader& reader, int sensor_index, const Fr
 
 std::string FrameStem(int64_t frame) { return fmt::format("{:06d}", frame); }
 
-Result<std::vector<TimedPose>> ReadTumTrajectory(const fs::path& path) {
-  HOLOCAP_ASSIGN_OR_RETURN(std::string text, ReadText(path));
-  std::vector<TimedPose> poses;
-  const std::vector<std::string> lines = SplitLines(text);
-  for (size_t l = 0; l < lines.size(); ++l) {
-    std::string_view line = lines[l];
-    const size_t first = line.find_first_not_of(" \t");
-    if (first == std::string_view::npos || line[first] == '#') continue;  // blank or comment
-    std::vector<std::string_view> fields;
-    size_t i = 0;
-    while (i < line.size()) {
-      while (i < line.size() && (line[i] == ' ' || line[i] == '\t' || line[i] == ',')) ++i;
-      const size_t b = i;
-      while (i < line.size() && !(line[i] == ' ' || line[i] == '\t' || line[i] == ',')) ++i;
-      if (i > b) fields.push_back(line.substr(b, i - b));
-    }
-    if (fields.size() != 8)
-      return InvalidArgumentError(fmt::format("{}:{}: expected 8 numbers 'timestamp tx ty tz qx qy qz qw', got {}",
-                                              path.string(), l + 1, fields.size()));
-    double v[8];
-    for (int k = 0; k < 8; ++k) {
-      if (!ParseDouble(fields[k], &v[k]))
-        return InvalidArgumentError(fmt::format("{}:{}: field {} ('{}') is not a number", path.string(), l + 1, k + 1,
-                                                fields[k]));
-    }
-    Eigen::Quaterniond q(v[7], v[4], v[5], v[6]);  // Eigen's constructor takes w first
-    if (std::abs(q.norm() - 1.0) > 1e-3)
-      return InvalidArgumentError(fmt::format("{}:{}: quaternion (qx qy qz qw) = ({} {} {} {}) has norm {}, expected 1",
-                                              path.string(), l + 1, v[4], v[5], v[6], v[7], q.norm()));
-    TimedPose pose;
-    pose.timestamp_s = v[0];
-    pose.world_T_sensor.linear() = q.normalized().toRotationMatrix();
-    pose.world_T_sensor.translation() = Eigen::Vector3d(v[1], v[2], v[3]);
-    poses.push_back(pose);
-  }
-  return poses;
-}
-
-std::string FormatTumLine(const TimedPose& pose) {
-  Eigen::Quaterniond q(pose.world_T_sensor.linear());
-  q.normalize();
-  if (q.w() < 0) q.coeffs() = -q.coeffs();  // one of the two equal quaternions, for stable files
-  const Eigen::Vector3d& t = pose.world_T_sensor.translation();
-  return fmt::format("{} {} {} {} {} {} {} {}", pose.timestamp_s, t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
-}
 
 Result<std::unique_ptr<SequenceReader>> SequenceReader::Open(const fs::path& dir) {
   std::error_code ec;
@@ -353,7 +308,7 @@ bool SequenceReader::HasGroundTruthTrajectory() const {
 }
 
 Result<std::vector<TimedPose>> SequenceReader::ReadGroundTruthTrajectory() const {
-  return ReadTumTrajectory(dir_ / "groundtruth" / "trajectory.txt");
+  return ::holocap::ReadTumTrajectory((dir_ / "groundtruth" / "trajectory.txt").string());
 }
 
 SequenceReader::CheckReport SequenceReader::Check(const CheckOptions& options) const {

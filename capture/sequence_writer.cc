@@ -162,9 +162,7 @@ Status SequenceWriter::WriteGroundTruthMesh(int64_t frame, const TriangleMesh& m
 
 Status SequenceWriter::WriteGroundTruthTrajectory(const std::vector<TimedPose>& poses) {
   HOLOCAP_RETURN_IF_ERROR(MakeDirs(dir_ / "groundtruth"));
-  std::string text = "# timestamp_s tx ty tz qx qy qz qw (world_T_depth, metres; holocap sequence v1)\n";
-  for (const TimedPose& p : poses) text += FormatTumLine(p) + "\n";
-  return WriteFileAtomically(dir_ / "groundtruth" / "trajectory.txt", text);
+  return WriteTumTrajectory(poses, (dir_ / "groundtruth" / "trajectory.txt").string());
 }
 
 Status SequenceWriter::Finish() {

@@ -125,7 +125,7 @@ Result<ImportSummary> ImportTum(const TumImportOptions& options) {
   const bool has_gt = fs::exists(gt_path, ec);
   std::vector<Transform> frame_poses;
   if (has_gt) {
-    HOLOCAP_ASSIGN_OR_RETURN(gt, ReadTumTrajectory(gt_path));
+    HOLOCAP_ASSIGN_OR_RETURN(gt, ::holocap::ReadTumTrajectory(gt_path.string()));
     std::sort(gt.begin(), gt.end(), [](const TimedPose& a, const TimedPose& b) { return a.timestamp_s < b.timestamp_s; });
     std::vector<int64_t> frame_ns, gt_ns;
     for (const auto& [d, r] : pairs) frame_ns.push_back(depth[d].stamp_ns);

@@ -142,9 +142,7 @@ class EvalCommand final : public Command {
       if (!reader->HasGroundTruthTrajectory())
         return NotFoundError(fmt::format("--trajectory given, but {} has no groundtruth/trajectory.txt (only rigid, "
                                          "moving-sensor takes have one)", sequence_));
-      HOLOCAP_ASSIGN_OR_RETURN(std::vector<capture::TimedPose> gt_poses, reader->ReadGroundTruthTrajectory());
-      std::vector<TimedPose> gt;
-      for (const capture::TimedPose& p : gt_poses) gt.push_back({p.timestamp_s, p.world_T_sensor});
+      HOLOCAP_ASSIGN_OR_RETURN(std::vector<TimedPose> gt, reader->ReadGroundTruthTrajectory());
       HOLOCAP_ASSIGN_OR_RETURN(std::vector<TimedPose> est, ReadTumTrajectory(trajectory_));
       Result<AteResult> ate = ComputeAte(gt, est);
       if (!ate.ok()) return ate.status().WithContext(fmt::format("--trajectory {}", trajectory_));

@@ -44,10 +44,10 @@ TriangleMesh GroundTruth(int frame) {
   return testing::MakeIcosphere(0.4, 4, Eigen::Vector3d(0.05 * frame, 1.0, -0.02 * frame));
 }
 
-std::vector<capture::TimedPose> GroundTruthPoses() {
-  std::vector<capture::TimedPose> poses;
+std::vector<TimedPose> GroundTruthPoses() {
+  std::vector<TimedPose> poses;
   for (int i = 0; i < kFrames * 10; ++i) {
-    capture::TimedPose p;
+    TimedPose p;
     p.timestamp_s = i / 30.0;
     p.world_T_sensor = MakeTransform(Eigen::Vector3d(0, 0.02 * i, 0.01 * i), Eigen::Vector3d(0.1 * i, 1.5, 2.0));
     poses.push_back(p);
@@ -144,7 +144,7 @@ TEST_F(EvalCommandTest, RigidlyMovedTrajectoryHasZeroAteAndRpe) {
   ASSERT_NO_FATAL_FAILURE(WriteOutput(scratch_ / "out", 0.0));
   const Transform offset = MakeTransform(Eigen::Vector3d(0.2, -0.5, 1.0), Eigen::Vector3d(3, 0, -1));
   std::vector<TimedPose> est;
-  for (const capture::TimedPose& p : GroundTruthPoses()) est.push_back({p.timestamp_s, offset * p.world_T_sensor});
+  for (const TimedPose& p : GroundTruthPoses()) est.push_back({p.timestamp_s, offset * p.world_T_sensor});
   ASSERT_OK(WriteTumTrajectory(est, Path("est.txt")));
   const CommandRun r = Holocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 500 --trajectory {}",
                                            Path("seq"), Path("out"), Path("eval.json"), Path("est.txt")));

@@ -5,6 +5,8 @@ JOBS ?= $(shell nproc)
 # PoCL's own kernel cache, kept across clones and CI runs on the same machine.
 export POCL_CACHE_DIR ?= $(HOME)/.cache/holocap/pocl
 export CCACHE_DIR ?= $(HOME)/.cache/ccache
+# Relative paths in the cache key, so a fresh clone in another folder reuses the cache.
+export CCACHE_BASEDIR ?= $(CURDIR)
 
 .PHONY: all build configure deps test demo bench clean format-check
 

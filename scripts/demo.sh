@@ -12,7 +12,7 @@ echo "== OpenCL devices"
 if [[ ! -f $sample/sequence.yaml ]]; then
   echo "== Simulating the embedded sample into $sample"
   rm -rf "$sample.partial"
-  "$bin" simulate --rig configs/rig/studio8-small.yaml --subject cesiumman --frames 60 --out "$sample.partial"
+  "$bin" simulate --rig configs/rig/studio8-small.yaml --subject cesiumman --frames 60 --jpeg --out "$sample.partial"
   mv "$sample.partial" "$sample"
 else
   echo "== Using the embedded sample at $sample"

@@ -30,7 +30,7 @@ calib::Rig MakeStudio8Rig(Studio8Size size) {
     s.depth_unit_m = 0.001;
     s.min_depth_m = 0.25;
     s.max_depth_m = 5.0;
-    s.color = CameraModel::Pinhole(static_cast<int>(1280 * f), static_cast<int>(720 * f), 900 * f, 900 * f, 640 * f, 360 * f);
+    s.color = CameraModel::Pinhole(static_cast<int>(1280 * f), static_cast<int>(720 * f), 605 * f, 605 * f, 640 * f, 360 * f);  // ~ Azure Kinect 720p: 90° x 59° FOV
     s.color_T_depth = Transform::Identity();
     s.color_T_depth.translation() = Eigen::Vector3d(0.032, 0, 0);
     const double a = k * M_PI / 4.0;

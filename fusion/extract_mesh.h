@@ -9,7 +9,8 @@
 // borders. Vertices are welded by construction: each lies on one voxel edge (owner voxel, axis),
 // created once by its owner, and only edges used by some valid cube get one, so there are no
 // duplicates and no unused vertices. Per-vertex colour is interpolated along the edge like the
-// position; the normal is the interpolated TSDF gradient (central differences, one-sided at
+// position between the endpoints that carry a colour (black when neither does);
+// the normal is the interpolated TSDF gradient (central differences, one-sided at
 // unobserved neighbours), pointing outwards (towards positive tsdf); triangles wind
 // counter-clockwise seen from outside.
 //

@@ -430,19 +430,30 @@ static inline __global const Voxel* mc_voxel27(__local const int* nb27, __global
 
 // TSDF gradient (per voxel) at local coordinate l: central differences, one-sided next to an
 // unobserved or unallocated neighbour, 0 along an axis with neither.
-static inline float3 mc_gradient(__local const int* nb27, __global const Voxel* voxels, int3 l, float tc,
-                                 float min_weight) {
-  float g[3];
-  for (int k = 0; k < 3; ++k) {
-    const int3 e = (int3)(k == 0, k == 1, k == 2);
-    __global const Voxel* p = mc_voxel27(nb27, voxels, l + e);
-    __global const Voxel* m = mc_voxel27(nb27, voxels, l - e);
-    const bool pv = p && p->weight > min_weight;
-    const bool mv = m && m->weight > min_weight;
-    g[k] = pv && mv ? 0.5f * (p->tsdf - m->tsdf) : pv ? p->tsdf - tc : mv ? tc - m->tsdf : 0.0f;
-  }
-  return (float3)(g[0], g[1], g[2]);
+// (tsdf, weight) at local coordinate l ∈ [−8, 16)³, weight 0 where the brick is not allocated.
+static inline float2 mc_fetch(__local const int* nb27, __global const Voxel* voxels, int3 l) {
+  const int s = nb27[mc_nb27(l)];
+  if (s < 0) return (float2)(0.0f, 0.0f);
+  const Voxel x = voxels[(long)s * BRICK_VOXELS + local_index(l)];
+  return (float2)(x.tsdf, x.weight);
 }
+// One gradient component from (tsdf, weight) pairs p = f(l + e), m = f(l − e) and the centre value tc:
+// central differences, one-sided next to an unobserved or unallocated neighbour, 0 with neither.
+static inline float mc_difference(float2 p, float2 m, float tc, float min_weight) {
+  const bool pv = p.y > min_weight;
+  const bool mv = m.y > min_weight;
+  return pv && mv ? 0.5f * (p.x - m.x) : pv ? p.x - tc : mv ? tc - m.x : 0.0f;
+}
+// TSDF gradient (per voxel) at local coordinate l. Written as a macro: the same code as nested helper
+// functions taking the __local brick table and int3 offsets returned zeros on PoCL 3.1 (cause not
+// isolated; ExtractMeshTest checks the normals).
+#define MC_GRADIENT(nb27, voxels, l, tc, min_weight)                                                   \
+  ((float3)(mc_difference(mc_fetch(nb27, voxels, (l) + (int3)(1, 0, 0)),                              \
+                          mc_fetch(nb27, voxels, (l) - (int3)(1, 0, 0)), tc, min_weight),             \
+            mc_difference(mc_fetch(nb27, voxels, (l) + (int3)(0, 1, 0)),                              \
+                          mc_fetch(nb27, voxels, (l) - (int3)(0, 1, 0)), tc, min_weight),             \
+            mc_difference(mc_fetch(nb27, voxels, (l) + (int3)(0, 0, 1)),                              \
+                          mc_fetch(nb27, voxels, (l) - (int3)(0, 0, 1)), tc, min_weight)))
 
 // Pass 3, group = non-empty brick a: active[4a] its pool slot, [4a+1] its first vertex id,
 // [4a+2] its first triangle. Writes each owned vertex (metres, world frame; unit normal along the
@@ -471,7 +482,7 @@ __kernel void mc_emit_vertices(__global const long* keys, __global const int* va
   vertex_base[self] = base;
   const int3 v = mc_local_coord(lid);
   const Voxel va = voxels[self];
-  const float3 ga = mc_gradient(nb27, voxels, v, va.tsdf, min_weight);
+  const float3 ga = MC_GRADIENT(nb27, voxels, v, va.tsdf, min_weight);
   const float voxel_m = vp->voxel_m;
   int id = base;
   for (int k = 0; k < 3; ++k) {
@@ -480,7 +491,7 @@ __kernel void mc_emit_vertices(__global const long* keys, __global const int* va
     const Voxel vb = *mc_voxel27(nb27, voxels, v + e);
     const float f = va.tsdf / (va.tsdf - vb.tsdf);
     const float3 p = (convert_float3(bc * BRICK_SIZE + v) + 0.5f + f * convert_float3(e)) * voxel_m;
-    const float3 gb = mc_gradient(nb27, voxels, v + e, vb.tsdf, min_weight);
+    const float3 gb = MC_GRADIENT(nb27, voxels, v + e, vb.tsdf, min_weight);
     const float3 gn = mix(ga, gb, f);
     const float len = length(gn);
     const float3 n = len > 0.0f ? gn / len : (float3)(0.0f, 0.0f, 0.0f);
@@ -490,7 +501,12 @@ __kernel void mc_emit_vertices(__global const long* keys, __global const int* va
     normals[3 * id + 0] = n.x;
     normals[3 * id + 1] = n.y;
     normals[3 * id + 2] = n.z;
-    colors[id] = pack_color(mix(unpack_color(va.color), unpack_color(vb.color), f));
+    // Colour: interpolated between the endpoints that have one (alpha 255), else none (alpha 0).
+    const bool ca = (va.color >> 24) != 0u, cb = (vb.color >> 24) != 0u;
+    colors[id] = ca && cb ? pack_color(mix(unpack_color(va.color), unpack_color(vb.color), f))
+                 : ca     ? va.color
+                 : cb     ? vb.color
+                          : 0u;
     ++id;
   }
 }

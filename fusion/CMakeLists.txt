@@ -9,9 +9,9 @@ set(FUSION_VOLUME_SOURCES
 set(FUSION_VOLUME_KERNELS
   kernels/tsdf_volume.cl kernels/integrate_volume.cl kernels/marching_cubes.cl)
 set(FUSION_RAYCAST_SOURCES
-  )
+  raycast.cc)
 set(FUSION_RAYCAST_KERNELS
-  )
+  kernels/raycast.cl)
 holocap_add_module(fusion
   SOURCES ${FUSION_VIEWS_SOURCES} ${FUSION_VOLUME_SOURCES} ${FUSION_RAYCAST_SOURCES}
   KERNELS ${FUSION_VIEWS_KERNELS} ${FUSION_VOLUME_KERNELS} ${FUSION_RAYCAST_KERNELS}

@@ -1,8 +1,8 @@
 # holocap::solver: correspondences, rigid and non-rigid alignment. Links holocap::fusion.
 set(SOLVER_RIGID_SOURCES
-  )
+  align_rigid.cc)
 set(SOLVER_RIGID_KERNELS
-  )
+  kernels/align_rigid.cl)
 holocap_add_module(solver
   SOURCES ${SOLVER_RIGID_SOURCES}
   KERNELS ${SOLVER_RIGID_KERNELS}

@@ -8,3 +8,7 @@ set_target_properties(simulator_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${
 add_executable(fusion_views_benchmark fusion_views_benchmark.cc)
 target_link_libraries(fusion_views_benchmark PRIVATE holocap::fusion benchmark::benchmark)
 set_target_properties(fusion_views_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+add_executable(solver_benchmark solver_benchmark.cc)
+target_include_directories(solver_benchmark PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+target_link_libraries(solver_benchmark PRIVATE holocap::solver benchmark::benchmark)
+set_target_properties(solver_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)

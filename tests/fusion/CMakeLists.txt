@@ -4,6 +4,6 @@ set(FUSION_VIEWS_TESTS
 set(FUSION_VOLUME_TESTS
   tsdf_volume_test.cc integrate_volume_test.cc extract_mesh_test.cc ../reference/tsdf_reference.cc)
 set(FUSION_RAYCAST_TESTS
-  )
+  raycast_test.cc ../reference/raycast_reference.cc)
 holocap_add_test(fusion ${FUSION_VIEWS_TESTS} ${FUSION_VOLUME_TESTS} ${FUSION_RAYCAST_TESTS}
   DEPS holocap::fusion)

@@ -70,13 +70,16 @@ void Rasterize(std::span<const Eigen::Vector3f> vertices_cam, std::span<const Ei
         // A small tolerance keeps pixels on shared edges from falling between two triangles.
         if (l0 < -1e-9 || l1 < -1e-9 || l2 < -1e-9) continue;
         const double inv_z = l0 * w0 + l1 * w1 + l2 * w2;
-        const float z = static_cast<float>(1.0 / inv_z);
         const size_t i = row + x;
+        // Depth test on 1/z first: no division for pixels that lose.
+        if (!(inv_z * zbuf[i] > 1.0)) continue;
+        const float z = static_cast<float>(1.0 / inv_z);
         if (!(z < zbuf[i])) continue;
         zbuf[i] = z;
         tbuf[i] = id;
-        b1buf[i] = static_cast<float>(l1 * w1 / inv_z);
-        b2buf[i] = static_cast<float>(l2 * w2 / inv_z);
+        const double z_exact = 1.0 / inv_z;  // the compiler shares this with z's division
+        b1buf[i] = static_cast<float>(l1 * w1 * z_exact);
+        b2buf[i] = static_cast<float>(l2 * w2 * z_exact);
       }
     }
   }

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <vector>
 
 namespace holocap::capture {
 namespace {
@@ -90,6 +91,11 @@ void SimulateDepth(const RasterBuffer& clean, std::span<const Eigen::Vector3f> n
   const float edge = static_cast<float>(options.depth_edge_m);
   const bool flying = model && options.flying_pixel_probability > 0;
   const double sigma1 = options.noise_sigma_at_1m_m;
+  // As in AddColorNoise: one Mersenne Twister draw keys a splitmix64 counter stream per image,
+  // much cheaper per pixel and still seeded per (seed, frame, sensor).
+  const uint64_t key = model ? (*rng)() : 0;
+  uint64_t counter = 0;
+  auto next = [&] { return SplitMix64(key + 0x9e3779b97f4a7c15ull * ++counter); };
 
   for (int y = 0; y < h; ++y) {
     for (int x = 0; x < w; ++x) {
@@ -104,7 +110,7 @@ void SimulateDepth(const RasterBuffer& clean, std::span<const Eigen::Vector3f> n
         if (c >= 1 && c <= 65535) counts[i] = static_cast<uint16_t>(c);
         continue;
       }
-      const uint64_t r = (*rng)();
+      const uint64_t r = next();
       // 1. Incidence: |cos| between the pixel ray and the surface normal.
       const Eigen::Vector3f ray = k.Ray(x, y);
       const float cos_inc = std::abs(normals[tri].dot(ray)) / ray.norm();
@@ -122,7 +128,7 @@ void SimulateDepth(const RasterBuffer& clean, std::span<const Eigen::Vector3f> n
         };
         consider(x - 1, y); consider(x + 1, y); consider(x, y - 1); consider(x, y + 1);
         if (neighbour_z > 0) {
-          const uint64_t r2 = (*rng)();
+          const uint64_t r2 = next();
           if ((r2 & 0xffffff) * kInv24 < options.flying_pixel_probability)
             z += ((r2 >> 24) & 0xffffff) * kInv24 * (neighbour_z - z);
         }
@@ -141,21 +147,28 @@ void SimulateDepth(const RasterBuffer& clean, std::span<const Eigen::Vector3f> n
 
 void AddColorNoise(const SensorModelOptions& options, std::mt19937_64* rng, ColorImage* image) {
   if (!options.enabled || options.color_noise_sigma <= 0) return;
+  // The Gaussian table scaled by sigma and rounded to whole counts once per image, so the per
+  // pixel work is three integer lookups and saturating adds.
   const auto& table = GaussianTable();
   const float sigma = static_cast<float>(options.color_noise_sigma);
-  auto add = [&](uint8_t v, uint32_t bits) {
-    const float n = v + sigma * table[bits & 0xffff] + 0.5f;
-    return static_cast<uint8_t>(std::clamp(n, 0.0f, 255.0f));
-  };
+  static thread_local std::vector<int16_t> scaled;
+  static thread_local float scaled_sigma = -1.0f;
+  if (scaled_sigma != sigma) {
+    scaled.resize(table.size());
+    for (size_t i = 0; i < table.size(); ++i) scaled[i] = static_cast<int16_t>(std::lround(sigma * table[i]));
+    scaled_sigma = sigma;
+  }
+  const int16_t* noise = scaled.data();
+  auto add = [](uint8_t v, int n) { return static_cast<uint8_t>(std::clamp(v + n, 0, 255)); };
   // One mt19937_64 draw keys a splitmix64 counter stream (a 64-bit hash per pixel): about 4x
   // cheaper than drawing every pixel from the Mersenne Twister, still seeded per sensor.
   const uint64_t key = (*rng)();
   uint64_t counter = 0;
   for (Rgb8& p : image->pixels()) {
     const uint64_t r = SplitMix64(key + 0x9e3779b97f4a7c15ull * ++counter);
-    p.r = add(p.r, static_cast<uint32_t>(r));
-    p.g = add(p.g, static_cast<uint32_t>(r >> 16));
-    p.b = add(p.b, static_cast<uint32_t>(r >> 32));
+    p.r = add(p.r, noise[r & 0xffff]);
+    p.g = add(p.g, noise[(r >> 16) & 0xffff]);
+    p.b = add(p.b, noise[(r >> 32) & 0xffff]);
   }
 }
 

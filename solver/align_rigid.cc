@@ -41,8 +41,7 @@ struct Kernels {
 Result<Kernels> GetKernels(cl::ProgramRegistry& registry) {
   Kernels k;
   k.fp64 = registry.context().info().fp64;
-  cl::BuildOptions options;
-  options.defines = {{"USE_FP64", k.fp64 ? "1" : "0"}, {"RIGID_WG", std::to_string(kWorkGroup)}};
+  const cl::BuildOptions options;  // defaults, as WarmUp() builds them (RIGID_WG = kWorkGroup)
   HOLOCAP_ASSIGN_OR_RETURN(k.reduce, registry.GetKernel("align_rigid", "rigid_reduce", options));
   HOLOCAP_ASSIGN_OR_RETURN(k.sum, registry.GetKernel("align_rigid", "rigid_sum_partials", options));
   HOLOCAP_ASSIGN_OR_RETURN(k.solve, registry.GetKernel("align_rigid", "rigid_solve", options));

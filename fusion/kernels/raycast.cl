@@ -47,10 +47,17 @@ __kernel void raycast(__global const long* keys, __global const int* values, __g
   int have_prev = 0;
   int hit = 0;
   float t_hit = 0.0f;
+  int3 last_b = (int3)(0, 0, 0);
+  int last_slot = -2;  // -2: nothing looked up yet
   for (int step = 0; step < max_steps && t < t_end; ++step) {
     const float3 p = o + t * d;
     const int3 b = brick_of_point(p, voxel_m);
-    if (find_brick(keys, values, mask, b) < 0) {
+    // Consecutive steps mostly stay in one brick: look it up only when the brick changes.
+    if (b.x != last_b.x || b.y != last_b.y || b.z != last_b.z || last_slot == -2) {
+      last_slot = find_brick(keys, values, mask, b);
+      last_b = b;
+    }
+    if (last_slot < 0) {
       // Empty-space skip: jump to where the ray leaves this unallocated brick.
       const float3 lo = convert_float3(b) * brick_m;
       const float t_exit = box_exit(o, d, lo, lo + brick_m);

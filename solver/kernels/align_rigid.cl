@@ -2,8 +2,10 @@
 //   rigid_reduce (one work-item per pixel stride, work-group tree reduction in local memory)
 //   → rigid_sum_partials (NV work-items, one per value) → rigid_solve (one work-item: damped
 //   Cholesky 6×6 solve, SE(3) exp, pose update in the device state).
-// The pose never leaves the device between iterations. Built with -DUSE_FP64=0|1 (cl_khr_fp64)
-// and -DRIGID_WG=<power of two> (the reduce work-group size).
+// The pose never leaves the device between iterations. Built with the registry's default options
+// (so WarmUp() covers it): `real` is double when the device defines cl_khr_fp64, else float, and the
+// host checks DeviceInfo::fp64 (the same extension) to read it. RIGID_WG is the reduce work-group
+// size (a power of two ≥ NV), 128 unless -DRIGID_WG is given.
 //
 // The unknown is T = reference_T_live (the model maps are in the reference camera frame), updated
 // on the left: T ← exp(ξ)·T, ξ = (ω, υ) with ω the rotation part (radians) and υ the translation
@@ -14,7 +16,10 @@
 //       J = λ·∇I·∂π/∂q·∂q/∂ξ with ∂q/∂ω = Rᵀ[m]×, ∂q/∂υ = −Rᵀ; gates: q in front, the live depth
 //       at π(q) within depth_gate of q.z (visibility), |I_live − I_model| < max_residual.
 #pragma OPENCL FP_CONTRACT OFF
-#if USE_FP64
+#ifndef RIGID_WG
+#define RIGID_WG 128
+#endif
+#ifdef cl_khr_fp64
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 typedef double real;
 #else

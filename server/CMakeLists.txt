@@ -6,12 +6,14 @@ set(SERVER_CLI_SOURCES
   cli/devices_command.cc
   cli/eval_command.cc
   cli/sequence_command.cc
-  cli/simulate_command.cc)
+  cli/simulate_command.cc
+  cli/scan_command.cc
+  pipeline.cc)
 # simulate resolves its default rig and subject in the source tree when run from elsewhere.
 set_source_files_properties(cli/simulate_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 holocap_add_module(server
   SOURCES ${SERVER_CLI_SOURCES}
-  DEPS holocap::core_cl holocap::capture holocap::calib CLI11::CLI11
+  DEPS holocap::solver holocap::fusion holocap::core_cl holocap::capture holocap::calib CLI11::CLI11
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
 
 add_executable(holocap main/holocap_main.cc)

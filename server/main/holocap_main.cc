@@ -30,6 +30,7 @@ int main(int argc, char** argv) {
   commands.push_back(server::AddEvalCommand(app));
   commands.push_back(server::AddSequenceCommand(app));
   commands.push_back(server::AddSimulateCommand(app));
+  commands.push_back(server::AddScanCommand(app));
 
   try {
     app.parse(argc, argv);

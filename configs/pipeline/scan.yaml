@@ -1,0 +1,19 @@
+# holocap scan: rigid scanning with one moving sensor. Every key is optional; these are the
+# defaults. Override any on the command line: holocap scan ... --set fusion.voxel_m=0.01
+# sensor: kinect                 # the rig sensor to scan with (default: the first)
+fusion:
+  voxel_m: 0.005                 # 5 mm voxels (algorithm.md §12)
+  truncation_m: 0.025            # μ ≈ 5 voxels
+  max_weight: 128                # running-average cap
+  max_bricks: 32768              # brick pool: 32768 × 512 voxels × 12 B = 192 MiB
+views:
+  bilateral: true                # 5×5 bilateral, σ_d 2 cm, σ_s 2 px (algorithm.md §2.1)
+  use_masks: true
+tracking:
+  iterations: [10, 5, 4]         # Gauss–Newton iterations per pyramid level, finest first
+  photometric_weight: 0.1        # dense intensity term relative to point-to-plane ICP
+  min_inliers: 300               # fewer ICP inliers: tracking lost
+  min_eigenvalue_ratio: 1.0e-4   # λmin/λmax of the 6×6 system below this: degenerate, lost
+raycast:
+  min_depth_m: 0.1
+  max_depth_m: 8.0

@@ -157,6 +157,8 @@ Result<ScanFrameReport> Pipeline::ProcessScanFrame(const capture::FrameSet& fram
       return report;  // keep last_good_: the next frame is tracked from it (recovery)
     }
     report.state = ScanFrameState::kTracked;
+    // The device pose is float: project its rotation back onto SO(3) so errors do not accumulate.
+    pose.linear() = Eigen::Quaterniond(pose.linear()).normalized().toRotationMatrix();
     velocity_ = last_good_.inverse() * pose;
   }
 

@@ -1,5 +1,7 @@
 #include "calib/rig_io.h"
 
+#include "core/file_io.h"
+
 #include <fmt/format.h>
 #include <unistd.h>
 
@@ -165,28 +167,6 @@ std::string CameraYaml(const CameraModel& c, const std::string& indent) {
   return out;
 }
 
-// Writes `text` to a temporary file beside `path`, then renames it over `path`.
-Status WriteAtomically(const std::string& path, const std::string& text) {
-  const std::string tmp = fmt::format("{}.tmp-{}", path, ::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return DataLossError(fmt::format("{}: cannot create the file (check the folder and permissions)", tmp));
-    out.write(text.data(), static_cast<std::streamsize>(text.size()));
-    out.flush();
-    if (!out) {
-      out.close();
-      std::remove(tmp.c_str());
-      return DataLossError(fmt::format("{}: write failed (disk full?)", path));
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    return DataLossError(fmt::format("{}: cannot rename the temporary file into place: {}", path, ec.message()));
-  }
-  return OkStatus();
-}
 
 Result<std::string> ReadText(const std::string& path) {
   std::error_code ec;
@@ -271,7 +251,7 @@ std::string RigToYaml(const Rig& rig) {
 
 Status SaveRig(const Rig& rig, const std::string& path) {
   HOLOCAP_RETURN_IF_ERROR(rig.Validate().WithContext(fmt::format("{}: not written", path)));
-  return WriteAtomically(path, RigToYaml(rig));
+  return WriteFileAtomically(path, RigToYaml(rig));
 }
 
 Result<Rig> ImportOpenCvCalibration(const std::string& path, const OpenCvImportOptions& options) {

@@ -1,5 +1,7 @@
 #include "capture/image_io.h"
 
+#include "core/file_io.h"
+
 #include <fmt/format.h>
 #include <unistd.h>
 
@@ -85,34 +87,11 @@ Status Encode(const cv::Mat& m, const fs::path& path, const std::vector<int>& pa
   } catch (const cv::Exception& e) {
     return InternalError(fmt::format("{}: OpenCV could not encode the image: {}", path.string(), e.what()));
   }
-  return WriteFileAtomically(path, std::string_view(reinterpret_cast<const char*>(buf.data()), buf.size()));
+  return WriteFileAtomically(path.string(), std::string_view(reinterpret_cast<const char*>(buf.data()), buf.size()));
 }
 
 }  // namespace
 
-Status WriteFileAtomically(const fs::path& path, std::string_view bytes) {
-  const fs::path tmp = path.string() + fmt::format(".tmp-{}", ::getpid());
-  std::FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (f == nullptr)
-    return DataLossError(fmt::format("{}: cannot create the file: {} (check the folder and permissions)", tmp.string(),
-                                     std::strerror(errno)));
-  const size_t written = std::fwrite(bytes.data(), 1, bytes.size(), f);
-  const bool flushed = std::fflush(f) == 0;
-  const int err = errno;
-  const bool closed = std::fclose(f) == 0;
-  if (written != bytes.size() || !flushed || !closed) {
-    std::remove(tmp.c_str());
-    return DataLossError(fmt::format("{}: write failed after {} of {} bytes: {} (disk full?)", path.string(), written,
-                                     bytes.size(), std::strerror(err)));
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    return DataLossError(fmt::format("{}: cannot move the temporary file into place: {}", path.string(), ec.message()));
-  }
-  return OkStatus();
-}
 
 Result<DepthImage> ReadDepthPng(const fs::path& path, double unit_m) {
   HOLOCAP_ASSIGN_OR_RETURN(cv::Mat m, Decode(path));

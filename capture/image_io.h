@@ -41,8 +41,5 @@ struct ImageShape {
 };
 Result<ImageShape> ProbeImage(const std::filesystem::path& path);
 
-// Writes `bytes` to `path` atomically: a temporary file in the same folder, then rename.
-// kDataLoss when the folder is not writable or the disk is full; `path` is then untouched.
-Status WriteFileAtomically(const std::filesystem::path& path, std::string_view bytes);
 
 }  // namespace holocap::capture

@@ -66,13 +66,6 @@ bool ParseInt64(const std::string& s, int64_t* out) {
   return ec == std::errc() && p == end;
 }
 
-bool ParseDouble(std::string_view s, double* out) {
-  if (s.empty()) return false;
-  const char* end = s.data() + s.size();
-  auto [p, ec] = std::from_chars(s.data(), end, *out);
-  return ec == std::errc() && p == end && std::isfinite(*out);
-}
-
 std::string Join(const std::vector<std::string>& v) {
   std::string out;
   for (const std::string& s : v) out += (out.empty() ? "" : ", ") + s;

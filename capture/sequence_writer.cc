@@ -4,6 +4,7 @@
 
 #include "calib/rig_io.h"
 #include "capture/image_io.h"
+#include "core/file_io.h"
 #include "capture/sequence.h"
 #include "core/ply_io.h"
 
@@ -175,7 +176,7 @@ Status SequenceWriter::Finish() {
     for (const auto& stamp : r.sensor_stamp_ns) csv += stamp ? fmt::format(",{}", *stamp) : std::string(",");
     csv += "\n";
   }
-  HOLOCAP_RETURN_IF_ERROR(WriteFileAtomically(dir_ / "frames.csv", csv));
+  HOLOCAP_RETURN_IF_ERROR(WriteFileAtomically((dir_ / "frames.csv").string(), csv));
   std::string name = info_.name;
   std::string quoted = "\"";
   for (char c : name) {
@@ -187,7 +188,7 @@ Status SequenceWriter::Finish() {
   const std::string yaml = fmt::format(
       "format: holocap-sequence\nversion: 1\nname: {}\nfps: {}\nframe_count: {}\nworld: {{units: m, up: +y}}\n",
       quoted, info_.fps, rows_.size());
-  HOLOCAP_RETURN_IF_ERROR(WriteFileAtomically(dir_ / "sequence.yaml", yaml));
+  HOLOCAP_RETURN_IF_ERROR(WriteFileAtomically((dir_ / "sequence.yaml").string(), yaml));
   finished_ = true;
   return OkStatus();
 }

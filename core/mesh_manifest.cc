@@ -1,4 +1,5 @@
 #include "core/mesh_manifest.h"
+#include "core/file_io.h"
 
 #include <fmt/format.h>
 
@@ -47,24 +48,7 @@ Status WriteMeshManifest(const MeshManifest& manifest, const std::string& path) 
     frames.push_back({{"frame", f.frame}, {"file", f.file}});
   }
   const json j = {{"format", kFormat}, {"version", kVersion}, {"fps", manifest.fps}, {"frames", frames}};
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return DataLossError(fmt::format("{}: cannot create {} (does the directory exist?)", path, tmp));
-    out << j.dump(2) << "\n";
-    out.flush();
-    if (!out) {
-      std::remove(tmp.c_str());
-      return DataLossError(fmt::format("{}: writing {} failed (disk full?)", path, tmp));
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    return DataLossError(fmt::format("{}: renaming {} into place failed: {}", path, tmp, ec.message()));
-  }
-  return OkStatus();
+  return WriteFileAtomically(path, j.dump(2) + "\n");
 }
 
 Result<MeshManifest> ReadMeshManifest(const std::string& path) {

@@ -4,6 +4,7 @@
 // read 8 vertices instead of 5). Ground-truth meshes must keep every triangle and the exact vertex
 // count and order, so holocap reads and writes PLY itself. Format: http://paulbourke.net/dataformats/ply/
 #include "core/ply_io.h"
+#include "core/file_io.h"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -470,37 +471,7 @@ Status WritePly(const TriangleMesh& mesh, const std::string& path) {
     for (int k = 0; k < 3; ++k) Append(&out, static_cast<int32_t>(t[k]));
   }
 
-  // Atomic replace: write path.tmp, fsync it, rename over path, fsync the directory.
-  const std::string tmp = path + ".tmp";
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0)
-    return DataLossError(fmt::format("{}: cannot create {}: {} (does the directory exist and is it writable?)", path,
-                                     tmp, std::strerror(errno)));
-  auto fail = [&](const char* what) {
-    const int err = errno;
-    ::close(fd);
-    ::unlink(tmp.c_str());
-    return DataLossError(fmt::format("{}: {} {} failed: {} (disk full?)", path, what, tmp, std::strerror(err)));
-  };
-  if (!WriteAll(fd, out.data(), out.size())) return fail("writing");
-  if (::fsync(fd) != 0) return fail("fsync of");
-  if (::close(fd) != 0) {
-    const int err = errno;
-    ::unlink(tmp.c_str());
-    return DataLossError(fmt::format("{}: closing {} failed: {}", path, tmp, std::strerror(err)));
-  }
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const int err = errno;
-    ::unlink(tmp.c_str());
-    return DataLossError(fmt::format("{}: renaming {} into place failed: {}", path, tmp, std::strerror(err)));
-  }
-  fs::path dir = fs::path(path).parent_path();
-  if (dir.empty()) dir = ".";
-  if (const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC); dfd >= 0) {
-    ::fsync(dfd);  // best effort: makes the rename durable
-    ::close(dfd);
-  }
-  return OkStatus();
+  return WriteFileAtomically(path, out);
 }
 
 }  // namespace holocap

@@ -1,4 +1,5 @@
 #include "core/trajectory.h"
+#include "core/file_io.h"
 
 #include <fmt/format.h>
 
@@ -71,24 +72,7 @@ Status WriteTumTrajectory(const std::vector<TimedPose>& poses, const std::string
     const Eigen::Vector3d& t = p.world_T_sensor.translation();
     text += fmt::format("{} {} {} {} {} {} {} {}\n", p.timestamp_s, t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
   }
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return DataLossError(fmt::format("{}: cannot create {} (does the directory exist?)", path, tmp));
-    out << text;
-    out.flush();
-    if (!out) {
-      std::remove(tmp.c_str());
-      return DataLossError(fmt::format("{}: writing {} failed (disk full?)", path, tmp));
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    return DataLossError(fmt::format("{}: renaming {} into place failed: {}", path, tmp, ec.message()));
-  }
-  return OkStatus();
+  return WriteFileAtomically(path, text);
 }
 
 std::vector<std::pair<size_t, size_t>> AssociateByTimestamp(const std::vector<TimedPose>& a,

@@ -19,6 +19,7 @@
 #include "core/surface_metrics.h"
 #include "core/trajectory.h"
 #include "server/cli/command.h"
+#include "core/file_io.h"
 
 namespace holocap::server {
 namespace {
@@ -47,24 +48,7 @@ std::string TableRow(const std::string& label, const SurfaceMetrics& m) {
 }
 
 Status WriteTextAtomically(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return DataLossError(fmt::format("--json {}: cannot create {} (does the directory exist?)", path, tmp));
-    out << text;
-    out.flush();
-    if (!out) {
-      std::remove(tmp.c_str());
-      return DataLossError(fmt::format("--json {}: writing failed (disk full?)", path));
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    return DataLossError(fmt::format("--json {}: renaming {} into place failed: {}", path, tmp, ec.message()));
-  }
-  return OkStatus();
+  return WriteFileAtomically(path, text).WithContext("--json");
 }
 
 class EvalCommand final : public Command {

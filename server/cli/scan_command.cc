@@ -11,6 +11,7 @@
 
 #include "capture/sequence.h"
 #include "core/config.h"
+#include "core/file_io.h"
 #include "core/ply_io.h"
 #include "core/progress.h"
 #include "core/trajectory.h"
@@ -26,18 +27,7 @@ namespace {
 namespace fs = std::filesystem;
 
 Status WriteJsonAtomically(const nlohmann::json& j, const fs::path& path) {
-  const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return DataLossError(fmt::format("{}: cannot create (is the folder writable?)", tmp.string()));
-    out << j.dump(1) << "\n";
-    out.flush();
-    if (!out) return DataLossError(fmt::format("{}: write failed (disk full?)", tmp.string()));
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) return DataLossError(fmt::format("{}: rename failed: {}", path.string(), ec.message()));
-  return OkStatus();
+  return WriteFileAtomically(path.string(), j.dump(1) + "\n");
 }
 
 class ScanCommand final : public Command {

@@ -72,7 +72,9 @@ TEST(StudioSimulatorTest, MasksMarkExactlyTheVisibleSubject) {
         const bool m = fr.mask.at(x, y) != 0;
         mask += m;
         subject_px += subject.at(x, y) > 0;
-        if (m) ASSERT_GT(subject.at(x, y), 0) << sensor.id << " mask outside the subject at " << x << "," << y;
+        if (m) {
+          ASSERT_GT(subject.at(x, y), 0) << sensor.id << " mask outside the subject at " << x << "," << y;
+        }
         if (!m && fr.depth.Valid(x, y)) ++floor_valid;
       }
     // The floor can hide only a sliver of the feet.

@@ -57,69 +57,73 @@ class EvalCommand final : public Command {
       : Command(app.add_subcommand("eval", "Score reconstructed meshes against a sequence's ground truth")) {
     subcommand_->add_option("--sequence", sequence_, "Sequence folder with groundtruth/mesh/NNNNNN.ply")
         ->required();
-    subcommand_->add_option("--meshes", meshes_, "Reconstruction output folder holding manifest.json")->required();
+    // At least one of --meshes and --trajectory (CLI11 reports neither as a usage error, exit 2).
+    CLI::Option_group* inputs = subcommand_->add_option_group("inputs", "What to evaluate (one or both)");
+    inputs->add_option("--meshes", meshes_, "Reconstruction output folder holding manifest.json");
+    inputs->add_option("--trajectory", trajectory_,
+                       "Estimated sensor trajectory (TUM) to compare with groundtruth/trajectory.txt");
+    inputs->require_option(1, 2);
     subcommand_->add_option("--json", json_path_, "Also write the results as JSON to this file");
     subcommand_->add_option("--samples", samples_, "Points sampled on each mesh per frame")
         ->check(CLI::PositiveNumber)
         ->capture_default_str();
     subcommand_->add_option("--seed", seed_, "Sampling seed")->capture_default_str();
-    subcommand_->add_option("--trajectory", trajectory_,
-                            "Estimated sensor trajectory (TUM) to compare with groundtruth/trajectory.txt");
   }
 
   Status Run(const GlobalOptions& /*global*/) override {
     HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::SequenceReader> reader, capture::SequenceReader::Open(sequence_));
-    const fs::path manifest_path = fs::path(meshes_) / "manifest.json";
-    HOLOCAP_ASSIGN_OR_RETURN(MeshManifest manifest, ReadMeshManifest(manifest_path.string()));
-    if (manifest.frames.empty())
-      return InvalidArgumentError(fmt::format("{}: frames: the list is empty; nothing to evaluate", manifest_path.string()));
-    std::set<int64_t> sequence_frames;
-    for (const capture::FrameRow& row : reader->rows()) sequence_frames.insert(row.frame);
+    json out = {{"format", "holocap-eval"}, {"version", 1}, {"sequence", sequence_}};
+    std::string table;
+    if (!meshes_.empty()) {
+      const fs::path manifest_path = fs::path(meshes_) / "manifest.json";
+      HOLOCAP_ASSIGN_OR_RETURN(MeshManifest manifest, ReadMeshManifest(manifest_path.string()));
+      if (manifest.frames.empty())
+        return InvalidArgumentError(fmt::format("{}: frames: the list is empty; nothing to evaluate", manifest_path.string()));
+      std::set<int64_t> sequence_frames;
+      for (const capture::FrameRow& row : reader->rows()) sequence_frames.insert(row.frame);
 
-    json frames_json = json::array();
-    SurfaceDistances pooled;
-    std::string table = fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "frame", "acc mean", "acc rms",
-                                    "acc med", "acc p95", "<=5mm", "<=10mm");
-    table += fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "", "mm", "mm", "mm", "mm", "compl",
-                         "compl");
-    for (size_t i = 0; i < manifest.frames.size(); ++i) {
-      const MeshManifestFrame& entry = manifest.frames[i];
-      if (!sequence_frames.contains(entry.frame))
-        return InvalidArgumentError(fmt::format("{}: frames[{}].frame: {} is not a frame of {} (frames.csv has {} rows)",
-                                                manifest_path.string(), i, entry.frame, sequence_, reader->rows().size()));
-      const fs::path mesh_path = fs::path(meshes_) / entry.file;
-      Result<TriangleMesh> output = ReadPly(mesh_path.string());
-      if (!output.ok())
-        return output.status().WithContext(fmt::format("{}: frames[{}].file", manifest_path.string(), i));
-      Result<TriangleMesh> gt = reader->ReadGroundTruthMesh(entry.frame);
-      if (!gt.ok()) return gt.status().WithContext(fmt::format("ground truth of frame {}", entry.frame));
-      Result<SurfaceDistances> d =
-          ComputeSurfaceDistances(*output, *gt, {.num_samples = samples_, .seed = seed_ + 2 * static_cast<uint64_t>(i)});
-      if (!d.ok())
-        return d.status().WithContext(fmt::format("frame {} ({} vs groundtruth)", entry.frame, mesh_path.string()));
-      const SurfaceMetrics m = SummarizeSurfaceDistances(*d);
-      json fj = MetricsJson(m);
-      fj["frame"] = entry.frame;
-      fj["file"] = entry.file;
-      frames_json.push_back(std::move(fj));
-      table += TableRow(std::to_string(entry.frame), m);
-      pooled.accuracy_m.insert(pooled.accuracy_m.end(), d->accuracy_m.begin(), d->accuracy_m.end());
-      pooled.completeness_m.insert(pooled.completeness_m.end(), d->completeness_m.begin(), d->completeness_m.end());
-      spdlog::debug("eval: frame {}: accuracy mean {:.3f} mm", entry.frame, m.accuracy_mean_mm);
+      json frames_json = json::array();
+      SurfaceDistances pooled;
+      table = fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "frame", "acc mean", "acc rms",
+                                      "acc med", "acc p95", "<=5mm", "<=10mm");
+      table += fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "", "mm", "mm", "mm", "mm", "compl",
+                           "compl");
+      for (size_t i = 0; i < manifest.frames.size(); ++i) {
+        const MeshManifestFrame& entry = manifest.frames[i];
+        if (!sequence_frames.contains(entry.frame))
+          return InvalidArgumentError(fmt::format("{}: frames[{}].frame: {} is not a frame of {} (frames.csv has {} rows)",
+                                                  manifest_path.string(), i, entry.frame, sequence_, reader->rows().size()));
+        const fs::path mesh_path = fs::path(meshes_) / entry.file;
+        Result<TriangleMesh> output = ReadPly(mesh_path.string());
+        if (!output.ok())
+          return output.status().WithContext(fmt::format("{}: frames[{}].file", manifest_path.string(), i));
+        Result<TriangleMesh> gt = reader->ReadGroundTruthMesh(entry.frame);
+        if (!gt.ok()) return gt.status().WithContext(fmt::format("ground truth of frame {}", entry.frame));
+        Result<SurfaceDistances> d =
+            ComputeSurfaceDistances(*output, *gt, {.num_samples = samples_, .seed = seed_ + 2 * static_cast<uint64_t>(i)});
+        if (!d.ok())
+          return d.status().WithContext(fmt::format("frame {} ({} vs groundtruth)", entry.frame, mesh_path.string()));
+        const SurfaceMetrics m = SummarizeSurfaceDistances(*d);
+        json fj = MetricsJson(m);
+        fj["frame"] = entry.frame;
+        fj["file"] = entry.file;
+        frames_json.push_back(std::move(fj));
+        table += TableRow(std::to_string(entry.frame), m);
+        pooled.accuracy_m.insert(pooled.accuracy_m.end(), d->accuracy_m.begin(), d->accuracy_m.end());
+        pooled.completeness_m.insert(pooled.completeness_m.end(), d->completeness_m.begin(), d->completeness_m.end());
+        spdlog::debug("eval: frame {}: accuracy mean {:.3f} mm", entry.frame, m.accuracy_mean_mm);
+      }
+      const SurfaceMetrics overall = SummarizeSurfaceDistances(pooled);
+      table += TableRow("overall", overall);
+
+      out["meshes"] = meshes_;
+      out["samples_per_mesh"] = samples_;
+      out["seed"] = seed_;
+      out["frames"] = frames_json;
+      json overall_json = MetricsJson(overall);
+      overall_json["frames"] = manifest.frames.size();
+      out["overall"] = overall_json;
     }
-    const SurfaceMetrics overall = SummarizeSurfaceDistances(pooled);
-    table += TableRow("overall", overall);
-
-    json out = {{"format", "holocap-eval"},
-                {"version", 1},
-                {"sequence", sequence_},
-                {"meshes", meshes_},
-                {"samples_per_mesh", samples_},
-                {"seed", seed_},
-                {"frames", frames_json}};
-    json overall_json = MetricsJson(overall);
-    overall_json["frames"] = manifest.frames.size();
-    out["overall"] = overall_json;
     out["trajectory"] = nullptr;
 
     if (!trajectory_.empty()) {

@@ -179,7 +179,7 @@ TEST_F(EvalCommandTest, BadManifestAndMissingMeshExitOneNamingTheField) {
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("frames[0].frame: 9 is not a frame"));
 
-  EXPECT_EQ(Holocap(fmt::format("eval --sequence {}", Path("seq"))).exit_code, 2);  // --meshes is required
+  EXPECT_EQ(Holocap(fmt::format("eval --sequence {}", Path("seq"))).exit_code, 2);  // neither --meshes nor --trajectory
   EXPECT_EQ(Holocap(fmt::format("eval --sequence {} --meshes {} --samples 0", Path("seq"), Path("out"))).exit_code, 2);
 }
 

@@ -6,8 +6,6 @@
 #include "core/ply_io.h"
 #include "core/file_io.h"
 
-#include <fcntl.h>
-#include <unistd.h>
 
 #include <fmt/format.h>
 
@@ -411,20 +409,6 @@ Result<TriangleMesh> ReadPly(const std::string& path) {
 }
 
 namespace {
-
-// Writes all of `data` to `fd`, retrying short writes.
-bool WriteAll(int fd, const char* data, size_t size) {
-  while (size > 0) {
-    const ssize_t n = ::write(fd, data, size);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      return false;
-    }
-    data += n;
-    size -= static_cast<size_t>(n);
-  }
-  return true;
-}
 
 template <class T>
 void Append(std::string* out, const T& v) {

@@ -6,17 +6,10 @@
 
 #include "core/cl/buffer.h"
 #include "core/cl/cl_status.h"
+#include "core/cl/kernel_args.h"
 
 namespace holocap::fusion {
 namespace {
-
-template <class... Args>
-Status SetArgs(::cl::Kernel& k, const Args&... args) {
-  cl_uint index = 0;
-  Status status;
-  ((status.ok() ? (void)(status = HOLOCAP_CL(k.setArg(index++, args))) : (void)0), ...);
-  return status;
-}
 
 constexpr size_t kGroup = 512;  // MC_GROUP in marching_cubes.cl: one work-item per voxel of a brick
 
@@ -44,11 +37,11 @@ Result<TriangleMesh> ExtractMesh(cl::ProgramRegistry& registry, const TsdfVolume
   HOLOCAP_ASSIGN_OR_RETURN(auto counts, cl::Buffer<cl_int>::Create(ctx, 2 * static_cast<size_t>(n)));
   HOLOCAP_RETURN_IF_ERROR(info.Fill(ctx, 0u));
   const cl_float min_weight = options.min_weight;
-  HOLOCAP_RETURN_IF_ERROR(SetArgs(classify, volume.hash_keys().get(), volume.hash_values().get(),
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(classify, volume.hash_keys().get(), volume.hash_values().get(),
                                   volume.brick_coords().get(), volume.voxels().get(), volume.params_buffer().get(),
                                   min_weight, info.get()));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(classify, ::cl::NullRange, ::cl::NDRange(voxels), ::cl::NDRange(kGroup))));
-  HOLOCAP_RETURN_IF_ERROR(SetArgs(count, info.get(), counts.get()));
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(count, info.get(), counts.get()));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(count, ::cl::NullRange, ::cl::NDRange(voxels), ::cl::NDRange(kGroup))));
 
   // Host prefix sums over bricks: the only round trip (2 ints per brick back, 4 per non-empty one out).
@@ -73,13 +66,13 @@ Result<TriangleMesh> ExtractMesh(cl::ProgramRegistry& registry, const TsdfVolume
   HOLOCAP_ASSIGN_OR_RETURN(auto normals, cl::Buffer<cl_float>::Create(ctx, 3 * total_v));
   HOLOCAP_ASSIGN_OR_RETURN(auto colors, cl::Buffer<cl_uint>::Create(ctx, total_v));
   HOLOCAP_ASSIGN_OR_RETURN(auto triangles, cl::Buffer<cl_int>::Create(ctx, 3 * total_t));
-  HOLOCAP_RETURN_IF_ERROR(SetArgs(emit_v, volume.hash_keys().get(), volume.hash_values().get(),
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(emit_v, volume.hash_keys().get(), volume.hash_values().get(),
                                   volume.brick_coords().get(), volume.voxels().get(), volume.params_buffer().get(),
                                   min_weight, info.get(), active_buf.get(), vertex_base.get(), positions.get(),
                                   normals.get(), colors.get()));
   const ::cl::NDRange global(num_active * kGroup);
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(emit_v, ::cl::NullRange, global, ::cl::NDRange(kGroup))));
-  HOLOCAP_RETURN_IF_ERROR(SetArgs(emit_t, volume.hash_keys().get(), volume.hash_values().get(),
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(emit_t, volume.hash_keys().get(), volume.hash_values().get(),
                                   volume.brick_coords().get(), volume.params_buffer().get(), info.get(),
                                   active_buf.get(), vertex_base.get(), triangles.get()));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(emit_t, ::cl::NullRange, global, ::cl::NDRange(kGroup))));

@@ -6,17 +6,10 @@
 #include <cmath>
 
 #include "core/cl/cl_status.h"
+#include "core/cl/kernel_args.h"
 
 namespace holocap::fusion {
 namespace {
-
-template <class... Args>
-Status SetArgs(::cl::Kernel& k, const Args&... args) {
-  cl_uint index = 0;
-  Status status;
-  ((status.ok() ? (void)(status = HOLOCAP_CL(k.setArg(index++, args))) : (void)0), ...);
-  return status;
-}
 
 // Rows of the 3×4 float matrix of `t` (the last column in .w).
 std::array<cl_float4, 3> Rows(const Transform& t) {
@@ -102,14 +95,14 @@ Status VolumeIntegrator::Integrate(const DeviceViews& views, const IntegrateOpti
   for (const DeviceView& view : views.views) {
     const ViewLevel& l = view.levels[0];
     const auto wd = Rows(view.world_T_depth);
-    HOLOCAP_RETURN_IF_ERROR(SetArgs(allocate_, l.depth_m.get(), l.camera_buffer.get(), wd[0], wd[1], wd[2],
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(allocate_, l.depth_m.get(), l.camera_buffer.get(), wd[0], wd[1], wd[2],
                                     volume->params_buffer().get(), volume->hash_keys().get(),
                                     volume->hash_values().get(), volume->brick_coords().get(),
                                     volume->counters().get(), stamps_.get(), visible_.get(), frame_counters_.get(),
                                     static_cast<cl_int>(frame_)));
     HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(allocate_, ::cl::NullRange, ::cl::NDRange(l.width, l.height))));
   }
-  HOLOCAP_RETURN_IF_ERROR(SetArgs(compact_, visible_.get(), volume->hash_values().get(), volume->counters().get(),
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(compact_, visible_.get(), volume->hash_values().get(), volume->counters().get(),
                                   volume->params_buffer().get(), visible_slots_.get(), frame_counters_.get()));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(compact_, ::cl::NullRange, ::cl::NDRange(256), ::cl::NDRange(256))));
 
@@ -138,7 +131,7 @@ Status VolumeIntegrator::Integrate(const DeviceViews& views, const IntegrateOpti
     const ViewLevel& l = view.levels[0];
     const auto dw = Rows(view.world_T_depth.inverse());
     const ::cl::Buffer& color = view.has_color ? view.color.get() : l.depth_m.get();  // unused without colour
-    HOLOCAP_RETURN_IF_ERROR(SetArgs(
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
         integrate_, visible_slots_.get(), volume->brick_coords().get(), volume->voxels().get(),
         volume->params_buffer().get(), l.depth_m.get(), l.normal.get(), color, static_cast<cl_int>(view.has_color),
         l.camera_buffer.get(), dw[0], dw[1], dw[2], options.free_space_weight, 1.0f / options.incidence_ref,

@@ -7,6 +7,8 @@ export POCL_CACHE_DIR ?= $(HOME)/.cache/holocap/pocl
 export CCACHE_DIR ?= $(HOME)/.cache/ccache
 # Relative paths in the cache key, so a fresh clone in another folder reuses the cache.
 export CCACHE_BASEDIR ?= $(CURDIR)
+# -g puts the build directory into the hash by default; without this a new clone never hits.
+export CCACHE_NOHASHDIR ?= 1
 
 .PHONY: all build configure deps test demo bench clean format-check
 

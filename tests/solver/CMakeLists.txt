@@ -1,4 +1,6 @@
 # solver_test: solver kernels against plain C++/Eigen references in tests/reference/.
 set(SOLVER_RIGID_TESTS
   align_rigid_test.cc ../reference/align_rigid_reference.cc)
-holocap_add_test(solver ${SOLVER_RIGID_TESTS} DEPS holocap::solver)
+set(SOLVER_GRAPH_TESTS
+  build_graph_test.cc)
+holocap_add_test(solver ${SOLVER_RIGID_TESTS} ${SOLVER_GRAPH_TESTS} DEPS holocap::solver)

@@ -9,9 +9,17 @@ set(SOLVER_GRAPH_SOURCES
 set(SOLVER_GRAPH_KERNELS)
 find_package(nanoflann REQUIRED)
 set(SOLVER_GRAPH_DEPS nanoflann::nanoflann)
+# Non-rigid LM solve of the ED graph (§4–§6): host energy + CHOLMOD backend, device assembly + PCG.
+set(SOLVER_NONRIGID_SOURCES
+  align_non_rigid.cc block_sparse_structure.cc non_rigid_device.cc non_rigid_problem.cc sparse_cholesky.cc)
+set(SOLVER_NONRIGID_KERNELS
+  kernels/non_rigid_device.cl)
+find_library(CHOLMOD_LIBRARY cholmod REQUIRED)  # SuiteSparse 5.12 ships no CMake config
+find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 holocap_add_module(solver
-  SOURCES ${SOLVER_RIGID_SOURCES} ${SOLVER_GRAPH_SOURCES}
-  KERNELS ${SOLVER_RIGID_KERNELS} ${SOLVER_GRAPH_KERNELS}
+  SOURCES ${SOLVER_RIGID_SOURCES} ${SOLVER_GRAPH_SOURCES} ${SOLVER_NONRIGID_SOURCES}
+  KERNELS ${SOLVER_RIGID_KERNELS} ${SOLVER_GRAPH_KERNELS} ${SOLVER_NONRIGID_KERNELS}
   KERNEL_HEADERS core/cl/kernels/common.clh core/cl/kernels/camera.clh fusion/kernels/tsdf_common.clh
   DEPS holocap::fusion holocap::core_cl
-  PRIVATE_DEPS ${SOLVER_GRAPH_DEPS})
+  PRIVATE_DEPS ${SOLVER_GRAPH_DEPS} ${CHOLMOD_LIBRARY})
+target_include_directories(holocap_solver PRIVATE ${CHOLMOD_INCLUDE_DIR})

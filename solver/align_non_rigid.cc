@@ -1,0 +1,327 @@
+// AlignNonRigid: input checks, the host LM loop, and dispatch to the device loop.
+// See solver/align_non_rigid.h.
+#include "solver/align_non_rigid.h"
+
+#include <fmt/format.h>
+
+#include <Eigen/SparseCore>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "solver/non_rigid_device.h"
+#include "solver/sparse_cholesky.h"
+
+namespace holocap::solver {
+namespace {
+
+double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// The CHOLMOD matrix H + μD: the upper triangle of the 6N × 6N matrix, with, per block entry, its
+// position in the value array (so refilling values costs no search).
+struct UpperMatrix {
+  Eigen::SparseMatrix<double> matrix;
+  std::vector<int> position;  // per block, 36 entries (row-major); −1 below the diagonal of a diagonal block
+
+  static UpperMatrix Build(const BlockSparseStructure& s) {
+    UpperMatrix u;
+    const int n = 6 * s.num_nodes;
+    std::vector<Eigen::Triplet<double>> triplets;
+    for (int b = 0; b < s.num_blocks(); ++b)
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j) {
+          const int r = 6 * s.block_row[b] + i, c = 6 * s.block_col[b] + j;
+          if (r <= c) triplets.emplace_back(r, c, 1.0);
+        }
+    u.matrix.resize(n, n);
+    u.matrix.setFromTriplets(triplets.begin(), triplets.end());
+    u.matrix.makeCompressed();
+    u.position.assign(36 * s.num_blocks(), -1);
+    const int* outer = u.matrix.outerIndexPtr();
+    const int* inner = u.matrix.innerIndexPtr();
+    for (int b = 0; b < s.num_blocks(); ++b)
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j) {
+          const int r = 6 * s.block_row[b] + i, c = 6 * s.block_col[b] + j;
+          if (r > c) continue;
+          const int* pos = std::lower_bound(inner + outer[c], inner + outer[c + 1], r);
+          u.position[36 * b + 6 * i + j] = static_cast<int>(pos - inner);
+        }
+    return u;
+  }
+  void Fill(const BlockSparseStructure& s, const std::vector<Matrix6d>& jtj, const Vector6d& damping) {
+    double* values = matrix.valuePtr();
+    for (int b = 0; b < s.num_blocks(); ++b)
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j) {
+          const int p = position[36 * b + 6 * i + j];
+          if (p < 0) continue;
+          values[p] = jtj[b](i, j) + (b < s.num_nodes && i == j ? damping(i) : 0.0);
+        }
+  }
+};
+
+// D of §6: per parameter slot, the mean of the diagonal over all nodes; a slot that is zero
+// everywhere (no term constrains it) gets a tiny positive floor so H + μD stays definite.
+Vector6d MeanDiagonal(const BlockSparseStructure& s, const std::vector<Matrix6d>& jtj) {
+  Vector6d d = Vector6d::Zero();
+  for (int k = 0; k < s.num_nodes; ++k) d += jtj[k].diagonal();
+  d /= std::max(1, s.num_nodes);
+  const double floor = std::max(1e-12 * d.maxCoeff(), 1e-20);
+  return d.cwiseMax(floor);
+}
+
+void Fail(SolveReport* report, SolveTermination termination, std::string why) {
+  report->converged = false;
+  report->termination = termination;
+  report->failure = std::move(why);
+}
+
+Status CheckWarp(const fusion::WarpField& warp, int num_nodes) {
+  if (warp.num_nodes() != num_nodes || static_cast<int>(warp.node_translations.size()) != num_nodes)
+    return InvalidArgumentError(fmt::format("AlignNonRigid: warp has {} nodes but the graph has {}; start from "
+                                            "fusion::WarpField::Identity(graph.num_nodes())", warp.num_nodes(), num_nodes));
+  if (!warp.global.matrix().allFinite() || !IsRigid(warp.global.matrix(), 1e-4))
+    return InvalidArgumentError("AlignNonRigid: warp.global is not a finite rigid transform");
+  for (int k = 0; k < num_nodes; ++k)
+    if (!warp.node_rotations[k].allFinite() || !warp.node_translations[k].allFinite())
+      return InvalidArgumentError(fmt::format("AlignNonRigid: warp node {} is not finite", k));
+  return OkStatus();
+}
+
+}  // namespace
+
+const char* ToString(SolveTermination t) {
+  switch (t) {
+    case SolveTermination::kNotRun: return "not run";
+    case SolveTermination::kConverged: return "converged";
+    case SolveTermination::kNoProgress: return "no progress";
+    case SolveTermination::kMaxIterations: return "max iterations";
+    case SolveTermination::kFailed: return "failed";
+  }
+  return "?";
+}
+
+Status NonRigidOptions::Validate() const {
+  auto nonneg = [](float v) { return std::isfinite(v) && v >= 0.0f; };
+  auto positive = [](float v) { return std::isfinite(v) && v > 0.0f; };
+  if (!nonneg(data_weight) || !nonneg(corr_weight) || !nonneg(reg_weight))
+    return InvalidArgumentError(fmt::format("NonRigidOptions: data_weight ({}), corr_weight ({}) and reg_weight ({}) must "
+                                            "be finite and >= 0", data_weight, corr_weight, reg_weight));
+  if (hull_weight != 0.0f || color_weight != 0.0f)
+    return InvalidArgumentError("NonRigidOptions.hull_weight and color_weight must be 0: E_hull and E_color are not "
+                                "implemented yet");
+  if (!positive(corr_tau_m) || !positive(reg_tau_m) || !positive(reg_sigma_m))
+    return InvalidArgumentError("NonRigidOptions.corr_tau_m, reg_tau_m and reg_sigma_m must be positive lengths in metres");
+  if (data_level < 0 || data_level >= fusion::kPyramidLevels)
+    return InvalidArgumentError(fmt::format("NonRigidOptions.data_level = {}: must be in [0, {})", data_level,
+                                            fusion::kPyramidLevels));
+  if (!nonneg(min_camera_depth_m) || !nonneg(visibility_slack_m) || visibility_slack_m > 1.0f ||
+      !positive(distance_gate_m))
+    return InvalidArgumentError("NonRigidOptions: min_camera_depth_m and visibility_slack_m (<= 1 m) must be >= 0 and "
+                                "distance_gate_m > 0, in metres");
+  if (!(normal_gate >= -1.0f && normal_gate <= 1.0f))
+    return InvalidArgumentError(fmt::format("NonRigidOptions.normal_gate = {}: a cosine in [-1, 1]", normal_gate));
+  if (zbuffer_splat_radius_px < 0 || zbuffer_splat_radius_px > 4)
+    return InvalidArgumentError(fmt::format("NonRigidOptions.zbuffer_splat_radius_px = {}: must be in [0, 4]",
+                                            zbuffer_splat_radius_px));
+  if (max_iterations < 0 || max_iterations > 1000)
+    return InvalidArgumentError(fmt::format("NonRigidOptions.max_iterations = {}: must be in [0, 1000]", max_iterations));
+  if (!(initial_mu > 0) || !std::isfinite(initial_mu))
+    return InvalidArgumentError("NonRigidOptions.initial_mu must be positive");
+  if (!(relative_decrease_tol >= 0 && relative_decrease_tol < 1))
+    return InvalidArgumentError("NonRigidOptions.relative_decrease_tol must be in [0, 1)");
+  if (max_consecutive_rejections < 1 || max_consecutive_rejections > 60)
+    return InvalidArgumentError("NonRigidOptions.max_consecutive_rejections must be in [1, 60]");
+  if (pcg_iterations < 1 || pcg_iterations > 1000)
+    return InvalidArgumentError(fmt::format("NonRigidOptions.pcg_iterations = {}: must be in [1, 1000]", pcg_iterations));
+  return OkStatus();
+}
+
+Result<std::vector<HostView>> DownloadViews(const cl::Context& ctx, const fusion::DeviceViews& views, int level) {
+  std::vector<HostView> out;
+  for (const fusion::DeviceView& view : views.views) {
+    const fusion::ViewLevel& l = view.levels[level];
+    HostView hv;
+    hv.camera = l.camera;
+    hv.world_T_depth = view.world_T_depth;
+    HOLOCAP_ASSIGN_OR_RETURN(hv.vertex, l.vertex.Download(ctx));
+    HOLOCAP_ASSIGN_OR_RETURN(hv.normal, l.normal.Download(ctx));
+    hv.vertex.resize(static_cast<size_t>(l.width) * l.height);
+    hv.normal.resize(static_cast<size_t>(l.width) * l.height);
+    out.push_back(std::move(hv));
+  }
+  return out;
+}
+
+Status SolveNonRigidOnHost(const NonRigidProblem& problem, const BlockSparseStructure& structure,
+                           fusion::WarpField* warp, SolveReport* report) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const NonRigidOptions& o = problem.options;
+  fusion::WarpField x = *warp;
+  std::vector<DataPair> pairs = AssociateData(problem, x);
+  std::vector<ResidualBlock> blocks = BuildResidualBlocks(problem, structure, x, pairs);
+  TermEnergies energy = EvaluateEnergies(blocks, static_cast<int>(pairs.size()));
+  report->initial = report->final = energy;
+  const bool has_corr = std::any_of(blocks.begin(), blocks.end(), [](const ResidualBlock& b) { return b.term == Term::kCorr; });
+  if (pairs.empty() && !has_corr) {
+    Fail(report, SolveTermination::kNotRun,
+         "no data residual: no warped key vertex passes the depth, visibility, distance and normal gates in any view "
+         "(no foreground pixels, or invalid/NaN depth) and there are no correspondences");
+    report->ms = MillisecondsSince(t0);
+    return OkStatus();
+  }
+  if (!std::isfinite(energy.total)) {
+    Fail(report, SolveTermination::kFailed, "the cost at the start warp is not finite");
+    report->ms = MillisecondsSince(t0);
+    return OkStatus();
+  }
+  HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<SparseCholesky> cholesky, SparseCholesky::Create());
+  UpperMatrix upper = UpperMatrix::Build(structure);
+  HOLOCAP_RETURN_IF_ERROR(cholesky->Analyze(upper.matrix));
+
+  double mu = o.initial_mu, nu = 2.0;
+  int rejections = 0;
+  report->termination = SolveTermination::kMaxIterations;
+  std::vector<Matrix6d> jtj;
+  Eigen::VectorXd jtr;
+  bool assembled = false;
+  for (int it = 0; it < o.max_iterations; ++it) {
+    if (energy.total == 0.0) {
+      report->termination = SolveTermination::kConverged;
+      break;
+    }
+    if (!assembled) {
+      HOLOCAP_RETURN_IF_ERROR(AssembleNormalEquations(structure, blocks, &jtj, &jtr));
+      assembled = true;
+    }
+    const Vector6d d = MeanDiagonal(structure, jtj);
+    upper.Fill(structure, jtj, mu * d);
+    SolveIteration rec;
+    rec.mu = mu;
+    ++report->iterations;
+    const CholeskyOutcome fact = cholesky->Factorize(upper.matrix);
+    Eigen::VectorXd dx;
+    CholeskyOutcome sol = fact;
+    if (fact.termination == CholeskyTermination::kSuccess) sol = cholesky->Solve(-jtr, &dx);
+    if (sol.termination == CholeskyTermination::kFatal) {
+      Fail(report, SolveTermination::kFailed, "CHOLMOD: " + sol.message);
+      break;
+    }
+    bool accepted = false;
+    double rel = 1.0;
+    if (sol.termination == CholeskyTermination::kSuccess) {
+      if (!dx.allFinite()) {
+        Fail(report, SolveTermination::kFailed, "the LM step is not finite");
+        break;
+      }
+      const double pred = -(2.0 * jtr.dot(dx) + dx.dot(MultiplyBlockSparse(structure, jtj, dx)));
+      rec.predicted_decrease = pred;
+      const fusion::WarpField cand = ApplyIncrement(x, dx);
+      std::vector<DataPair> cand_pairs = AssociateData(problem, cand);
+      std::vector<ResidualBlock> cand_blocks = BuildResidualBlocks(problem, structure, cand, cand_pairs);
+      rec.energy = EvaluateEnergies(cand_blocks, static_cast<int>(cand_pairs.size()));
+      if (std::isfinite(rec.energy.total) && pred > 0 && rec.energy.total < energy.total) {
+        const double rho = (energy.total - rec.energy.total) / pred;
+        mu *= std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3));
+        nu = 2.0;
+        rejections = 0;
+        rel = (energy.total - rec.energy.total) / energy.total;
+        x = cand;
+        blocks = std::move(cand_blocks);
+        energy = rec.energy;
+        accepted = true;
+        assembled = false;
+      }
+      if (pred <= o.relative_decrease_tol * energy.total) rel = 0.0;  // the model predicts no decrease
+    }
+    rec.accepted = accepted;
+    report->per_iteration.push_back(rec);
+    if (!accepted) {
+      mu *= nu;
+      nu *= 2.0;
+      if (++rejections >= o.max_consecutive_rejections) {
+        report->termination = SolveTermination::kNoProgress;
+        break;
+      }
+    }
+    if (rel < o.relative_decrease_tol) {
+      report->termination = SolveTermination::kConverged;
+      break;
+    }
+  }
+  if (report->termination != SolveTermination::kFailed) {
+    report->converged = report->termination == SolveTermination::kConverged ||
+                        report->termination == SolveTermination::kNoProgress;
+    report->final = energy;
+    *warp = x;
+  }
+  report->ms = MillisecondsSince(t0);
+  return OkStatus();
+}
+
+Status AlignNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vector3f> key_vertices,
+                     std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
+                     const fusion::DeviceViews& views, const Correspondences& correspondences,
+                     const NonRigidOptions& options, fusion::WarpField* warp, SolveReport* report) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (warp == nullptr || report == nullptr) return InvalidArgumentError("AlignNonRigid: warp and report must not be null");
+  HOLOCAP_RETURN_IF_ERROR(options.Validate());
+  *report = SolveReport{};
+  auto not_run = [&](std::string why) {
+    Fail(report, SolveTermination::kNotRun, std::move(why));
+    report->ms = MillisecondsSince(t0);
+    return OkStatus();
+  };
+  if (key_vertices.empty()) return not_run("empty key surface: no vertices");
+  if (graph.num_nodes() == 0) return not_run("empty deformation graph: no nodes");
+  if (views.views.empty()) return not_run("no views");
+  if (key_normals.size() != key_vertices.size() || graph.num_vertices() != static_cast<int>(key_vertices.size()))
+    return InvalidArgumentError(fmt::format("AlignNonRigid: {} key vertices, {} normals and {} skinned graph vertices "
+                                            "must all be equal; build the graph from this key mesh",
+                                            key_vertices.size(), key_normals.size(), graph.num_vertices()));
+  for (size_t v = 0; v < key_vertices.size(); ++v)
+    if (!key_vertices[v].allFinite() || !key_normals[v].allFinite())
+      return InvalidArgumentError(fmt::format("AlignNonRigid: key vertex or normal {} is not finite", v));
+  HOLOCAP_RETURN_IF_ERROR(CheckWarp(*warp, graph.num_nodes()));
+  for (size_t c = 0; c < correspondences.size(); ++c) {
+    const Correspondence& k = correspondences[c];
+    if (k.vertex < 0 || k.vertex >= static_cast<int>(key_vertices.size()) || !k.target.allFinite() ||
+        !std::isfinite(k.confidence) || k.confidence < 0)
+      return InvalidArgumentError(fmt::format("AlignNonRigid: correspondences[{}] (vertex {}) must name a key vertex in "
+                                              "[0, {}) with a finite target and a confidence >= 0", c, k.vertex,
+                                              key_vertices.size()));
+  }
+  for (size_t i = 0; i < views.views.size(); ++i) {
+    const fusion::ViewLevel& l = views.views[i].levels[options.data_level];
+    const size_t n = static_cast<size_t>(std::max(0, l.width)) * std::max(0, l.height);
+    if (l.width <= 0 || l.height <= 0 || l.vertex.count() < n || l.normal.count() < n || l.camera_buffer.count() < 1 ||
+        l.camera.width != l.width || l.camera.height != l.height)
+      return InvalidArgumentError(fmt::format("AlignNonRigid: view {} level {} is empty or incomplete; build the views "
+                                              "with fusion::BuildViews", i, options.data_level));
+  }
+  if (graph.num_nodes() < 2)
+    return not_run(fmt::format("the deformation graph has {} node: a non-rigid solve needs at least 2 (a single node "
+                               "is a rigid problem: use AlignRigid)", graph.num_nodes()));
+  HOLOCAP_ASSIGN_OR_RETURN(BlockSparseStructure structure, BuildBlockSparseStructure(graph));
+
+  NonRigidProblem problem;
+  problem.graph = &graph;
+  problem.vertices.assign(key_vertices.begin(), key_vertices.end());
+  problem.normals.assign(key_normals.begin(), key_normals.end());
+  problem.correspondences = correspondences;
+  problem.edge_weights = RegularizerEdgeWeights(graph, structure, *warp, options.reg_sigma_m);
+  problem.options = options;
+  if (options.backend == NonRigidBackend::kHostCholmod) {
+    HOLOCAP_ASSIGN_OR_RETURN(problem.views, DownloadViews(registry.context(), views, options.data_level));
+    HOLOCAP_RETURN_IF_ERROR(SolveNonRigidOnHost(problem, structure, warp, report));
+  } else {
+    HOLOCAP_RETURN_IF_ERROR(SolveNonRigidOnDevice(registry, problem, structure, views, warp, report));
+  }
+  report->ms = MillisecondsSince(t0);
+  return OkStatus();
+}
+
+}  // namespace holocap::solver

@@ -63,6 +63,7 @@ Result<VolumeIntegrator> VolumeIntegrator::Create(cl::ProgramRegistry& registry,
                                    in.context_.info().name));
   HOLOCAP_ASSIGN_OR_RETURN(in.allocate_, registry.GetKernel("integrate_volume", "allocate_bricks", {}));
   HOLOCAP_ASSIGN_OR_RETURN(in.compact_, registry.GetKernel("integrate_volume", "compact_visible", {}));
+  HOLOCAP_ASSIGN_OR_RETURN(in.observe_, registry.GetKernel("integrate_volume", "observation_weights", {}));
   HOLOCAP_ASSIGN_OR_RETURN(in.integrate_, registry.GetKernel("integrate_volume", "integrate_voxels", {}));
   in.hash_slots_ = volume.params().hash_mask + 1;
   HOLOCAP_ASSIGN_OR_RETURN(in.stamps_, cl::Buffer<cl_int>::Create(in.context_, in.hash_slots_));
@@ -123,19 +124,28 @@ Status VolumeIntegrator::Integrate(const DeviceViews& views, const IntegrateOpti
         r.dropped_bricks, r.visible_bricks, r.probe_failures, r.bricks_in_use, r.dropped_total);
   if (live == 0) return OkStatus();
 
-  // Step B: every voxel of every live visible brick, one launch per view.
-  const cl_int num_voxels = live * kBrickVoxels;
-  const size_t local = 64;
-  const size_t global = (static_cast<size_t>(num_voxels) + local - 1) / local * local;
+  // Step B: every voxel of every live visible brick, one launch per view (after the view's per-pixel
+  // observation weights; the in-order queue lets one scratch image serve every view).
+  const cl_int num_columns = live * (kBrickVoxels / 8);
+  const size_t local = 64;  // one brick per work-group
+  const size_t global = static_cast<size_t>(num_columns);
   for (const DeviceView& view : views.views) {
     const ViewLevel& l = view.levels[0];
+    const size_t pixels = static_cast<size_t>(l.width) * l.height;
+    if (observations_.count() < pixels) {
+      HOLOCAP_ASSIGN_OR_RETURN(observations_, cl::Buffer<cl_float2>::Create(context_, pixels));
+    }
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(observe_, l.depth_m.get(), l.normal.get(), l.camera_buffer.get(),
+                                              1.0f / options.incidence_ref, options.distance_ref_m,
+                                              observations_.get()));
+    HOLOCAP_RETURN_IF_ERROR(
+        HOLOCAP_CL(q.enqueueNDRangeKernel(observe_, ::cl::NullRange, ::cl::NDRange(l.width, l.height))));
     const auto dw = Rows(view.world_T_depth.inverse());
     const ::cl::Buffer& color = view.has_color ? view.color.get() : l.depth_m.get();  // unused without colour
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
         integrate_, visible_slots_.get(), volume->brick_coords().get(), volume->voxels().get(),
-        volume->params_buffer().get(), l.depth_m.get(), l.normal.get(), color, static_cast<cl_int>(view.has_color),
-        l.camera_buffer.get(), dw[0], dw[1], dw[2], options.free_space_weight, 1.0f / options.incidence_ref,
-        options.distance_ref_m, num_voxels));
+        volume->params_buffer().get(), observations_.get(), color, static_cast<cl_int>(view.has_color),
+        l.camera_buffer.get(), dw[0], dw[1], dw[2], options.free_space_weight, num_columns));
     HOLOCAP_RETURN_IF_ERROR(
         HOLOCAP_CL(q.enqueueNDRangeKernel(integrate_, ::cl::NullRange, ::cl::NDRange(global), ::cl::NDRange(local))));
   }

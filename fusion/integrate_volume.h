@@ -13,8 +13,9 @@
 // and inserts every brick it touches (64-bit compare-and-swap on the key, pool slot from an
 // atomic counter), building a duplicate-free visible list with a per-hash-entry frame stamp.
 // compact_visible turns it into pool slots. The host then reads 8 counters once (the only host
-// round trip of the frame: it sizes Step B and fills the report). Step B (integrate_voxels,
-// one launch per view, views in order) updates every voxel of every visible brick:
+// round trip of the frame: it sizes Step B and fills the report). Step B (observation_weights per
+// pixel, then integrate_voxels over 8-voxel columns, one launch each per view, views in order)
+// updates every voxel of every visible brick:
 //   sdf = d − z (projective, metres, d at the nearest pixel); skipped when sdf < −μ;
 //   sdf > μ: tsdf = 1 with weight free_space_weight (free-space carving, §10.4: w = 0.5);
 //   else tsdf = sdf/μ with weight (max(0, cos θ)/incidence_ref)² · (distance_ref_m/d)² (§10.4,
@@ -70,11 +71,13 @@ class VolumeIntegrator {
   cl::Context context_;
   ::cl::Kernel allocate_;
   ::cl::Kernel compact_;
+  ::cl::Kernel observe_;
   ::cl::Kernel integrate_;
   cl::Buffer<cl_int> stamps_;         // per hash entry: last frame that touched it
   cl::Buffer<cl_int> visible_;        // hash entries touched this frame
   cl::Buffer<cl_int> visible_slots_;  // their pool slots (compacted)
   cl::Buffer<cl_int> frame_counters_;  // 8 ints, see compact_visible in integrate_volume.cl
+  cl::Buffer<cl_float2> observations_;  // per pixel (depth, band weight) of the view being fused
   int hash_slots_ = 0;
   int frame_ = 0;
 };

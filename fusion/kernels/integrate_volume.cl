@@ -1,7 +1,7 @@
 // Rigid (static) projective TSDF integration into the sparse two-level volume (algorithm.md §10.2,
 // §10.4, §12), launched by fusion/integrate_volume.cc in this order per frame:
 //   allocate_bricks (once per view) → compact_visible (one work-group) → [host reads 8 counters]
-//   → integrate_voxels (once per view, over the compacted visible bricks).
+//   → observation_weights + integrate_voxels (once per view, over the compacted visible bricks).
 // Layout and hash helpers: tsdf_common.clh. Camera frame: x right, y down, z forward, metres.
 
 // Row-major rigid transform as three rows (r.w holds the translation).
@@ -141,76 +141,97 @@ __kernel void compact_visible(__global const int* visible, __global const int* v
   }
 }
 
-// Step B, one work-item per voxel of the compacted visible bricks, for one view (views are fused
-// in order, one launch each). Per observation (algorithm.md §10.4, rigid form):
-//   voxel centre → depth camera, nearest pixel (u, v) = round(project), d = depth there;
+// Step B0, one work-item per pixel of one view: the observation a voxel projecting to this pixel
+// receives, obs = (d, w_band) with d the depth (0 = invalid) and w_band the band weight
+//   w_band = (max(0, −n·r̂)/incidence_ref)² · (distance_ref/d)²,
+// r̂ the pixel's unit ray and n its normal (w_band = 0 where the normal is invalid). It depends on the
+// pixel alone, so it is computed once per pixel instead of once per voxel.
+__kernel void observation_weights(__global const float* depth_m, __global const float4* normal,
+                                  __constant const CameraParams* cam, const float inv_incidence_ref,
+                                  const float distance_ref_m, __global float2* obs) {
+  const int x = get_global_id(0);
+  const int y = get_global_id(1);
+  if (x >= cam->width || y >= cam->height) return;
+  const int pix = y * cam->width + x;
+  const float d = depth_m[pix];
+  float w = 0.0f;
+  const float4 n = normal[pix];
+  if (d > 0.0f && n.w != 0.0f) {
+    const float3 r = normalize((float3)(((float)x - cam->cx) / cam->fx, ((float)y - cam->cy) / cam->fy, 1.0f));
+    const float c = fmax(0.0f, -dot(n.xyz, r)) * inv_incidence_ref;
+    const float dr = distance_ref_m / d;
+    w = c * c * dr * dr;
+  }
+  obs[pix] = (float2)(d > 0.0f ? d : 0.0f, w);
+}
+
+// Step B, one work-item per 8-voxel z-column of the compacted visible bricks (64 per brick, one
+// brick per work-group; adjacent work-items touch adjacent voxels, so accesses coalesce on a GPU),
+// for one view (views are fused in order, one launch each). The column's camera-frame points are
+// one transform plus k steps along the rotated z axis. Per observation (algorithm.md §10.4, rigid
+// form):
+//   voxel centre → depth camera, nearest pixel (u, v) = round(project), (d, w_band) = obs there;
 //   sdf = d − z (projective, along the optical axis); skip when d is invalid or sdf < −μ;
 //   sdf > μ (free space):  tsdf = 1, w = free_space_weight;
-//   otherwise:             tsdf = sdf/μ, w = (max(0, −n·r̂)/incidence_ref)² · (distance_ref/d)²,
-//                          r̂ the unit ray of pixel (u, v), n its normal (skip when the normal is invalid);
+//   otherwise:             tsdf = sdf/μ, w = w_band (skip when the pixel's normal is invalid);
 //   skip when w ≤ 0; tsdf ← (tsdf·W + t·w)/(W + w); W ← min(W + w, max_weight).
 //   Colour (band only, when the view has colour and the pixel's alpha is 255): the first colour is
 //   taken as is, later ones blend as (c·W + c_obs·w)/(W + w) with the pre-update W, stored as 8 bits.
 __kernel void integrate_voxels(__global const int* visible_slots, __global const int* brick_coords,
                                __global Voxel* voxels, __constant const VolumeParams* vp,
-                               __global const float* depth_m, __global const float4* normal,
-                               __global const uint* color, const int has_color, __constant const CameraParams* cam,
+                               __global const float2* obs, __global const uint* color, const int has_color,
+                               __constant const CameraParams* cam,
                                const float4 dw0, const float4 dw1, const float4 dw2,  // depth_T_world
-                               const float free_space_weight, const float inv_incidence_ref,
-                               const float distance_ref_m, const int num_voxels) {
+                               const float free_space_weight, const int num_columns) {
   const int gid = get_global_id(0);
-  if (gid >= num_voxels) return;
-  const int slot = visible_slots[gid >> 9];
-  const int lid = gid & (BRICK_VOXELS - 1);
-  const int3 bc = (int3)(brick_coords[4 * slot + 0], brick_coords[4 * slot + 1], brick_coords[4 * slot + 2]);
-  const int3 g = bc * BRICK_SIZE + (int3)(lid & 7, (lid >> 3) & 7, lid >> 6);
+  if (gid >= num_columns) return;
+  const int slot = visible_slots[gid >> 6];
+  const int col = gid & 63;
+  const int cx = col & 7, cy = col >> 3;
+  const int3 g = (int3)(brick_coords[4 * slot + 0] * BRICK_SIZE + cx, brick_coords[4 * slot + 1] * BRICK_SIZE + cy,
+                        brick_coords[4 * slot + 2] * BRICK_SIZE);
   const float voxel_m = vp->voxel_m;
-  const float3 pw = (convert_float3(g) + 0.5f) * voxel_m;
-  const float3 pc = apply_rows(dw0, dw1, dw2, pw);
-  if (!(pc.z > 0.0f)) return;
-  const float u = cam->fx * pc.x / pc.z + cam->cx;
-  const float v = cam->fy * pc.y / pc.z + cam->cy;
-  const int ui = (int)floor(u + 0.5f);
-  const int vi = (int)floor(v + 0.5f);
-  if (ui < 0 || vi < 0 || ui >= cam->width || vi >= cam->height) return;
-  const int pix = vi * cam->width + ui;
-  const float d = depth_m[pix];
-  if (!(d > 0.0f)) return;
   const float mu = vp->truncation_m;
-  const float sdf = d - pc.z;
-  if (sdf < -mu) return;
-  float t;
-  float w;
-  const bool band = sdf <= mu;
-  if (!band) {
-    t = 1.0f;
-    w = free_space_weight;
-  } else {
-    const float4 n = normal[pix];
-    if (n.w == 0.0f) return;
-    const float3 r = normalize((float3)(((float)ui - cam->cx) / cam->fx, ((float)vi - cam->cy) / cam->fy, 1.0f));
-    const float c = fmax(0.0f, -dot(n.xyz, r)) * inv_incidence_ref;
-    const float dr = distance_ref_m / d;
-    t = sdf / mu;
-    w = c * c * dr * dr;
-  }
-  if (!(w > 0.0f)) return;
-  __global Voxel* vox = voxels + (long)slot * BRICK_VOXELS + lid;
-  Voxel old = *vox;
-  const float wsum = old.weight + w;
-  Voxel out;
-  out.tsdf = (old.tsdf * old.weight + t * w) / wsum;
-  out.weight = fmin(wsum, vp->max_weight);
-  out.color = old.color;
-  if (band && has_color) {
-    const uint co = color[pix];
-    if ((co >> 24) == 255u) {
-      if ((old.color >> 24) == 0u || old.weight == 0.0f) {
-        out.color = co | (255u << 24);
-      } else {
-        out.color = pack_color((unpack_color(old.color) * old.weight + unpack_color(co) * w) / wsum);
+  const float max_weight = vp->max_weight;
+  const float fx = cam->fx, fy = cam->fy, ccx = cam->cx, ccy = cam->cy;
+  const int width = cam->width, height = cam->height;
+  const float3 pc0 = apply_rows(dw0, dw1, dw2, (convert_float3(g) + 0.5f) * voxel_m);
+  const float3 dz = (float3)(dw0.z, dw1.z, dw2.z) * voxel_m;
+  __global Voxel* column = voxels + (long)slot * BRICK_VOXELS + cy * BRICK_SIZE + cx;
+  for (int k = 0; k < BRICK_SIZE; ++k) {
+    const float3 pc = pc0 + (float)k * dz;
+    if (!(pc.z > 0.0f)) continue;
+    const float inv_z = 1.0f / pc.z;
+    const int ui = (int)floor(fx * pc.x * inv_z + ccx + 0.5f);
+    const int vi = (int)floor(fy * pc.y * inv_z + ccy + 0.5f);
+    if (ui < 0 || vi < 0 || ui >= width || vi >= height) continue;
+    const int pix = vi * width + ui;
+    const float2 o = obs[pix];
+    const float d = o.x;
+    if (!(d > 0.0f)) continue;
+    const float sdf = d - pc.z;
+    if (sdf < -mu) continue;
+    const bool band = sdf <= mu;
+    const float t = band ? sdf / mu : 1.0f;
+    const float w = band ? o.y : free_space_weight;
+    if (!(w > 0.0f)) continue;
+    __global Voxel* vox = column + k * (BRICK_SIZE * BRICK_SIZE);
+    const Voxel old = *vox;
+    const float wsum = old.weight + w;
+    Voxel out;
+    out.tsdf = (old.tsdf * old.weight + t * w) / wsum;
+    out.weight = fmin(wsum, max_weight);
+    out.color = old.color;
+    if (band && has_color) {
+      const uint co = color[pix];
+      if ((co >> 24) == 255u) {
+        if ((old.color >> 24) == 0u || old.weight == 0.0f) {
+          out.color = co | (255u << 24);
+        } else {
+          out.color = pack_color((unpack_color(old.color) * old.weight + unpack_color(co) * w) / wsum);
+        }
       }
     }
+    *vox = out;
   }
-  *vox = out;
 }

@@ -15,6 +15,8 @@
 #include <filesystem>
 #include <fstream>
 
+#include <sys/resource.h>
+
 #include "core/check.h"
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/extract_mesh.h"
@@ -66,6 +68,15 @@ const std::vector<Frame>& Frames() {
     return out;
   }();
   return frames;
+}
+
+// CPU time of the whole process (every PoCL and OpenMP worker thread), milliseconds. On this shared,
+// noisy machine the per-iteration CPU time ("cpu_ms") is steadier than wall time when other jobs
+// take cores; both libraries run on the same 2 cores, so its ratio is a fair second figure.
+double ProcessCpuMs() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return (u.ru_utime.tv_sec + u.ru_stime.tv_sec) * 1e3 + (u.ru_utime.tv_usec + u.ru_stime.tv_usec) * 1e-3;
 }
 
 // ---------------------------------------------------------------- holocap
@@ -139,10 +150,12 @@ void BM_HolocapIntegrateView(benchmark::State& state) {
   Holocap& h = HolocapFixture();
   h.NewVolume();
   int i = 0;
+  const double cpu0 = ProcessCpuMs();
   for (auto _ : state) {
     HOLOCAP_CHECK_OK(h.integrator->Integrate(h.views[i++ % kFrames], {}, h.volume.get(), nullptr));
     HOLOCAP_CHECK_OK(h.registry->context().Finish());
   }
+  state.counters["cpu_ms"] = (ProcessCpuMs() - cpu0) / state.iterations();
   state.counters["bricks"] = *h.volume->NumBricks();
   state.SetItemsProcessed(state.iterations());
 }
@@ -153,11 +166,13 @@ void BM_HolocapExtractMesh(benchmark::State& state) {
   h.NewVolume();
   for (int i = 0; i < kFrames; ++i) HOLOCAP_CHECK_OK(h.integrator->Integrate(h.views[i], {}, h.volume.get(), nullptr));
   size_t tris = 0;
+  const double cpu0 = ProcessCpuMs();
   for (auto _ : state) {
     auto mesh = fusion::ExtractMesh(*h.registry, *h.volume, {.normals = true, .colors = false});
     HOLOCAP_CHECK_OK(mesh.status());
     tris = mesh->triangles.size();
   }
+  state.counters["cpu_ms"] = (ProcessCpuMs() - cpu0) / state.iterations();
   state.counters["triangles"] = tris;
   state.counters["bricks"] = *h.volume->NumBricks();
 }
@@ -207,7 +222,9 @@ void BM_Open3DIntegrateView(benchmark::State& state) {
   Open3D& o = Open3DFixture();
   o.NewGrid();
   int i = 0;
+  const double cpu0 = ProcessCpuMs();
   for (auto _ : state) o.Integrate(i++ % kFrames);
+  state.counters["cpu_ms"] = (ProcessCpuMs() - cpu0) / state.iterations();
   state.counters["bricks"] = o.grid->GetHashMap().Size();
   state.SetItemsProcessed(state.iterations());
 }
@@ -218,10 +235,12 @@ void BM_Open3DExtractMesh(benchmark::State& state) {
   o.NewGrid();
   for (int i = 0; i < kFrames; ++i) o.Integrate(i);
   size_t tris = 0;
+  const double cpu0 = ProcessCpuMs();
   for (auto _ : state) {
     o3g::TriangleMesh mesh = o.grid->ExtractTriangleMesh(0.0f);
     tris = mesh.GetTriangleIndices().GetLength();
   }
+  state.counters["cpu_ms"] = (ProcessCpuMs() - cpu0) / state.iterations();
   state.counters["triangles"] = tris;
   state.counters["bricks"] = o.grid->GetHashMap().Size();
 }

@@ -1,11 +1,565 @@
-// Device backend launches. See solver/non_rigid_device.h.
+// Device backend launches (solver/kernels/non_rigid_device.cl). See solver/non_rigid_device.h.
+//
+// Read-backs: none inside the LM loop. After the last enqueued iteration the host reads the LM
+// state (16 reals), the per-iteration records (8 reals each), the start energies and the node
+// rotations/translations. The loop always enqueues options.max_iterations iterations; once the
+// device sets its stop flag every later kernel returns at its first line.
 #include "solver/non_rigid_device.h"
 
-namespace holocap::solver {
+#include <fmt/format.h>
 
-Status SolveNonRigidOnDevice(cl::ProgramRegistry&, const NonRigidProblem&, const BlockSparseStructure&,
-                             const fusion::DeviceViews&, fusion::WarpField*, SolveReport*) {
-  return InternalError("SolveNonRigidOnDevice: not written yet");
+#include <algorithm>
+#include <chrono>
+#include <climits>
+#include <cmath>
+#include <cstring>
+#include <numeric>
+
+#include "core/cl/buffer.h"
+#include "core/cl/cl_status.h"
+#include "core/cl/kernel_args.h"
+
+namespace holocap::solver {
+namespace {
+
+constexpr int kAssembleGroup = 64;  // NR_WG
+constexpr int kReduceGroup = 256;   // NR_REDUCE
+constexpr int kGroup = 64;          // 1-D launches
+constexpr int kLmSize = 16, kStStride = 8;
+constexpr int kLmCost = 0, kLmStopped = 4, kLmTermination = 5, kLmIterations = 6;
+
+struct NrParams {
+  cl_float data_weight, corr_tau, reg_tau, min_depth_m, gate2, normal_gate, rel_tol, initial_mu;
+  cl_int slack_um, splat_r, num_vertices, num_edges, num_nodes, num_corr, max_rejections, pad0;
+};
+static_assert(sizeof(NrParams) == 64, "must match NrParams in non_rigid_device.cl");
+
+// `count` reals (double with cl_khr_fp64, else float) stored in a double buffer.
+struct RealBuffer {
+  cl::Buffer<cl_double> buffer;
+  bool fp64 = false;
+  size_t count = 0;
+  static Result<RealBuffer> Create(const cl::Context& ctx, size_t count, bool fp64) {
+    RealBuffer b;
+    b.fp64 = fp64;
+    b.count = count;
+    HOLOCAP_ASSIGN_OR_RETURN(b.buffer, cl::Buffer<cl_double>::Create(ctx, count));
+    HOLOCAP_RETURN_IF_ERROR(b.buffer.Fill(ctx, 0.0));
+    return b;
+  }
+  Status Write(const cl::Context& ctx, const std::vector<double>& v) const {
+    std::vector<double> raw(buffer.count(), 0.0);
+    if (fp64) {
+      std::copy(v.begin(), v.end(), raw.begin());
+    } else {
+      std::vector<float> f(v.begin(), v.end());
+      std::memcpy(raw.data(), f.data(), f.size() * sizeof(float));
+    }
+    return buffer.Write(ctx, raw);
+  }
+  Result<std::vector<double>> Read(const cl::Context& ctx) const {
+    HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> raw, buffer.Download(ctx));
+    if (fp64) return raw;
+    std::vector<float> f(count);
+    std::memcpy(f.data(), raw.data(), count * sizeof(float));
+    return std::vector<double>(f.begin(), f.end());
+  }
+};
+
+template <class T>
+Result<cl::Buffer<T>> Upload(const cl::Context& ctx, const std::vector<T>& v) {
+  HOLOCAP_ASSIGN_OR_RETURN(cl::Buffer<T> b, cl::Buffer<T>::Create(ctx, std::max<size_t>(1, v.size())));
+  if (!v.empty()) HOLOCAP_RETURN_IF_ERROR(b.Write(ctx, v));
+  return b;
+}
+
+std::vector<float> Rows34(const Transform& t) {
+  std::vector<float> m(12);
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) m[r * 4 + c] = static_cast<float>(t.linear()(r, c));
+    m[r * 4 + 3] = static_cast<float>(t.translation()(r));
+  }
+  return m;
+}
+
+struct Kernels {
+  ::cl::Kernel warp, splat, data_view, corr, edges, reduce_cost, assemble, damping, precond;
+  ::cl::Kernel pcg_init, pcg_precond, pcg_dot, pcg_spmv, pcg_update_x, pcg_update_p;
+  ::cl::Kernel predict, candidate, lm_init, lm_decide, commit;
+  bool fp64 = false;
+};
+
+Result<Kernels> GetKernels(cl::ProgramRegistry& registry) {
+  Kernels k;
+  k.fp64 = registry.context().info().fp64;
+  const cl::BuildOptions o;
+  const char* p = "non_rigid_device";
+  HOLOCAP_ASSIGN_OR_RETURN(k.warp, registry.GetKernel(p, "nr_warp", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.splat, registry.GetKernel(p, "nr_splat", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.data_view, registry.GetKernel(p, "nr_data_view", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.corr, registry.GetKernel(p, "nr_corr", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.edges, registry.GetKernel(p, "nr_edges", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.reduce_cost, registry.GetKernel(p, "nr_reduce_cost", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.assemble, registry.GetKernel(p, "nr_assemble", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.damping, registry.GetKernel(p, "nr_damping", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.precond, registry.GetKernel(p, "nr_precond", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.pcg_init, registry.GetKernel(p, "pcg_init", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.pcg_precond, registry.GetKernel(p, "pcg_precond", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.pcg_dot, registry.GetKernel(p, "pcg_dot", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.pcg_spmv, registry.GetKernel(p, "pcg_spmv", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.pcg_update_x, registry.GetKernel(p, "pcg_update_x", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.pcg_update_p, registry.GetKernel(p, "pcg_update_p", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.predict, registry.GetKernel(p, "nr_predict", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.candidate, registry.GetKernel(p, "nr_candidate", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.lm_init, registry.GetKernel(p, "nr_lm_init", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.lm_decide, registry.GetKernel(p, "nr_lm_decide", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.commit, registry.GetKernel(p, "nr_commit", o));
+  return k;
+}
+
+struct NodeState {
+  cl::Buffer<cl_float> rotations;       // #N × 9, row-major
+  cl::Buffer<cl::Float4> translations;  // #N
+};
+struct EvalSet {
+  cl::Buffer<cl::Float4> warped, warped_n, arms;
+  cl::Buffer<cl_float> vmet, edge_out;
+};
+struct ViewBuffers {
+  const fusion::ViewLevel* level = nullptr;
+  cl::Buffer<cl_float> depth_T_world, world_T_depth;
+  cl::Buffer<cl_int> zbuf;
+};
+
+// Everything one solve keeps on the device.
+struct DeviceProblem {
+  const cl::Context* ctx = nullptr;
+  NrParams params{};
+  int num_nodes = 0, num_vertices = 0, num_edges = 0, num_blocks = 0, pcg_iterations = 0, max_iterations = 0;
+  cl::Buffer<cl::Float4> key_vertex, key_normal, node_pos;
+  cl::Buffer<cl_int> skin_nodes;
+  cl::Buffer<cl_float> skin_weights;
+  cl::Buffer<cl_int> edge_source, edge_target;
+  cl::Buffer<cl_float> edge_weight;
+  cl::Buffer<cl_int> corr_offsets;
+  cl::Buffer<cl::Float4> corr_targets;
+  cl::Buffer<cl_float> global_rt;
+  std::vector<ViewBuffers> views;
+  cl::Buffer<cl_int> block_row, block_col, vertex_offsets, vertex_entries, edge_offsets, edge_entries, row_offsets;
+  cl::Buffer<cl_int2> row_entries;
+  NodeState cur, cand;
+  EvalSet cur_set, cand_set;
+  cl::Buffer<cl_float> jtj, jtr, damping, precond, x, r, z, p, q;
+  RealBuffer scal, costs, lm, stats;
+};
+
+Status CreateNodeState(const cl::Context& ctx, int n, NodeState* s) {
+  HOLOCAP_ASSIGN_OR_RETURN(s->rotations, cl::Buffer<cl_float>::Create(ctx, 9 * n));
+  HOLOCAP_ASSIGN_OR_RETURN(s->translations, cl::Buffer<cl::Float4>::Create(ctx, n));
+  return OkStatus();
+}
+Status CreateEvalSet(const cl::Context& ctx, int nv, int ne, EvalSet* s) {
+  HOLOCAP_ASSIGN_OR_RETURN(s->warped, cl::Buffer<cl::Float4>::Create(ctx, nv));
+  HOLOCAP_ASSIGN_OR_RETURN(s->warped_n, cl::Buffer<cl::Float4>::Create(ctx, nv));
+  HOLOCAP_ASSIGN_OR_RETURN(s->arms, cl::Buffer<cl::Float4>::Create(ctx, 4 * nv));
+  HOLOCAP_ASSIGN_OR_RETURN(s->vmet, cl::Buffer<cl_float>::Create(ctx, 12 * static_cast<size_t>(nv)));
+  HOLOCAP_ASSIGN_OR_RETURN(s->edge_out, cl::Buffer<cl_float>::Create(ctx, 8 * static_cast<size_t>(std::max(1, ne))));
+  return OkStatus();
+}
+
+Status WriteWarp(const cl::Context& ctx, const fusion::WarpField& warp, const NodeState& s) {
+  std::vector<float> rot(9 * warp.num_nodes());
+  std::vector<cl::Float4> trans(warp.num_nodes());
+  for (int k = 0; k < warp.num_nodes(); ++k) {
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) rot[9 * k + 3 * i + j] = warp.node_rotations[k](i, j);
+    const Eigen::Vector3f& t = warp.node_translations[k];
+    trans[k] = {t.x(), t.y(), t.z(), 0.0f};
+  }
+  HOLOCAP_RETURN_IF_ERROR(s.rotations.Write(ctx, rot));
+  return s.translations.Write(ctx, trans);
+}
+
+Status ReadWarp(const cl::Context& ctx, const NodeState& s, fusion::WarpField* warp) {
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> rot, s.rotations.Download(ctx));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl::Float4> trans, s.translations.Download(ctx));
+  for (int k = 0; k < warp->num_nodes(); ++k) {
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) warp->node_rotations[k](i, j) = rot[9 * k + 3 * i + j];
+    warp->node_translations[k] = Eigen::Vector3f(trans[k].x, trans[k].y, trans[k].z);
+  }
+  return OkStatus();
+}
+
+// The structure buffers and the normal-equation / PCG work buffers.
+Status UploadStructure(const cl::Context& ctx, const BlockSparseStructure& s, DeviceProblem* d) {
+  HOLOCAP_ASSIGN_OR_RETURN(d->block_row, Upload(ctx, s.block_row));
+  HOLOCAP_ASSIGN_OR_RETURN(d->block_col, Upload(ctx, s.block_col));
+  HOLOCAP_ASSIGN_OR_RETURN(d->vertex_offsets, Upload(ctx, s.vertex_offsets));
+  HOLOCAP_ASSIGN_OR_RETURN(d->vertex_entries, Upload(ctx, s.vertex_entries));
+  HOLOCAP_ASSIGN_OR_RETURN(d->edge_offsets, Upload(ctx, s.edge_offsets));
+  HOLOCAP_ASSIGN_OR_RETURN(d->edge_entries, Upload(ctx, s.edge_entries));
+  HOLOCAP_ASSIGN_OR_RETURN(d->row_offsets, Upload(ctx, s.row_offsets));
+  std::vector<cl_int2> rows(s.row_entries.size());
+  for (size_t i = 0; i < rows.size(); ++i) rows[i] = {{s.row_entries[i].first, s.row_entries[i].second}};
+  HOLOCAP_ASSIGN_OR_RETURN(d->row_entries, Upload(ctx, rows));
+  d->num_nodes = s.num_nodes;
+  d->num_blocks = s.num_blocks();
+  const size_t n6 = 6 * static_cast<size_t>(s.num_nodes);
+  HOLOCAP_ASSIGN_OR_RETURN(d->jtj, cl::Buffer<cl_float>::Create(ctx, 36 * static_cast<size_t>(s.num_blocks())));
+  HOLOCAP_ASSIGN_OR_RETURN(d->jtr, cl::Buffer<cl_float>::Create(ctx, n6));
+  HOLOCAP_ASSIGN_OR_RETURN(d->damping, cl::Buffer<cl_float>::Create(ctx, 6));
+  HOLOCAP_ASSIGN_OR_RETURN(d->precond, cl::Buffer<cl_float>::Create(ctx, 6 * n6));
+  for (cl::Buffer<cl_float>* b : {&d->x, &d->r, &d->z, &d->p, &d->q}) {
+    HOLOCAP_ASSIGN_OR_RETURN(*b, cl::Buffer<cl_float>::Create(ctx, n6));
+  }
+  return OkStatus();
+}
+
+Result<DeviceProblem> CreateDeviceProblem(cl::ProgramRegistry& registry, const NonRigidProblem& problem,
+                                          const BlockSparseStructure& structure, const fusion::DeviceViews& views,
+                                          const fusion::WarpField& warp, bool fp64) {
+  const cl::Context& ctx = registry.context();
+  const fusion::DeformationGraph& graph = *problem.graph;
+  const NonRigidOptions& o = problem.options;
+  DeviceProblem d;
+  d.ctx = &ctx;
+  d.num_vertices = static_cast<int>(problem.vertices.size());
+  d.num_edges = structure.num_edges();
+  d.pcg_iterations = o.pcg_iterations;
+  d.max_iterations = o.max_iterations;
+  HOLOCAP_RETURN_IF_ERROR(UploadStructure(ctx, structure, &d));
+
+  std::vector<cl::Float4> kv(d.num_vertices), kn(d.num_vertices), np(graph.num_nodes());
+  std::vector<cl_int> sn(4 * static_cast<size_t>(d.num_vertices));
+  std::vector<cl_float> sw(4 * static_cast<size_t>(d.num_vertices));
+  for (int v = 0; v < d.num_vertices; ++v) {
+    const Eigen::Vector3f& p = problem.vertices[v];
+    const Eigen::Vector3f& n = problem.normals[v];
+    kv[v] = {p.x(), p.y(), p.z(), 1.0f};
+    kn[v] = {n.x(), n.y(), n.z(), 0.0f};
+    for (int s = 0; s < 4; ++s) {
+      sn[4 * v + s] = graph.vertex_nodes[v][s];
+      sw[4 * v + s] = graph.vertex_nodes[v][s] >= 0 ? graph.vertex_weights[v][s] : 0.0f;
+    }
+  }
+  for (int k = 0; k < graph.num_nodes(); ++k) {
+    const Eigen::Vector3f& g = graph.node_positions[k];
+    np[k] = {g.x(), g.y(), g.z(), 1.0f};
+  }
+  HOLOCAP_ASSIGN_OR_RETURN(d.key_vertex, Upload(ctx, kv));
+  HOLOCAP_ASSIGN_OR_RETURN(d.key_normal, Upload(ctx, kn));
+  HOLOCAP_ASSIGN_OR_RETURN(d.node_pos, Upload(ctx, np));
+  HOLOCAP_ASSIGN_OR_RETURN(d.skin_nodes, Upload(ctx, sn));
+  HOLOCAP_ASSIGN_OR_RETURN(d.skin_weights, Upload(ctx, sw));
+  HOLOCAP_ASSIGN_OR_RETURN(d.edge_source, Upload(ctx, structure.edge_source));
+  HOLOCAP_ASSIGN_OR_RETURN(d.edge_target, Upload(ctx, structure.edge_target));
+  std::vector<float> ew(structure.num_edges());
+  for (int e = 0; e < structure.num_edges(); ++e) ew[e] = o.reg_weight * problem.edge_weights[e];
+  HOLOCAP_ASSIGN_OR_RETURN(d.edge_weight, Upload(ctx, ew));
+
+  // Correspondences as CSR by vertex; target.w = λ_c · confidence.
+  std::vector<cl_int> offsets(d.num_vertices + 1, 0);
+  std::vector<const Correspondence*> used;
+  if (o.corr_weight > 0)
+    for (const Correspondence& c : problem.correspondences)
+      if (c.confidence > 0) used.push_back(&c);
+  std::stable_sort(used.begin(), used.end(), [](const Correspondence* a, const Correspondence* b) { return a->vertex < b->vertex; });
+  std::vector<cl::Float4> targets;
+  for (const Correspondence* c : used) {
+    ++offsets[c->vertex + 1];
+    targets.push_back({c->target.x(), c->target.y(), c->target.z(), o.corr_weight * c->confidence});
+  }
+  std::partial_sum(offsets.begin(), offsets.end(), offsets.begin());
+  HOLOCAP_ASSIGN_OR_RETURN(d.corr_offsets, Upload(ctx, offsets));
+  HOLOCAP_ASSIGN_OR_RETURN(d.corr_targets, Upload(ctx, targets));
+  HOLOCAP_ASSIGN_OR_RETURN(d.global_rt, Upload(ctx, Rows34(warp.global)));
+
+  for (const fusion::DeviceView& view : views.views) {
+    ViewBuffers vb;
+    vb.level = &view.levels[o.data_level];
+    HOLOCAP_ASSIGN_OR_RETURN(vb.depth_T_world, Upload(ctx, Rows34(view.world_T_depth.inverse())));
+    HOLOCAP_ASSIGN_OR_RETURN(vb.world_T_depth, Upload(ctx, Rows34(view.world_T_depth)));
+    HOLOCAP_ASSIGN_OR_RETURN(vb.zbuf, cl::Buffer<cl_int>::Create(ctx, static_cast<size_t>(vb.level->width) * vb.level->height));
+    d.views.push_back(std::move(vb));
+  }
+  HOLOCAP_RETURN_IF_ERROR(CreateNodeState(ctx, graph.num_nodes(), &d.cur));
+  HOLOCAP_RETURN_IF_ERROR(CreateNodeState(ctx, graph.num_nodes(), &d.cand));
+  HOLOCAP_RETURN_IF_ERROR(WriteWarp(ctx, warp, d.cur));
+  HOLOCAP_RETURN_IF_ERROR(CreateEvalSet(ctx, d.num_vertices, d.num_edges, &d.cur_set));
+  HOLOCAP_RETURN_IF_ERROR(CreateEvalSet(ctx, d.num_vertices, d.num_edges, &d.cand_set));
+  HOLOCAP_ASSIGN_OR_RETURN(d.scal, RealBuffer::Create(ctx, 2 * static_cast<size_t>(o.pcg_iterations + 1), fp64));
+  HOLOCAP_ASSIGN_OR_RETURN(d.costs, RealBuffer::Create(ctx, 8, fp64));
+  HOLOCAP_ASSIGN_OR_RETURN(d.lm, RealBuffer::Create(ctx, kLmSize, fp64));
+  HOLOCAP_ASSIGN_OR_RETURN(d.stats, RealBuffer::Create(ctx, kStStride * static_cast<size_t>(std::max(1, o.max_iterations)), fp64));
+
+  NrParams& p = d.params;
+  p.data_weight = o.data_weight;
+  p.corr_tau = o.corr_tau_m;
+  p.reg_tau = o.reg_tau_m;
+  p.min_depth_m = o.min_camera_depth_m;
+  p.gate2 = o.distance_gate_m * o.distance_gate_m;
+  p.normal_gate = o.normal_gate;
+  p.rel_tol = static_cast<float>(o.relative_decrease_tol);
+  p.initial_mu = static_cast<float>(o.initial_mu);
+  p.slack_um = static_cast<int>(o.visibility_slack_m * 1.0e6f);
+  p.splat_r = o.zbuffer_splat_radius_px;
+  p.num_vertices = d.num_vertices;
+  p.num_edges = d.num_edges;
+  p.num_nodes = graph.num_nodes();
+  p.num_corr = static_cast<int>(used.size());
+  p.max_rejections = o.max_consecutive_rejections;
+  return d;
+}
+
+size_t RoundUp(size_t n, size_t group) { return std::max<size_t>(group, (n + group - 1) / group * group); }
+
+Status Launch(const cl::Context& ctx, ::cl::Kernel& k, size_t items, size_t group = kGroup) {
+  return HOLOCAP_CL(ctx.queue().enqueueNDRangeKernel(k, ::cl::NullRange, ::cl::NDRange(RoundUp(items, group)),
+                                                     ::cl::NDRange(group)));
+}
+
+// evaluate(state) into `set`, energies into costs slot `slot`.
+Status EnqueueEvaluate(Kernels& k, DeviceProblem& d, const NodeState& s, const EvalSet& set, int slot) {
+  const cl::Context& ctx = *d.ctx;
+  const NrParams& p = d.params;
+  const ::cl::Buffer& lm = d.lm.buffer.get();
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.warp, d.key_vertex.get(), d.key_normal.get(), d.skin_nodes.get(),
+                                            d.skin_weights.get(), d.node_pos.get(), s.rotations.get(),
+                                            s.translations.get(), d.global_rt.get(), set.warped.get(), set.warped_n.get(),
+                                            set.arms.get(), set.vmet.get(), lm, p));
+  HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.warp, d.num_vertices));
+  for (ViewBuffers& vb : d.views) {
+    HOLOCAP_RETURN_IF_ERROR(vb.zbuf.Fill(ctx, INT_MAX));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.splat, set.warped.get(), vb.level->camera_buffer.get(),
+                                              vb.depth_T_world.get(), vb.zbuf.get(), lm, p));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.splat, d.num_vertices));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.data_view, set.warped.get(), set.warped_n.get(), set.vmet.get(),
+                                              vb.level->camera_buffer.get(), vb.depth_T_world.get(),
+                                              vb.world_T_depth.get(), vb.zbuf.get(), vb.level->vertex.get(),
+                                              vb.level->normal.get(), d.global_rt.get(), lm, p));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.data_view, d.num_vertices));
+  }
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.corr, set.warped.get(), set.vmet.get(), d.corr_offsets.get(),
+                                            d.corr_targets.get(), d.global_rt.get(), lm, p));
+  HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.corr, d.num_vertices));
+  if (d.num_edges > 0) {
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.edges, d.node_pos.get(), s.rotations.get(), s.translations.get(),
+                                              d.edge_source.get(), d.edge_target.get(), d.edge_weight.get(),
+                                              set.edge_out.get(), lm, p));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.edges, d.num_edges));
+  }
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.reduce_cost, set.vmet.get(), set.edge_out.get(), d.costs.buffer.get(),
+                                            static_cast<cl_int>(slot), lm, p));
+  return Launch(ctx, k.reduce_cost, kReduceGroup, kReduceGroup);
+}
+
+Status EnqueueAssemble(Kernels& k, DeviceProblem& d) {
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.assemble, d.block_row.get(), d.block_col.get(), d.vertex_offsets.get(),
+                                            d.vertex_entries.get(), d.edge_offsets.get(), d.edge_entries.get(),
+                                            d.skin_weights.get(), d.cur_set.arms.get(), d.cur_set.vmet.get(),
+                                            d.cur_set.edge_out.get(), d.jtj.get(), d.jtr.get(), d.lm.buffer.get(),
+                                            d.params));
+  return HOLOCAP_CL(d.ctx->queue().enqueueNDRangeKernel(
+      k.assemble, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(d.num_blocks) * kAssembleGroup),
+      ::cl::NDRange(kAssembleGroup)));
+}
+
+// D, preconditioner and `iterations` PCG iterations on the current jtj/jtr: the step in d.x.
+Status EnqueueSolve(Kernels& k, DeviceProblem& d, int iterations) {
+  const cl::Context& ctx = *d.ctx;
+  const ::cl::Buffer& lm = d.lm.buffer.get();
+  const cl_int n6 = 6 * d.num_nodes, nn = d.num_nodes;
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.damping, d.jtj.get(), d.damping.get(), lm, d.params));
+  HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.damping, kReduceGroup, kReduceGroup));
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.precond, d.jtj.get(), d.damping.get(), d.precond.get(), lm, d.params));
+  HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.precond, nn));
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.pcg_init, d.jtr.get(), d.x.get(), d.r.get(), lm, n6));
+  HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.pcg_init, n6));
+  auto precond = [&]() {
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.pcg_precond, d.precond.get(), d.r.get(), d.z.get(), lm, nn));
+    return Launch(ctx, k.pcg_precond, nn);
+  };
+  auto dot = [&](const cl::Buffer<cl_float>& a, const cl::Buffer<cl_float>& b, int slot) {
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.pcg_dot, a.get(), b.get(), d.scal.buffer.get(), static_cast<cl_int>(slot), lm, n6));
+    return Launch(ctx, k.pcg_dot, kReduceGroup, kReduceGroup);
+  };
+  auto update_p = [&](int it) {
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.pcg_update_p, d.p.get(), d.z.get(), d.scal.buffer.get(),
+                                              static_cast<cl_int>(it), lm, n6));
+    return Launch(ctx, k.pcg_update_p, n6);
+  };
+  HOLOCAP_RETURN_IF_ERROR(precond());
+  HOLOCAP_RETURN_IF_ERROR(dot(d.r, d.z, 0));
+  HOLOCAP_RETURN_IF_ERROR(update_p(-1));
+  for (int it = 0; it < iterations; ++it) {
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.pcg_spmv, d.jtj.get(), d.row_offsets.get(), d.row_entries.get(),
+                                              d.damping.get(), d.p.get(), d.q.get(), lm, nn));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.pcg_spmv, nn));
+    HOLOCAP_RETURN_IF_ERROR(dot(d.p, d.q, 2 * it + 1));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.pcg_update_x, d.x.get(), d.r.get(), d.p.get(), d.q.get(),
+                                              d.scal.buffer.get(), static_cast<cl_int>(it), lm, n6));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.pcg_update_x, n6));
+    if (it + 1 == iterations) break;  // the last direction update is not needed
+    HOLOCAP_RETURN_IF_ERROR(precond());
+    HOLOCAP_RETURN_IF_ERROR(dot(d.r, d.z, 2 * it + 2));
+    HOLOCAP_RETURN_IF_ERROR(update_p(it));
+  }
+  return OkStatus();
+}
+
+TermEnergies Energies(const std::vector<double>& c, int slot) {
+  TermEnergies e;
+  e.data = c[4 * slot];
+  e.corr = c[4 * slot + 1];
+  e.reg = c[4 * slot + 2];
+  e.total = e.data + e.corr + e.reg;
+  e.data_residuals = static_cast<int>(c[4 * slot + 3]);
+  return e;
+}
+
+}  // namespace
+
+Status SolveNonRigidOnDevice(cl::ProgramRegistry& registry, const NonRigidProblem& problem,
+                             const BlockSparseStructure& structure, const fusion::DeviceViews& views,
+                             fusion::WarpField* warp, SolveReport* report) {
+  const cl::Context& ctx = registry.context();
+  HOLOCAP_ASSIGN_OR_RETURN(Kernels k, GetKernels(registry));
+  HOLOCAP_ASSIGN_OR_RETURN(DeviceProblem d, CreateDeviceProblem(registry, problem, structure, views, *warp, k.fp64));
+  const ::cl::Buffer& lm = d.lm.buffer.get();
+  // Start: evaluate, then the LM state on the device.
+  HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(k, d, d.cur, d.cur_set, 0));
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.lm_init, d.costs.buffer.get(), lm, d.params));
+  HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.lm_init, 1, 1));
+  const int n6 = 6 * d.num_nodes;
+  const size_t commit_items = std::max({d.num_nodes, d.num_vertices, d.num_edges});
+  for (int it = 0; it < d.max_iterations; ++it) {
+    HOLOCAP_RETURN_IF_ERROR(EnqueueAssemble(k, d));
+    HOLOCAP_RETURN_IF_ERROR(EnqueueSolve(k, d, d.pcg_iterations));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.predict, d.jtr.get(), d.x.get(), d.r.get(), d.damping.get(), lm, n6));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.predict, kReduceGroup, kReduceGroup));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.candidate, d.cur.rotations.get(), d.cur.translations.get(), d.x.get(),
+                                              d.cand.rotations.get(), d.cand.translations.get(), lm,
+                                              static_cast<cl_int>(d.num_nodes)));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.candidate, d.num_nodes));
+    HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(k, d, d.cand, d.cand_set, 1));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.lm_decide, d.costs.buffer.get(), lm, d.stats.buffer.get(),
+                                              static_cast<cl_int>(it), d.params));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.lm_decide, 1, 1));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.commit, lm, d.cand.rotations.get(), d.cand.translations.get(),
+                                              d.cand_set.arms.get(), d.cand_set.vmet.get(), d.cand_set.edge_out.get(),
+                                              d.cur.rotations.get(), d.cur.translations.get(), d.cur_set.arms.get(),
+                                              d.cur_set.vmet.get(), d.cur_set.edge_out.get(), d.params));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.commit, commit_items));
+  }
+  // The only read-backs.
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> state, d.lm.Read(ctx));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> stats, d.stats.Read(ctx));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> costs, d.costs.Read(ctx));
+  report->initial = report->final = Energies(costs, 0);
+  report->iterations = static_cast<int>(state[kLmIterations]);
+  for (int it = 0; it < report->iterations; ++it) {
+    const double* st = stats.data() + kStStride * it;
+    SolveIteration rec;
+    rec.energy.data = st[0];
+    rec.energy.corr = st[1];
+    rec.energy.reg = st[2];
+    rec.energy.total = st[3];
+    rec.energy.data_residuals = static_cast<int>(st[4]);
+    rec.mu = st[5];
+    rec.predicted_decrease = st[6];
+    rec.accepted = st[7] != 0;
+    if (rec.accepted) report->final = rec.energy;
+    report->per_iteration.push_back(rec);
+  }
+  const int term = static_cast<int>(state[kLmTermination]);
+  switch (term) {
+    case 0: report->termination = SolveTermination::kMaxIterations; break;
+    case 1: report->termination = SolveTermination::kConverged; break;
+    case 2: report->termination = SolveTermination::kNoProgress; break;
+    case 3:
+      report->termination = SolveTermination::kFailed;
+      report->failure = std::isfinite(report->initial.total) ? "the LM step is not finite"
+                                                              : "the cost at the start warp is not finite";
+      break;
+    default:
+      report->termination = SolveTermination::kNotRun;
+      report->failure =
+          "no data residual: no warped key vertex passes the depth, visibility, distance and normal gates in any view "
+          "(no foreground pixels, or invalid/NaN depth) and there are no correspondences";
+      break;
+  }
+  report->converged = report->termination == SolveTermination::kConverged ||
+                      report->termination == SolveTermination::kNoProgress;
+  if (report->failure.empty()) {
+    fusion::WarpField out = *warp;
+    HOLOCAP_RETURN_IF_ERROR(ReadWarp(ctx, d.cur, &out));
+    bool finite = true;
+    for (int n = 0; n < out.num_nodes(); ++n)
+      finite = finite && out.node_rotations[n].allFinite() && out.node_translations[n].allFinite();
+    if (!finite) {
+      report->converged = false;
+      report->termination = SolveTermination::kFailed;
+      report->failure = "the device returned a non-finite warp";
+    } else {
+      *warp = out;
+    }
+  }
+  (void)kLmCost;
+  (void)kLmStopped;
+  return OkStatus();
+}
+
+Result<DeviceNormalEquations> AssembleNormalEquationsOnDevice(cl::ProgramRegistry& registry,
+                                                              const NonRigidProblem& problem,
+                                                              const BlockSparseStructure& structure,
+                                                              const fusion::DeviceViews& views,
+                                                              const fusion::WarpField& warp) {
+  const cl::Context& ctx = registry.context();
+  HOLOCAP_ASSIGN_OR_RETURN(Kernels k, GetKernels(registry));
+  HOLOCAP_ASSIGN_OR_RETURN(DeviceProblem d, CreateDeviceProblem(registry, problem, structure, views, warp, k.fp64));
+  HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(k, d, d.cur, d.cur_set, 0));
+  HOLOCAP_RETURN_IF_ERROR(EnqueueAssemble(k, d));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> jtj, d.jtj.Download(ctx));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> jtr, d.jtr.Download(ctx));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> costs, d.costs.Read(ctx));
+  DeviceNormalEquations out;
+  out.jtj.resize(structure.num_blocks());
+  for (int b = 0; b < structure.num_blocks(); ++b)
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) out.jtj[b](i, j) = jtj[36 * b + 6 * i + j];
+  out.jtr = Eigen::Map<const Eigen::VectorXf>(jtr.data(), jtr.size()).cast<double>();
+  out.energy = Energies(costs, 0);
+  return out;
+}
+
+Result<Eigen::VectorXd> SolvePcgOnDevice(cl::ProgramRegistry& registry, const BlockSparseStructure& structure,
+                                         const std::vector<Matrix6d>& jtj, const Eigen::VectorXd& jtr, double mu,
+                                         int iterations) {
+  if (static_cast<int>(jtj.size()) != structure.num_blocks() || jtr.size() != 6 * structure.num_nodes || iterations < 1)
+    return InvalidArgumentError("SolvePcgOnDevice: jtj must have one block per structure block, jtr 6·#N entries, "
+                                "and iterations must be >= 1");
+  const cl::Context& ctx = registry.context();
+  HOLOCAP_ASSIGN_OR_RETURN(Kernels k, GetKernels(registry));
+  DeviceProblem d;
+  d.ctx = &ctx;
+  HOLOCAP_RETURN_IF_ERROR(UploadStructure(ctx, structure, &d));
+  d.params.num_nodes = structure.num_nodes;
+  HOLOCAP_ASSIGN_OR_RETURN(d.scal, RealBuffer::Create(ctx, 2 * static_cast<size_t>(iterations + 1), k.fp64));
+  HOLOCAP_ASSIGN_OR_RETURN(d.lm, RealBuffer::Create(ctx, kLmSize, k.fp64));
+  std::vector<double> lm(kLmSize, 0.0);
+  lm[1] = mu;  // LM_MU
+  HOLOCAP_RETURN_IF_ERROR(d.lm.Write(ctx, lm));
+  std::vector<float> h(36 * jtj.size());
+  for (size_t b = 0; b < jtj.size(); ++b)
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) h[36 * b + 6 * i + j] = static_cast<float>(jtj[b](i, j));
+  HOLOCAP_RETURN_IF_ERROR(d.jtj.Write(ctx, h));
+  std::vector<float> g(jtr.data(), jtr.data() + jtr.size());
+  HOLOCAP_RETURN_IF_ERROR(d.jtr.Write(ctx, g));
+  HOLOCAP_RETURN_IF_ERROR(EnqueueSolve(k, d, iterations));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> x, d.x.Download(ctx));
+  return Eigen::Map<const Eigen::VectorXf>(x.data(), x.size()).cast<double>().eval();
 }
 
 }  // namespace holocap::solver

@@ -1,2 +1,746 @@
-// Placeholder: filled in by the device backend.
-__kernel void nr_placeholder(__global float* x) { x[get_global_id(0)] = 0.0f; }
+// The non-rigid LM solve on the device (solver/non_rigid_device.cc; maths in
+// solver/non_rigid_problem.h). One LM iteration is a fixed sequence of launches with no host wait:
+//   evaluate(x)    nr_warp → per view: fill z-buffer, nr_splat, nr_data_view → nr_corr → nr_edges
+//                  → nr_reduce_cost                      (per-vertex M_v, h_v; per-edge f, κ, d; costs)
+//   assemble       nr_assemble (one work-group per 6×6 block, bucketed, local-memory reduction)
+//   damp + solve   nr_damping (D = mean diagonal) → nr_precond (6×6 Cholesky inverse of H_kk + μD)
+//                  → PCG: pcg_init, pcg_precond, pcg_dot, pcg_spmv, pcg_update_x, pcg_update_p
+//   step           nr_predict (model decrease) → nr_candidate (R ← exp(ω)R, t += δt)
+//   evaluate(x′)   into the candidate buffers
+//   decide         nr_lm_decide (one work-item: ρ, Nielsen μ update, stop tests, per-iteration
+//                  record) → nr_commit (copy candidate → current when accepted)
+// Every kernel of an iteration returns at once when lm[LM_STOPPED] is set (uniform early exit), so
+// iterations enqueued past convergence cost a launch each and change nothing.
+//
+// Atomics-free assembly: JᵀJ block (a, b) = Σ over its bucket of (vertex v, slot s, slot s′)
+// w_s w_s′ B_sᵀ M_v B_s′ with B_s = [−[a_s]×, I] and M_v the vertex's 3×3 metric summed over its
+// data residuals and correspondences (pre-global frame), plus its (directed edge, role) ARAP terms.
+// The per-vertex sums are written by one work-item per vertex (views are separate launches that
+// add in order), so no float atomics are needed anywhere; the z-buffer uses atomic_min on int µm.
+#pragma OPENCL FP_CONTRACT OFF
+#ifdef cl_khr_fp64
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+typedef double real;
+#else
+typedef float real;
+#endif
+
+#define NR_WG 64       // work-group size of nr_assemble (a power of two)
+#define NR_REDUCE 256  // work-group size of the single-group reductions
+
+// LM state (real array).
+#define LM_COST 0
+#define LM_MU 1
+#define LM_NU 2
+#define LM_REJECTIONS 3
+#define LM_STOPPED 4
+#define LM_TERMINATION 5  // 0 running, 1 converged, 2 no progress, 3 non-finite, 4 no residuals
+#define LM_ITERATIONS 6
+#define LM_ACCEPTED 7
+#define LM_PRED 8
+#define LM_SIZE 16
+// Per-iteration record (real): data, corr, reg, total, data residuals, μ, predicted, accepted.
+#define ST_STRIDE 8
+// Per-vertex metric (float × 12): M xx xy xz yy yz zz, h x y z, data cost, corr cost, data count.
+#define VM_STRIDE 12
+// Per directed edge (float × 8): f xyz, κ = λ_r w_ij ρ′, d xyz, cost.
+#define ED_STRIDE 8
+
+typedef struct {
+  float data_weight;
+  float corr_tau;
+  float reg_tau;
+  float min_depth_m;
+  float gate2;        // distance gate², m²
+  float normal_gate;
+  float rel_tol;
+  float initial_mu;
+  int slack_um;
+  int splat_r;
+  int num_vertices;
+  int num_edges;
+  int num_nodes;
+  int num_corr;       // correspondences with confidence > 0
+  int max_rejections;
+  int pad0;
+} NrParams;
+
+static inline int nr_stopped(__global const real* lm) { return lm[LM_STOPPED] != (real)0; }
+
+// ((m0·x + m1·y) + m2·z) + t with row-major 3×4 m: the host's order (no fused multiply-add).
+static inline float3 apply34(__global const float* m, float3 p) {
+  float3 o;
+  o.x = ((m[0] * p.x + m[1] * p.y) + m[2] * p.z) + m[3];
+  o.y = ((m[4] * p.x + m[5] * p.y) + m[6] * p.z) + m[7];
+  o.z = ((m[8] * p.x + m[9] * p.y) + m[10] * p.z) + m[11];
+  return o;
+}
+static inline float3 rotate34(__global const float* m, float3 p) {
+  return (float3)((m[0] * p.x + m[1] * p.y) + m[2] * p.z, (m[4] * p.x + m[5] * p.y) + m[6] * p.z,
+                  (m[8] * p.x + m[9] * p.y) + m[10] * p.z);
+}
+// Rᵀp for the rotation part of a row-major 3×4.
+static inline float3 rotate34_t(__global const float* m, float3 p) {
+  return (float3)(m[0] * p.x + m[4] * p.y + m[8] * p.z, m[1] * p.x + m[5] * p.y + m[9] * p.z,
+                  m[2] * p.x + m[6] * p.y + m[10] * p.z);
+}
+static inline float3 rot9(__global const float* R, float3 p) {
+  return (float3)((R[0] * p.x + R[1] * p.y) + R[2] * p.z, (R[3] * p.x + R[4] * p.y) + R[5] * p.z,
+                  (R[6] * p.x + R[7] * p.y) + R[8] * p.z);
+}
+static inline float dot3(float3 a, float3 b) { return (a.x * b.x + a.y * b.y) + a.z * b.z; }
+static inline float3 cross3(float3 a, float3 b) {
+  return (float3)(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
+}
+static inline int depth_um(float z) { return (int)(z * 1.0e6f); }
+
+static inline float robust_rho(float s, float tau) {
+  const float t2 = tau * tau;
+  return s < t2 ? s * (1.0f - s / (2.0f * t2)) : 0.5f * t2;
+}
+static inline float robust_drho(float s, float tau) {
+  const float t2 = tau * tau;
+  return s < t2 ? 1.0f - s / t2 : 0.0f;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Evaluation
+
+// One work-item per key vertex: the warp (fusion::WarpPoint/WarpNormal, in the host's order), the
+// arms a_s = R_k(v − g_k) and a cleared metric.
+__kernel void nr_warp(__global const float4* key_vertex, __global const float4* key_normal,
+                      __global const int* skin_nodes, __global const float* skin_weights,
+                      __global const float4* node_pos, __global const float* rotations,
+                      __global const float4* translations, __global const float* global_rt,
+                      __global float4* warped, __global float4* warped_n, __global float4* arms,
+                      __global float* vmet, __global const real* lm, const NrParams p) {
+  const int v = get_global_id(0);
+  if (v >= p.num_vertices || nr_stopped(lm)) return;
+  const float3 x = key_vertex[v].xyz, n = key_normal[v].xyz;
+  float3 b = (float3)(0.0f), nb = (float3)(0.0f);
+  float total = 0.0f;
+  for (int s = 0; s < 4; ++s) {
+    const int k = skin_nodes[4 * v + s];
+    float3 a = (float3)(0.0f);
+    if (k >= 0) {
+      const float w = skin_weights[4 * v + s];
+      const float3 g = node_pos[k].xyz;
+      const float3 t = translations[k].xyz;
+      a = rot9(rotations + 9 * k, x - g);
+      b.x = b.x + w * ((a.x + g.x) + t.x);
+      b.y = b.y + w * ((a.y + g.y) + t.y);
+      b.z = b.z + w * ((a.z + g.z) + t.z);
+      const float3 rn = rot9(rotations + 9 * k, n);
+      nb.x = nb.x + w * rn.x;
+      nb.y = nb.y + w * rn.y;
+      nb.z = nb.z + w * rn.z;
+      total = total + w;
+    }
+    arms[4 * v + s] = (float4)(a, 0.0f);
+  }
+  if (!(total > 0.0f)) {
+    b = x;
+    nb = n;
+  }
+  warped[v] = (float4)(apply34(global_rt, b), 1.0f);
+  const float3 gn = rotate34(global_rt, nb);
+  const float len = sqrt(dot3(gn, gn));
+  warped_n[v] = len > 0.0f ? (float4)(gn / len, 0.0f) : (float4)(0.0f);
+  for (int i = 0; i < VM_STRIDE; ++i) vmet[VM_STRIDE * v + i] = 0.0f;
+}
+
+// Projection shared by the splat and the association (the host's AssociateData order).
+static inline int nr_project(__constant const CameraParams* cam, __global const float* depth_T_world, float3 pw,
+                             float min_depth, float3* pc, int* px, int* py) {
+  *pc = apply34(depth_T_world, pw);
+  if (!((*pc).z > min_depth) || !((*pc).z < 2000.0f)) return 0;
+  const float u = cam->fx * (*pc).x / (*pc).z + cam->cx;
+  const float vv = cam->fy * (*pc).y / (*pc).z + cam->cy;
+  if (!(fabs(u) < 1e6f) || !(fabs(vv) < 1e6f)) return 0;
+  *px = (int)floor(u + 0.5f);
+  *py = (int)floor(vv + 0.5f);
+  return 1;
+}
+
+// One work-item per warped vertex: atomic_min of its depth (µm) over a (2r+1)² splat.
+__kernel void nr_splat(__global const float4* warped, __constant const CameraParams* cam,
+                       __global const float* depth_T_world, volatile __global int* zbuf, __global const real* lm,
+                       const NrParams p) {
+  const int v = get_global_id(0);
+  if (v >= p.num_vertices || nr_stopped(lm)) return;
+  float3 pc;
+  int px, py;
+  if (!nr_project(cam, depth_T_world, warped[v].xyz, p.min_depth_m, &pc, &px, &py)) return;
+  const int z = depth_um(pc.z);
+  for (int dy = -p.splat_r; dy <= p.splat_r; ++dy)
+    for (int dx = -p.splat_r; dx <= p.splat_r; ++dx) {
+      const int x = px + dx, y = py + dy;
+      if (x < 0 || y < 0 || x >= cam->width || y >= cam->height) continue;
+      atomic_min(&zbuf[y * cam->width + x], z);
+    }
+}
+
+// One work-item per vertex, one launch per view: the §5.1 gates, then the point-to-plane residual
+// r = n_dᵀ(p − ṽ) added to the vertex metric in the pre-global frame (m = G_Rᵀ n_d):
+// M += λ m mᵀ, h += −λ r m, cost += λ r².
+__kernel void nr_data_view(__global const float4* warped, __global const float4* warped_n, __global float* vmet,
+                           __constant const CameraParams* cam, __global const float* depth_T_world,
+                           __global const float* world_T_depth, __global const int* zbuf,
+                           __global const float4* view_vertex, __global const float4* view_normal,
+                           __global const float* global_rt, __global const real* lm, const NrParams p) {
+  const int v = get_global_id(0);
+  if (v >= p.num_vertices || nr_stopped(lm) || !(p.data_weight > 0.0f)) return;
+  const float3 vt = warped[v].xyz;
+  float3 pc;
+  int px, py;
+  if (!nr_project(cam, depth_T_world, vt, p.min_depth_m, &pc, &px, &py)) return;
+  if (px < 0 || py < 0 || px >= cam->width || py >= cam->height) return;
+  const int pix = py * cam->width + px;
+  if (depth_um(pc.z) > zbuf[pix] + p.slack_um) return;
+  const float4 dv = view_vertex[pix], dn = view_normal[pix];
+  if (!(dv.w > 0.0f) || !(dn.w > 0.0f)) return;
+  if (!isfinite(dv.x) || !isfinite(dv.y) || !isfinite(dv.z) || !isfinite(dn.x) || !isfinite(dn.y) || !isfinite(dn.z))
+    return;
+  const float3 pw = apply34(world_T_depth, dv.xyz);
+  const float3 nw = rotate34(world_T_depth, dn.xyz);
+  const float3 diff = pw - vt;
+  if (!(dot3(diff, diff) < p.gate2)) return;
+  if (!(dot3(warped_n[v].xyz, nw) > p.normal_gate)) return;
+  const float r = dot3(nw, diff);
+  const float3 m = rotate34_t(global_rt, nw);
+  const float lam = p.data_weight;
+  __global float* o = vmet + VM_STRIDE * v;
+  o[0] += lam * m.x * m.x;
+  o[1] += lam * m.x * m.y;
+  o[2] += lam * m.x * m.z;
+  o[3] += lam * m.y * m.y;
+  o[4] += lam * m.y * m.z;
+  o[5] += lam * m.z * m.z;
+  o[6] -= lam * r * m.x;
+  o[7] -= lam * r * m.y;
+  o[8] -= lam * r * m.z;
+  o[9] += lam * r * r;
+  o[11] += 1.0f;
+}
+
+// One work-item per vertex: its correspondences (CSR, host-sorted by vertex; target.w = λ_c·c).
+// f = ṽ − q, K = ρ′I: M += κI, h += κ G_Rᵀ f, cost += λ_c c φ(‖f‖²).
+__kernel void nr_corr(__global const float4* warped, __global float* vmet, __global const int* corr_offsets,
+                      __global const float4* corr_targets, __global const float* global_rt,
+                      __global const real* lm, const NrParams p) {
+  const int v = get_global_id(0);
+  if (v >= p.num_vertices || nr_stopped(lm)) return;
+  const int begin = corr_offsets[v], end = corr_offsets[v + 1];
+  if (begin == end) return;
+  const float3 vt = warped[v].xyz;
+  __global float* o = vmet + VM_STRIDE * v;
+  for (int c = begin; c < end; ++c) {
+    const float4 q = corr_targets[c];
+    const float3 f = vt - q.xyz;
+    const float s = dot3(f, f);
+    const float kappa = q.w * robust_drho(s, p.corr_tau);
+    const float3 fl = rotate34_t(global_rt, f);
+    o[0] += kappa;
+    o[3] += kappa;
+    o[5] += kappa;
+    o[6] += kappa * fl.x;
+    o[7] += kappa * fl.y;
+    o[8] += kappa * fl.z;
+    o[10] += q.w * robust_rho(s, p.corr_tau);
+  }
+}
+
+// One work-item per directed edge i → j: f = R_i(g_j − g_i) + g_i + t_i − (g_j + t_j), d, κ, cost.
+__kernel void nr_edges(__global const float4* node_pos, __global const float* rotations,
+                       __global const float4* translations, __global const int* edge_source,
+                       __global const int* edge_target, __global const float* edge_weight, __global float* edge_out,
+                       __global const real* lm, const NrParams p) {
+  const int e = get_global_id(0);
+  if (e >= p.num_edges || nr_stopped(lm)) return;
+  const int i = edge_source[e], j = edge_target[e];
+  const float3 gi = node_pos[i].xyz, gj = node_pos[j].xyz;
+  const float3 d = rot9(rotations + 9 * i, gj - gi);
+  const float3 f = d + gi + translations[i].xyz - gj - translations[j].xyz;
+  const float s = dot3(f, f);
+  const float w = edge_weight[e];  // λ_r · w_ij
+  __global float* o = edge_out + ED_STRIDE * e;
+  o[0] = f.x;
+  o[1] = f.y;
+  o[2] = f.z;
+  o[3] = w * robust_drho(s, p.reg_tau);
+  o[4] = d.x;
+  o[5] = d.y;
+  o[6] = d.z;
+  o[7] = w * robust_rho(s, p.reg_tau);
+}
+
+// One work-group of NR_REDUCE: costs[4·slot + (data, corr, reg, data count)].
+__kernel void nr_reduce_cost(__global const float* vmet, __global const float* edge_out, __global real* costs,
+                             const int slot, __global const real* lm, const NrParams p) {
+  if (nr_stopped(lm)) return;
+  __local real scratch[4 * NR_REDUCE];
+  const int lid = get_local_id(0);
+  real acc[4] = {0, 0, 0, 0};
+  for (int v = lid; v < p.num_vertices; v += NR_REDUCE) {
+    acc[0] += vmet[VM_STRIDE * v + 9];
+    acc[1] += vmet[VM_STRIDE * v + 10];
+    acc[3] += vmet[VM_STRIDE * v + 11];
+  }
+  for (int e = lid; e < p.num_edges; e += NR_REDUCE) acc[2] += edge_out[ED_STRIDE * e + 7];
+  for (int k = 0; k < 4; ++k) scratch[4 * lid + k] = acc[k];
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (int stride = NR_REDUCE / 2; stride > 0; stride >>= 1) {
+    if (lid < stride)
+      for (int k = 0; k < 4; ++k) scratch[4 * lid + k] += scratch[4 * (lid + stride) + k];
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  if (lid < 4) costs[4 * slot + lid] = scratch[lid];
+}
+
+// ---------------------------------------------------------------------------------------------
+// Assembly
+
+// X (row-major 3×3) = [a]× M for symmetric M given as (xx, xy, xz, yy, yz, zz).
+static inline void hat_times(float3 a, const float* M, float* X) {
+  const float m[9] = {M[0], M[1], M[2], M[1], M[3], M[4], M[2], M[4], M[5]};
+  // [a]× rows: (0, −az, ay), (az, 0, −ax), (−ay, ax, 0)
+  for (int j = 0; j < 3; ++j) {
+    X[0 * 3 + j] = -a.z * m[3 + j] + a.y * m[6 + j];
+    X[1 * 3 + j] = a.z * m[0 + j] - a.x * m[6 + j];
+    X[2 * 3 + j] = -a.y * m[0 + j] + a.x * m[3 + j];
+  }
+}
+// Y = X [b]× for row-major X.
+static inline void times_hat(const float* X, float3 b, float* Y) {
+  // [b]× columns: c0 = (0, bz, −by), c1 = (−bz, 0, bx), c2 = (by, −bx, 0)
+  for (int i = 0; i < 3; ++i) {
+    const float x0 = X[3 * i], x1 = X[3 * i + 1], x2 = X[3 * i + 2];
+    Y[3 * i + 0] = x1 * b.z - x2 * b.y;
+    Y[3 * i + 1] = -x0 * b.z + x2 * b.x;
+    Y[3 * i + 2] = x0 * b.y - x1 * b.x;
+  }
+}
+
+// acc (6×6 row-major) += c · [TL TR; BL BR] with 3×3 row-major parts (null = zero).
+static inline void add_block(float* acc, float c, const float* TL, const float* TR, const float* BL, const float* BR) {
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      if (TL) acc[6 * i + j] += c * TL[3 * i + j];
+      if (TR) acc[6 * i + 3 + j] += c * TR[3 * i + j];
+      if (BL) acc[6 * (3 + i) + j] += c * BL[3 * i + j];
+      if (BR) acc[6 * (3 + i) + 3 + j] += c * BR[3 * i + j];
+    }
+}
+
+// One work-group per block (a, b). Blocks < num_nodes are node a's diagonal and also produce Jᵀr.
+__kernel void nr_assemble(__global const int* block_row, __global const int* block_col,
+                          __global const int* vertex_offsets, __global const int* vertex_entries,
+                          __global const int* edge_offsets, __global const int* edge_entries,
+                          __global const float* skin_weights, __global const float4* arms, __global const float* vmet,
+                          __global const float* edge_out, __global float* jtj, __global float* jtr,
+                          __global const real* lm, const NrParams p) {
+  if (nr_stopped(lm)) return;
+  const int blk = get_group_id(0);
+  const int lid = get_local_id(0);
+  const int diagonal = blk < p.num_nodes;
+  __local float scratch[42 * NR_WG];
+  float acc[42];
+  for (int k = 0; k < 42; ++k) acc[k] = 0.0f;
+  float X[9], Y[9], Z[9];
+  for (int e = vertex_offsets[blk] + lid; e < vertex_offsets[blk + 1]; e += NR_WG) {
+    const int packed = vertex_entries[e];
+    const int v = packed >> 4, sa = (packed >> 2) & 3, sb = packed & 3;
+    const float wab = skin_weights[4 * v + sa] * skin_weights[4 * v + sb];
+    const float3 aa = arms[4 * v + sa].xyz, ab = arms[4 * v + sb].xyz;
+    __global const float* mv = vmet + VM_STRIDE * v;
+    const float M[6] = {mv[0], mv[1], mv[2], mv[3], mv[4], mv[5]};
+    const float Mf[9] = {M[0], M[1], M[2], M[1], M[3], M[4], M[2], M[4], M[5]};
+    hat_times(aa, M, X);  // [a_a]× M
+    times_hat(X, ab, Y);  // [a_a]× M [a_b]×
+    // Z = M [a_b]× = −([a_b]× M)ᵀ … computed directly.
+    times_hat(Mf, ab, Z);
+    for (int k = 0; k < 9; ++k) {
+      Y[k] = -Y[k];
+      Z[k] = -Z[k];
+    }
+    add_block(acc, wab, Y, X, Z, Mf);
+    if (diagonal && sa == sb) {
+      const float w = skin_weights[4 * v + sa];
+      const float3 h = (float3)(mv[6], mv[7], mv[8]);
+      const float3 ah = cross3(aa, h);
+      acc[36] += w * ah.x;
+      acc[37] += w * ah.y;
+      acc[38] += w * ah.z;
+      acc[39] += w * h.x;
+      acc[40] += w * h.y;
+      acc[41] += w * h.z;
+    }
+  }
+  const float I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  const float mI3[9] = {-1, 0, 0, 0, -1, 0, 0, 0, -1};
+  for (int e = edge_offsets[blk] + lid; e < edge_offsets[blk + 1]; e += NR_WG) {
+    const int packed = edge_entries[e];
+    const int edge = packed >> 2, role = packed & 3;
+    __global const float* eo = edge_out + ED_STRIDE * edge;
+    const float3 f = (float3)(eo[0], eo[1], eo[2]);
+    const float kappa = eo[3];
+    const float3 d = (float3)(eo[4], eo[5], eo[6]);
+    // D = [d]× (row-major), D² via times_hat.
+    const float D[9] = {0, -d.z, d.y, d.z, 0, -d.x, -d.y, d.x, 0};
+    float mD[9], mD2[9];
+    for (int k = 0; k < 9; ++k) mD[k] = -D[k];
+    times_hat(D, d, X);  // D²
+    for (int k = 0; k < 9; ++k) mD2[k] = -X[k];
+    if (role == 0) {  // tail diagonal: κ[−D², D; −D, I]
+      add_block(acc, kappa, mD2, D, mD, I3);
+      const float3 df = cross3(d, f);
+      acc[36] += kappa * df.x;
+      acc[37] += kappa * df.y;
+      acc[38] += kappa * df.z;
+      acc[39] += kappa * f.x;
+      acc[40] += kappa * f.y;
+      acc[41] += kappa * f.z;
+    } else if (role == 1) {  // head diagonal: κ[0, 0; 0, I]
+      add_block(acc, kappa, 0, 0, 0, I3);
+      acc[39] -= kappa * f.x;
+      acc[40] -= kappa * f.y;
+      acc[41] -= kappa * f.z;
+    } else if (role == 2) {  // row = tail, col = head: κ[0, −D; 0, −I]
+      add_block(acc, kappa, 0, mD, 0, mI3);
+    } else {  // row = head, col = tail: κ[0, 0; D, −I]
+      add_block(acc, kappa, 0, 0, D, mI3);
+    }
+  }
+  for (int k = 0; k < 42; ++k) scratch[42 * lid + k] = acc[k];
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (int stride = NR_WG / 2; stride > 0; stride >>= 1) {
+    if (lid < stride)
+      for (int k = 0; k < 42; ++k) scratch[42 * lid + k] += scratch[42 * (lid + stride) + k];
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  if (lid < 36) jtj[36 * blk + lid] = scratch[lid];
+  if (diagonal && lid < 6) jtr[6 * blk + lid] = scratch[36 + lid];
+}
+
+// ---------------------------------------------------------------------------------------------
+// Damping, preconditioner, PCG
+
+// One work-group of NR_REDUCE: D_j = mean_k H_kk(j, j), floored at 1e-12 · max (§6).
+__kernel void nr_damping(__global const float* jtj, __global float* damping, __global const real* lm,
+                         const NrParams p) {
+  if (nr_stopped(lm)) return;
+  __local real scratch[6 * NR_REDUCE];
+  const int lid = get_local_id(0);
+  real acc[6] = {0, 0, 0, 0, 0, 0};
+  for (int k = lid; k < p.num_nodes; k += NR_REDUCE)
+    for (int j = 0; j < 6; ++j) acc[j] += jtj[36 * k + 7 * j];
+  for (int j = 0; j < 6; ++j) scratch[6 * lid + j] = acc[j];
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (int stride = NR_REDUCE / 2; stride > 0; stride >>= 1) {
+    if (lid < stride)
+      for (int j = 0; j < 6; ++j) scratch[6 * lid + j] += scratch[6 * (lid + stride) + j];
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  if (lid == 0) {
+    real mx = 0;
+    for (int j = 0; j < 6; ++j) mx = fmax(mx, scratch[j] / p.num_nodes);
+    const real fl = fmax((real)1e-12 * mx, (real)1e-20);
+    for (int j = 0; j < 6; ++j) damping[j] = (float)fmax(scratch[j] / p.num_nodes, fl);
+  }
+}
+
+// One work-item per node: P_k = (H_kk + μD)⁻¹ by Cholesky (real), stored 36 floats. A block that
+// is not positive definite (float round-off on an empty node) falls back to the inverse diagonal.
+__kernel void nr_precond(__global const float* jtj, __global const float* damping, __global float* precond,
+                         __global const real* lm, const NrParams p) {
+  const int k = get_global_id(0);
+  if (k >= p.num_nodes || nr_stopped(lm)) return;
+  const real mu = lm[LM_MU];
+  real A[36], L[36];
+  for (int i = 0; i < 36; ++i) {
+    A[i] = jtj[36 * k + i];
+    L[i] = 0;
+  }
+  for (int j = 0; j < 6; ++j) A[7 * j] += mu * damping[j];
+  int ok = 1;
+  for (int j = 0; j < 6 && ok; ++j) {
+    real s = A[7 * j];
+    for (int q = 0; q < j; ++q) s -= L[6 * j + q] * L[6 * j + q];
+    if (!(s > 0)) {
+      ok = 0;
+      break;
+    }
+    L[7 * j] = sqrt(s);
+    for (int i = j + 1; i < 6; ++i) {
+      real t = A[6 * i + j];
+      for (int q = 0; q < j; ++q) t -= L[6 * i + q] * L[6 * j + q];
+      L[6 * i + j] = t / L[7 * j];
+    }
+  }
+  __global float* out = precond + 36 * k;
+  if (!ok) {
+    for (int i = 0; i < 36; ++i) out[i] = 0.0f;
+    for (int j = 0; j < 6; ++j) out[7 * j] = A[7 * j] > 0 ? (float)(1 / A[7 * j]) : 0.0f;
+    return;
+  }
+  // Columns of A⁻¹: solve L Lᵀ x = e_c.
+  for (int c = 0; c < 6; ++c) {
+    real y[6], x[6];
+    for (int i = 0; i < 6; ++i) {
+      real s = (i == c) ? 1 : 0;
+      for (int q = 0; q < i; ++q) s -= L[6 * i + q] * y[q];
+      y[i] = s / L[7 * i];
+    }
+    for (int i = 5; i >= 0; --i) {
+      real s = y[i];
+      for (int q = i + 1; q < 6; ++q) s -= L[6 * q + i] * x[q];
+      x[i] = s / L[7 * i];
+    }
+    for (int i = 0; i < 6; ++i) out[6 * i + c] = (float)x[i];
+  }
+}
+
+// x = 0, r = b = −g.
+__kernel void pcg_init(__global const float* jtr, __global float* x, __global float* r, __global const real* lm,
+                       const int n) {
+  const int i = get_global_id(0);
+  if (i >= n || nr_stopped(lm)) return;
+  x[i] = 0.0f;
+  r[i] = -jtr[i];
+}
+
+// z_k = P_k r_k, one work-item per node.
+__kernel void pcg_precond(__global const float* precond, __global const float* r, __global float* z,
+                          __global const real* lm, const int num_nodes) {
+  const int k = get_global_id(0);
+  if (k >= num_nodes || nr_stopped(lm)) return;
+  __global const float* P = precond + 36 * k;
+  for (int i = 0; i < 6; ++i) {
+    float s = 0.0f;
+    for (int j = 0; j < 6; ++j) s += P[6 * i + j] * r[6 * k + j];
+    z[6 * k + i] = s;
+  }
+}
+
+// One work-group of NR_REDUCE: out[slot] = a·b.
+__kernel void pcg_dot(__global const float* a, __global const float* b, __global real* out, const int slot,
+                      __global const real* lm, const int n) {
+  if (nr_stopped(lm)) return;
+  __local real scratch[NR_REDUCE];
+  const int lid = get_local_id(0);
+  real acc = 0;
+  for (int i = lid; i < n; i += NR_REDUCE) acc += (real)a[i] * (real)b[i];
+  scratch[lid] = acc;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (int stride = NR_REDUCE / 2; stride > 0; stride >>= 1) {
+    if (lid < stride) scratch[lid] += scratch[lid + stride];
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  if (lid == 0) out[slot] = scratch[0];
+}
+
+// q = (H + μD) p, one work-item per node row of the full symmetric block matrix.
+__kernel void pcg_spmv(__global const float* jtj, __global const int* row_offsets, __global const int2* row_entries,
+                       __global const float* damping, __global const float* pv, __global float* q,
+                       __global const real* lm, const int num_nodes) {
+  const int k = get_global_id(0);
+  if (k >= num_nodes || nr_stopped(lm)) return;
+  float y[6] = {0, 0, 0, 0, 0, 0};
+  for (int e = row_offsets[k]; e < row_offsets[k + 1]; ++e) {
+    const int2 en = row_entries[e];
+    const int blk = en.x >> 1, transposed = en.x & 1, col = en.y;
+    __global const float* B = jtj + 36 * blk;
+    __global const float* xc = pv + 6 * col;
+    if (!transposed) {
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j) y[i] += B[6 * i + j] * xc[j];
+    } else {
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j) y[i] += B[6 * j + i] * xc[j];
+    }
+  }
+  const float mu = (float)lm[LM_MU];
+  for (int i = 0; i < 6; ++i) q[6 * k + i] = y[i] + mu * damping[i] * pv[6 * k + i];
+}
+
+// α = rz_k / pq_k (0 when either is not positive and finite); x += αp, r −= αq.
+// scal[2k] = r_k·z_k, scal[2k+1] = p_k·q_k.
+__kernel void pcg_update_x(__global float* x, __global float* r, __global const float* pv, __global const float* q,
+                           __global const real* scal, const int k, __global const real* lm, const int n) {
+  const int i = get_global_id(0);
+  if (i >= n || nr_stopped(lm)) return;
+  const real rz = scal[2 * k], pq = scal[2 * k + 1];
+  const float alpha = (rz > 0 && pq > 0 && isfinite((float)(rz / pq))) ? (float)(rz / pq) : 0.0f;
+  x[i] += alpha * pv[i];
+  r[i] -= alpha * q[i];
+}
+
+// β = rz_{k+1} / rz_k (0 for k < 0, the first direction); p = z + βp.
+__kernel void pcg_update_p(__global float* pv, __global const float* z, __global const real* scal, const int k,
+                           __global const real* lm, const int n) {
+  const int i = get_global_id(0);
+  if (i >= n || nr_stopped(lm)) return;
+  float beta = 0.0f;
+  if (k >= 0) {
+    const real a = scal[2 * k + 2], b = scal[2 * k];
+    beta = (b > 0 && isfinite((float)(a / b))) ? (float)(a / b) : 0.0f;
+  }
+  pv[i] = z[i] + beta * pv[i];
+}
+
+// One work-group of NR_REDUCE: lm[LM_PRED] = −gᵀx + xᵀr_cg + μ xᵀDx, the decrease the quadratic
+// model predicts for the PCG step x with residual r_cg = −g − (H + μD)x (solver/non_rigid_problem.h);
+// NaN when x is not finite.
+__kernel void nr_predict(__global const float* jtr, __global const float* x, __global const float* r,
+                         __global const float* damping, __global real* lm, const int n) {
+  if (nr_stopped(lm)) return;
+  __local real scratch[NR_REDUCE];
+  const int lid = get_local_id(0);
+  const real mu = lm[LM_MU];
+  real acc = 0;
+  for (int i = lid; i < n; i += NR_REDUCE) {
+    const real xi = x[i];
+    acc += -(real)jtr[i] * xi + xi * (real)r[i] + mu * (real)damping[i % 6] * xi * xi;
+  }
+  scratch[lid] = acc;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (int stride = NR_REDUCE / 2; stride > 0; stride >>= 1) {
+    if (lid < stride) scratch[lid] += scratch[lid + stride];
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  if (lid == 0) lm[LM_PRED] = scratch[0];
+}
+
+// One work-item per node: R′ = exp([ω]×) R, t′ = t + δt (Rodrigues, series below 1e-8 rad²).
+__kernel void nr_candidate(__global const float* rotations, __global const float4* translations,
+                           __global const float* x, __global float* cand_rotations, __global float4* cand_translations,
+                           __global const real* lm, const int num_nodes) {
+  const int k = get_global_id(0);
+  if (k >= num_nodes || nr_stopped(lm)) return;
+  const float3 w = (float3)(x[6 * k], x[6 * k + 1], x[6 * k + 2]);
+  const float th2 = dot3(w, w);
+  float a, b;
+  if (th2 < 1e-8f) {
+    a = 1.0f - th2 / 6.0f;
+    b = 0.5f - th2 / 24.0f;
+  } else {
+    const float th = sqrt(th2);
+    a = sin(th) / th;
+    b = (1.0f - cos(th)) / th2;
+  }
+  const float W[9] = {0, -w.z, w.y, w.z, 0, -w.x, -w.y, w.x, 0};
+  float E[9];
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      float ww = 0.0f;
+      for (int q = 0; q < 3; ++q) ww += W[3 * i + q] * W[3 * q + j];
+      E[3 * i + j] = (i == j ? 1.0f : 0.0f) + a * W[3 * i + j] + b * ww;
+    }
+  __global const float* R = rotations + 9 * k;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      cand_rotations[9 * k + 3 * i + j] = E[3 * i] * R[j] + E[3 * i + 1] * R[3 + j] + E[3 * i + 2] * R[6 + j];
+  cand_translations[k] = translations[k] + (float4)(x[6 * k + 3], x[6 * k + 4], x[6 * k + 5], 0.0f);
+}
+
+// ---------------------------------------------------------------------------------------------
+// LM bookkeeping
+
+// One work-item, after the start evaluation (costs slot 0).
+__kernel void nr_lm_init(__global const real* costs, __global real* lm, const NrParams p) {
+  for (int i = 0; i < LM_SIZE; ++i) lm[i] = 0;
+  const real total = costs[0] + costs[1] + costs[2];
+  lm[LM_COST] = total;
+  lm[LM_MU] = p.initial_mu;
+  lm[LM_NU] = 2;
+  if (costs[3] == 0 && p.num_corr == 0) {
+    lm[LM_STOPPED] = 1;
+    lm[LM_TERMINATION] = 4;
+  } else if (!isfinite(total)) {
+    lm[LM_STOPPED] = 1;
+    lm[LM_TERMINATION] = 3;
+  } else if (total == 0) {
+    lm[LM_STOPPED] = 1;
+    lm[LM_TERMINATION] = 1;
+  }
+}
+
+// One work-item, after the candidate evaluation (costs slot 1): the accept/reject decision, μ
+// update (Nielsen on success, ×ν with ν doubling on failure), the stop tests and the record.
+__kernel void nr_lm_decide(__global const real* costs, __global real* lm, __global real* stats, const int iteration,
+                           const NrParams p) {
+  if (nr_stopped(lm)) {
+    lm[LM_ACCEPTED] = 0;
+    return;
+  }
+  const real E = lm[LM_COST];
+  const real En = costs[4] + costs[5] + costs[6];
+  const real pred = lm[LM_PRED];
+  const real mu = lm[LM_MU];
+  __global real* st = stats + ST_STRIDE * iteration;
+  st[0] = costs[4];
+  st[1] = costs[5];
+  st[2] = costs[6];
+  st[3] = En;
+  st[4] = costs[7];
+  st[5] = mu;
+  st[6] = pred;
+  lm[LM_ITERATIONS] = iteration + 1;
+  if (!isfinite(pred)) {  // a non-finite step
+    st[7] = 0;
+    lm[LM_ACCEPTED] = 0;
+    lm[LM_STOPPED] = 1;
+    lm[LM_TERMINATION] = 3;
+    return;
+  }
+  int accepted = 0;
+  real rel = 1;
+  if (isfinite(En) && pred > 0 && En < E) {
+    const real rho = (E - En) / pred;
+    const real t = 2 * rho - 1;
+    lm[LM_MU] = mu * fmax((real)(1.0 / 3.0), 1 - t * t * t);
+    lm[LM_NU] = 2;
+    lm[LM_REJECTIONS] = 0;
+    rel = (E - En) / E;
+    lm[LM_COST] = En;
+    accepted = 1;
+  }
+  if (pred <= p.rel_tol * lm[LM_COST]) rel = 0;
+  st[7] = accepted;
+  lm[LM_ACCEPTED] = accepted;
+  if (!accepted) {
+    lm[LM_MU] = mu * lm[LM_NU];
+    lm[LM_NU] = lm[LM_NU] * 2;
+    lm[LM_REJECTIONS] += 1;
+    if (lm[LM_REJECTIONS] >= p.max_rejections) {
+      lm[LM_STOPPED] = 1;
+      lm[LM_TERMINATION] = 2;
+      return;
+    }
+  }
+  if (rel < p.rel_tol || (accepted && En == 0)) {
+    lm[LM_STOPPED] = 1;
+    lm[LM_TERMINATION] = 1;
+  }
+}
+
+// Copies the candidate state and its evaluation into the current one when the last decision
+// accepted; one work-item per element of the largest array.
+__kernel void nr_commit(__global const real* lm, __global const float* cand_rotations,
+                        __global const float4* cand_translations, __global const float4* cand_arms,
+                        __global const float* cand_vmet, __global const float* cand_edge_out,
+                        __global float* rotations, __global float4* translations, __global float4* arms,
+                        __global float* vmet, __global float* edge_out, const NrParams p) {
+  if (lm[LM_ACCEPTED] == (real)0) return;
+  const int i = get_global_id(0);
+  if (i < p.num_nodes) {
+    for (int j = 0; j < 9; ++j) rotations[9 * i + j] = cand_rotations[9 * i + j];
+    translations[i] = cand_translations[i];
+  }
+  if (i < p.num_vertices) {
+    for (int s = 0; s < 4; ++s) arms[4 * i + s] = cand_arms[4 * i + s];
+    for (int j = 0; j < VM_STRIDE; ++j) vmet[VM_STRIDE * i + j] = cand_vmet[VM_STRIDE * i + j];
+  }
+  if (i < p.num_edges)
+    for (int j = 0; j < ED_STRIDE; ++j) edge_out[ED_STRIDE * i + j] = cand_edge_out[ED_STRIDE * i + j];
+}

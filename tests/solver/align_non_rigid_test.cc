@@ -7,11 +7,16 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
+#include <Eigen/SparseCore>
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <random>
 
 #include "core/mesh_distance.h"
+#include "core/se3.h"
+#include "solver/sparse_cholesky.h"
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/fusion_kernels.h"
 #include "non_rigid_test_scenes.h"
@@ -62,6 +67,44 @@ class AlignNonRigidTest : public ::testing::Test {
                const Correspondences& corr = {}) {
     return AlignNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, corr, options, warp, report);
   }
+  // The host problem AlignNonRigid builds, with the views downloaded.
+  void MakeProblem(const WarpField& start, const Correspondences& corr, const NonRigidOptions& options,
+                   NonRigidProblem* problem, BlockSparseStructure* structure) {
+    ASSERT_OK_AND_ASSIGN(*structure, BuildBlockSparseStructure(graph_));
+    problem->graph = &graph_;
+    problem->vertices = key_.vertices;
+    problem->normals = key_.normals;
+    problem->correspondences = corr;
+    problem->edge_weights = RegularizerEdgeWeights(graph_, *structure, start, options.reg_sigma_m);
+    problem->options = options;
+    ASSERT_OK_AND_ASSIGN(problem->views, DownloadViews(registry_->context(), views_, options.data_level));
+  }
+  // A warp part of the way to the bend, with per-node noise, and correspondences near the truth.
+  WarpField PartialBend(double fraction, uint32_t seed) const {
+    std::mt19937 prng(seed);
+    std::normal_distribution<float> nd(0.0f, 1.0f);
+    testing::Bend bend;
+    bend.kappa *= fraction;
+    WarpField w = WarpField::Identity(graph_.num_nodes());
+    for (int k = 0; k < graph_.num_nodes(); ++k) {
+      const Eigen::Vector3d g = graph_.node_positions[k].cast<double>();
+      const Eigen::Vector3d noise(0.05 * nd(prng), 0.05 * nd(prng), 0.05 * nd(prng));
+      w.node_rotations[k] = (So3Exp(noise) * Eigen::AngleAxisd(-bend.kappa * g.y(), Eigen::Vector3d::UnitZ()).toRotationMatrix()).cast<float>();
+      w.node_translations[k] = (bend.Point(g) - g).cast<float>() + Eigen::Vector3f(0.002f * nd(prng), 0.002f * nd(prng), 0.002f * nd(prng));
+    }
+    return w;
+  }
+  Correspondences SomeCorrespondences(int count, uint32_t seed) const {
+    std::mt19937 prng(seed);
+    Correspondences c;
+    for (int i = 0; i < count; ++i) {
+      const int v = static_cast<int>(prng() % key_.vertices.size());
+      // Mostly near the truth, every fifth an outlier beyond τ = 20 cm.
+      const Eigen::Vector3f off = (i % 5 == 0) ? Eigen::Vector3f(0.3f, 0, 0) : Eigen::Vector3f(0.003f, -0.002f, 0.001f);
+      c.push_back({v, gt_.vertices[v] + off, 0.5f + 0.1f * (i % 5)});
+    }
+    return c;
+  }
   static void Print(const SolveReport& r) {
     std::printf("  %s, %d iterations, %.1f ms; E %.4g → %.4g (data %.4g, reg %.4g, %d data residuals)\n",
                 ToString(r.termination), r.iterations, r.ms, r.initial.total, r.final.total, r.final.data, r.final.reg,
@@ -101,6 +144,106 @@ TEST_F(AlignNonRigidTest, HostCholmodRecoversBentCylinderFromIdentity) {
   EXPECT_LT(after.p95_mm, 5.0);
   for (size_t i = 1; i < report.per_iteration.size(); ++i)
     EXPECT_TRUE(std::isfinite(report.per_iteration[i].energy.total) || !report.per_iteration[i].accepted);
+}
+
+// The device evaluation + bucketed assembly against the host reference (double, per-residual
+// accumulation) at a non-trivial warp with all three terms active.
+TEST_F(AlignNonRigidTest, DeviceNormalEquationsMatchHostReference) {
+  Render(gt_, 6);
+  const WarpField warp = PartialBend(0.6, 3);
+  const Correspondences corr = SomeCorrespondences(200, 4);
+  NonRigidOptions options;
+  NonRigidProblem problem;
+  BlockSparseStructure structure;
+  MakeProblem(WarpField::Identity(graph_.num_nodes()), corr, options, &problem, &structure);
+  const std::vector<DataPair> pairs = AssociateData(problem, warp);
+  const std::vector<ResidualBlock> blocks = BuildResidualBlocks(problem, structure, warp, pairs);
+  const TermEnergies host_e = EvaluateEnergies(blocks, static_cast<int>(pairs.size()));
+  std::vector<Matrix6d> host_h;
+  Eigen::VectorXd host_g;
+  ASSERT_OK(AssembleNormalEquations(structure, blocks, &host_h, &host_g));
+  ASSERT_OK_AND_ASSIGN(DeviceNormalEquations dev, AssembleNormalEquationsOnDevice(*registry_, problem, structure, views_, warp));
+  double dh = 0, nh = 0;
+  for (int b = 0; b < structure.num_blocks(); ++b) {
+    dh += (dev.jtj[b] - host_h[b]).squaredNorm();
+    nh += host_h[b].squaredNorm();
+  }
+  const double rel_h = std::sqrt(dh / nh), rel_g = (dev.jtr - host_g).norm() / host_g.norm();
+  std::printf("  %d blocks, %zu data pairs; relative difference JᵀJ %.2e, Jᵀr %.2e; E host %.6g device %.6g\n",
+              structure.num_blocks(), pairs.size(), rel_h, rel_g, host_e.total, dev.energy.total);
+  EXPECT_GT(pairs.size(), 1000u);
+  EXPECT_GT(host_e.corr, 0.0);
+  EXPECT_GT(host_e.reg, 0.0);
+  EXPECT_EQ(dev.energy.data_residuals, static_cast<int>(pairs.size()));
+  EXPECT_LT(rel_h, 1e-4);
+  EXPECT_LT(rel_g, 1e-4);
+  EXPECT_NEAR(dev.energy.data, host_e.data, 1e-4 * host_e.data);
+  EXPECT_NEAR(dev.energy.corr, host_e.corr, 1e-4 * host_e.corr);
+  EXPECT_NEAR(dev.energy.reg, host_e.reg, 1e-4 * host_e.reg);
+}
+
+// The device block-Jacobi PCG against CHOLMOD on (H + μD)x = −g, H from the cylinder problem and a
+// damping that makes it well conditioned.
+TEST_F(AlignNonRigidTest, DevicePcgMatchesCholmodOnAWellConditionedSystem) {
+  Render(gt_, 6);
+  const WarpField warp = PartialBend(0.5, 5);
+  NonRigidOptions options;
+  NonRigidProblem problem;
+  BlockSparseStructure structure;
+  MakeProblem(WarpField::Identity(graph_.num_nodes()), {}, options, &problem, &structure);
+  const std::vector<ResidualBlock> blocks = BuildResidualBlocks(problem, structure, warp, AssociateData(problem, warp));
+  std::vector<Matrix6d> h;
+  Eigen::VectorXd g;
+  ASSERT_OK(AssembleNormalEquations(structure, blocks, &h, &g));
+  const double mu = 0.1;
+  // Dense reference of H + μD (D = the mean diagonal per slot, §6) by CHOLMOD.
+  Vector6d d = Vector6d::Zero();
+  for (int k = 0; k < structure.num_nodes; ++k) d += h[k].diagonal();
+  d /= structure.num_nodes;
+  const int n = 6 * structure.num_nodes;
+  Eigen::MatrixXd full = Eigen::MatrixXd::Zero(n, n);
+  for (int b = 0; b < structure.num_blocks(); ++b) {
+    const int r = structure.block_row[b], c = structure.block_col[b];
+    full.block(6 * r, 6 * c, 6, 6) = h[b];
+    if (r != c) full.block(6 * c, 6 * r, 6, 6) = h[b].transpose();
+  }
+  for (int i = 0; i < n; ++i) full(i, i) += mu * d(i % 6);
+  const Eigen::MatrixXd full_upper = full.triangularView<Eigen::Upper>();
+  Eigen::SparseMatrix<double> upper = full_upper.sparseView();
+  upper.makeCompressed();
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<SparseCholesky> chol, SparseCholesky::Create());
+  ASSERT_OK(chol->Analyze(upper));
+  ASSERT_EQ(chol->Factorize(upper).termination, CholeskyTermination::kSuccess);
+  Eigen::VectorXd ref;
+  ASSERT_EQ(chol->Solve(-g, &ref).termination, CholeskyTermination::kSuccess);
+  const Eigen::VectorXd ev = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(full).eigenvalues();
+  ASSERT_OK_AND_ASSIGN(Eigen::VectorXd x, SolvePcgOnDevice(*registry_, structure, h, g, mu, 150));
+  ASSERT_OK_AND_ASSIGN(Eigen::VectorXd x10, SolvePcgOnDevice(*registry_, structure, h, g, mu, 10));
+  const double rel = (x - ref).norm() / ref.norm();
+  // 10 iterations (the LM default) already reduce the quadratic model substantially.
+  auto model = [&](const Eigen::VectorXd& y) { return g.dot(y) + 0.5 * y.dot(full * y); };
+  std::printf("  n = %d, condition %.3g; PCG(150) vs CHOLMOD %.2e; model: PCG(10) %.6g, exact %.6g\n", n,
+              ev.maxCoeff() / ev.minCoeff(), rel, model(x10), model(ref));
+  EXPECT_LT(rel, 1e-3);
+  EXPECT_LT(model(x10), 0.9 * model(ref));  // both negative: at least 90 % of the optimal decrease
+}
+
+TEST_F(AlignNonRigidTest, DevicePcgRecoversBentCylinderFromIdentity) {
+  Render(gt_, 6);
+  ASSERT_OK_AND_ASSIGN(MeshDistance gt, MeshDistance::Build(gt_));
+  WarpField warp = WarpField::Identity(graph_.num_nodes());
+  NonRigidOptions options;
+  options.backend = NonRigidBackend::kDevicePcg;
+  options.max_iterations = 30;
+  SolveReport report;
+  ASSERT_OK(Solve(options, &warp, &report));
+  Print(report);
+  const Errors after = SurfaceErrors(key_, graph_, warp, gt);
+  std::printf("  device: mean %.3f p95 %.3f max %.3f mm\n", after.mean_mm, after.p95_mm, after.max_mm);
+  EXPECT_TRUE(report.failure.empty()) << report.failure;
+  EXPECT_LT(report.final.total, 0.2 * report.initial.total);
+  EXPECT_LT(after.mean_mm, 2.0);
+  EXPECT_LT(after.p95_mm, 5.0);
 }
 
 }  // namespace

@@ -5,10 +5,13 @@ set(SOLVER_RIGID_KERNELS
   kernels/align_rigid.cl)
 # ED graph sampling, skinning (Euclidean + heat diffusion) and the device mesh warp (§3, §4, §9).
 set(SOLVER_GRAPH_SOURCES
-  build_graph.cc)
-set(SOLVER_GRAPH_KERNELS)
+  build_graph.cc heat_skinning.cc device_graph.cc device_warp_field.cc warp_mesh.cc)
+set(SOLVER_GRAPH_KERNELS
+  kernels/warp_mesh.cl)
 find_package(nanoflann REQUIRED)
-set(SOLVER_GRAPH_DEPS nanoflann::nanoflann)
+find_package(OpenMesh REQUIRED)
+# heat_skinning.cc also uses CHOLMOD, found and linked by the non-rigid block below.
+set(SOLVER_GRAPH_DEPS nanoflann::nanoflann OpenMeshCore)
 # Non-rigid LM solve of the ED graph (§4–§6): host energy + CHOLMOD backend, device assembly + PCG.
 set(SOLVER_NONRIGID_SOURCES
   align_non_rigid.cc block_sparse_structure.cc non_rigid_device.cc non_rigid_problem.cc sparse_cholesky.cc)

@@ -20,6 +20,7 @@
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/fusion_kernels.h"
 #include "non_rigid_test_scenes.h"
+#include "solver/build_graph.h"
 #include "solver/non_rigid_device.h"
 #include "solver/solver_kernels.h"
 #include "support/test_env.h"
@@ -242,6 +243,202 @@ TEST_F(AlignNonRigidTest, DevicePcgRecoversBentCylinderFromIdentity) {
   std::printf("  device: mean %.3f p95 %.3f max %.3f mm\n", after.mean_mm, after.p95_mm, after.max_mm);
   EXPECT_TRUE(report.failure.empty()) << report.failure;
   EXPECT_LT(report.final.total, 0.2 * report.initial.total);
+  EXPECT_LT(after.mean_mm, 2.0);
+  EXPECT_LT(after.p95_mm, 5.0);
+}
+
+constexpr NonRigidBackend kBackends[] = {NonRigidBackend::kHostCholmod, NonRigidBackend::kDevicePcg};
+const char* Name(NonRigidBackend b) { return b == NonRigidBackend::kHostCholmod ? "host" : "device"; }
+
+bool SameWarp(const WarpField& a, const WarpField& b) {
+  for (int k = 0; k < a.num_nodes(); ++k)
+    if (a.node_rotations[k] != b.node_rotations[k] || a.node_translations[k] != b.node_translations[k]) return false;
+  return true;
+}
+
+TEST_F(AlignNonRigidTest, EmptyInputsGiveFailedReportsNotCrashes) {
+  Render(gt_, 2);
+  for (NonRigidBackend backend : kBackends) {
+    NonRigidOptions options;
+    options.backend = backend;
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    SolveReport report;
+    ASSERT_OK(AlignNonRigid(*registry_, {}, {}, graph_, views_, {}, options, &warp, &report));
+    EXPECT_FALSE(report.converged);
+    EXPECT_NE(report.failure.find("no vertices"), std::string::npos) << report.failure;
+    fusion::DeformationGraph empty;
+    WarpField none = WarpField::Identity(0);
+    ASSERT_OK(AlignNonRigid(*registry_, key_.vertices, key_.normals, empty, views_, {}, options, &none, &report));
+    EXPECT_FALSE(report.converged);
+    EXPECT_NE(report.failure.find("no nodes"), std::string::npos) << report.failure;
+    ASSERT_OK(AlignNonRigid(*registry_, key_.vertices, key_.normals, graph_, fusion::DeviceViews{}, {}, options, &warp,
+                            &report));
+    EXPECT_FALSE(report.converged);
+    EXPECT_NE(report.failure.find("no views"), std::string::npos) << report.failure;
+    EXPECT_TRUE(SameWarp(warp, WarpField::Identity(graph_.num_nodes())));
+    // Inconsistent inputs are errors naming the field.
+    WarpField wrong = WarpField::Identity(3);
+    EXPECT_EQ(Solve(options, &wrong, &report).code(), StatusCode::kInvalidArgument);
+    Correspondences bad = {{static_cast<int32_t>(key_.vertices.size()), Eigen::Vector3f::Zero(), 1.0f}};
+    EXPECT_EQ(Solve(options, &warp, &report, bad).code(), StatusCode::kInvalidArgument);
+    NonRigidOptions bad_options = options;
+    bad_options.hull_weight = 1.0f;
+    EXPECT_EQ(Solve(bad_options, &warp, &report).code(), StatusCode::kInvalidArgument);
+  }
+}
+
+TEST_F(AlignNonRigidTest, NoForegroundPixelsGiveAFailedReport) {
+  Render(gt_, 3);
+  for (capture::Frame& f : set_.frames) f.depth.counts = Image<uint16_t>(f.depth.counts.width(), f.depth.counts.height());
+  ASSERT_OK(fusion::BuildViews(*registry_, set_, rig_, {}, &views_));
+  for (NonRigidBackend backend : kBackends) {
+    NonRigidOptions options;
+    options.backend = backend;
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    SolveReport report;
+    ASSERT_OK(Solve(options, &warp, &report));
+    EXPECT_FALSE(report.converged) << Name(backend);
+    EXPECT_EQ(report.termination, SolveTermination::kNotRun) << Name(backend);
+    EXPECT_NE(report.failure.find("no data residual"), std::string::npos) << report.failure;
+    EXPECT_EQ(report.initial.data_residuals, 0);
+    EXPECT_TRUE(SameWarp(warp, WarpField::Identity(graph_.num_nodes())));
+  }
+}
+
+// NaN in the data maps (a corrupt upload): all-NaN views fail cleanly; half-NaN views still solve
+// from the finite half.
+TEST_F(AlignNonRigidTest, NanDepthIsIgnoredOrGivesAFailedReport) {
+  Render(gt_, 6);
+  ASSERT_OK_AND_ASSIGN(MeshDistance gt, MeshDistance::Build(gt_));
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  auto poison = [&](bool all) {
+    for (fusion::DeviceView& view : views_.views) {
+      fusion::ViewLevel& l = view.levels[0];
+      ASSERT_OK_AND_ASSIGN(std::vector<cl::Float4> v, l.vertex.Download(registry_->context()));
+      for (size_t i = 0; i < v.size(); ++i)
+        if (all || (i / l.width) % 2 == 0) v[i] = {nan, nan, nan, 1.0f};
+      ASSERT_OK(l.vertex.Write(registry_->context(), v));
+    }
+  };
+  poison(false);
+  for (NonRigidBackend backend : kBackends) {
+    NonRigidOptions options;
+    options.backend = backend;
+    options.max_iterations = 30;
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    SolveReport report;
+    ASSERT_OK(Solve(options, &warp, &report));
+    const Errors e = SurfaceErrors(key_, graph_, warp, gt);
+    std::printf("  %s, half NaN rows: %s, mean %.3f p95 %.3f mm\n", Name(backend), ToString(report.termination), e.mean_mm,
+                e.p95_mm);
+    EXPECT_TRUE(report.failure.empty()) << report.failure;
+    EXPECT_TRUE(std::isfinite(report.final.total));
+    EXPECT_LT(e.mean_mm, 2.0) << Name(backend);
+  }
+  poison(true);
+  for (NonRigidBackend backend : kBackends) {
+    NonRigidOptions options;
+    options.backend = backend;
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    SolveReport report;
+    ASSERT_OK(Solve(options, &warp, &report));
+    EXPECT_FALSE(report.converged) << Name(backend);
+    EXPECT_NE(report.failure.find("no data residual"), std::string::npos) << report.failure;
+    EXPECT_TRUE(SameWarp(warp, WarpField::Identity(graph_.num_nodes())));
+  }
+}
+
+// One view sees half the cylinder: the solve runs, stays finite (rotations stay rotations) and
+// lowers the energy by more than half.
+TEST_F(AlignNonRigidTest, SingleViewSolvesWhatItSees) {
+  Render(gt_, 1);
+  ASSERT_EQ(views_.views.size(), 1u);
+  for (NonRigidBackend backend : kBackends) {
+    NonRigidOptions options;
+    options.backend = backend;
+    options.max_iterations = 15;
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    SolveReport report;
+    ASSERT_OK(Solve(options, &warp, &report));
+    Print(report);
+    EXPECT_TRUE(report.failure.empty()) << report.failure;
+    EXPECT_GT(report.initial.data_residuals, 500);
+    EXPECT_LT(report.final.total, 0.5 * report.initial.total) << Name(backend);
+    for (int k = 0; k < warp.num_nodes(); ++k) {
+      ASSERT_TRUE(warp.node_rotations[k].allFinite() && warp.node_translations[k].allFinite());
+      EXPECT_NEAR(warp.node_rotations[k].determinant(), 1.0f, 1e-3f);
+    }
+  }
+}
+
+TEST_F(AlignNonRigidTest, OneNodeGraphGivesAFailedReport) {
+  Render(gt_, 2);
+  fusion::DeformationGraph one;
+  one.node_positions = {graph_.node_positions[0]};
+  one.node_normals = {graph_.node_normals[0]};
+  one.node_vertex = {graph_.node_vertex[0]};
+  one.edge_offsets = {0, 0};
+  one.vertex_nodes.assign(key_.vertices.size(), {0, -1, -1, -1});
+  one.vertex_weights.assign(key_.vertices.size(), {1.0f, 0, 0, 0});
+  for (NonRigidBackend backend : kBackends) {
+    NonRigidOptions options;
+    options.backend = backend;
+    WarpField warp = WarpField::Identity(1);
+    SolveReport report;
+    ASSERT_OK(AlignNonRigid(*registry_, key_.vertices, key_.normals, one, views_, {}, options, &warp, &report));
+    EXPECT_FALSE(report.converged);
+    EXPECT_NE(report.failure.find("1 node"), std::string::npos) << report.failure;
+    EXPECT_TRUE(SameWarp(warp, WarpField::Identity(1)));
+  }
+}
+
+// Correspondences alone (no depth): every key vertex paired with its bent position, 10 % replaced
+// by outliers 30 cm away (beyond τ_c = 20 cm, so φ ignores them). The robust point-to-point term
+// plus ARAP must land the mesh on the bent surface.
+TEST_F(AlignNonRigidTest, CorrespondencesAloneRecoverTheBendDespiteOutliers) {
+  Render(gt_, 2);
+  for (capture::Frame& f : set_.frames) f.depth.counts = Image<uint16_t>(f.depth.counts.width(), f.depth.counts.height());
+  ASSERT_OK(fusion::BuildViews(*registry_, set_, rig_, {}, &views_));
+  ASSERT_OK_AND_ASSIGN(MeshDistance gt, MeshDistance::Build(gt_));
+  Correspondences corr;
+  for (size_t v = 0; v < key_.vertices.size(); v += 3) {
+    const bool outlier = (v / 3) % 10 == 0;
+    corr.push_back({static_cast<int32_t>(v), gt_.vertices[v] + (outlier ? Eigen::Vector3f(0, 0, 0.3f) : Eigen::Vector3f::Zero()),
+                    1.0f});
+  }
+  for (NonRigidBackend backend : kBackends) {
+    NonRigidOptions options;
+    options.backend = backend;
+    options.max_iterations = 20;
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    SolveReport report;
+    ASSERT_OK(Solve(options, &warp, &report, corr));
+    const Errors e = SurfaceErrors(key_, graph_, warp, gt);
+    std::printf("  %s: %s after %d iterations, E %.4g → %.4g; mean %.3f p95 %.3f mm\n", Name(backend),
+                ToString(report.termination), report.iterations, report.initial.total, report.final.total, e.mean_mm,
+                e.p95_mm);
+    EXPECT_TRUE(report.failure.empty()) << report.failure;
+    EXPECT_GT(report.final.corr, 0.0);
+    EXPECT_LT(e.mean_mm, 2.0) << Name(backend);
+    EXPECT_LT(e.p95_mm, 5.0) << Name(backend);
+  }
+}
+
+// The same recovery with the graph from solver::BuildDeformationGraph (exact medoids, its own
+// skinning) instead of the test's brute-force graph.
+TEST_F(AlignNonRigidTest, DevicePcgRecoversBentCylinderWithBuildDeformationGraph) {
+  ASSERT_OK_AND_ASSIGN(graph_, BuildDeformationGraph(key_));
+  Render(gt_, 6);
+  ASSERT_OK_AND_ASSIGN(MeshDistance gt, MeshDistance::Build(gt_));
+  WarpField warp = WarpField::Identity(graph_.num_nodes());
+  NonRigidOptions options;
+  options.max_iterations = 30;
+  SolveReport report;
+  ASSERT_OK(Solve(options, &warp, &report));
+  const Errors after = SurfaceErrors(key_, graph_, warp, gt);
+  std::printf("  %d nodes: %s after %d iterations; mean %.3f p95 %.3f mm\n", graph_.num_nodes(),
+              ToString(report.termination), report.iterations, after.mean_mm, after.p95_mm);
+  EXPECT_TRUE(report.failure.empty()) << report.failure;
   EXPECT_LT(after.mean_mm, 2.0);
   EXPECT_LT(after.p95_mm, 5.0);
 }

@@ -26,7 +26,7 @@ constexpr int kAssembleGroup = 64;  // NR_WG
 constexpr int kReduceGroup = 256;   // NR_REDUCE
 constexpr int kGroup = 64;          // 1-D launches
 constexpr int kLmSize = 16, kStStride = 8;
-constexpr int kLmCost = 0, kLmStopped = 4, kLmTermination = 5, kLmIterations = 6;
+constexpr int kLmTermination = 5, kLmIterations = 6;  // LM_* in the kernel file
 
 struct NrParams {
   cl_float data_weight, corr_tau, reg_tau, min_depth_m, gate2, normal_gate, rel_tol, initial_mu;
@@ -505,8 +505,6 @@ Status SolveNonRigidOnDevice(cl::ProgramRegistry& registry, const NonRigidProble
       *warp = out;
     }
   }
-  (void)kLmCost;
-  (void)kLmStopped;
   return OkStatus();
 }
 

@@ -580,11 +580,12 @@ __kernel void pcg_update_p(__global float* pv, __global const float* z, __global
                            __global const real* lm, const int n) {
   const int i = get_global_id(0);
   if (i >= n || nr_stopped(lm)) return;
-  float beta = 0.0f;
-  if (k >= 0) {
-    const real a = scal[2 * k + 2], b = scal[2 * k];
-    beta = (b > 0 && isfinite((float)(a / b))) ? (float)(a / b) : 0.0f;
+  if (k < 0) {  // the first direction: p is uninitialised memory, never multiply it (0·NaN = NaN)
+    pv[i] = z[i];
+    return;
   }
+  const real a = scal[2 * k + 2], b = scal[2 * k];
+  const float beta = (b > 0 && isfinite((float)(a / b))) ? (float)(a / b) : 0.0f;
   pv[i] = z[i] + beta * pv[i];
 }
 

@@ -59,18 +59,6 @@ std::pair<int, int> CountRange(double unit_m, double min_m, double max_m) {
   return {static_cast<int>(first), static_cast<int>(last)};
 }
 
-// Level l+1 intrinsics from level l: half size (rounded down), f/2, c' = (c + 0.5)/2 − 0.5.
-cl::CameraParams HalveCamera(const cl::CameraParams& fine) {
-  cl::CameraParams c = fine;
-  c.width = fine.width / 2;
-  c.height = fine.height / 2;
-  c.fx = fine.fx * 0.5f;
-  c.fy = fine.fy * 0.5f;
-  c.cx = (fine.cx + 0.5f) * 0.5f - 0.5f;
-  c.cy = (fine.cy + 0.5f) * 0.5f - 0.5f;
-  return c;
-}
-
 // Nearest-neighbour colour remap through `map`; written by hand (a lookup per pixel) to match
 // RemapDepthNearest's rounding exactly. Pixels mapping outside the source are black.
 void RemapColorNearest(const ColorImage& src, const UndistortMap& map, ColorImage* out) {
@@ -159,7 +147,7 @@ Status PrepareView(const cl::Context& ctx, const capture::Frame& frame, const ca
                                                  sensor.min_depth_m, sensor.max_depth_m);
   for (int l = 0; l < kPyramidLevels; ++l) {
     ViewLevel& level = view->levels[l];
-    if (l > 0) params = HalveCamera(view->levels[l - 1].camera);
+    if (l > 0) params = cl::HalveCamera(view->levels[l - 1].camera);
     if (params.width < 1 || params.height < 1)
       return InvalidArgumentError(fmt::format("BuildViews: sensor '{}' depth {}x{} is too small for {} pyramid levels",
                                               sensor.id, depth.width(), depth.height(), kPyramidLevels));

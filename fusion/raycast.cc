@@ -4,20 +4,14 @@
 #include <fmt/format.h>
 
 #include <cmath>
+#include <limits>
+
+#include "core/cl/kernel_args.h"
 
 namespace holocap::fusion {
 namespace {
 
-cl::CameraParams HalveCamera(const cl::CameraParams& fine) {
-  cl::CameraParams c = fine;
-  c.width = fine.width / 2;
-  c.height = fine.height / 2;
-  c.fx = fine.fx * 0.5f;
-  c.fy = fine.fy * 0.5f;
-  c.cx = (fine.cx + 0.5f) * 0.5f - 0.5f;
-  c.cy = (fine.cy + 0.5f) * 0.5f - 0.5f;
-  return c;
-}
+constexpr int kRangeTile = 8;  // RANGE_TILE in kernels/raycast.cl
 
 template <class T>
 Status Ensure(const cl::Context& ctx, size_t n, cl::Buffer<T>* b) {
@@ -68,6 +62,7 @@ Status Raycast(cl::ProgramRegistry& registry, const TsdfVolume& volume, const cl
     return InvalidArgumentError("Raycast: world_T_camera is not a finite rigid transform");
   const cl::Context& ctx = registry.context();
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel k, registry.GetKernel("raycast"));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel ranges, registry.GetKernel("raycast", "brick_ray_ranges", {}));
   HOLOCAP_RETURN_IF_ERROR(PrepareMaps(ctx, camera, out));
   out->world_T_camera = world_T_camera;
 
@@ -75,6 +70,23 @@ Status Raycast(cl::ProgramRegistry& registry, const TsdfVolume& volume, const cl
   const cl_float4 r0 = {{m(0, 0), m(0, 1), m(0, 2), m(0, 3)}};
   const cl_float4 r1 = {{m(1, 0), m(1, 1), m(1, 2), m(1, 3)}};
   const cl_float4 r2 = {{m(2, 0), m(2, 1), m(2, 2), m(2, 3)}};
+  const Eigen::Matrix4f mi = world_T_camera.inverse().matrix().cast<float>();
+  const cl_float4 c0 = {{mi(0, 0), mi(0, 1), mi(0, 2), mi(0, 3)}};
+  const cl_float4 c1 = {{mi(1, 0), mi(1, 1), mi(1, 2), mi(1, 3)}};
+  const cl_float4 c2 = {{mi(2, 0), mi(2, 1), mi(2, 2), mi(2, 3)}};
+
+  // Ray ranges per 8×8 tile from every allocated brick (no host wait: the in-order queue orders it
+  // before the march).
+  const cl_int tiles_x = (camera.width + kRangeTile - 1) / kRangeTile;
+  const cl_int tiles_y = (camera.height + kRangeTile - 1) / kRangeTile;
+  HOLOCAP_RETURN_IF_ERROR(Ensure(ctx, static_cast<size_t>(tiles_x) * tiles_y, &out->ray_range));
+  const cl_int2 empty = {{std::numeric_limits<cl_int>::max(), 0}};
+  HOLOCAP_RETURN_IF_ERROR(out->ray_range.Fill(ctx, empty));
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(ranges, volume.brick_coords().get(), volume.counters().get(),
+                                            volume.params_buffer().get(), out->camera_buffer.get(), c0, c1, c2,
+                                            options.min_depth_m, tiles_x, tiles_y, out->ray_range.get()));
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(ctx.queue().enqueueNDRangeKernel(
+      ranges, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(volume.params().capacity)))));
   const float voxel_m = volume.params().voxel_m;
   const float max_step_m = std::max(voxel_m, options.max_step_fraction * volume.params().truncation_m);
   // Enough steps to cross the whole range one voxel at a time, plus one skip per brick crossed.
@@ -93,6 +105,8 @@ Status Raycast(cl::ProgramRegistry& registry, const TsdfVolume& volume, const cl
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(a++, options.max_depth_m)));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(a++, max_step_m)));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(a++, static_cast<cl_int>(max_steps))));
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(a++, out->ray_range.get())));
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(a++, tiles_x)));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(a++, out->vertex.get())));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(a++, out->normal.get())));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(a++, out->color.get())));
@@ -115,7 +129,7 @@ Status BuildRaycastPyramid(cl::ProgramRegistry& registry, const RaycastMaps& fin
   for (int l = 1; l < kPyramidLevels; ++l) {
     const RaycastMaps& f = (*pyramid)[l - 1];
     RaycastMaps& c = (*pyramid)[l];
-    const cl::CameraParams cam = HalveCamera(f.camera);
+    const cl::CameraParams cam = cl::HalveCamera(f.camera);
     if (cam.width <= 0 || cam.height <= 0)
       return InvalidArgumentError(fmt::format("BuildRaycastPyramid: {}x{} is too small for {} levels", fine.width,
                                               fine.height, kPyramidLevels));

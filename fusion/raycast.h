@@ -52,10 +52,14 @@ struct RaycastMaps {
   cl::Buffer<cl::Float4> normal;                // unit, camera frame
   cl::Buffer<cl_uint> color;
   cl::Buffer<cl_float> intensity;
+  cl::Buffer<cl_int2> ray_range;                // scratch: per 8×8 tile [z_near, z_far] as float bits
 };
 
 // Casts one ray per pixel of `camera` from `world_T_camera` through `volume` (registry must hold
-// fusion::EmbeddedKernels()). The ray skips unallocated bricks a whole brick at a time, steps as
+// fusion::EmbeddedKernels()). A first pass (brick_ray_ranges) projects every allocated brick into
+// the camera and keeps, per 8×8 pixel tile, the depth range the bricks covering it span, so a ray
+// starts just before the first allocated brick it can meet and tiles with none are not marched
+// (InfiniTAM's expected-depth ranges; the result is the same as marching from min_depth_m). The ray skips unallocated bricks a whole brick at a time, steps as
 // documented in RaycastOptions inside allocated ones, samples the TSDF trilinearly from voxels with
 // weight > 0 only (a sample touching an unobserved voxel counts as no data), and stops at the
 // first +→− zero crossing, located by linear interpolation plus one regula-falsi step. A −→+

@@ -34,4 +34,18 @@ inline CameraParams MakeCameraParams(const CameraModel& cam, double unit_m, doub
   return p;
 }
 
+// One pyramid level down: half the size, focal lengths halved, and the principal point mapped so
+// that a coarse pixel centre sits at the centre of its 2×2 fine block (c' = (c + 0.5)/2 − 0.5).
+// BuildViews' pyramids and the raycast pyramids use it, so their cameras agree exactly.
+inline CameraParams HalveCamera(const CameraParams& fine) {
+  CameraParams c = fine;
+  c.width = fine.width / 2;
+  c.height = fine.height / 2;
+  c.fx = fine.fx * 0.5f;
+  c.fy = fine.fy * 0.5f;
+  c.cx = (fine.cx + 0.5f) * 0.5f - 0.5f;
+  c.cy = (fine.cy + 0.5f) * 0.5f - 0.5f;
+  return c;
+}
+
 }  // namespace holocap::cl

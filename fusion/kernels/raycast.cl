@@ -14,6 +14,68 @@ static inline float box_exit(float3 o, float3 d, float3 lo, float3 hi) {
   return t;
 }
 
+// Ray-range image (InfiniTAM's "expected depth" pass, done over every allocated brick): one
+// work-item per pool slot projects the brick's 8 corners into the camera and widens the
+// [z_near, z_far] range (optical-axis depth, metres, as float bits: positive floats order like
+// ints, so int32 atomic_min/max apply) of every RANGE_TILE×RANGE_TILE pixel tile its projected
+// bounding box covers. A brick reaching behind z = near_m covers the whole image from near_m. Any
+// allocated brick a pixel's ray passes through is inside its tile's range, so raycast may start
+// just before z_near and stop just after z_far with the same result, and skip tiles with no brick.
+// `range` holds (INT_MAX, 0) per tile before the launch.
+#define RANGE_TILE 8
+__kernel void brick_ray_ranges(__global const int* brick_coords, __global const int* vol_counters,
+                               __constant const VolumeParams* vol, __constant const CameraParams* cam,
+                               const float4 cw0, const float4 cw1, const float4 cw2,  // camera_T_world
+                               const float near_m, const int tiles_x, const int tiles_y,
+                               __global int2* range) {
+  const int slot = get_global_id(0);
+  if (slot >= min(vol_counters[0], vol->capacity)) return;
+  const float brick_m = vol->voxel_m * BRICK_SIZE;
+  const float3 lo = (float3)((float)brick_coords[4 * slot + 0], (float)brick_coords[4 * slot + 1],
+                             (float)brick_coords[4 * slot + 2]) * brick_m;
+  float z_lo = INFINITY, z_hi = 0.0f;
+  float u_lo = INFINITY, u_hi = -INFINITY, v_lo = INFINITY, v_hi = -INFINITY;
+  int behind = 0;
+  for (int i = 0; i < 8; ++i) {
+    const float3 p = lo + (float3)((float)(i & 1), (float)((i >> 1) & 1), (float)(i >> 2)) * brick_m;
+    const float x = dot(cw0.xyz, p) + cw0.w;
+    const float y = dot(cw1.xyz, p) + cw1.w;
+    const float z = dot(cw2.xyz, p) + cw2.w;
+    z_lo = fmin(z_lo, z);
+    z_hi = fmax(z_hi, z);
+    if (z < near_m) {
+      behind = 1;
+      continue;
+    }
+    const float u = cam->fx * x / z + cam->cx;
+    const float v = cam->fy * y / z + cam->cy;
+    u_lo = fmin(u_lo, u);
+    u_hi = fmax(u_hi, u);
+    v_lo = fmin(v_lo, v);
+    v_hi = fmax(v_hi, v);
+  }
+  if (!(z_hi >= near_m)) return;  // wholly in front of the near plane's far side: never sampled
+  int tx0 = 0, ty0 = 0, tx1 = tiles_x - 1, ty1 = tiles_y - 1;
+  if (behind) {
+    z_lo = near_m;
+  } else {
+    // Pixel centres are integers; widen by one pixel against rounding.
+    const float w = (float)cam->width, h = (float)cam->height;
+    if (u_hi < -1.0f || v_hi < -1.0f || u_lo > w || v_lo > h) return;
+    tx0 = max(0, (int)floor(u_lo - 1.0f) / RANGE_TILE);
+    ty0 = max(0, (int)floor(v_lo - 1.0f) / RANGE_TILE);
+    tx1 = min(tiles_x - 1, (int)floor(fmin(u_hi + 1.0f, w - 1.0f)) / RANGE_TILE);
+    ty1 = min(tiles_y - 1, (int)floor(fmin(v_hi + 1.0f, h - 1.0f)) / RANGE_TILE);
+  }
+  const int zl = as_int(z_lo), zh = as_int(z_hi);
+  for (int ty = ty0; ty <= ty1; ++ty)
+    for (int tx = tx0; tx <= tx1; ++tx) {
+      __global int* r = (__global int*)&range[ty * tiles_x + tx];
+      atomic_min(&r[0], zl);
+      atomic_max(&r[1], zh);
+    }
+}
+
 // Ray march per pixel (see fusion/raycast.h for the contract):
 //   pose_r0..r2: rows of world_T_camera (R | t), float.
 //   Outputs in the camera frame: vertex (x, y, z, 1) / normal (unit, towards the camera, w = 1),
@@ -22,8 +84,9 @@ __kernel void raycast(__global const long* keys, __global const int* values, __g
                       __constant const VolumeParams* vol, __constant const CameraParams* cam,
                       const float4 pose_r0, const float4 pose_r1, const float4 pose_r2,
                       const float min_depth_m, const float max_depth_m, const float max_step_m,
-                      const int max_steps, __global float4* vertex, __global float4* normal,
-                      __global uint* color, __global float* intensity) {
+                      const int max_steps, __global const int2* range, const int tiles_x,
+                      __global float4* vertex, __global float4* normal, __global uint* color,
+                      __global float* intensity) {
   const int x = get_global_id(0);
   const int y = get_global_id(1);
   if (x >= cam->width || y >= cam->height) return;
@@ -39,8 +102,13 @@ __kernel void raycast(__global const long* keys, __global const int* values, __g
   const float3 d = (float3)(pose_r0.x * dn.x + pose_r0.y * dn.y + pose_r0.z * dn.z,
                             pose_r1.x * dn.x + pose_r1.y * dn.y + pose_r1.z * dn.z,
                             pose_r2.x * dn.x + pose_r2.y * dn.y + pose_r2.z * dn.z);
-  float t = min_depth_m / dn.z;
-  const float t_end = max_depth_m / dn.z;
+  // The tile's range (brick_ray_ranges): no allocated brick projects here → no surface; otherwise
+  // march only [z_near − voxel, z_far + voxel], which holds every allocated brick on this ray.
+  const int2 zr = range[(y / RANGE_TILE) * tiles_x + x / RANGE_TILE];
+  const float z_near = zr.x == INT_MAX ? INFINITY : fmax(min_depth_m, as_float(zr.x) - voxel_m);
+  const float z_far = zr.x == INT_MAX ? 0.0f : fmin(max_depth_m, as_float(zr.y) + voxel_m);
+  float t = z_near / dn.z;
+  const float t_end = z_far / dn.z;
   const float skip_eps = voxel_m * 1e-3f;
 
   float prev_sdf = 0.0f, prev_t = 0.0f;

@@ -1,5 +1,6 @@
 // fusion/kernels/integrate_volume.cl against the double-precision host reference
 // (tests/reference/tsdf_reference.h), plus the allocation, pool-full and zero-weight properties.
+#include "capture/simulator/studio8_rig.h"
 #include "fusion/integrate_volume.h"
 
 #include <fmt/format.h>
@@ -19,16 +20,7 @@ namespace {
 
 using reference::RefView;
 
-// Camera at `eye` looking at `target` (x right, y down, z forward; world y up).
-Eigen::Isometry3d LookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target) {
-  const Eigen::Vector3d f = (target - eye).normalized();
-  const Eigen::Vector3d r = f.cross(Eigen::Vector3d::UnitY()).normalized();
-  const Eigen::Vector3d d = f.cross(r);
-  Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
-  t.linear() << r, d, f;
-  t.translation() = eye;
-  return t;
-}
+using capture::LookAt;  // camera at `eye` looking at `target` (x right, y down, z forward; world y up)
 
 // A sphere in front of a tilted plane (cut at 1.2 m), with a per-pixel colour pattern.
 RefView SphereOnPlane(const Eigen::Isometry3d& pose, int w, int h, double f) {

@@ -1,6 +1,7 @@
 // Raycast (fusion/kernels/raycast.cl) against the plain C++ reference in
 // tests/reference/raycast_reference.h and against exact ray-sphere intersections of analytic SDFs
 // uploaded with TsdfVolume::Upload.
+#include "capture/simulator/studio8_rig.h"
 #include "fusion/raycast.h"
 
 #include <gtest/gtest.h>
@@ -36,15 +37,10 @@ cl::CameraParams MakeCamera(int w, int h, float f) {
   return c;
 }
 
-Transform LookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, const Eigen::Vector3d& up) {
-  const Eigen::Vector3d z = (target - eye).normalized();
-  const Eigen::Vector3d x = z.cross(up).normalized();  // image x to the right
-  const Eigen::Vector3d y = z.cross(x);                // image y down
-  Transform t = Transform::Identity();
-  t.linear().col(0) = x;
-  t.linear().col(1) = y;
-  t.linear().col(2) = z;
-  t.translation() = eye;
+// capture::LookAt (world y up) rolled 180° about the optical axis: image y follows world y.
+Transform LookAtRolled(const Eigen::Vector3d& eye, const Eigen::Vector3d& target) {
+  Transform t = capture::LookAt(eye, target);
+  t.linear() = t.linear() * Eigen::Vector3d(-1, -1, 1).asDiagonal();
   return t;
 }
 
@@ -95,8 +91,8 @@ TEST_F(RaycastTest, MatchesReferenceOnTexturedSpheresAndFloor) {
   const reference::HostTsdf host(bricks, vo.voxel_m, vo.truncation_m);
   const cl::CameraParams cam = MakeCamera(160, 120, 140.0f);
   int total_hits = 0;
-  for (const Transform& pose : {LookAt({0.3, -0.5, -1.4}, {0.1, 0.05, 0.1}, {0, -1, 0}),
-                                LookAt({-1.1, -0.3, 0.6}, {0.0, 0.1, 0.0}, {0, -1, 0})}) {
+  for (const Transform& pose : {LookAtRolled({0.3, -0.5, -1.4}, {0.1, 0.05, 0.1}),
+                                LookAtRolled({-1.1, -0.3, 0.6}, {0.0, 0.1, 0.0})}) {
     RaycastOptions options;
     RaycastMaps maps;
     ASSERT_OK(Raycast(*registry_, volume, cam, pose, options, &maps));
@@ -144,7 +140,7 @@ TEST_F(RaycastTest, SphereDepthMatchesAnalyticIntersectionAtFiveMillimetreVoxels
   ASSERT_OK_AND_ASSIGN(TsdfVolume volume, TsdfVolume::Create(*registry_, vo));
   ASSERT_OK(volume.Upload(bricks));
   const cl::CameraParams cam = MakeCamera(200, 160, 250.0f);
-  const Transform pose = LookAt({0.1, -0.2, -0.9}, centre, {0, -1, 0});
+  const Transform pose = LookAtRolled({0.1, -0.2, -0.9}, centre);
   RaycastMaps maps;
   ASSERT_OK(Raycast(*registry_, volume, cam, pose, {}, &maps));
   Maps d;
@@ -232,7 +228,7 @@ TEST_F(RaycastTest, PyramidAveragesBlocksWithHalvedIntrinsics) {
                                                vo.voxel_m, vo.truncation_m)));
   const cl::CameraParams cam = MakeCamera(161, 121, 140.0f);
   RaycastMaps fine;
-  ASSERT_OK(Raycast(*registry_, volume, cam, LookAt({0.3, -0.5, -1.4}, {0.1, 0.05, 0.1}, {0, -1, 0}), {}, &fine));
+  ASSERT_OK(Raycast(*registry_, volume, cam, LookAtRolled({0.3, -0.5, -1.4}, {0.1, 0.05, 0.1}), {}, &fine));
   std::array<RaycastMaps, kPyramidLevels> pyramid;
   RaycastPyramidOptions po;
   ASSERT_OK(BuildRaycastPyramid(*registry_, fine, po, &pyramid));

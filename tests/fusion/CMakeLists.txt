@@ -5,5 +5,7 @@ set(FUSION_VOLUME_TESTS
   tsdf_volume_test.cc integrate_volume_test.cc extract_mesh_test.cc ../reference/tsdf_reference.cc)
 set(FUSION_RAYCAST_TESTS
   raycast_test.cc ../reference/raycast_reference.cc)
-holocap_add_test(fusion ${FUSION_VIEWS_TESTS} ${FUSION_VOLUME_TESTS} ${FUSION_RAYCAST_TESTS}
+set(FUSION_ACCURACY_TESTS
+  multiview_accuracy_test.cc)
+holocap_add_test(fusion ${FUSION_VIEWS_TESTS} ${FUSION_VOLUME_TESTS} ${FUSION_RAYCAST_TESTS} ${FUSION_ACCURACY_TESTS}
   DEPS holocap::fusion)

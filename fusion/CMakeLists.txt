@@ -5,7 +5,7 @@ set(FUSION_VIEWS_SOURCES
 set(FUSION_VIEWS_KERNELS
   kernels/build_views.cl)
 set(FUSION_VOLUME_SOURCES
-  tsdf_volume.cc integrate_volume.cc extract_mesh.cc)
+  tsdf_volume.cc integrate_volume.cc extract_mesh.cc brick_streamer.cc)
 set(FUSION_VOLUME_KERNELS
   kernels/tsdf_volume.cl kernels/integrate_volume.cl kernels/marching_cubes.cl)
 set(FUSION_RAYCAST_SOURCES

@@ -145,7 +145,23 @@ Status TsdfVolume::Upload(const HostBricks& bricks) {
   }
   HOLOCAP_RETURN_IF_ERROR(hash_keys_.Write(context_, keys));
   HOLOCAP_RETURN_IF_ERROR(hash_values_.Write(context_, values));
-  for (size_t i = 0; i < bricks.coords.size(); ++i) {
+  // New bricks take consecutive slots (the usual case after Reset(), as in streaming): one write
+  // for the coordinates and one for the voxels.
+  bool consecutive = !slot_of.empty();
+  for (size_t i = 1; i < slot_of.size() && consecutive; ++i) consecutive = slot_of[i] == slot_of[0] + static_cast<int>(i);
+  if (consecutive) {
+    std::vector<cl_int> c(bricks.coords.size() * 4);
+    for (size_t i = 0; i < bricks.coords.size(); ++i) {
+      c[4 * i + 0] = bricks.coords[i].x();
+      c[4 * i + 1] = bricks.coords[i].y();
+      c[4 * i + 2] = bricks.coords[i].z();
+      c[4 * i + 3] = 0;
+    }
+    HOLOCAP_RETURN_IF_ERROR(brick_coords_.Write(context_, std::span<const cl_int>(c), static_cast<size_t>(slot_of[0]) * 4));
+    HOLOCAP_RETURN_IF_ERROR(voxels_.Write(context_, std::span<const Voxel>(bricks.voxels),
+                                          static_cast<size_t>(slot_of[0]) * kBrickVoxels));
+  }
+  for (size_t i = 0; i < bricks.coords.size() && !consecutive; ++i) {
     const cl_int c[4] = {bricks.coords[i].x(), bricks.coords[i].y(), bricks.coords[i].z(), 0};
     HOLOCAP_RETURN_IF_ERROR(brick_coords_.Write(context_, std::span<const cl_int>(c, 4), static_cast<size_t>(slot_of[i]) * 4));
     HOLOCAP_RETURN_IF_ERROR(voxels_.Write(

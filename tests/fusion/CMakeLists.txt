@@ -2,7 +2,8 @@
 set(FUSION_VIEWS_TESTS
   build_views_test.cc ../reference/build_views_reference.cc)
 set(FUSION_VOLUME_TESTS
-  tsdf_volume_test.cc integrate_volume_test.cc extract_mesh_test.cc ../reference/tsdf_reference.cc)
+  tsdf_volume_test.cc integrate_volume_test.cc extract_mesh_test.cc brick_streamer_test.cc
+  ../reference/tsdf_reference.cc)
 set(FUSION_RAYCAST_TESTS
   raycast_test.cc ../reference/raycast_reference.cc)
 set(FUSION_ACCURACY_TESTS

@@ -1,0 +1,207 @@
+#include "fusion/brick_streamer.h"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+namespace holocap::fusion {
+namespace {
+
+float Channel(uint32_t c, int k) { return static_cast<float>((c >> (8 * k)) & 255u); }
+
+Eigen::Vector3d BrickCentre(const Eigen::Vector3i& b, double brick_m) {
+  return (b.cast<double>() + Eigen::Vector3d::Constant(0.5)) * brick_m;
+}
+
+void Append(const HostBricks& from, size_t i, HostBricks* to) {
+  to->coords.push_back(from.coords[i]);
+  to->voxels.insert(to->voxels.end(), from.voxels.begin() + i * kBrickVoxels,
+                    from.voxels.begin() + (i + 1) * kBrickVoxels);
+}
+
+}  // namespace
+
+Status BrickStreamingOptions::Validate() const {
+  if (!std::isfinite(active_radius_m) || !(active_radius_m > 0))
+    return InvalidArgumentError(fmt::format(
+        "streaming.active_radius_m = {}: must be a positive distance (at least the sensor's range, e.g. 4.0)",
+        active_radius_m));
+  if (!std::isfinite(high_water) || !(high_water > 0) || high_water > 1)
+    return InvalidArgumentError(fmt::format("streaming.high_water = {}: must be in (0, 1] (e.g. 0.75)", high_water));
+  if (!std::isfinite(reload_distance_m) || !(reload_distance_m > 0))
+    return InvalidArgumentError(
+        fmt::format("streaming.reload_distance_m = {}: must be a positive distance (e.g. 0.5)", reload_distance_m));
+  return OkStatus();
+}
+
+void MergeBrick(const Voxel* b, float max_weight, Voxel* a) {
+  for (int i = 0; i < kBrickVoxels; ++i) {
+    Voxel& x = a[i];
+    const Voxel& y = b[i];
+    if (!(y.weight > 0)) continue;
+    if (!(x.weight > 0)) {
+      x = y;
+      continue;
+    }
+    const float w = x.weight + y.weight;
+    x.tsdf = (x.tsdf * x.weight + y.tsdf * y.weight) / w;
+    const bool xc = (x.color >> 24) != 0u, yc = (y.color >> 24) != 0u;
+    if (xc && yc) {
+      uint32_t c = 255u << 24;
+      for (int k = 0; k < 3; ++k) {
+        const float v = (Channel(x.color, k) * x.weight + Channel(y.color, k) * y.weight) / w;
+        c |= static_cast<uint32_t>(std::clamp(v + 0.5f, 0.0f, 255.0f)) << (8 * k);
+      }
+      x.color = c;
+    } else if (yc) {
+      x.color = y.color;
+    }
+    x.weight = std::min(w, max_weight);
+  }
+}
+
+Status BrickStreamer::Update(const Eigen::Vector3d& sensor_world, TsdfVolume* volume, BrickStreamReport* report) {
+  HOLOCAP_RETURN_IF_ERROR(options_.Validate());
+  if (volume == nullptr) return InvalidArgumentError("BrickStreamer::Update: null volume");
+  BrickStreamReport scratch;
+  BrickStreamReport& r = report ? *report : scratch;
+  r = BrickStreamReport{};
+  HOLOCAP_ASSIGN_OR_RETURN(int used, volume->NumBricks());
+  const bool full = used > options_.high_water * volume->options().max_bricks;
+  const bool moved = !store_.coords.empty() && (!passed_ || (sensor_world - last_pass_sensor_).norm() >
+                                                                    options_.reload_distance_m);
+  if (!full && !moved) {
+    r.device_bricks = used;
+    r.host_bricks = host_bricks();
+    return OkStatus();
+  }
+  return Pass(sensor_world, volume, &r);
+}
+
+Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volume, BrickStreamReport* report) {
+  HOLOCAP_RETURN_IF_ERROR(options_.Validate());
+  if (volume == nullptr) return InvalidArgumentError("BrickStreamer::Pass: null volume");
+  BrickStreamReport scratch;
+  BrickStreamReport& r = report ? *report : scratch;
+  r = BrickStreamReport{};
+  r.ran = true;
+  const auto t0 = std::chrono::steady_clock::now();
+  const double brick_m = static_cast<double>(volume->options().voxel_m) * kBrickSize;
+  const float max_weight = volume->options().max_weight;
+  const double radius = options_.active_radius_m;
+  HOLOCAP_ASSIGN_OR_RETURN(HostBricks device, volume->Download());
+
+  // Split the pool: far bricks go to the store (merged with a stored copy if one exists), near ones
+  // stay, merged with (and taking out) their stored copy.
+  HostBricks active;
+  std::vector<uint8_t> taken(store_.coords.size(), 0);
+  for (size_t i = 0; i < device.coords.size(); ++i) {
+    const int64_t key = BrickKey(device.coords[i]);
+    const auto it = index_.find(key);
+    const bool near = (BrickCentre(device.coords[i], brick_m) - sensor_world).norm() <= radius;
+    if (near) {
+      Append(device, i, &active);
+      if (it != index_.end()) {
+        MergeBrick(store_.voxels.data() + it->second * kBrickVoxels, max_weight,
+                   active.voxels.data() + (active.coords.size() - 1) * kBrickVoxels);
+        taken[it->second] = 1;
+        ++r.merged;
+      }
+    } else {
+      if (it != index_.end()) {
+        MergeBrick(device.voxels.data() + i * kBrickVoxels, max_weight, store_.voxels.data() + it->second * kBrickVoxels);
+        ++r.merged;
+      } else {
+        index_[key] = store_.coords.size();
+        taken.push_back(0);
+        Append(device, i, &store_);
+      }
+      ++r.streamed_out;
+    }
+  }
+  // Stored bricks back within the radius come in.
+  for (size_t j = 0; j < store_.coords.size(); ++j) {
+    if (taken[j]) continue;
+    if ((BrickCentre(store_.coords[j], brick_m) - sensor_world).norm() > radius) continue;
+    Append(store_, j, &active);
+    taken[j] = 1;
+    ++r.streamed_in;
+  }
+  // What does not fit the pool stays on the host (degrade loudly).
+  const size_t capacity = static_cast<size_t>(volume->options().max_bricks);
+  if (active.coords.size() > capacity) {
+    // Keep the nearest bricks on the device.
+    std::vector<size_t> order(active.coords.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+      return (BrickCentre(active.coords[a], brick_m) - sensor_world).squaredNorm() <
+             (BrickCentre(active.coords[b], brick_m) - sensor_world).squaredNorm();
+    });
+    HostBricks kept;
+    for (size_t k = 0; k < order.size(); ++k) {
+      const size_t i = order[k];
+      if (k < capacity) {
+        Append(active, i, &kept);
+      } else {
+        HostBricks one;
+        Append(active, i, &one);
+        const int64_t key = BrickKey(one.coords[0]);
+        const auto it = index_.find(key);
+        if (it != index_.end()) {
+          // Its stored copy was merged into it (or it came from the store): replace the stored copy.
+          std::copy(one.voxels.begin(), one.voxels.end(), store_.voxels.begin() + it->second * kBrickVoxels);
+          taken[it->second] = 0;
+        } else {
+          index_[key] = store_.coords.size();
+          taken.push_back(0);
+          Append(one, 0, &store_);
+        }
+        ++r.not_fitted;
+      }
+    }
+    active = std::move(kept);
+    spdlog::warn("brick streaming: {} active bricks within {} m do not fit the {}-brick pool; kept on the host. "
+                 "Raise fusion.max_bricks or lower streaming.active_radius_m.",
+                 r.not_fitted, radius, capacity);
+  }
+  // Compact the store: drop the bricks now on the device.
+  HostBricks kept_store;
+  std::unordered_map<int64_t, size_t> kept_index;
+  for (size_t j = 0; j < store_.coords.size(); ++j) {
+    if (taken[j]) continue;
+    kept_index[BrickKey(store_.coords[j])] = kept_store.coords.size();
+    Append(store_, j, &kept_store);
+  }
+  store_ = std::move(kept_store);
+  index_ = std::move(kept_index);
+
+  HOLOCAP_RETURN_IF_ERROR(volume->Reset());
+  HOLOCAP_RETURN_IF_ERROR(volume->Upload(active));
+  r.device_bricks = static_cast<int>(active.coords.size());
+  r.host_bricks = host_bricks();
+  last_pass_sensor_ = sensor_world;
+  passed_ = true;
+  r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return OkStatus();
+}
+
+Result<HostBricks> BrickStreamer::AllBricks(const TsdfVolume& volume) const {
+  HOLOCAP_ASSIGN_OR_RETURN(HostBricks all, volume.Download());
+  std::unordered_map<int64_t, size_t> index;
+  for (size_t i = 0; i < all.coords.size(); ++i) index[BrickKey(all.coords[i])] = i;
+  const float max_weight = volume.options().max_weight;
+  for (size_t j = 0; j < store_.coords.size(); ++j) {
+    const auto it = index.find(BrickKey(store_.coords[j]));
+    if (it != index.end()) {
+      MergeBrick(store_.voxels.data() + j * kBrickVoxels, max_weight, all.voxels.data() + it->second * kBrickVoxels);
+    } else {
+      Append(store_, j, &all);
+    }
+  }
+  return all;
+}
+
+}  // namespace holocap::fusion

@@ -10,6 +10,7 @@
 #include <cmath>
 
 #include "solver/non_rigid_device.h"
+#include "solver/non_rigid_solver.h"
 #include "solver/sparse_cholesky.h"
 
 namespace holocap::solver {
@@ -79,18 +80,6 @@ void Fail(SolveReport* report, SolveTermination termination, std::string why) {
   report->failure = std::move(why);
 }
 
-Status CheckWarp(const fusion::WarpField& warp, int num_nodes) {
-  if (warp.num_nodes() != num_nodes || static_cast<int>(warp.node_translations.size()) != num_nodes)
-    return InvalidArgumentError(fmt::format("AlignNonRigid: warp has {} nodes but the graph has {}; start from "
-                                            "fusion::WarpField::Identity(graph.num_nodes())", warp.num_nodes(), num_nodes));
-  if (!warp.global.matrix().allFinite() || !IsRigid(warp.global.matrix(), 1e-4))
-    return InvalidArgumentError("AlignNonRigid: warp.global is not a finite rigid transform");
-  for (int k = 0; k < num_nodes; ++k)
-    if (!warp.node_rotations[k].allFinite() || !warp.node_translations[k].allFinite())
-      return InvalidArgumentError(fmt::format("AlignNonRigid: warp node {} is not finite", k));
-  return OkStatus();
-}
-
 }  // namespace
 
 const char* ToString(SolveTermination t) {
@@ -158,10 +147,16 @@ Result<std::vector<HostView>> DownloadViews(const cl::Context& ctx, const fusion
 
 Status SolveNonRigidOnHost(const NonRigidProblem& problem, const BlockSparseStructure& structure,
                            fusion::WarpField* warp, SolveReport* report) {
+  return SolveNonRigidOnHost(problem, structure, nullptr, warp, report);
+}
+
+Status SolveNonRigidOnHost(const NonRigidProblem& problem, const BlockSparseStructure& structure,
+                           const std::vector<DataPair>* fixed_data, fusion::WarpField* warp, SolveReport* report) {
   const auto t0 = std::chrono::steady_clock::now();
   const NonRigidOptions& o = problem.options;
   fusion::WarpField x = *warp;
-  std::vector<DataPair> pairs = AssociateData(problem, x);
+  auto associate = [&](const fusion::WarpField& at) { return fixed_data ? *fixed_data : AssociateData(problem, at); };
+  std::vector<DataPair> pairs = associate(x);
   std::vector<ResidualBlock> blocks = BuildResidualBlocks(problem, structure, x, pairs);
   TermEnergies energy = EvaluateEnergies(blocks, static_cast<int>(pairs.size()));
   report->initial = report->final = energy;
@@ -220,7 +215,7 @@ Status SolveNonRigidOnHost(const NonRigidProblem& problem, const BlockSparseStru
       const double pred = -(2.0 * jtr.dot(dx) + dx.dot(MultiplyBlockSparse(structure, jtj, dx)));
       rec.predicted_decrease = pred;
       const fusion::WarpField cand = ApplyIncrement(x, dx);
-      std::vector<DataPair> cand_pairs = AssociateData(problem, cand);
+      std::vector<DataPair> cand_pairs = associate(cand);
       std::vector<ResidualBlock> cand_blocks = BuildResidualBlocks(problem, structure, cand, cand_pairs);
       rec.energy = EvaluateEnergies(cand_blocks, static_cast<int>(cand_pairs.size()));
       if (std::isfinite(rec.energy.total) && pred > 0 && rec.energy.total < energy.total) {
@@ -278,48 +273,10 @@ Status AlignNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   if (key_vertices.empty()) return not_run("empty key surface: no vertices");
   if (graph.num_nodes() == 0) return not_run("empty deformation graph: no nodes");
   if (views.views.empty()) return not_run("no views");
-  if (key_normals.size() != key_vertices.size() || graph.num_vertices() != static_cast<int>(key_vertices.size()))
-    return InvalidArgumentError(fmt::format("AlignNonRigid: {} key vertices, {} normals and {} skinned graph vertices "
-                                            "must all be equal; build the graph from this key mesh",
-                                            key_vertices.size(), key_normals.size(), graph.num_vertices()));
-  for (size_t v = 0; v < key_vertices.size(); ++v)
-    if (!key_vertices[v].allFinite() || !key_normals[v].allFinite())
-      return InvalidArgumentError(fmt::format("AlignNonRigid: key vertex or normal {} is not finite", v));
-  HOLOCAP_RETURN_IF_ERROR(CheckWarp(*warp, graph.num_nodes()));
-  for (size_t c = 0; c < correspondences.size(); ++c) {
-    const Correspondence& k = correspondences[c];
-    if (k.vertex < 0 || k.vertex >= static_cast<int>(key_vertices.size()) || !k.target.allFinite() ||
-        !std::isfinite(k.confidence) || k.confidence < 0)
-      return InvalidArgumentError(fmt::format("AlignNonRigid: correspondences[{}] (vertex {}) must name a key vertex in "
-                                              "[0, {}) with a finite target and a confidence >= 0", c, k.vertex,
-                                              key_vertices.size()));
-  }
-  for (size_t i = 0; i < views.views.size(); ++i) {
-    const fusion::ViewLevel& l = views.views[i].levels[options.data_level];
-    const size_t n = static_cast<size_t>(std::max(0, l.width)) * std::max(0, l.height);
-    if (l.width <= 0 || l.height <= 0 || l.vertex.count() < n || l.normal.count() < n || l.camera_buffer.count() < 1 ||
-        l.camera.width != l.width || l.camera.height != l.height)
-      return InvalidArgumentError(fmt::format("AlignNonRigid: view {} level {} is empty or incomplete; build the views "
-                                              "with fusion::BuildViews", i, options.data_level));
-  }
-  if (graph.num_nodes() < 2)
-    return not_run(fmt::format("the deformation graph has {} node: a non-rigid solve needs at least 2 (a single node "
-                               "is a rigid problem: use AlignRigid)", graph.num_nodes()));
-  HOLOCAP_ASSIGN_OR_RETURN(BlockSparseStructure structure, BuildBlockSparseStructure(graph));
-
-  NonRigidProblem problem;
-  problem.graph = &graph;
-  problem.vertices.assign(key_vertices.begin(), key_vertices.end());
-  problem.normals.assign(key_normals.begin(), key_normals.end());
-  problem.correspondences = correspondences;
-  problem.edge_weights = RegularizerEdgeWeights(graph, structure, *warp, options.reg_sigma_m);
-  problem.options = options;
-  if (options.backend == NonRigidBackend::kHostCholmod) {
-    HOLOCAP_ASSIGN_OR_RETURN(problem.views, DownloadViews(registry.context(), views, options.data_level));
-    HOLOCAP_RETURN_IF_ERROR(SolveNonRigidOnHost(problem, structure, warp, report));
-  } else {
-    HOLOCAP_RETURN_IF_ERROR(SolveNonRigidOnDevice(registry, problem, structure, views, warp, report));
-  }
+  // One frame of the persistent solver: checks the key surface (Create) and the frame (Solve).
+  HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<NonRigidSolver> solver,
+                           NonRigidSolver::Create(registry, key_vertices, key_normals, graph));
+  HOLOCAP_RETURN_IF_ERROR(solver->Solve(views, correspondences, options, warp, report));
   report->ms = MillisecondsSince(t0);
   return OkStatus();
 }

@@ -11,6 +11,10 @@
 //   kHostCholmod the same energy on the host in double (solver/non_rigid_problem.h) with CHOLMOD
 //                (solver/sparse_cholesky.h); the views' data level is downloaded once per call.
 //
+// AlignNonRigid is one frame of solver/non_rigid_solver.h's NonRigidSolver (created and released
+// per call); trackers that solve every frame against the same key mesh keep a NonRigidSolver, which
+// uploads the key surface, graph and assembly buckets once.
+//
 // Failed solves are reports, not errors: empty input (no vertices, no nodes, no views), a graph
 // of fewer than 2 nodes (a rigid problem: use AlignRigid), no data residual and no correspondence
 // at the start warp (no foreground pixels, all-invalid or NaN depth), a non-finite cost or step,
@@ -59,6 +63,11 @@ namespace holocap::solver {
 // Same report semantics as AlignNonRigid; Status errors only for inconsistent inputs.
 [[nodiscard]] Status SolveNonRigidOnHost(const NonRigidProblem& problem, const BlockSparseStructure& structure,
                                          fusion::WarpField* warp, SolveReport* report);
+// The same with a fixed data term when `fixed_data` is not null: those pairs at every evaluation
+// instead of AssociateData (problem.views unused). See solver/non_rigid_solver.h.
+[[nodiscard]] Status SolveNonRigidOnHost(const NonRigidProblem& problem, const BlockSparseStructure& structure,
+                                         const std::vector<DataPair>* fixed_data, fusion::WarpField* warp,
+                                         SolveReport* report);
 
 // Downloads level `level` of every view (vertex and normal maps) into host views.
 [[nodiscard]] Result<std::vector<HostView>> DownloadViews(const cl::Context& context, const fusion::DeviceViews& views,

@@ -4,6 +4,10 @@
 // state (16 reals), the per-iteration records (8 reals each), the start energies and the node
 // rotations/translations. The loop always enqueues options.max_iterations iterations; once the
 // device sets its stop flag every later kernel returns at its first line.
+//
+// Uploads: NonRigidDevice::Create writes the key surface, skinning, graph and structure once;
+// Prepare() (every Solve/Assemble) writes only per-frame data with blocking writes before the
+// first launch.
 #include "solver/non_rigid_device.h"
 
 #include <fmt/format.h>
@@ -22,7 +26,7 @@
 namespace holocap::solver {
 namespace {
 
-constexpr int kAssembleGroup = 64;  // NR_WG
+constexpr int kAssembleGroup = 64;  // NR_WG: nr_assemble's work-group, one per 6×6 block
 constexpr int kReduceGroup = 256;   // NR_REDUCE
 constexpr int kGroup = 64;          // 1-D launches
 constexpr int kLmSize = 16, kStStride = 8;
@@ -83,7 +87,7 @@ std::vector<float> Rows34(const Transform& t) {
 }
 
 struct Kernels {
-  ::cl::Kernel warp, splat, data_view, corr, edges, reduce_cost, assemble, damping, precond;
+  ::cl::Kernel warp, splat, data_view, data_fixed, corr, edges, reduce_cost, assemble, damping, precond;
   ::cl::Kernel pcg_init, pcg_precond, pcg_dot, pcg_spmv, pcg_update_x, pcg_update_p;
   ::cl::Kernel predict, candidate, lm_init, lm_decide, commit;
   bool fp64 = false;
@@ -97,6 +101,7 @@ Result<Kernels> GetKernels(cl::ProgramRegistry& registry) {
   HOLOCAP_ASSIGN_OR_RETURN(k.warp, registry.GetKernel(p, "nr_warp", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.splat, registry.GetKernel(p, "nr_splat", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.data_view, registry.GetKernel(p, "nr_data_view", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.data_fixed, registry.GetKernel(p, "nr_data_fixed", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.corr, registry.GetKernel(p, "nr_corr", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.edges, registry.GetKernel(p, "nr_edges", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.reduce_cost, registry.GetKernel(p, "nr_reduce_cost", o));
@@ -131,28 +136,6 @@ struct ViewBuffers {
   cl::Buffer<cl_int> zbuf;
 };
 
-// Everything one solve keeps on the device.
-struct DeviceProblem {
-  const cl::Context* ctx = nullptr;
-  NrParams params{};
-  int num_nodes = 0, num_vertices = 0, num_edges = 0, num_blocks = 0, pcg_iterations = 0, max_iterations = 0;
-  cl::Buffer<cl::Float4> key_vertex, key_normal, node_pos;
-  cl::Buffer<cl_int> skin_nodes;
-  cl::Buffer<cl_float> skin_weights;
-  cl::Buffer<cl_int> edge_source, edge_target;
-  cl::Buffer<cl_float> edge_weight;
-  cl::Buffer<cl_int> corr_offsets;
-  cl::Buffer<cl::Float4> corr_targets;
-  cl::Buffer<cl_float> global_rt;
-  std::vector<ViewBuffers> views;
-  cl::Buffer<cl_int> block_row, block_col, vertex_offsets, vertex_entries, edge_offsets, edge_entries, row_offsets;
-  cl::Buffer<cl_int2> row_entries;
-  NodeState cur, cand;
-  EvalSet cur_set, cand_set;
-  cl::Buffer<cl_float> jtj, jtr, damping, precond, x, r, z, p, q;
-  RealBuffer scal, costs, lm, stats;
-};
-
 Status CreateNodeState(const cl::Context& ctx, int n, NodeState* s) {
   HOLOCAP_ASSIGN_OR_RETURN(s->rotations, cl::Buffer<cl_float>::Create(ctx, 9 * n));
   HOLOCAP_ASSIGN_OR_RETURN(s->translations, cl::Buffer<cl::Float4>::Create(ctx, n));
@@ -164,6 +147,31 @@ Status CreateEvalSet(const cl::Context& ctx, int nv, int ne, EvalSet* s) {
   HOLOCAP_ASSIGN_OR_RETURN(s->arms, cl::Buffer<cl::Float4>::Create(ctx, 4 * nv));
   HOLOCAP_ASSIGN_OR_RETURN(s->vmet, cl::Buffer<cl_float>::Create(ctx, 12 * static_cast<size_t>(nv)));
   HOLOCAP_ASSIGN_OR_RETURN(s->edge_out, cl::Buffer<cl_float>::Create(ctx, 8 * static_cast<size_t>(std::max(1, ne))));
+  return OkStatus();
+}
+
+// A buffer of at least `count` elements: `*b` is kept when large enough, else replaced.
+template <class T>
+Status Reserve(const cl::Context& ctx, size_t count, cl::Buffer<T>* b) {
+  count = std::max<size_t>(1, count);
+  if (b->count() >= count) return OkStatus();
+  HOLOCAP_ASSIGN_OR_RETURN(*b, cl::Buffer<T>::Create(ctx, count));
+  return OkStatus();
+}
+// Writes `v` (possibly shorter than the buffer) into a buffer reserved for it.
+template <class T>
+Status ReserveAndWrite(const cl::Context& ctx, const std::vector<T>& v, cl::Buffer<T>* b) {
+  HOLOCAP_RETURN_IF_ERROR(Reserve(ctx, v.size(), b));
+  if (v.empty()) return OkStatus();
+  return b->Write(ctx, v);
+}
+// A RealBuffer holding at least `count` reals, reporting exactly `count` on Read.
+Status ReserveReal(const cl::Context& ctx, size_t count, bool fp64, RealBuffer* b) {
+  if (b->buffer.count() >= count && b->fp64 == fp64) {
+    b->count = count;
+    return OkStatus();
+  }
+  HOLOCAP_ASSIGN_OR_RETURN(*b, RealBuffer::Create(ctx, count, fp64));
   return OkStatus();
 }
 
@@ -191,8 +199,42 @@ Status ReadWarp(const cl::Context& ctx, const NodeState& s, fusion::WarpField* w
   return OkStatus();
 }
 
+}  // namespace
+
+// Everything the device keeps: static (Create) and per-frame (Prepare) buffers.
+struct NonRigidDevice::State {
+  cl::ProgramRegistry* registry = nullptr;
+  const cl::Context* ctx = nullptr;
+  Kernels k;
+  NrParams params{};
+  int num_nodes = 0, num_vertices = 0, num_edges = 0, num_blocks = 0, pcg_iterations = 0, max_iterations = 0;
+  bool fixed = false;  // this solve's data term uses the fixed pairs
+  // Static: key surface, skinning, graph, structure.
+  cl::Buffer<cl::Float4> key_vertex, key_normal, node_pos;
+  cl::Buffer<cl_int> skin_nodes;
+  cl::Buffer<cl_float> skin_weights;
+  cl::Buffer<cl_int> edge_source, edge_target;
+  cl::Buffer<cl_int> block_row, block_col, vertex_offsets, vertex_entries, edge_offsets, edge_entries, row_offsets;
+  cl::Buffer<cl_int2> row_entries;
+  NodeState cur, cand;
+  EvalSet cur_set, cand_set;
+  cl::Buffer<cl_float> jtj, jtr, damping, precond, x, r, z, p, q;
+  RealBuffer costs, lm;
+  // Per frame.
+  cl::Buffer<cl_float> edge_weight, global_rt;
+  cl::Buffer<cl_int> corr_offsets, data_offsets;
+  cl::Buffer<cl::Float4> corr_targets, data_points, data_normals;
+  std::vector<ViewBuffers> views;
+  size_t active_views = 0;
+  RealBuffer scal, stats;
+};
+
+namespace {
+
+using State = NonRigidDevice::State;
+
 // The structure buffers and the normal-equation / PCG work buffers.
-Status UploadStructure(const cl::Context& ctx, const BlockSparseStructure& s, DeviceProblem* d) {
+Status UploadStructure(const cl::Context& ctx, const BlockSparseStructure& s, State* d) {
   HOLOCAP_ASSIGN_OR_RETURN(d->block_row, Upload(ctx, s.block_row));
   HOLOCAP_ASSIGN_OR_RETURN(d->block_col, Upload(ctx, s.block_col));
   HOLOCAP_ASSIGN_OR_RETURN(d->vertex_offsets, Upload(ctx, s.vertex_offsets));
@@ -206,34 +248,27 @@ Status UploadStructure(const cl::Context& ctx, const BlockSparseStructure& s, De
   d->num_nodes = s.num_nodes;
   d->num_blocks = s.num_blocks();
   const size_t n6 = 6 * static_cast<size_t>(s.num_nodes);
-  HOLOCAP_ASSIGN_OR_RETURN(d->jtj, cl::Buffer<cl_float>::Create(ctx, 36 * static_cast<size_t>(s.num_blocks())));
-  HOLOCAP_ASSIGN_OR_RETURN(d->jtr, cl::Buffer<cl_float>::Create(ctx, n6));
+  HOLOCAP_ASSIGN_OR_RETURN(d->jtj, cl::Buffer<cl_float>::Create(ctx, 36 * static_cast<size_t>(std::max(1, s.num_blocks()))));
+  HOLOCAP_ASSIGN_OR_RETURN(d->jtr, cl::Buffer<cl_float>::Create(ctx, std::max<size_t>(1, n6)));
   HOLOCAP_ASSIGN_OR_RETURN(d->damping, cl::Buffer<cl_float>::Create(ctx, 6));
-  HOLOCAP_ASSIGN_OR_RETURN(d->precond, cl::Buffer<cl_float>::Create(ctx, 6 * n6));
+  HOLOCAP_ASSIGN_OR_RETURN(d->precond, cl::Buffer<cl_float>::Create(ctx, std::max<size_t>(1, 6 * n6)));
   for (cl::Buffer<cl_float>* b : {&d->x, &d->r, &d->z, &d->p, &d->q}) {
-    HOLOCAP_ASSIGN_OR_RETURN(*b, cl::Buffer<cl_float>::Create(ctx, n6));
+    HOLOCAP_ASSIGN_OR_RETURN(*b, cl::Buffer<cl_float>::Create(ctx, std::max<size_t>(1, n6)));
   }
   return OkStatus();
 }
 
-Result<DeviceProblem> CreateDeviceProblem(cl::ProgramRegistry& registry, const NonRigidProblem& problem,
-                                          const BlockSparseStructure& structure, const fusion::DeviceViews& views,
-                                          const fusion::WarpField& warp, bool fp64) {
-  const cl::Context& ctx = registry.context();
+// The static half: key surface, skinning, graph, structure and the work buffers.
+Status CreateStatic(const NonRigidProblem& problem, const BlockSparseStructure& structure, State* d) {
+  const cl::Context& ctx = *d->ctx;
   const fusion::DeformationGraph& graph = *problem.graph;
-  const NonRigidOptions& o = problem.options;
-  DeviceProblem d;
-  d.ctx = &ctx;
-  d.num_vertices = static_cast<int>(problem.vertices.size());
-  d.num_edges = structure.num_edges();
-  d.pcg_iterations = o.pcg_iterations;
-  d.max_iterations = o.max_iterations;
-  HOLOCAP_RETURN_IF_ERROR(UploadStructure(ctx, structure, &d));
-
-  std::vector<cl::Float4> kv(d.num_vertices), kn(d.num_vertices), np(graph.num_nodes());
-  std::vector<cl_int> sn(4 * static_cast<size_t>(d.num_vertices));
-  std::vector<cl_float> sw(4 * static_cast<size_t>(d.num_vertices));
-  for (int v = 0; v < d.num_vertices; ++v) {
+  d->num_vertices = static_cast<int>(problem.vertices.size());
+  d->num_edges = structure.num_edges();
+  HOLOCAP_RETURN_IF_ERROR(UploadStructure(ctx, structure, d));
+  std::vector<cl::Float4> kv(d->num_vertices), kn(d->num_vertices), np(graph.num_nodes());
+  std::vector<cl_int> sn(4 * static_cast<size_t>(d->num_vertices));
+  std::vector<cl_float> sw(4 * static_cast<size_t>(d->num_vertices));
+  for (int v = 0; v < d->num_vertices; ++v) {
     const Eigen::Vector3f& p = problem.vertices[v];
     const Eigen::Vector3f& n = problem.normals[v];
     kv[v] = {p.x(), p.y(), p.z(), 1.0f};
@@ -247,53 +282,113 @@ Result<DeviceProblem> CreateDeviceProblem(cl::ProgramRegistry& registry, const N
     const Eigen::Vector3f& g = graph.node_positions[k];
     np[k] = {g.x(), g.y(), g.z(), 1.0f};
   }
-  HOLOCAP_ASSIGN_OR_RETURN(d.key_vertex, Upload(ctx, kv));
-  HOLOCAP_ASSIGN_OR_RETURN(d.key_normal, Upload(ctx, kn));
-  HOLOCAP_ASSIGN_OR_RETURN(d.node_pos, Upload(ctx, np));
-  HOLOCAP_ASSIGN_OR_RETURN(d.skin_nodes, Upload(ctx, sn));
-  HOLOCAP_ASSIGN_OR_RETURN(d.skin_weights, Upload(ctx, sw));
-  HOLOCAP_ASSIGN_OR_RETURN(d.edge_source, Upload(ctx, structure.edge_source));
-  HOLOCAP_ASSIGN_OR_RETURN(d.edge_target, Upload(ctx, structure.edge_target));
-  std::vector<float> ew(structure.num_edges());
-  for (int e = 0; e < structure.num_edges(); ++e) ew[e] = o.reg_weight * problem.edge_weights[e];
-  HOLOCAP_ASSIGN_OR_RETURN(d.edge_weight, Upload(ctx, ew));
+  HOLOCAP_ASSIGN_OR_RETURN(d->key_vertex, Upload(ctx, kv));
+  HOLOCAP_ASSIGN_OR_RETURN(d->key_normal, Upload(ctx, kn));
+  HOLOCAP_ASSIGN_OR_RETURN(d->node_pos, Upload(ctx, np));
+  HOLOCAP_ASSIGN_OR_RETURN(d->skin_nodes, Upload(ctx, sn));
+  HOLOCAP_ASSIGN_OR_RETURN(d->skin_weights, Upload(ctx, sw));
+  HOLOCAP_ASSIGN_OR_RETURN(d->edge_source, Upload(ctx, structure.edge_source));
+  HOLOCAP_ASSIGN_OR_RETURN(d->edge_target, Upload(ctx, structure.edge_target));
+  HOLOCAP_ASSIGN_OR_RETURN(d->edge_weight, cl::Buffer<cl_float>::Create(ctx, std::max(1, d->num_edges)));
+  HOLOCAP_ASSIGN_OR_RETURN(d->global_rt, cl::Buffer<cl_float>::Create(ctx, 12));
+  HOLOCAP_ASSIGN_OR_RETURN(d->corr_offsets, cl::Buffer<cl_int>::Create(ctx, d->num_vertices + 1));
+  HOLOCAP_ASSIGN_OR_RETURN(d->data_offsets, cl::Buffer<cl_int>::Create(ctx, d->num_vertices + 1));
+  HOLOCAP_RETURN_IF_ERROR(CreateNodeState(ctx, graph.num_nodes(), &d->cur));
+  HOLOCAP_RETURN_IF_ERROR(CreateNodeState(ctx, graph.num_nodes(), &d->cand));
+  HOLOCAP_RETURN_IF_ERROR(CreateEvalSet(ctx, d->num_vertices, d->num_edges, &d->cur_set));
+  HOLOCAP_RETURN_IF_ERROR(CreateEvalSet(ctx, d->num_vertices, d->num_edges, &d->cand_set));
+  HOLOCAP_ASSIGN_OR_RETURN(d->costs, RealBuffer::Create(ctx, 8, d->k.fp64));
+  HOLOCAP_ASSIGN_OR_RETURN(d->lm, RealBuffer::Create(ctx, kLmSize, d->k.fp64));
+  return OkStatus();
+}
 
-  // Correspondences as CSR by vertex; target.w = λ_c · confidence.
-  std::vector<cl_int> offsets(d.num_vertices + 1, 0);
+// The per-frame half: edge weights, correspondences (CSR by vertex; target.w = λ_c·confidence),
+// fixed data pairs (CSR by vertex, view order kept) or the views' poses and z-buffers, the start
+// warp, the LM scalars and the parameters.
+Status Prepare(const NonRigidProblem& problem, const fusion::DeviceViews* views,
+               const std::vector<DataPair>* fixed_data, const fusion::WarpField& warp, State* d) {
+  const cl::Context& ctx = *d->ctx;
+  const NonRigidOptions& o = problem.options;
+  if (problem.graph == nullptr || static_cast<int>(problem.vertices.size()) != d->num_vertices ||
+      problem.graph->num_nodes() != d->num_nodes || warp.num_nodes() != d->num_nodes)
+    return InvalidArgumentError(fmt::format("NonRigidDevice: the problem has {} vertices and a {}-node graph and the "
+                                            "warp {} nodes, but the device was created for {} vertices and {} nodes; "
+                                            "create one NonRigidDevice per key mesh and graph",
+                                            problem.vertices.size(), problem.graph ? problem.graph->num_nodes() : 0,
+                                            warp.num_nodes(), d->num_vertices, d->num_nodes));
+  if (static_cast<int>(problem.edge_weights.size()) != d->num_edges)
+    return InvalidArgumentError(fmt::format("NonRigidDevice: problem.edge_weights has {} entries for {} directed edges; "
+                                            "fill it with RegularizerEdgeWeights", problem.edge_weights.size(), d->num_edges));
+  if (fixed_data == nullptr && views == nullptr)
+    return InvalidArgumentError("NonRigidDevice: pass the views, or fixed data pairs");
+  d->pcg_iterations = o.pcg_iterations;
+  d->max_iterations = o.max_iterations;
+  d->fixed = fixed_data != nullptr;
+
+  std::vector<float> ew(d->num_edges);
+  for (int e = 0; e < d->num_edges; ++e) ew[e] = o.reg_weight * problem.edge_weights[e];
+  if (!ew.empty()) HOLOCAP_RETURN_IF_ERROR(d->edge_weight.Write(ctx, ew));
+
+  std::vector<cl_int> offsets(d->num_vertices + 1, 0);
   std::vector<const Correspondence*> used;
   if (o.corr_weight > 0)
     for (const Correspondence& c : problem.correspondences)
       if (c.confidence > 0) used.push_back(&c);
   std::stable_sort(used.begin(), used.end(), [](const Correspondence* a, const Correspondence* b) { return a->vertex < b->vertex; });
   std::vector<cl::Float4> targets;
+  targets.reserve(used.size());
   for (const Correspondence* c : used) {
     ++offsets[c->vertex + 1];
     targets.push_back({c->target.x(), c->target.y(), c->target.z(), o.corr_weight * c->confidence});
   }
   std::partial_sum(offsets.begin(), offsets.end(), offsets.begin());
-  HOLOCAP_ASSIGN_OR_RETURN(d.corr_offsets, Upload(ctx, offsets));
-  HOLOCAP_ASSIGN_OR_RETURN(d.corr_targets, Upload(ctx, targets));
-  HOLOCAP_ASSIGN_OR_RETURN(d.global_rt, Upload(ctx, Rows34(warp.global)));
+  HOLOCAP_RETURN_IF_ERROR(d->corr_offsets.Write(ctx, offsets));
+  HOLOCAP_RETURN_IF_ERROR(ReserveAndWrite(ctx, targets, &d->corr_targets));
+  HOLOCAP_RETURN_IF_ERROR(d->global_rt.Write(ctx, Rows34(warp.global)));
 
-  for (const fusion::DeviceView& view : views.views) {
-    ViewBuffers vb;
-    vb.level = &view.levels[o.data_level];
-    HOLOCAP_ASSIGN_OR_RETURN(vb.depth_T_world, Upload(ctx, Rows34(view.world_T_depth.inverse())));
-    HOLOCAP_ASSIGN_OR_RETURN(vb.world_T_depth, Upload(ctx, Rows34(view.world_T_depth)));
-    HOLOCAP_ASSIGN_OR_RETURN(vb.zbuf, cl::Buffer<cl_int>::Create(ctx, static_cast<size_t>(vb.level->width) * vb.level->height));
-    d.views.push_back(std::move(vb));
+  if (d->fixed) {
+    std::vector<cl_int> doff(d->num_vertices + 1, 0);
+    for (const DataPair& pr : *fixed_data) {
+      if (pr.vertex < 0 || pr.vertex >= d->num_vertices || !pr.point.allFinite() || !pr.normal.allFinite())
+        return InvalidArgumentError(fmt::format("NonRigidDevice: a fixed data pair names vertex {} (must be in [0, {})) "
+                                                "or has a non-finite point/normal", pr.vertex, d->num_vertices));
+      ++doff[pr.vertex + 1];
+    }
+    std::partial_sum(doff.begin(), doff.end(), doff.begin());
+    std::vector<cl::Float4> pts(fixed_data->size()), nrm(fixed_data->size());
+    std::vector<cl_int> fill(doff.begin(), doff.end() - 1);
+    for (const DataPair& pr : *fixed_data) {  // stable: each vertex keeps the pairs' (view) order
+      const int at = fill[pr.vertex]++;
+      pts[at] = {static_cast<float>(pr.point.x()), static_cast<float>(pr.point.y()), static_cast<float>(pr.point.z()), 0.0f};
+      nrm[at] = {static_cast<float>(pr.normal.x()), static_cast<float>(pr.normal.y()), static_cast<float>(pr.normal.z()), 0.0f};
+    }
+    HOLOCAP_RETURN_IF_ERROR(d->data_offsets.Write(ctx, doff));
+    HOLOCAP_RETURN_IF_ERROR(ReserveAndWrite(ctx, pts, &d->data_points));
+    HOLOCAP_RETURN_IF_ERROR(ReserveAndWrite(ctx, nrm, &d->data_normals));
+    d->active_views = 0;
+  } else {
+    if (d->views.size() < views->views.size()) d->views.resize(views->views.size());
+    for (size_t i = 0; i < views->views.size(); ++i) {
+      const fusion::DeviceView& view = views->views[i];
+      ViewBuffers& vb = d->views[i];
+      vb.level = &view.levels[o.data_level];
+      HOLOCAP_RETURN_IF_ERROR(Reserve(ctx, 12, &vb.depth_T_world));
+      HOLOCAP_RETURN_IF_ERROR(Reserve(ctx, 12, &vb.world_T_depth));
+      HOLOCAP_RETURN_IF_ERROR(vb.depth_T_world.Write(ctx, Rows34(view.world_T_depth.inverse())));
+      HOLOCAP_RETURN_IF_ERROR(vb.world_T_depth.Write(ctx, Rows34(view.world_T_depth)));
+      HOLOCAP_RETURN_IF_ERROR(Reserve(ctx, static_cast<size_t>(vb.level->width) * vb.level->height, &vb.zbuf));
+    }
+    d->active_views = views->views.size();
   }
-  HOLOCAP_RETURN_IF_ERROR(CreateNodeState(ctx, graph.num_nodes(), &d.cur));
-  HOLOCAP_RETURN_IF_ERROR(CreateNodeState(ctx, graph.num_nodes(), &d.cand));
-  HOLOCAP_RETURN_IF_ERROR(WriteWarp(ctx, warp, d.cur));
-  HOLOCAP_RETURN_IF_ERROR(CreateEvalSet(ctx, d.num_vertices, d.num_edges, &d.cur_set));
-  HOLOCAP_RETURN_IF_ERROR(CreateEvalSet(ctx, d.num_vertices, d.num_edges, &d.cand_set));
-  HOLOCAP_ASSIGN_OR_RETURN(d.scal, RealBuffer::Create(ctx, 2 * static_cast<size_t>(o.pcg_iterations + 1), fp64));
-  HOLOCAP_ASSIGN_OR_RETURN(d.costs, RealBuffer::Create(ctx, 8, fp64));
-  HOLOCAP_ASSIGN_OR_RETURN(d.lm, RealBuffer::Create(ctx, kLmSize, fp64));
-  HOLOCAP_ASSIGN_OR_RETURN(d.stats, RealBuffer::Create(ctx, kStStride * static_cast<size_t>(std::max(1, o.max_iterations)), fp64));
+  HOLOCAP_RETURN_IF_ERROR(WriteWarp(ctx, warp, d->cur));
+  // Every kernel's first line tests lm's stop flag, which the last solve may have left set: clear
+  // the LM state before the start evaluation (nr_lm_init then fills it).
+  HOLOCAP_RETURN_IF_ERROR(d->lm.Write(ctx, std::vector<double>(kLmSize, 0.0)));
+  HOLOCAP_RETURN_IF_ERROR(ReserveReal(ctx, 2 * static_cast<size_t>(o.pcg_iterations + 1), d->k.fp64, &d->scal));
+  HOLOCAP_RETURN_IF_ERROR(
+      ReserveReal(ctx, kStStride * static_cast<size_t>(std::max(1, o.max_iterations)), d->k.fp64, &d->stats));
 
-  NrParams& p = d.params;
+  NrParams& p = d->params;
   p.data_weight = o.data_weight;
   p.corr_tau = o.corr_tau_m;
   p.reg_tau = o.reg_tau_m;
@@ -304,12 +399,12 @@ Result<DeviceProblem> CreateDeviceProblem(cl::ProgramRegistry& registry, const N
   p.initial_mu = static_cast<float>(o.initial_mu);
   p.slack_um = static_cast<int>(o.visibility_slack_m * 1.0e6f);
   p.splat_r = o.zbuffer_splat_radius_px;
-  p.num_vertices = d.num_vertices;
-  p.num_edges = d.num_edges;
-  p.num_nodes = graph.num_nodes();
+  p.num_vertices = d->num_vertices;
+  p.num_edges = d->num_edges;
+  p.num_nodes = d->num_nodes;
   p.num_corr = static_cast<int>(used.size());
   p.max_rejections = o.max_consecutive_rejections;
-  return d;
+  return OkStatus();
 }
 
 size_t RoundUp(size_t n, size_t group) { return std::max<size_t>(group, (n + group - 1) / group * group); }
@@ -320,7 +415,8 @@ Status Launch(const cl::Context& ctx, ::cl::Kernel& k, size_t items, size_t grou
 }
 
 // evaluate(state) into `set`, energies into costs slot `slot`.
-Status EnqueueEvaluate(Kernels& k, DeviceProblem& d, const NodeState& s, const EvalSet& set, int slot) {
+Status EnqueueEvaluate(State& d, const NodeState& s, const EvalSet& set, int slot) {
+  Kernels& k = d.k;
   const cl::Context& ctx = *d.ctx;
   const NrParams& p = d.params;
   const ::cl::Buffer& lm = d.lm.buffer.get();
@@ -329,7 +425,13 @@ Status EnqueueEvaluate(Kernels& k, DeviceProblem& d, const NodeState& s, const E
                                             s.translations.get(), d.global_rt.get(), set.warped.get(), set.warped_n.get(),
                                             set.arms.get(), set.vmet.get(), lm, p));
   HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.warp, d.num_vertices));
-  for (ViewBuffers& vb : d.views) {
+  if (d.fixed) {
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.data_fixed, set.warped.get(), set.vmet.get(), d.data_offsets.get(),
+                                              d.data_points.get(), d.data_normals.get(), d.global_rt.get(), lm, p));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.data_fixed, d.num_vertices));
+  }
+  for (size_t i = 0; i < d.active_views; ++i) {
+    ViewBuffers& vb = d.views[i];
     HOLOCAP_RETURN_IF_ERROR(vb.zbuf.Fill(ctx, INT_MAX));
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.splat, set.warped.get(), vb.level->camera_buffer.get(),
                                               vb.depth_T_world.get(), vb.zbuf.get(), lm, p));
@@ -354,7 +456,8 @@ Status EnqueueEvaluate(Kernels& k, DeviceProblem& d, const NodeState& s, const E
   return Launch(ctx, k.reduce_cost, kReduceGroup, kReduceGroup);
 }
 
-Status EnqueueAssemble(Kernels& k, DeviceProblem& d) {
+Status EnqueueAssemble(State& d) {
+  Kernels& k = d.k;
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.assemble, d.block_row.get(), d.block_col.get(), d.vertex_offsets.get(),
                                             d.vertex_entries.get(), d.edge_offsets.get(), d.edge_entries.get(),
                                             d.skin_weights.get(), d.cur_set.arms.get(), d.cur_set.vmet.get(),
@@ -366,7 +469,8 @@ Status EnqueueAssemble(Kernels& k, DeviceProblem& d) {
 }
 
 // D, preconditioner and `iterations` PCG iterations on the current jtj/jtr: the step in d.x.
-Status EnqueueSolve(Kernels& k, DeviceProblem& d, int iterations) {
+Status EnqueueSolve(State& d, int iterations) {
+  Kernels& k = d.k;
   const cl::Context& ctx = *d.ctx;
   const ::cl::Buffer& lm = d.lm.buffer.get();
   const cl_int n6 = 6 * d.num_nodes, nn = d.num_nodes;
@@ -420,29 +524,50 @@ TermEnergies Energies(const std::vector<double>& c, int slot) {
 
 }  // namespace
 
-Status SolveNonRigidOnDevice(cl::ProgramRegistry& registry, const NonRigidProblem& problem,
-                             const BlockSparseStructure& structure, const fusion::DeviceViews& views,
-                             fusion::WarpField* warp, SolveReport* report) {
-  const cl::Context& ctx = registry.context();
-  HOLOCAP_ASSIGN_OR_RETURN(Kernels k, GetKernels(registry));
-  HOLOCAP_ASSIGN_OR_RETURN(DeviceProblem d, CreateDeviceProblem(registry, problem, structure, views, *warp, k.fp64));
+NonRigidDevice::NonRigidDevice(std::unique_ptr<State> state) : state_(std::move(state)) {}
+NonRigidDevice::~NonRigidDevice() = default;
+
+Result<std::unique_ptr<NonRigidDevice>> NonRigidDevice::Create(cl::ProgramRegistry& registry,
+                                                               const NonRigidProblem& problem,
+                                                               const BlockSparseStructure& structure) {
+  if (problem.graph == nullptr || problem.vertices.empty() || problem.graph->num_nodes() == 0 ||
+      problem.normals.size() != problem.vertices.size() ||
+      problem.graph->num_vertices() != static_cast<int>(problem.vertices.size()) ||
+      structure.num_nodes != problem.graph->num_nodes())
+    return InvalidArgumentError("NonRigidDevice::Create: the problem needs a graph with nodes, its key vertices and "
+                                "normals (#V equal to the graph's skinned vertices) and the graph's BlockSparseStructure");
+  auto d = std::make_unique<State>();
+  d->registry = &registry;
+  d->ctx = &registry.context();
+  HOLOCAP_ASSIGN_OR_RETURN(d->k, GetKernels(registry));
+  HOLOCAP_RETURN_IF_ERROR(CreateStatic(problem, structure, d.get()));
+  return std::unique_ptr<NonRigidDevice>(new NonRigidDevice(std::move(d)));
+}
+
+Status NonRigidDevice::Solve(const NonRigidProblem& problem, const fusion::DeviceViews* views,
+                             const std::vector<DataPair>* fixed_data, fusion::WarpField* warp, SolveReport* report) {
+  if (warp == nullptr || report == nullptr) return InvalidArgumentError("NonRigidDevice::Solve: null warp or report");
+  State& d = *state_;
+  Kernels& k = d.k;
+  const cl::Context& ctx = *d.ctx;
+  HOLOCAP_RETURN_IF_ERROR(Prepare(problem, views, fixed_data, *warp, &d));
   const ::cl::Buffer& lm = d.lm.buffer.get();
   // Start: evaluate, then the LM state on the device.
-  HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(k, d, d.cur, d.cur_set, 0));
+  HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(d, d.cur, d.cur_set, 0));
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.lm_init, d.costs.buffer.get(), lm, d.params));
   HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.lm_init, 1, 1));
   const int n6 = 6 * d.num_nodes;
   const size_t commit_items = std::max({d.num_nodes, d.num_vertices, d.num_edges});
   for (int it = 0; it < d.max_iterations; ++it) {
-    HOLOCAP_RETURN_IF_ERROR(EnqueueAssemble(k, d));
-    HOLOCAP_RETURN_IF_ERROR(EnqueueSolve(k, d, d.pcg_iterations));
+    HOLOCAP_RETURN_IF_ERROR(EnqueueAssemble(d));
+    HOLOCAP_RETURN_IF_ERROR(EnqueueSolve(d, d.pcg_iterations));
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.predict, d.jtr.get(), d.x.get(), d.r.get(), d.damping.get(), lm, n6));
     HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.predict, kReduceGroup, kReduceGroup));
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.candidate, d.cur.rotations.get(), d.cur.translations.get(), d.x.get(),
                                               d.cand.rotations.get(), d.cand.translations.get(), lm,
                                               static_cast<cl_int>(d.num_nodes)));
     HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.candidate, d.num_nodes));
-    HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(k, d, d.cand, d.cand_set, 1));
+    HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(d, d.cand, d.cand_set, 1));
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.lm_decide, d.costs.buffer.get(), lm, d.stats.buffer.get(),
                                               static_cast<cl_int>(it), d.params));
     HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.lm_decide, 1, 1));
@@ -458,6 +583,7 @@ Status SolveNonRigidOnDevice(cl::ProgramRegistry& registry, const NonRigidProble
   HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> costs, d.costs.Read(ctx));
   report->initial = report->final = Energies(costs, 0);
   report->iterations = static_cast<int>(state[kLmIterations]);
+  report->per_iteration.clear();
   for (int it = 0; it < report->iterations; ++it) {
     const double* st = stats.data() + kStStride * it;
     SolveIteration rec;
@@ -472,6 +598,7 @@ Status SolveNonRigidOnDevice(cl::ProgramRegistry& registry, const NonRigidProble
     if (rec.accepted) report->final = rec.energy;
     report->per_iteration.push_back(rec);
   }
+  report->failure.clear();
   const int term = static_cast<int>(state[kLmTermination]);
   switch (term) {
     case 0: report->termination = SolveTermination::kMaxIterations; break;
@@ -508,27 +635,42 @@ Status SolveNonRigidOnDevice(cl::ProgramRegistry& registry, const NonRigidProble
   return OkStatus();
 }
 
+Result<DeviceNormalEquations> NonRigidDevice::Assemble(const NonRigidProblem& problem,
+                                                       const fusion::DeviceViews* views,
+                                                       const std::vector<DataPair>* fixed_data,
+                                                       const fusion::WarpField& warp) {
+  State& d = *state_;
+  const cl::Context& ctx = *d.ctx;
+  HOLOCAP_RETURN_IF_ERROR(Prepare(problem, views, fixed_data, warp, &d));
+  HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(d, d.cur, d.cur_set, 0));
+  HOLOCAP_RETURN_IF_ERROR(EnqueueAssemble(d));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> jtj, d.jtj.Download(ctx));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> jtr, d.jtr.Download(ctx));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> costs, d.costs.Read(ctx));
+  DeviceNormalEquations out;
+  out.jtj.resize(d.num_blocks);
+  for (int b = 0; b < d.num_blocks; ++b)
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) out.jtj[b](i, j) = jtj[36 * b + 6 * i + j];
+  out.jtr = Eigen::Map<const Eigen::VectorXf>(jtr.data(), 6 * d.num_nodes).cast<double>();
+  out.energy = Energies(costs, 0);
+  return out;
+}
+
+Status SolveNonRigidOnDevice(cl::ProgramRegistry& registry, const NonRigidProblem& problem,
+                             const BlockSparseStructure& structure, const fusion::DeviceViews& views,
+                             fusion::WarpField* warp, SolveReport* report) {
+  HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<NonRigidDevice> device, NonRigidDevice::Create(registry, problem, structure));
+  return device->Solve(problem, &views, nullptr, warp, report);
+}
+
 Result<DeviceNormalEquations> AssembleNormalEquationsOnDevice(cl::ProgramRegistry& registry,
                                                               const NonRigidProblem& problem,
                                                               const BlockSparseStructure& structure,
                                                               const fusion::DeviceViews& views,
                                                               const fusion::WarpField& warp) {
-  const cl::Context& ctx = registry.context();
-  HOLOCAP_ASSIGN_OR_RETURN(Kernels k, GetKernels(registry));
-  HOLOCAP_ASSIGN_OR_RETURN(DeviceProblem d, CreateDeviceProblem(registry, problem, structure, views, warp, k.fp64));
-  HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(k, d, d.cur, d.cur_set, 0));
-  HOLOCAP_RETURN_IF_ERROR(EnqueueAssemble(k, d));
-  HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> jtj, d.jtj.Download(ctx));
-  HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> jtr, d.jtr.Download(ctx));
-  HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> costs, d.costs.Read(ctx));
-  DeviceNormalEquations out;
-  out.jtj.resize(structure.num_blocks());
-  for (int b = 0; b < structure.num_blocks(); ++b)
-    for (int i = 0; i < 6; ++i)
-      for (int j = 0; j < 6; ++j) out.jtj[b](i, j) = jtj[36 * b + 6 * i + j];
-  out.jtr = Eigen::Map<const Eigen::VectorXf>(jtr.data(), jtr.size()).cast<double>();
-  out.energy = Energies(costs, 0);
-  return out;
+  HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<NonRigidDevice> device, NonRigidDevice::Create(registry, problem, structure));
+  return device->Assemble(problem, &views, nullptr, warp);
 }
 
 Result<Eigen::VectorXd> SolvePcgOnDevice(cl::ProgramRegistry& registry, const BlockSparseStructure& structure,
@@ -538,13 +680,14 @@ Result<Eigen::VectorXd> SolvePcgOnDevice(cl::ProgramRegistry& registry, const Bl
     return InvalidArgumentError("SolvePcgOnDevice: jtj must have one block per structure block, jtr 6·#N entries, "
                                 "and iterations must be >= 1");
   const cl::Context& ctx = registry.context();
-  HOLOCAP_ASSIGN_OR_RETURN(Kernels k, GetKernels(registry));
-  DeviceProblem d;
+  State d;
+  d.registry = &registry;
   d.ctx = &ctx;
+  HOLOCAP_ASSIGN_OR_RETURN(d.k, GetKernels(registry));
   HOLOCAP_RETURN_IF_ERROR(UploadStructure(ctx, structure, &d));
   d.params.num_nodes = structure.num_nodes;
-  HOLOCAP_ASSIGN_OR_RETURN(d.scal, RealBuffer::Create(ctx, 2 * static_cast<size_t>(iterations + 1), k.fp64));
-  HOLOCAP_ASSIGN_OR_RETURN(d.lm, RealBuffer::Create(ctx, kLmSize, k.fp64));
+  HOLOCAP_ASSIGN_OR_RETURN(d.scal, RealBuffer::Create(ctx, 2 * static_cast<size_t>(iterations + 1), d.k.fp64));
+  HOLOCAP_ASSIGN_OR_RETURN(d.lm, RealBuffer::Create(ctx, kLmSize, d.k.fp64));
   std::vector<double> lm(kLmSize, 0.0);
   lm[1] = mu;  // LM_MU
   HOLOCAP_RETURN_IF_ERROR(d.lm.Write(ctx, lm));
@@ -555,7 +698,7 @@ Result<Eigen::VectorXd> SolvePcgOnDevice(cl::ProgramRegistry& registry, const Bl
   HOLOCAP_RETURN_IF_ERROR(d.jtj.Write(ctx, h));
   std::vector<float> g(jtr.data(), jtr.data() + jtr.size());
   HOLOCAP_RETURN_IF_ERROR(d.jtr.Write(ctx, g));
-  HOLOCAP_RETURN_IF_ERROR(EnqueueSolve(k, d, iterations));
+  HOLOCAP_RETURN_IF_ERROR(EnqueueSolve(d, iterations));
   HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> x, d.x.Download(ctx));
   return Eigen::Map<const Eigen::VectorXf>(x.data(), x.size()).cast<double>().eval();
 }

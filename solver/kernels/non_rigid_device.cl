@@ -1,6 +1,7 @@
 // The non-rigid LM solve on the device (solver/non_rigid_device.cc; maths in
 // solver/non_rigid_problem.h). One LM iteration is a fixed sequence of launches with no host wait:
-//   evaluate(x)    nr_warp → per view: fill z-buffer, nr_splat, nr_data_view → nr_corr → nr_edges
+//   evaluate(x)    nr_warp → per view: fill z-buffer, nr_splat, nr_data_view (or, with fixed data
+//                  pairs, one nr_data_fixed) → nr_corr → nr_edges
 //                  → nr_reduce_cost                      (per-vertex M_v, h_v; per-edge f, κ, d; costs)
 //   assemble       nr_assemble (one work-group per 6×6 block, bucketed, local-memory reduction)
 //   damp + solve   nr_damping (D = mean diagonal) → nr_precond (6×6 Cholesky inverse of H_kk + μD)
@@ -221,6 +222,38 @@ __kernel void nr_data_view(__global const float4* warped, __global const float4*
   o[8] -= lam * r * m.z;
   o[9] += lam * r * r;
   o[11] += 1.0f;
+}
+
+// One work-item per vertex, the fixed-association form of nr_data_view: the vertex's (point,
+// normal) pairs (world frame, CSR by vertex in view order, host-built once per solve) instead of
+// the projective search, with nr_data_view's arithmetic so a pair contributes bit-identically.
+__kernel void nr_data_fixed(__global const float4* warped, __global float* vmet, __global const int* data_offsets,
+                            __global const float4* data_points, __global const float4* data_normals,
+                            __global const float* global_rt, __global const real* lm, const NrParams p) {
+  const int v = get_global_id(0);
+  if (v >= p.num_vertices || nr_stopped(lm) || !(p.data_weight > 0.0f)) return;
+  const int begin = data_offsets[v], end = data_offsets[v + 1];
+  if (begin == end) return;
+  const float3 vt = warped[v].xyz;
+  const float lam = p.data_weight;
+  __global float* o = vmet + VM_STRIDE * v;
+  for (int c = begin; c < end; ++c) {
+    const float3 pw = data_points[c].xyz, nw = data_normals[c].xyz;
+    const float3 diff = pw - vt;
+    const float r = dot3(nw, diff);
+    const float3 m = rotate34_t(global_rt, nw);
+    o[0] += lam * m.x * m.x;
+    o[1] += lam * m.x * m.y;
+    o[2] += lam * m.x * m.z;
+    o[3] += lam * m.y * m.y;
+    o[4] += lam * m.y * m.z;
+    o[5] += lam * m.z * m.z;
+    o[6] -= lam * r * m.x;
+    o[7] -= lam * r * m.y;
+    o[8] -= lam * r * m.z;
+    o[9] += lam * r * r;
+    o[11] += 1.0f;
+  }
 }
 
 // One work-item per vertex: its correspondences (CSR, host-sorted by vertex; target.w = λ_c·c).

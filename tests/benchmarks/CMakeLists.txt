@@ -19,3 +19,12 @@ if(Open3D_FOUND)
   target_link_libraries(fusion_benchmark PRIVATE holocap::fusion Open3D::Open3D opencv_imgcodecs benchmark::benchmark)
   set_target_properties(fusion_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
 endif()
+# Non-rigid solve: holocap (device PCG, host CHOLMOD) vs Ceres 2.1 SPARSE_NORMAL_CHOLESKY on the same
+# fixed-association energy, and per-iteration times at 1k/2k/4k nodes (libceres-dev).
+find_package(Ceres QUIET)
+if(Ceres_FOUND)
+  add_executable(solver_nonrigid_benchmark solver_nonrigid_benchmark.cc)
+  target_include_directories(solver_nonrigid_benchmark PRIVATE ${CMAKE_SOURCE_DIR}/tests)
+  target_link_libraries(solver_nonrigid_benchmark PRIVATE holocap::solver Ceres::ceres benchmark::benchmark)
+  set_target_properties(solver_nonrigid_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+endif()

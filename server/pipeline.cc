@@ -45,13 +45,14 @@ Status ScanOptions::Validate() const {
   HOLOCAP_RETURN_IF_ERROR(integrate.Validate());
   HOLOCAP_RETURN_IF_ERROR(raycast.Validate());
   HOLOCAP_RETURN_IF_ERROR(align.Validate());
+  HOLOCAP_RETURN_IF_ERROR(stream.Validate());
   if (sensor_index < 0) return InvalidArgumentError("scan: sensor index must be >= 0");
   return OkStatus();
 }
 
 Result<ScanOptions> ParseScanOptions(const ConfigNode& root, const calib::Rig& rig) {
   ScanOptions o;
-  HOLOCAP_RETURN_IF_ERROR(root.CheckKnownKeys({"sensor", "fusion", "views", "tracking", "raycast"}));
+  HOLOCAP_RETURN_IF_ERROR(root.CheckKnownKeys({"sensor", "fusion", "views", "tracking", "raycast", "streaming"}));
   if (root.Has("sensor")) {
     HOLOCAP_ASSIGN_OR_RETURN(std::string id, root.Get<std::string>("sensor"));
     o.sensor_index = rig.IndexOf(id);
@@ -95,6 +96,15 @@ Result<ScanOptions> ParseScanOptions(const ConfigNode& root, const calib::Rig& r
     HOLOCAP_RETURN_IF_ERROR(r.CheckKnownKeys({"min_depth_m", "max_depth_m"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.raycast.min_depth_m, r.GetOr<float>("min_depth_m", o.raycast.min_depth_m));
     HOLOCAP_ASSIGN_OR_RETURN(o.raycast.max_depth_m, r.GetOr<float>("max_depth_m", o.raycast.max_depth_m));
+  }
+  if (root.Has("streaming")) {
+    HOLOCAP_ASSIGN_OR_RETURN(ConfigNode st, root.Child("streaming"));
+    HOLOCAP_RETURN_IF_ERROR(st.CheckKnownKeys({"enabled", "active_radius_m", "high_water", "reload_distance_m"}));
+    HOLOCAP_ASSIGN_OR_RETURN(o.streaming, st.GetOr<bool>("enabled", o.streaming));
+    HOLOCAP_ASSIGN_OR_RETURN(o.stream.active_radius_m, st.GetOr<float>("active_radius_m", o.stream.active_radius_m));
+    HOLOCAP_ASSIGN_OR_RETURN(o.stream.high_water, st.GetOr<float>("high_water", o.stream.high_water));
+    HOLOCAP_ASSIGN_OR_RETURN(o.stream.reload_distance_m,
+                             st.GetOr<float>("reload_distance_m", o.stream.reload_distance_m));
   }
   HOLOCAP_RETURN_IF_ERROR(o.Validate().WithContext(root.file()));
   return o;
@@ -175,6 +185,14 @@ Result<ScanFrameReport> Pipeline::ProcessScanFrame(const capture::FrameSet& fram
   if (report.integrate.dropped_bricks > 0)
     spdlog::warn("frame {}: TSDF brick pool full, {} bricks not allocated ({} in use); raise fusion.max_bricks",
                  frame_set.index, report.integrate.dropped_bricks, report.integrate.bricks_in_use);
+  if (options_.streaming) {
+    HOLOCAP_RETURN_IF_ERROR(streamer_.Update(pose.translation(), &volume_, &report.stream));
+    HOLOCAP_RETURN_IF_ERROR(timer.Mark("stream"));
+    if (report.stream.ran)
+      spdlog::info("frame {}: brick streaming: {} out, {} in, {} merged; {} on the device, {} on the host ({:.0f} ms)",
+                   frame_set.index, report.stream.streamed_out, report.stream.streamed_in, report.stream.merged,
+                   report.stream.device_bricks, report.stream.host_bricks, report.stream.ms);
+  }
   has_model_ = true;
   last_good_ = pose;
   report.world_T_sensor = pose;
@@ -182,6 +200,15 @@ Result<ScanFrameReport> Pipeline::ProcessScanFrame(const capture::FrameSet& fram
   return report;
 }
 
-Result<TriangleMesh> Pipeline::ExtractScanMesh() { return fusion::ExtractMesh(registry_, volume_, options_.mesh); }
+Result<TriangleMesh> Pipeline::ExtractScanMesh() {
+  if (streamer_.host_bricks() == 0) return fusion::ExtractMesh(registry_, volume_, options_.mesh);
+  HOLOCAP_ASSIGN_OR_RETURN(fusion::HostBricks all, streamer_.AllBricks(volume_));
+  fusion::TsdfVolumeOptions o = options_.volume;
+  o.max_bricks = static_cast<int>(all.coords.size()) + 1;
+  o.hash_slots = 0;
+  HOLOCAP_ASSIGN_OR_RETURN(fusion::TsdfVolume whole, fusion::TsdfVolume::Create(registry_, o));
+  HOLOCAP_RETURN_IF_ERROR(whole.Upload(all));
+  return fusion::ExtractMesh(registry_, whole, options_.mesh);
+}
 
 }  // namespace holocap::server

@@ -27,6 +27,7 @@
 #include "fusion/device_views.h"
 #include "fusion/extract_mesh.h"
 #include "fusion/integrate_volume.h"
+#include "fusion/brick_streamer.h"
 #include "fusion/raycast.h"
 #include "fusion/tsdf_volume.h"
 #include "solver/align_rigid.h"
@@ -40,6 +41,8 @@ struct ScanOptions {
   fusion::RaycastOptions raycast;
   solver::AlignRigidOptions align;
   fusion::ExtractMeshOptions mesh;
+  bool streaming = true;                  // move far bricks to the host and back (fusion/brick_streamer.h)
+  fusion::BrickStreamingOptions stream;
   int sensor_index = 0;  // the moving sensor of the rig
   Status Validate() const;
 };
@@ -59,6 +62,7 @@ struct ScanFrameReport {
   std::map<std::string, double> stage_ms;    // views, raycast, track, integrate
   solver::AlignRigidReport align;            // when tracked or lost
   fusion::IntegrateReport integrate;         // when integrated
+  fusion::BrickStreamReport stream;          // after integration, when streaming is on
   bool integrated = false;
   Transform world_T_sensor = Transform::Identity();
 };
@@ -78,20 +82,24 @@ class Pipeline {
   const std::vector<TimedPose>& trajectory() const { return trajectory_; }
   const fusion::TsdfVolume& volume() const { return volume_; }
 
-  // Marching cubes over the whole volume.
+  // Marching cubes over the whole scan: the device pool plus every brick streamed out to the host
+  // (merged into one temporary volume sized to hold them all).
   Result<TriangleMesh> ExtractScanMesh();
+  // Bricks waiting in the host store (streamed out of the pool).
+  int64_t host_bricks() const { return streamer_.host_bricks(); }
 
  private:
   Pipeline(cl::ProgramRegistry& registry, const calib::Rig& rig, const ScanOptions& options,
            fusion::TsdfVolume volume, fusion::VolumeIntegrator integrator)
       : registry_(registry), rig_(rig), options_(options), volume_(std::move(volume)),
-        integrator_(std::move(integrator)) {}
+        integrator_(std::move(integrator)), streamer_(options.stream) {}
 
   cl::ProgramRegistry& registry_;
   calib::Rig rig_;
   ScanOptions options_;
   fusion::TsdfVolume volume_;
   fusion::VolumeIntegrator integrator_;
+  fusion::BrickStreamer streamer_;
   fusion::DeviceViews views_;
   fusion::RaycastMaps model_;
   std::array<fusion::RaycastMaps, fusion::kPyramidLevels> model_pyramid_;

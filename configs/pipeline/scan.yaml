@@ -17,3 +17,8 @@ tracking:
 raycast:
   min_depth_m: 0.1
   max_depth_m: 8.0
+streaming:                       # unbounded scans with a bounded pool (fusion/brick_streamer.h)
+  enabled: true
+  active_radius_m: 4.0           # bricks farther from the sensor wait in host memory
+  high_water: 0.75               # stream when the pool is fuller than this
+  reload_distance_m: 0.5         # ... or after this much motion while bricks wait on the host

@@ -105,6 +105,7 @@ class ScanCommand final : public Command {
         {"voxel_m", options.volume.voxel_m}, {"truncation_m", options.volume.truncation_m},
         {"frames_processed", frames}, {"frames_tracked", tracked}, {"frames_lost", lost},
         {"frames_missing", missing}, {"bricks", bricks}, {"bricks_dropped_total", dropped},
+        {"host_bricks", pipeline->host_bricks()},
         {"mesh", {{"vertices", mesh.num_vertices()}, {"triangles", mesh.num_triangles()}}}, {"frames", frames_json}};
     HOLOCAP_RETURN_IF_ERROR(WriteJsonAtomically(report, out / "report.json"));
     std::printf("scan: %d of %lld frames tracked (%d lost, %d missing); mesh %zu vertices, %zu triangles\n", tracked,
@@ -135,6 +136,11 @@ class ScanCommand final : public Command {
       j["bricks_in_use"] = r.integrate.bricks_in_use;
       j["bricks_allocated"] = r.integrate.allocated_bricks;
       j["bricks_dropped"] = r.integrate.dropped_bricks;
+      if (r.stream.ran) {
+        j["streamed_out"] = r.stream.streamed_out;
+        j["streamed_in"] = r.stream.streamed_in;
+        j["host_bricks"] = r.stream.host_bricks;
+      }
     }
     return j;
   }

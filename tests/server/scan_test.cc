@@ -99,6 +99,38 @@ TEST(ScanTest, RecoversTrajectoryAndSurfaceOfARigidlyMovedSubject) {
   EXPECT_EQ(report["frames"].size(), static_cast<size_t>(kFrames));
   EXPECT_GT(report["frames"][1]["stage_ms"]["track"].get<double>(), 0.0);
   EXPECT_GT(report["frames"][1]["icp_inliers"].get<int>(), 300);
+
+  // The same scan with brick streaming forced on every frame (a tiny high-water mark) and an
+  // active radius that cuts the subject: bricks leave for the host and come back as the subject
+  // turns, and neither the trajectory nor the final mesh (device + host bricks) may suffer.
+  const std::string streamed = (dir / "streamed").string();
+  ASSERT_EQ(Holocap("-q scan --sequence " + seq + " --out " + streamed +
+                        " --set streaming.active_radius_m=2.2 --set streaming.high_water=0.01",
+                    &err),
+            0)
+      << err;
+  const nlohmann::json sr = nlohmann::json::parse(testing::ReadFile(streamed + "/report.json"));
+  int out_total = 0, in_total = 0;
+  for (const auto& f : sr["frames"]) {
+    out_total += f.value("streamed_out", 0);
+    in_total += f.value("streamed_in", 0);
+  }
+  std::printf("streamed scan: %d bricks out, %d back in over %d frames; %lld on the host at the end\n", out_total,
+              in_total, kFrames, static_cast<long long>(sr["host_bricks"].get<int64_t>()));
+  EXPECT_GT(out_total, 0);
+  EXPECT_GT(in_total, 0);
+  ASSERT_OK_AND_ASSIGN(std::vector<TimedPose> streamed_estimate, ReadTumTrajectory(streamed + "/trajectory.txt"));
+  ASSERT_OK_AND_ASSIGN(AteResult streamed_ate, ComputeAte(TrueSensorTrajectory(*reader, kFrames), streamed_estimate));
+  std::printf("streamed scan ATE RMSE: %.2f mm\n", streamed_ate.rmse_m * 1e3);
+  EXPECT_LT(streamed_ate.rmse_m, 0.005);
+  ASSERT_OK_AND_ASSIGN(TriangleMesh streamed_mesh, ReadPly(streamed + "/mesh.ply"));
+  ASSERT_OK_AND_ASSIGN(MeshSamples ss, SampleMeshSurface(streamed_mesh, {.num_samples = 20000, .seed = 1}));
+  std::vector<double> sd;
+  for (const Eigen::Vector3d& p : ss.points) sd.push_back(distance.Distance(p));
+  std::sort(sd.begin(), sd.end());
+  EXPECT_LT(sd[sd.size() / 2], 0.003);
+  // The whole subject is there: about as many triangles as without streaming.
+  EXPECT_GT(streamed_mesh.num_triangles(), mesh.num_triangles() * 9 / 10);
 }
 
 TEST(ScanTest, AllZeroDepthAndMissingFramesAreReportedAndTheScanContinues) {

@@ -5,10 +5,10 @@
 // rendered exactly into a ring of depth cameras (capture's rasteriser → fusion::BuildViews); the
 // key is the unbent cylinder, the solve starts from the identity warp.
 //   cyl66    the solver test's scene: r 5 cm, 30 cm, 30° bend, 6 views of 160², BruteForceGraph 4 cm
-//            (66 nodes, 3 418 vertices)
+//            (66 nodes, 3 410 vertices)
 //   tube1k/2k/4k  a human-sized tube: r 15 cm, 1.6 m, 241 × 144 side vertices (0.65 cm apart),
 //            bent 0.12 rad/m (≈ 3 cm at the ends), 8 views of 512² (fx 450) at 2 m,
-//            BuildDeformationGraph at 4.1 / 2.85 / 1.97 cm → ≈ 1k / 2k / 4k nodes
+//            BuildDeformationGraph at 4.25 / 2.95 / 1.96 cm → 1 040 / 1 962 / 4 096 nodes
 // 200 correspondences near the bent surface, every fifth an outlier beyond τ_c, make the robust
 // point-to-point term active; ARAP uses its robust φ and warped-distance weights.
 //
@@ -552,9 +552,9 @@ void PrepareComparison(Scene& s) {
 
 const SceneSpec kScenes[] = {
     {"cyl66", false, 0.04f},
-    {"tube1k", true, 0.044f},
-    {"tube2k", true, 0.0314f},
-    {"tube4k", true, 0.0222f},
+    {"tube1k", true, 0.0425f},
+    {"tube2k", true, 0.0295f},
+    {"tube4k", true, 0.0196f},
 };
 
 void BM_HolocapFixed(benchmark::State& state, SceneSpec spec, NonRigidBackend backend) {

@@ -19,11 +19,15 @@ set(SOLVER_NONRIGID_KERNELS
   kernels/non_rigid_device.cl)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)  # SuiteSparse 5.12 ships no CMake config
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
+# Forward/backward/final matching around the non-rigid solve (§7), the correspondence sources and
+# the data cloud; TrackNonRigid.
+set(SOLVER_MATCHING_SOURCES
+  correspondence_source.cc data_cloud.cc non_rigid_matching.cc point_index.cc)
 # Persistent non-rigid solver (once per key mesh/graph, reused per frame) and fixed-data solves.
 set(SOLVER_NONRIGID_SOLVER_SOURCES
   non_rigid_solver.cc)
 holocap_add_module(solver
-  SOURCES ${SOLVER_RIGID_SOURCES} ${SOLVER_GRAPH_SOURCES} ${SOLVER_NONRIGID_SOURCES} ${SOLVER_NONRIGID_SOLVER_SOURCES}
+  SOURCES ${SOLVER_RIGID_SOURCES} ${SOLVER_GRAPH_SOURCES} ${SOLVER_NONRIGID_SOURCES} ${SOLVER_NONRIGID_SOLVER_SOURCES} ${SOLVER_MATCHING_SOURCES}
   KERNELS ${SOLVER_RIGID_KERNELS} ${SOLVER_GRAPH_KERNELS} ${SOLVER_NONRIGID_KERNELS}
   KERNEL_HEADERS core/cl/kernels/common.clh core/cl/kernels/camera.clh fusion/kernels/tsdf_common.clh
   DEPS holocap::fusion holocap::core_cl

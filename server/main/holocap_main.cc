@@ -31,6 +31,7 @@ int main(int argc, char** argv) {
   commands.push_back(server::AddSequenceCommand(app));
   commands.push_back(server::AddSimulateCommand(app));
   commands.push_back(server::AddScanCommand(app));
+  commands.push_back(server::AddAlignCommand(app));
 
   try {
     app.parse(argc, argv);

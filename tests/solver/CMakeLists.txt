@@ -5,6 +5,8 @@ set(SOLVER_GRAPH_TESTS
   build_graph_test.cc heat_skinning_test.cc warp_mesh_test.cc)
 set(SOLVER_NONRIGID_TESTS
   non_rigid_problem_test.cc align_non_rigid_test.cc)
+set(SOLVER_MATCHING_TESTS
+  matching_test.cc)
 set(SOLVER_NONRIGID_SOLVER_TESTS
   non_rigid_solver_test.cc)
-holocap_add_test(solver ${SOLVER_RIGID_TESTS} ${SOLVER_GRAPH_TESTS} ${SOLVER_NONRIGID_TESTS} ${SOLVER_NONRIGID_SOLVER_TESTS} DEPS holocap::solver)
+holocap_add_test(solver ${SOLVER_RIGID_TESTS} ${SOLVER_GRAPH_TESTS} ${SOLVER_NONRIGID_TESTS} ${SOLVER_NONRIGID_SOLVER_TESTS} ${SOLVER_MATCHING_TESTS} DEPS holocap::solver)

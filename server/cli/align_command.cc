@@ -1,0 +1,339 @@
+// `holocap align --sequence SEQ --frame A --to B [--correspondences none|prediction|learned] [--json]
+// [--backend device|host] [--schedule F,B,FINAL]`: warps the ground-truth mesh of frame A onto the
+// views of frame B with solver::TrackNonRigid (rigid pre-alignment, forward, backward and final
+// matching; algorithm.md §7) and scores the warped mesh against frame B's ground truth
+// (core/surface_metrics: points sampled on the warped mesh → GT surface). docs/formats.md
+// describes the JSON.
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cstdio>
+#include <stdexcept>
+#include <vector>
+
+#include "capture/sequence.h"
+#include "core/ply_io.h"
+#include "core/surface_metrics.h"
+#include "core_cl/core_cl_kernels.h"
+#include "fusion/device_views.h"
+#include "fusion/fusion_kernels.h"
+#include "server/cli/command.h"
+#include "solver/build_graph.h"
+#include "solver/correspondence_source.h"
+#include "solver/heat_skinning.h"
+#include "solver/non_rigid_matching.h"
+#include "solver/solver_kernels.h"
+
+namespace holocap::server {
+namespace {
+
+using nlohmann::json;
+
+double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Area-weighted vertex normals (a vertex without a non-degenerate triangle keeps +y).
+std::vector<Eigen::Vector3f> VertexNormals(const TriangleMesh& mesh) {
+  std::vector<Eigen::Vector3f> n(mesh.vertices.size(), Eigen::Vector3f::Zero());
+  for (const Eigen::Vector3i& t : mesh.triangles) {
+    const Eigen::Vector3f a = mesh.vertices[t[0]], b = mesh.vertices[t[1]], c = mesh.vertices[t[2]];
+    const Eigen::Vector3f area_n = (b - a).cross(c - a);
+    for (int k = 0; k < 3; ++k) n[t[k]] += area_n;
+  }
+  for (Eigen::Vector3f& x : n) x = x.squaredNorm() > 0 ? x.normalized() : Eigen::Vector3f::UnitY();
+  return n;
+}
+
+struct Errors {
+  SurfaceMetrics surface;
+  bool has_vertex = false;  // the GT meshes share vertex order (simulated takes)
+  double vertex_mean_mm = 0, vertex_p95_mm = 0;
+};
+
+Result<Errors> Score(const TriangleMesh& mesh, const TriangleMesh& gt, int samples) {
+  Errors e;
+  Result<SurfaceDistances> d = ComputeSurfaceDistances(mesh, gt, {.num_samples = samples, .seed = 1});
+  if (!d.ok()) return d.status().WithContext("scoring the warped mesh against the target ground truth");
+  e.surface = SummarizeSurfaceDistances(*d);
+  if (mesh.vertices.size() == gt.vertices.size()) {
+    std::vector<double> dv;
+    for (size_t i = 0; i < mesh.vertices.size(); ++i) dv.push_back(1e3 * (mesh.vertices[i] - gt.vertices[i]).norm());
+    double sum = 0;
+    for (double x : dv) sum += x;
+    e.has_vertex = true;
+    e.vertex_mean_mm = sum / std::max<size_t>(1, dv.size());
+    e.vertex_p95_mm = Quantile(dv, 0.95);
+  }
+  return e;
+}
+
+json ErrorsJson(const Errors& e) {
+  json j = {{"mean_mm", e.surface.accuracy_mean_mm},
+            {"p95_mm", e.surface.accuracy_p95_mm},
+            {"max_mm", e.surface.accuracy_max_mm},
+            {"completeness_5mm", e.surface.completeness_5mm}};
+  if (e.has_vertex) {
+    j["vertex_mean_mm"] = e.vertex_mean_mm;
+    j["vertex_p95_mm"] = e.vertex_p95_mm;
+  }
+  return j;
+}
+
+json SolveJson(const solver::SolveReport& r) {
+  json energies = json::array(), accepted = json::array();
+  for (const solver::SolveIteration& it : r.per_iteration) {
+    energies.push_back(it.energy.total);
+    accepted.push_back(it.accepted);
+  }
+  return {{"iterations", r.iterations},
+          {"energies", energies},
+          {"accepted", accepted},
+          {"termination", solver::ToString(r.termination)},
+          {"converged", r.converged},
+          {"ms", r.ms},
+          {"energy_initial", r.initial.total},
+          {"energy_final", r.final.total},
+          {"data_residuals", r.final.data_residuals},
+          {"failure", r.failure}};
+}
+
+// --set NAME=VALUE: one MatchingOptions / NonRigidOptions field (see solver/non_rigid_matching.h and
+// solver/non_rigid_options.h for meanings and defaults).
+Status ApplySetting(const std::string& setting, solver::MatchingOptions* o) {
+  const size_t eq = setting.find('=');
+  if (eq == std::string::npos)
+    return InvalidArgumentError(fmt::format("--set {}: expected NAME=VALUE, e.g. --set reg_weight=4000", setting));
+  const std::string name = setting.substr(0, eq), value = setting.substr(eq + 1);
+  float* floats = nullptr;
+  int* ints = nullptr;
+  bool* bools = nullptr;
+  if (name == "data_weight") floats = &o->solve.data_weight;
+  else if (name == "corr_weight") floats = &o->solve.corr_weight;
+  else if (name == "reg_weight") floats = &o->solve.reg_weight;
+  else if (name == "distance_gate_m") floats = &o->solve.distance_gate_m;
+  else if (name == "normal_gate") floats = &o->solve.normal_gate;
+  else if (name == "data_level") ints = &o->solve.data_level;
+  else if (name == "data_stride_px") ints = &o->data_stride_px;
+  else if (name == "rigid_iterations") ints = &o->rigid_iterations;
+  else if (name == "forward_confidence") floats = &o->forward_confidence;
+  else if (name == "backward_distance_gate_m") floats = &o->backward_distance_gate_m;
+  else if (name == "backward_normal_gate") floats = &o->backward_normal_gate;
+  else if (name == "backward_confidence") floats = &o->backward_confidence;
+  else if (name == "backward_data_weight") floats = &o->backward_data_weight;
+  else if (name == "backward_point_to_plane") bools = &o->backward_point_to_plane;
+  else if (name == "refresh_source") bools = &o->refresh_source;
+  else
+    return InvalidArgumentError(fmt::format(
+        "--set {}: unknown name '{}' (data_weight, corr_weight, reg_weight, distance_gate_m, normal_gate, data_level, "
+        "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
+        "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source)", setting, name));
+  try {
+    size_t used = 0;
+    if (floats) *floats = std::stof(value, &used);
+    if (ints) *ints = std::stoi(value, &used);
+    if (bools) {
+      if (value != "true" && value != "false") throw std::invalid_argument(value);
+      *bools = value == "true";
+      used = value.size();
+    }
+    if (used != value.size()) throw std::invalid_argument(value);
+  } catch (const std::exception&) {
+    return InvalidArgumentError(fmt::format("--set {}: '{}' is not a valid {}", setting, value,
+                                            bools ? "bool (true or false)" : ints ? "integer" : "number"));
+  }
+  return OkStatus();
+}
+
+class AlignCommand final : public Command {
+ public:
+  explicit AlignCommand(CLI::App& app)
+      : Command(app.add_subcommand("align", "Warp frame A's ground-truth mesh onto frame B's views (non-rigid) and "
+                                            "score it against frame B's ground truth")) {
+    subcommand_->add_option("--sequence", sequence_, "Sequence with groundtruth/mesh/ (e.g. from holocap simulate)")
+        ->required();
+    subcommand_->add_option("--frame", frame_, "Key frame A: its ground-truth mesh is the key model")
+        ->required()
+        ->check(CLI::NonNegativeNumber);
+    subcommand_->add_option("--to", to_, "Target frame B: its views are the data")->required()->check(CLI::NonNegativeNumber);
+    subcommand_->add_option("--correspondences", correspondences_, "Correspondence source: none, prediction or learned")
+        ->capture_default_str()
+        ->check(CLI::Validator(
+            [](std::string& v) -> std::string {
+              if (v == "none" || v == "prediction") return "";
+              if (v == "learned")
+                return "'learned' correspondences (the spectral embedding, issue #11) are not available yet; use "
+                       "none or prediction";
+              return "'" + v + "' is not a correspondence source; use none or prediction";
+            },
+            "none|prediction|learned"));
+    subcommand_->add_option("--backend", backend_, "Linear solver: device (PCG on the OpenCL device) or host (CHOLMOD)")
+        ->capture_default_str()
+        ->check(CLI::IsMember({"device", "host"}));
+    subcommand_->add_option("--schedule", schedule_, "LM iterations forward,backward,final")
+        ->delimiter(',')
+        ->expected(3)
+        ->check(CLI::Range(0, 1000));
+    subcommand_->add_option("--skinning", skinning_, "Vertex skinning: heat (heat diffusion, §9) or euclidean")
+        ->capture_default_str()
+        ->check(CLI::IsMember({"heat", "euclidean"}));
+    subcommand_->add_option("--samples", samples_, "Points sampled on each mesh for the distances")
+        ->check(CLI::PositiveNumber)
+        ->capture_default_str();
+    subcommand_->add_option("--set", settings_, "Override a matching/solver option, e.g. --set reg_weight=4000");
+    subcommand_->add_flag("--track", track_,
+                          "Track through every frame from A+1 to B (each starts from the previous warp, as a live "
+                          "capture does) instead of aligning A to B directly");
+    subcommand_->add_option("--save-mesh", save_mesh_, "Also write the warped key mesh (PLY) to this file");
+    subcommand_->add_flag("--json", json_, "Print one JSON object (docs/formats.md) instead of the summary");
+  }
+
+  Status Run(const GlobalOptions& global) override {
+    const auto t_start = std::chrono::steady_clock::now();
+    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::SequenceReader> reader, capture::SequenceReader::Open(sequence_));
+    const int64_t frames = static_cast<int64_t>(reader->rows().size());
+    if (frame_ >= frames)
+      return InvalidArgumentError(fmt::format("--frame {}: {} has {} frames (0 … {})", frame_, sequence_, frames, frames - 1));
+    if (to_ >= frames)
+      return InvalidArgumentError(fmt::format("--to {}: {} has {} frames (0 … {})", to_, sequence_, frames, frames - 1));
+    if (!reader->HasGroundTruthMeshes())
+      return NotFoundError(fmt::format("{}: no groundtruth/mesh/ folder; align needs the ground truth of --frame and "
+                                       "--to (simulate a take with holocap simulate)", sequence_));
+    Result<TriangleMesh> key = reader->ReadGroundTruthMesh(frame_);
+    if (!key.ok()) return key.status().WithContext(fmt::format("--frame {}: ground-truth mesh", frame_));
+    Result<TriangleMesh> target = reader->ReadGroundTruthMesh(to_);
+    if (!target.ok()) return target.status().WithContext(fmt::format("--to {}: ground-truth mesh", to_));
+    if (key->normals.size() != key->vertices.size()) key->normals = VertexNormals(*key);
+
+    solver::MatchingOptions options;
+    options.solve.backend =
+        backend_ == "host" ? solver::NonRigidBackend::kHostCholmod : solver::NonRigidBackend::kDevicePcg;
+    if (!schedule_.empty()) options.schedule = {schedule_[0], schedule_[1], schedule_[2]};
+    for (const std::string& setting : settings_) HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options));
+    if (Status s = options.Validate(); !s.ok()) return s.WithContext("--schedule / --set");
+    if (track_ && to_ <= frame_)
+      return InvalidArgumentError(fmt::format("--track: --to ({}) must come after --frame ({})", to_, frame_));
+    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<solver::CorrespondenceSource> source,
+                             solver::MakeCorrespondenceSource(correspondences_));
+
+    // Graph and skinning of the key mesh.
+    const auto t_graph = std::chrono::steady_clock::now();
+    Result<fusion::DeformationGraph> graph = solver::BuildDeformationGraph(*key);
+    if (!graph.ok()) return graph.status().WithContext(fmt::format("--frame {}: deformation graph", frame_));
+    if (skinning_ == "heat") {
+      if (Status s = solver::ComputeHeatSkinning(*key, {}, &*graph); !s.ok())
+        return s.WithContext(fmt::format("--frame {}: heat skinning", frame_));
+    }
+    const double graph_ms = MillisecondsSince(t_graph);
+
+    HOLOCAP_ASSIGN_OR_RETURN(cl::Context ctx, cl::Context::Create({.device_index = global.device}));
+    HOLOCAP_ASSIGN_OR_RETURN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(),
+                                                                               fusion::EmbeddedKernels(),
+                                                                               solver::EmbeddedKernels()}));
+    HOLOCAP_RETURN_IF_ERROR(registry->WarmUp());
+    HOLOCAP_ASSIGN_OR_RETURN(const Errors before, Score(*key, *target, samples_));
+    fusion::WarpField warp = fusion::WarpField::Identity(graph->num_nodes());
+    solver::MatchingReport report;
+    fusion::DeviceViews views;
+    double views_ms = 0, tracked_ms = 0;
+    int tracked_iterations = 0;
+    for (int64_t f = track_ ? frame_ + 1 : to_; f <= to_; ++f) {
+      Result<capture::FrameSet> set = reader->ReadFrameSet(f);
+      if (!set.ok()) return set.status().WithContext(fmt::format("frame {}: frame set", f));
+      const auto t_views = std::chrono::steady_clock::now();
+      HOLOCAP_RETURN_IF_ERROR(fusion::BuildViews(*registry, *set, reader->rig(), {}, &views));
+      HOLOCAP_RETURN_IF_ERROR(registry->context().Finish());
+      views_ms = MillisecondsSince(t_views);
+      HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(*registry, key->vertices, key->normals, *graph, views,
+                                                    source.get(), options, &warp, &report));
+      tracked_ms += report.ms;
+      tracked_iterations += report.iterations;
+      spdlog::debug("align: frame {}: {} iterations, {:.0f} ms{}", f, report.iterations, report.ms,
+                    report.failure.empty() ? "" : ", failed: " + report.failure);
+      if (!report.failure.empty()) break;
+    }
+    TriangleMesh warped = *key;
+    for (size_t v = 0; v < key->vertices.size(); ++v) {
+      warped.vertices[v] = fusion::WarpPoint(*graph, warp, graph->vertex_nodes[v], graph->vertex_weights[v], key->vertices[v]);
+      warped.normals[v] = fusion::WarpNormal(warp, graph->vertex_nodes[v], graph->vertex_weights[v], key->normals[v]);
+    }
+    HOLOCAP_ASSIGN_OR_RETURN(const Errors after, Score(warped, *target, samples_));
+    if (!save_mesh_.empty()) {
+      if (Status s = WritePly(warped, save_mesh_); !s.ok()) return s.WithContext("--save-mesh");
+    }
+
+    json backward = json::array();
+    for (const solver::SolveReport& r : report.backward) backward.push_back(SolveJson(r));
+    json out = {{"format", "holocap-align"},
+                {"version", 1},
+                {"sequence", sequence_},
+                {"frame", frame_},
+                {"to", to_},
+                {"correspondences", correspondences_},
+                {"backend", backend_},
+                {"device", ctx.info().name},
+                {"schedule", {{"forward", options.schedule.forward}, {"backward", options.schedule.backward},
+                              {"final", options.schedule.final}}},
+                {"mean_mm", after.surface.accuracy_mean_mm},
+                {"p95_mm", after.surface.accuracy_p95_mm},
+                {"iterations", report.iterations},
+                {"converged", report.converged},
+                {"ms", report.ms},
+                {"failure", report.failure},
+                {"after", ErrorsJson(after)},
+                {"before", ErrorsJson(before)},
+                {"graph", {{"nodes", graph->num_nodes()}, {"vertices", key->vertices.size()},
+                           {"node_spacing_m", graph->node_spacing_m}, {"skinning", skinning_}, {"ms", graph_ms}}},
+                {"views", {{"count", views.views.size()}, {"ms", views_ms}, {"data_points", report.data_points}}},
+                {"rigid", {{"applied", report.rigid.applied}, {"iterations", report.rigid.iterations},
+                           {"inliers", report.rigid.inliers}, {"rms_mm", 1e3 * report.rigid.rms_m},
+                           {"message", report.rigid.message}}},
+                {"pairs", {{"source", report.source_pairs}, {"forward", report.forward_pairs},
+                           {"backward", report.backward_pairs}, {"backward_vertices", report.backward_vertices}}},
+                {"passes", {{"forward", SolveJson(report.forward)}, {"backward", backward},
+                            {"final", SolveJson(report.final)}}},
+                {"tracked", {{"frames", track_ ? to_ - frame_ : 1}, {"iterations", tracked_iterations},
+                             {"ms", tracked_ms}}},
+                {"total_ms", MillisecondsSince(t_start)}};
+    if (json_) {
+      std::printf("%s\n", out.dump().c_str());
+    } else {
+      std::printf("align: frame %lld -> %lld of %s, %d nodes, %zu vertices, %s correspondences, %s backend\n",
+                  static_cast<long long>(frame_), static_cast<long long>(to_), sequence_.c_str(), graph->num_nodes(),
+                  key->vertices.size(), correspondences_.c_str(), backend_.c_str());
+      std::printf("align: before: mean %.2f mm, p95 %.2f mm\n", before.surface.accuracy_mean_mm,
+                  before.surface.accuracy_p95_mm);
+      std::printf("align: after:  mean %.2f mm, p95 %.2f mm (%d LM iterations, %s, %.0f ms)\n",
+                  after.surface.accuracy_mean_mm, after.surface.accuracy_p95_mm, report.iterations,
+                  report.converged ? "converged" : "not converged", report.ms);
+      std::printf("align: pairs: source %d, forward %d, backward %d (on %d vertices)\n", report.source_pairs,
+                  report.forward_pairs, report.backward_pairs, report.backward_vertices);
+    }
+    std::fflush(stdout);
+    if (!report.failure.empty()) return UnavailableError(fmt::format("alignment failed: {}", report.failure));
+    return OkStatus();
+  }
+
+ private:
+  std::string sequence_;
+  int64_t frame_ = 0;
+  int64_t to_ = 0;
+  std::string correspondences_ = "none";
+  std::string backend_ = "device";
+  std::vector<int> schedule_;
+  std::string skinning_ = "heat";
+  int samples_ = 20000;
+  std::vector<std::string> settings_;
+  bool track_ = false;
+  std::string save_mesh_;
+  bool json_ = false;
+};
+
+}  // namespace
+
+std::unique_ptr<Command> AddAlignCommand(CLI::App& app) { return std::make_unique<AlignCommand>(app); }
+
+}  // namespace holocap::server

@@ -1,0 +1,368 @@
+// Forward, backward and final matching around AlignNonRigid. See solver/non_rigid_matching.h.
+#include "solver/non_rigid_matching.h"
+
+#include <fmt/format.h>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "core/se3.h"
+#include "solver/align_non_rigid.h"
+#include "solver/point_index.h"
+
+namespace holocap::solver {
+namespace {
+
+double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+bool FiniteLength(float v) { return std::isfinite(v) && v > 0.0f; }
+bool Cosine(float v) { return v >= -1.0f && v <= 1.0f; }
+
+Status CheckSurface(std::span<const Eigen::Vector3f> vertices, std::span<const Eigen::Vector3f> normals,
+                    const fusion::DeformationGraph& graph, const fusion::WarpField* warp) {
+  if (warp == nullptr) return InvalidArgumentError("warp must not be null");
+  if (normals.size() != vertices.size() || graph.vertex_nodes.size() != vertices.size() ||
+      graph.vertex_weights.size() != vertices.size())
+    return InvalidArgumentError(fmt::format("key surface: {} vertices, {} normals, a graph skinning {} vertices; all must "
+                                            "match", vertices.size(), normals.size(), graph.vertex_nodes.size()));
+  if (warp->num_nodes() != graph.num_nodes() || warp->node_translations.size() != warp->node_rotations.size())
+    return InvalidArgumentError(fmt::format("warp: {} nodes, the graph has {}", warp->num_nodes(), graph.num_nodes()));
+  return OkStatus();
+}
+
+// The key vertices and normals blended by the node transforms, before the global rigid part.
+void BlendKeySurface(std::span<const Eigen::Vector3f> vertices, std::span<const Eigen::Vector3f> normals,
+                     const fusion::DeformationGraph& graph, const fusion::WarpField& warp,
+                     std::vector<Eigen::Vector3f>* blended, std::vector<Eigen::Vector3f>* blended_normals) {
+  fusion::WarpField local = warp;
+  local.global = Transform::Identity();
+  blended->resize(vertices.size());
+  blended_normals->resize(vertices.size());
+  for (size_t v = 0; v < vertices.size(); ++v) {
+    (*blended)[v] = fusion::WarpPoint(graph, local, graph.vertex_nodes[v], graph.vertex_weights[v], vertices[v]);
+    (*blended_normals)[v] = fusion::WarpNormal(local, graph.vertex_nodes[v], graph.vertex_weights[v], normals[v]);
+  }
+}
+
+void AddIterations(const SolveReport& r, MatchingReport* report) { report->iterations += r.iterations; }
+
+}  // namespace
+
+Status MatchingOptions::Validate() const {
+  if (schedule.forward < 0 || schedule.backward < 0 || schedule.final < 0 || schedule.forward > 1000 ||
+      schedule.backward > 1000 || schedule.final > 1000)
+    return InvalidArgumentError(fmt::format("MatchingOptions.schedule = {{forward {}, backward {}, final {}}}: each "
+                                            "must be in [0, 1000]", schedule.forward, schedule.backward, schedule.final));
+  if (schedule.forward + schedule.final == 0)
+    return InvalidArgumentError("MatchingOptions.schedule: forward and final are both 0, so nothing would be solved");
+  HOLOCAP_RETURN_IF_ERROR(solve.Validate());
+  if (data_stride_px < 1 || data_stride_px > 64)
+    return InvalidArgumentError(fmt::format("MatchingOptions.data_stride_px = {}: must be in [1, 64]", data_stride_px));
+  if (rigid_iterations < 0 || rigid_iterations > 1000)
+    return InvalidArgumentError(fmt::format("MatchingOptions.rigid_iterations = {}: must be in [0, 1000]", rigid_iterations));
+  if (!FiniteLength(rigid_gate_start_m) || !FiniteLength(rigid_gate_end_m))
+    return InvalidArgumentError("MatchingOptions.rigid_gate_start_m and rigid_gate_end_m must be positive lengths in metres");
+  if (!Cosine(rigid_normal_gate) || !Cosine(backward_normal_gate))
+    return InvalidArgumentError("MatchingOptions.rigid_normal_gate and backward_normal_gate are cosines in [-1, 1]");
+  if (rigid_min_inliers < 6)
+    return InvalidArgumentError(fmt::format("MatchingOptions.rigid_min_inliers = {}: must be >= 6", rigid_min_inliers));
+  if (rigid_vertex_stride < 1)
+    return InvalidArgumentError(fmt::format("MatchingOptions.rigid_vertex_stride = {}: must be >= 1", rigid_vertex_stride));
+  if (!FiniteLength(backward_distance_gate_m))
+    return InvalidArgumentError("MatchingOptions.backward_distance_gate_m must be a positive length in metres");
+  if (!(forward_confidence >= 0) || !(backward_confidence >= 0) || !std::isfinite(forward_confidence) ||
+      !std::isfinite(backward_confidence))
+    return InvalidArgumentError("MatchingOptions.forward_confidence and backward_confidence must be finite and >= 0");
+  if (!(backward_data_weight >= 0) || !std::isfinite(backward_data_weight))
+    return InvalidArgumentError("MatchingOptions.backward_data_weight must be finite and >= 0");
+  return OkStatus();
+}
+
+Status PreAlignRigid(std::span<const Eigen::Vector3f> key_vertices, std::span<const Eigen::Vector3f> key_normals,
+                     const fusion::DeformationGraph& graph, const DataCloud& data, const PointIndex& data_index,
+                     const MatchingOptions& options, fusion::WarpField* warp, RigidPreAlignReport* report) {
+  HOLOCAP_RETURN_IF_ERROR(options.Validate());
+  HOLOCAP_RETURN_IF_ERROR(CheckSurface(key_vertices, key_normals, graph, warp));
+  if (report == nullptr) return InvalidArgumentError("PreAlignRigid: report must not be null");
+  *report = {};
+  if (options.rigid_iterations == 0) {
+    report->message = "rigid_iterations is 0";
+    return OkStatus();
+  }
+  std::vector<Eigen::Vector3f> blended, blended_n;
+  BlendKeySurface(key_vertices, key_normals, graph, *warp, &blended, &blended_n);
+  Transform global = warp->global;
+  const int n_it = options.rigid_iterations;
+  for (int it = 0; it < n_it; ++it) {
+    const double f = n_it == 1 ? 1.0 : static_cast<double>(it) / (n_it - 1);
+    const float gate = static_cast<float>(options.rigid_gate_start_m *
+                                          std::pow(options.rigid_gate_end_m / options.rigid_gate_start_m, f));
+    const Eigen::Matrix3f rotation = global.linear().cast<float>();
+    const Eigen::Vector3f translation = global.translation().cast<float>();
+    // Pairs (p, q, n_q) of this iteration.
+    std::vector<Eigen::Vector3d> ps, qs, ns;
+    for (size_t v = 0; v < blended.size(); v += options.rigid_vertex_stride) {
+      const Eigen::Vector3f p = rotation * blended[v] + translation;
+      const Eigen::Vector3f n = rotation * blended_n[v];
+      if (!p.allFinite() || !n.allFinite()) continue;
+      const PointIndex::Neighbour nb = data_index.Nearest(p, gate);
+      if (nb.index < 0 || !(n.dot(data.normals[nb.index]) > options.rigid_normal_gate)) continue;
+      ps.push_back(p.cast<double>());
+      qs.push_back(data.points[nb.index].cast<double>());
+      ns.push_back(data.normals[nb.index].cast<double>());
+    }
+    const int count = static_cast<int>(ps.size());
+    if (count < options.rigid_min_inliers) {
+      report->message = fmt::format("iteration {}: {} inliers within {:.3f} m (< rigid_min_inliers {})", it, count, gate,
+                                    options.rigid_min_inliers);
+      break;
+    }
+    Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+    for (const Eigen::Vector3d& p : ps) centre += p;
+    centre /= count;
+    double radius_sq = 0;
+    for (const Eigen::Vector3d& p : ps) radius_sq += (p - centre).squaredNorm();
+    const double radius = std::max(std::sqrt(radius_sq / count), 1e-3);
+    // r = n_qᵀ(p − q) after p ← c + exp([ω]×)(p − c) + t, linearised: J = [((p − c) × n_q)ᵀ, n_qᵀ].
+    Eigen::Matrix<double, 6, 6> jtj = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> jtr = Eigen::Matrix<double, 6, 1>::Zero();
+    double sq = 0;
+    for (int i = 0; i < count; ++i) {
+      Eigen::Matrix<double, 6, 1> j;
+      j.head<3>() = (ps[i] - centre).cross(ns[i]);
+      j.tail<3>() = ns[i];
+      const double r = ns[i].dot(ps[i] - qs[i]);
+      jtj += j * j.transpose();
+      jtr += j * r;
+      sq += r * r;
+    }
+    report->iterations = it + 1;
+    report->inliers = count;
+    report->rms_m = std::sqrt(sq / count);
+    // Conditioning with rotation in units of the point spread (unit-free ratio).
+    Eigen::Matrix<double, 6, 1> scale;
+    scale << radius, radius, radius, 1, 1, 1;
+    const Eigen::Matrix<double, 6, 6> scaled = scale.asDiagonal().inverse() * jtj * scale.asDiagonal().inverse();
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> eig(scaled);
+    if (!(eig.eigenvalues()(0) > 1e-6 * eig.eigenvalues()(5))) {
+      report->message = fmt::format("iteration {}: ill-conditioned (eigenvalue ratio {:.3g})", it,
+                                    eig.eigenvalues()(0) / eig.eigenvalues()(5));
+      break;
+    }
+    const Eigen::Matrix<double, 6, 1> x = jtj.ldlt().solve(-jtr);
+    if (!x.allFinite()) {
+      report->message = fmt::format("iteration {}: non-finite step", it);
+      break;
+    }
+    Transform increment = Transform::Identity();
+    increment.linear() = So3Exp(x.head<3>());
+    increment.translation() = centre + x.tail<3>() - increment.linear() * centre;
+    global = increment * global;
+    report->applied = true;
+    if (x.head<3>().norm() < 1e-7 && x.tail<3>().norm() < 1e-7) break;
+  }
+  if (report->applied) warp->global = global;
+  return OkStatus();
+}
+
+Correspondences ForwardCorrespondences(const NonRigidProblem& problem, const fusion::WarpField& warp,
+                                       float confidence) {
+  std::vector<Eigen::Vector3f> warped, warped_n;
+  WarpKeySurface(problem, warp, &warped, &warped_n);
+  const std::vector<DataPair> pairs = AssociateData(problem, warp);
+  // Of each vertex's views, the data point nearest to ṽ.
+  std::vector<int> best(warped.size(), -1);
+  std::vector<double> best_d(warped.size(), 0);
+  for (int i = 0; i < static_cast<int>(pairs.size()); ++i) {
+    const int v = pairs[i].vertex;
+    const double d = (pairs[i].point - warped[v].cast<double>()).squaredNorm();
+    if (best[v] < 0 || d < best_d[v]) best[v] = i, best_d[v] = d;
+  }
+  Correspondences out;
+  for (size_t v = 0; v < warped.size(); ++v) {
+    if (best[v] < 0) continue;
+    const DataPair& pair = pairs[best[v]];
+    const Eigen::Vector3d wv = warped[v].cast<double>();
+    const Eigen::Vector3d foot = wv + pair.normal * pair.normal.dot(pair.point - wv);
+    out.push_back({static_cast<int32_t>(v), foot.cast<float>(), confidence});
+  }
+  return out;
+}
+
+BackwardMatches MatchBackward(const NonRigidProblem& problem, const fusion::WarpField& warp, const DataCloud& data,
+                              const MatchingOptions& options) {
+  std::vector<Eigen::Vector3f> warped, warped_n;
+  WarpKeySurface(problem, warp, &warped, &warped_n);
+  const PointIndex index(warped);
+  BackwardMatches m;
+  m.vertex.assign(data.points.size(), -1);
+  for (int i = 0; i < data.size(); ++i) {
+    const PointIndex::Neighbour nb = index.Nearest(data.points[i], options.backward_distance_gate_m);
+    if (nb.index < 0 || !(data.normals[i].dot(warped_n[nb.index]) > options.backward_normal_gate)) continue;
+    m.vertex[i] = nb.index;
+    ++m.matched;
+  }
+  return m;
+}
+
+Correspondences ReverseBackwardMatches(const BackwardMatches& matches, const DataCloud& data, float confidence) {
+  int num_vertices = 0;
+  for (int32_t v : matches.vertex) num_vertices = std::max(num_vertices, v + 1);
+  std::vector<Eigen::Vector3d> sum(num_vertices, Eigen::Vector3d::Zero());
+  std::vector<int> count(num_vertices, 0);
+  for (size_t i = 0; i < matches.vertex.size() && i < data.points.size(); ++i) {
+    const int32_t v = matches.vertex[i];
+    if (v < 0) continue;
+    sum[v] += data.points[i].cast<double>();
+    ++count[v];
+  }
+  Correspondences out;
+  for (int v = 0; v < num_vertices; ++v)
+    if (count[v] > 0) out.push_back({v, (sum[v] / count[v]).cast<float>(), confidence});
+  return out;
+}
+
+Correspondences ReverseBackwardMatchesToPlane(const NonRigidProblem& problem, const fusion::WarpField& warp,
+                                              const BackwardMatches& matches, const DataCloud& data, float confidence) {
+  std::vector<Eigen::Vector3f> warped, warped_n;
+  WarpKeySurface(problem, warp, &warped, &warped_n);
+  std::vector<double> sum(warped.size(), 0.0);
+  std::vector<int> count(warped.size(), 0);
+  for (size_t i = 0; i < matches.vertex.size() && i < data.points.size(); ++i) {
+    const int32_t v = matches.vertex[i];
+    if (v < 0 || v >= static_cast<int32_t>(warped.size())) continue;
+    sum[v] += warped_n[v].cast<double>().dot((data.points[i] - warped[v]).cast<double>());
+    ++count[v];
+  }
+  Correspondences out;
+  for (size_t v = 0; v < warped.size(); ++v)
+    if (count[v] > 0)
+      out.push_back({static_cast<int32_t>(v), warped[v] + static_cast<float>(sum[v] / count[v]) * warped_n[v], confidence});
+  return out;
+}
+
+Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vector3f> key_vertices,
+                     std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
+                     const fusion::DeviceViews& views, const CorrespondenceSource* source,
+                     const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report) {
+  const auto t0 = std::chrono::steady_clock::now();
+  HOLOCAP_RETURN_IF_ERROR(options.Validate());
+  if (report == nullptr) return InvalidArgumentError("TrackNonRigid: report must not be null");
+  HOLOCAP_RETURN_IF_ERROR(CheckSurface(key_vertices, key_normals, graph, warp));
+  *report = {};
+  auto finish = [&](std::string failure) {
+    report->failure = std::move(failure);
+    report->ms = MillisecondsSince(t0);
+    return OkStatus();
+  };
+  if (key_vertices.empty() || graph.num_nodes() == 0) return finish("empty key surface or graph");
+  if (views.views.empty()) return finish("no views");
+
+  // 0. Data.
+  NonRigidProblem problem;
+  problem.graph = &graph;
+  problem.vertices.assign(key_vertices.begin(), key_vertices.end());
+  problem.normals.assign(key_normals.begin(), key_normals.end());
+  problem.options = options.solve;
+  HOLOCAP_ASSIGN_OR_RETURN(problem.views, DownloadViews(registry.context(), views, options.solve.data_level));
+  const DataCloud data = ExtractDataCloud(problem.views, options.data_stride_px);
+  report->data_points = data.size();
+  if (data.size() == 0) return finish("no valid data pixel in any view (no foreground, or all depth invalid)");
+  const PointIndex data_index(data.points);
+
+  // 1. Rigid pre-alignment.
+  HOLOCAP_RETURN_IF_ERROR(
+      PreAlignRigid(key_vertices, key_normals, graph, data, data_index, options, warp, &report->rigid));
+
+  // 2. Source pairs at the pre-aligned warp.
+  Correspondences source_pairs;
+  if (source != nullptr) {
+    const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index};
+    HOLOCAP_RETURN_IF_ERROR(source->Find(query, &source_pairs));
+  }
+  report->source_pairs = static_cast<int>(source_pairs.size());
+
+  // 3. Forward.
+  if (options.schedule.forward > 0) {
+    NonRigidOptions o = options.solve;
+    const bool refresh = source != nullptr && options.refresh_source && options.schedule.forward > 1;
+    o.max_iterations = refresh ? 1 : options.schedule.forward;
+    const int calls = refresh ? options.schedule.forward : 1;
+    for (int call = 0; call < calls; ++call) {
+      if (call > 0) {
+        const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index};
+        HOLOCAP_RETURN_IF_ERROR(source->Find(query, &source_pairs));
+      }
+      SolveReport r;
+      HOLOCAP_RETURN_IF_ERROR(AlignNonRigid(registry, key_vertices, key_normals, graph, views, source_pairs, o, warp, &r));
+      // One report for the pass: the first call's start, the last call's end, every iteration.
+      if (call == 0) {
+        report->forward = r;
+      } else {
+        report->forward.per_iteration.insert(report->forward.per_iteration.end(), r.per_iteration.begin(),
+                                             r.per_iteration.end());
+        report->forward.iterations += r.iterations;
+        report->forward.final = r.final;
+        report->forward.termination = r.termination;
+        report->forward.converged = r.converged;
+        report->forward.failure = r.failure;
+        report->forward.ms += r.ms;
+      }
+      if (!r.failure.empty()) break;
+    }
+    AddIterations(report->forward, report);
+    report->converged = report->forward.converged;
+    if (!report->forward.failure.empty()) return finish("forward: " + report->forward.failure);
+  }
+  if (options.schedule.final == 0) return finish("");
+  const Correspondences forward_pairs = ForwardCorrespondences(problem, *warp, options.forward_confidence);
+  report->forward_pairs = static_cast<int>(forward_pairs.size());
+
+  // 4. Backward, on a copy of the forward warp.
+  Correspondences reversed;
+  if (options.schedule.backward > 0) {
+    fusion::WarpField backward_warp = *warp;
+    NonRigidOptions o = options.solve;
+    o.max_iterations = 1;
+    o.data_weight = options.backward_data_weight;
+    for (int it = 0; it < options.schedule.backward; ++it) {
+      const BackwardMatches m = MatchBackward(problem, backward_warp, data, options);
+      const Correspondences pairs =
+          options.backward_point_to_plane
+              ? ReverseBackwardMatchesToPlane(problem, backward_warp, m, data, options.backward_confidence)
+              : ReverseBackwardMatches(m, data, options.backward_confidence);
+      SolveReport r;
+      HOLOCAP_RETURN_IF_ERROR(
+          AlignNonRigid(registry, key_vertices, key_normals, graph, views, pairs, o, &backward_warp, &r));
+      AddIterations(r, report);
+      const bool failed = !r.failure.empty();
+      report->backward.push_back(std::move(r));
+      if (failed) break;  // not fatal: C_b from the last good backward warp
+    }
+    const BackwardMatches m = MatchBackward(problem, backward_warp, data, options);
+    report->backward_pairs = m.matched;
+    reversed = options.backward_point_to_plane
+                   ? ReverseBackwardMatchesToPlane(problem, backward_warp, m, data, options.backward_confidence)
+                   : ReverseBackwardMatches(m, data, options.backward_confidence);
+    report->backward_vertices = static_cast<int>(reversed.size());
+  }
+
+  // 5. Final, from the forward warp.
+  Correspondences final_pairs = forward_pairs;
+  final_pairs.insert(final_pairs.end(), reversed.begin(), reversed.end());
+  NonRigidOptions o = options.solve;
+  o.max_iterations = options.schedule.final;
+  HOLOCAP_RETURN_IF_ERROR(
+      AlignNonRigid(registry, key_vertices, key_normals, graph, views, final_pairs, o, warp, &report->final));
+  AddIterations(report->final, report);
+  report->converged = report->final.converged;
+  if (!report->final.failure.empty()) return finish("final: " + report->final.failure);
+  return finish("");
+}
+
+}  // namespace holocap::solver

@@ -1,0 +1,166 @@
+// TrackNonRigid: one frame of key→data non-rigid tracking with forward, backward and final matching
+// (algorithm.md §7, M2F Sec. 3.2.1), on top of AlignNonRigid (solver/align_non_rigid.h):
+//
+//   0. data:     the views' data level is downloaded once; the data cloud (solver/data_cloud.h) is
+//                every data_stride_px-th valid pixel of every view, world frame, with normals.
+//   1. rigid:    warp->global by multi-view point-to-plane ICP of the warped key vertices against
+//                the data cloud (closest point in a k-d tree, distance gate shrinking from
+//                rigid_gate_start_m to rigid_gate_end_m, normal gate), on the host (§4: "solved
+//                first by rigid ICP against all views").
+//   2. source:   the CorrespondenceSource's pairs at the pre-aligned warp (solver/correspondence_source.h).
+//   3. forward:  `schedule.forward` LM iterations of the key→data solve (data + source pairs + ARAP);
+//                with a source and refresh_source, one iteration per call and the source re-queried
+//                at each new estimate (non-rigid ICP), so closest-point pairs follow the surface.
+//                C_f: each key vertex's projective data match after convergence (the §5.1 gates of
+//                AssociateData; of its views, the data point nearest to ṽ). Its target is the foot of
+//                ṽ on the data tangent plane, ṽ + n_d n_dᵀ(p − ṽ): the point-to-plane match made a
+//                point-to-point pair without the up-to-½-pixel tangential error of p itself.
+//   4. backward: on a copy of the forward warp, `schedule.backward` iterations of: associate every
+//                data point q to its closest warped key vertex r (k-d tree, distance and normal
+//                gates), then one LM iteration that pulls each r to the mean of its q (the reversed
+//                pairs, weight backward_data_weight on the key→data data term, 0 by default so the
+//                pass is data→reference only). C_b: the association after the last iteration.
+//   5. final:    `schedule.final` LM iterations from the forward warp with C_f and reversed C_b
+//                (r_n → mean q_n) as point-to-point pairs, plus data and ARAP.
+// *warp receives the final estimate.
+//
+// Versus the paper / §7's proposal: the backward pass uses the data cloud, not a marching-cubes
+// data mesh of a current-depth-only TSDF, and it moves the key warp with data→key closest-point
+// pairs rather than solving a second ED graph G_b on the data mesh; its residual is point-to-point
+// to the Voronoi mean of the data points claiming a key vertex (the mean of a curved patch lies up
+// to κd²/2 inside the surface, ~0.5 mm for 1 cm cells on a 5 cm radius). No colour or hull term
+// (NonRigidOptions). The association steps (rigid ICP, C_f, C_b, the prediction source) run on the
+// host between device solves; each AlignNonRigid call re-uploads its inputs.
+//
+// Failure: a failed forward or final solve (AlignNonRigid's report semantics: no data, degenerate
+// graph, non-finite cost) gives report->failure and leaves *warp at the last good estimate (the
+// pre-aligned warp if forward failed). A failed or empty backward pass is not fatal: the final
+// solve runs with C_f alone.
+//
+// Example usage:
+//   fusion::WarpField warp = previous;    // or WarpField::Identity(graph.num_nodes())
+//   HOLOCAP_ASSIGN_OR_RETURN(auto source, solver::MakeCorrespondenceSource("prediction"));
+//   solver::MatchingReport report;
+//   HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(registry, mesh.vertices, mesh.normals, graph, views,
+//                                                 source.get(), {}, &warp, &report));
+#pragma once
+
+#include <Eigen/Core>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "core/cl/program_registry.h"
+#include "fusion/deformation_graph.h"
+#include "fusion/device_views.h"
+#include "fusion/warp_field.h"
+#include "solver/correspondence_source.h"
+#include "solver/correspondences.h"
+#include "solver/data_cloud.h"
+#include "solver/non_rigid_options.h"
+#include "solver/non_rigid_problem.h"
+
+namespace holocap::solver {
+
+// LM iterations per pass; M2F's 3 forward + 2 backward + 2 final [paper]. 0 skips a pass (the
+// final pass then returns the forward result).
+struct MatchingSchedule {
+  int forward = 3;
+  int backward = 2;
+  int final = 2;
+};
+
+struct MatchingOptions {
+  MatchingSchedule schedule;
+  // Energy, gates and backend of every solve; max_iterations is replaced per pass by the schedule.
+  NonRigidOptions solve;
+
+  // --- Data cloud ---
+  int data_stride_px = 2;  // every n-th pixel in x and y of solve.data_level
+
+  // --- Rigid pre-alignment (host point-to-plane ICP, closest points) ---
+  int rigid_iterations = 10;          // 0 keeps warp->global
+  float rigid_gate_start_m = 0.10f;   // distance gate of the first iteration …
+  float rigid_gate_end_m = 0.03f;     // … shrinking geometrically to this at the last
+  float rigid_normal_gate = 0.5f;     // ñ·n_d
+  int rigid_min_inliers = 100;        // fewer: the pre-alignment is skipped (report.rigid.applied false)
+  int rigid_vertex_stride = 2;        // every n-th key vertex takes part
+
+  // --- Forward pass ---
+  // Re-query the CorrespondenceSource before every forward LM iteration (non-rigid ICP: the
+  // forward pass becomes `forward` one-iteration solves); false: once, at the pre-aligned warp.
+  bool refresh_source = true;
+  // C_f
+  float forward_confidence = 1.0f;
+
+  // --- Backward pass ---
+  float backward_distance_gate_m = 0.05f;  // ‖q − ṽ_r‖ (μ_align of §5.1)
+  float backward_normal_gate = 0.6f;       // n_q·ñ_r
+  float backward_confidence = 1.0f;        // of a reversed pair (per key vertex)
+  float backward_data_weight = 0.0f;       // λ_d in the backward LM steps (0: data→reference only)
+  // The reversed pair's target for key vertex r claimed by data points q_i: false, their mean
+  // (r → q of §7, tangential pull included); true, the point-to-plane foot along the warped key
+  // normal, ṽ_r + ñ_r · mean_i ñ_rᵀ(q_i − ṽ_r) (no tangential pull, so no bias where only part of
+  // r's cell is observed).
+  bool backward_point_to_plane = false;
+
+  // kInvalidArgument naming the field.
+  Status Validate() const;
+};
+
+struct RigidPreAlignReport {
+  bool applied = false;   // warp->global was updated
+  int iterations = 0;
+  int inliers = 0;        // of the last iteration
+  double rms_m = 0;       // point-to-plane RMS of the last iteration's inliers (before its step)
+  std::string message;    // why it was skipped
+};
+
+struct MatchingReport {
+  RigidPreAlignReport rigid;
+  int data_points = 0;                  // the data cloud
+  int source_pairs = 0;                 // from the CorrespondenceSource
+  SolveReport forward;
+  int forward_pairs = 0;                // |C_f|
+  std::vector<SolveReport> backward;    // one per backward iteration
+  int backward_pairs = 0;               // |C_b|: data points matched to a key vertex
+  int backward_vertices = 0;            // key vertices with reversed pairs
+  SolveReport final;
+  int iterations = 0;                   // LM iterations of every pass
+  bool converged = false;               // the final solve's (or forward's when final is 0) flag
+  double ms = 0;                        // wall time of TrackNonRigid
+  std::string failure;                  // why tracking failed; empty otherwise
+};
+
+// Multi-view rigid pre-alignment of step 1: updates warp->global. Reads only the key surface and
+// the data. Errors only for inconsistent inputs (kInvalidArgument).
+[[nodiscard]] Status PreAlignRigid(std::span<const Eigen::Vector3f> key_vertices,
+                                   std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
+                                   const DataCloud& data, const PointIndex& data_index, const MatchingOptions& options,
+                                   fusion::WarpField* warp, RigidPreAlignReport* report);
+
+// C_f of step 3 at `warp` (problem.views, vertices, normals, graph and options as for AlignNonRigid).
+Correspondences ForwardCorrespondences(const NonRigidProblem& problem, const fusion::WarpField& warp,
+                                       float confidence);
+
+// C_b of step 4 at `warp`: per data point, the key vertex it matched (−1: none).
+struct BackwardMatches {
+  std::vector<int32_t> vertex;  // #data points
+  int matched = 0;
+};
+BackwardMatches MatchBackward(const NonRigidProblem& problem, const fusion::WarpField& warp, const DataCloud& data,
+                              const MatchingOptions& options);
+// The reversed pairs: for each key vertex claimed by ≥ 1 data point, target = the mean of its points,
+// or with `plane` (MatchingOptions::backward_point_to_plane) the foot at `warp`.
+Correspondences ReverseBackwardMatches(const BackwardMatches& matches, const DataCloud& data, float confidence);
+Correspondences ReverseBackwardMatchesToPlane(const NonRigidProblem& problem, const fusion::WarpField& warp,
+                                              const BackwardMatches& matches, const DataCloud& data, float confidence);
+
+// Steps 0–5. `source` may be null (no pairs). Errors (Status) as AlignNonRigid's, plus
+// kInvalidArgument for options; failed tracking is report->failure, not an error.
+[[nodiscard]] Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vector3f> key_vertices,
+                                   std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
+                                   const fusion::DeviceViews& views, const CorrespondenceSource* source,
+                                   const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report);
+
+}  // namespace holocap::solver

@@ -1,0 +1,109 @@
+// Runs the real `holocap align` on a tiny simulated CesiumMan take (the demo's small studio, 3
+// frames, sensor noise on): the JSON has the documented fields, the warped key mesh of frame 0
+// lands within the #5 targets (2 mm mean / 5 mm p95) of frame 1's ground truth on both backends,
+// and bad arguments give exit 2 (usage) or 1 (runtime) with a message naming the option.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <memory>
+
+#include "support/test_env.h"
+
+namespace holocap {
+namespace {
+
+using ::testing::HasSubstr;
+using nlohmann::json;
+
+struct CommandRun {
+  int exit_code;
+  std::string out;
+  std::string err;
+};
+
+CommandRun Holocap(const std::string& args) {
+  testing::ScratchDir dir("holocap-align-cli");
+  const std::string bin = (testing::BinaryDir() / "bin/holocap").string();
+  const std::string cmd = bin + " " + args + " >" + (dir / "out").string() + " 2>" + (dir / "err").string();
+  const int status = std::system(cmd.c_str());
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, testing::ReadFile(dir / "out"), testing::ReadFile(dir / "err")};
+}
+
+class AlignCommandTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    scratch_ = new testing::ScratchDir("holocap-align-seq");
+    sequence_ = (*scratch_ / "seq").string();
+    const std::string rig = (testing::SourceDir() / "configs/rig/studio8-small.yaml").string();
+    const CommandRun r = Holocap("-q simulate --rig " + rig + " --subject cesiumman --frames 3 --out " + sequence_);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+  }
+  static void TearDownTestSuite() {
+    delete scratch_;
+    scratch_ = nullptr;
+  }
+  static testing::ScratchDir* scratch_;
+  static std::string sequence_;
+};
+
+testing::ScratchDir* AlignCommandTest::scratch_ = nullptr;
+std::string AlignCommandTest::sequence_;
+
+TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
+  for (const char* backend : {"device", "host"}) {
+    SCOPED_TRACE(backend);
+    const CommandRun r = Holocap("-q align --sequence " + sequence_ + " --frame 0 --to 1 --json --samples 8000 --backend " +
+                                 backend);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const json j = json::parse(r.out);  // one object, nothing else on stdout
+    for (const char* field : {"mean_mm", "p95_mm", "iterations", "converged", "ms", "before", "after", "passes"})
+      EXPECT_TRUE(j.contains(field)) << field;
+    EXPECT_EQ(j["format"], "holocap-align");
+    EXPECT_EQ(j["backend"], backend);
+    EXPECT_TRUE(j["converged"].is_boolean());
+    const int iterations = j["iterations"].get<int>();
+    EXPECT_GT(iterations, 0);
+    EXPECT_LE(iterations, 3 + 2 + 2);
+    EXPECT_GT(j["ms"].get<double>(), 0.0);
+    EXPECT_EQ(j["failure"], "");
+    const double mean = j["mean_mm"].get<double>(), p95 = j["p95_mm"].get<double>();
+    std::printf("  %s: before mean %.2f p95 %.2f mm; after mean %.2f p95 %.2f mm; %d iterations, %.0f ms\n", backend,
+                j["before"]["mean_mm"].get<double>(), j["before"]["p95_mm"].get<double>(), mean, p95, iterations,
+                j["ms"].get<double>());
+    EXPECT_LT(mean, 2.0) << "issue #5 target";
+    EXPECT_LT(p95, 5.0) << "issue #5 target";
+    EXPECT_LT(mean, j["before"]["mean_mm"].get<double>());
+    EXPECT_GT(j["pairs"]["forward"].get<int>(), 0);
+    EXPECT_GT(j["pairs"]["backward"].get<int>(), 0);
+  }
+}
+
+TEST_F(AlignCommandTest, HumanSummaryByDefault) {
+  const CommandRun r = Holocap("-q align --sequence " + sequence_ + " --frame 1 --to 2 --correspondences prediction "
+                               "--schedule 2,1,1 --samples 4000");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("align: after:"));
+  EXPECT_THAT(r.out, HasSubstr("prediction correspondences"));
+}
+
+TEST_F(AlignCommandTest, BadArgumentsAreUsageOrRuntimeErrors) {
+  const CommandRun learned = Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --correspondences learned");
+  EXPECT_EQ(learned.exit_code, 2);
+  EXPECT_THAT(learned.err, HasSubstr("#11"));
+  EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --correspondences magic").exit_code, 2);
+  EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0").exit_code, 2);  // --to missing
+  EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --backend gpu").exit_code, 2);
+  EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --schedule 3,2").exit_code, 2);
+  const CommandRun out_of_range = Holocap("align --sequence " + sequence_ + " --frame 0 --to 7");
+  EXPECT_EQ(out_of_range.exit_code, 1);
+  EXPECT_THAT(out_of_range.err, HasSubstr("--to 7"));
+  const CommandRun missing = Holocap("align --sequence /nonexistent/seq --frame 0 --to 1");
+  EXPECT_EQ(missing.exit_code, 1);
+  EXPECT_THAT(missing.err, HasSubstr("/nonexistent/seq"));
+}
+
+}  // namespace
+}  // namespace holocap

@@ -1,0 +1,374 @@
+// TrackNonRigid (forward, backward, final matching; solver/non_rigid_matching.h) and the
+// correspondence sources on synthetic scenes rendered exactly into a ring of depth cameras
+// (non_rigid_test_scenes.h): the schedule runs as configured and lands the bent cylinder within
+// the #5 targets; backward matches agree with the known deformation; reversed backward pairs pull a
+// part that separated from its neighbour towards where the data shows it.
+#include "solver/non_rigid_matching.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+
+#include "core/mesh_distance.h"
+#include "core/se3.h"
+#include "core_cl/core_cl_kernels.h"
+#include "fusion/fusion_kernels.h"
+#include "non_rigid_test_scenes.h"
+#include "solver/align_non_rigid.h"
+#include "solver/solver_kernels.h"
+#include "support/test_env.h"
+
+namespace holocap::solver {
+namespace {
+
+using fusion::WarpField;
+
+struct Errors {
+  double mean_mm = 0, p95_mm = 0;
+};
+
+Errors SurfaceErrors(const TriangleMesh& key, const fusion::DeformationGraph& graph, const WarpField& warp,
+                     const MeshDistance& gt, int first = 0, int last = -1) {
+  if (last < 0) last = static_cast<int>(key.vertices.size());
+  std::vector<double> d;
+  for (int v = first; v < last; ++v) {
+    const Eigen::Vector3f p = fusion::WarpPoint(graph, warp, graph.vertex_nodes[v], graph.vertex_weights[v], key.vertices[v]);
+    d.push_back(1000.0 * gt.Distance(p.cast<double>()));
+  }
+  Errors e;
+  for (double x : d) e.mean_mm += x;
+  e.mean_mm /= d.size();
+  std::sort(d.begin(), d.end());
+  e.p95_mm = d[static_cast<size_t>(0.95 * (d.size() - 1))];
+  return e;
+}
+
+// Two closed cylinders side by side along y (same vertex order as MakeClosedCylinder, the second
+// offset by `offset`), as one mesh; `split` is the first vertex of the second.
+TriangleMesh TwoCylinders(float r0, float r1, float height, const Eigen::Vector3f& offset, int* split) {
+  TriangleMesh a = testing::MakeClosedCylinder(r0, height, 41, 40, 4);
+  const TriangleMesh b = testing::MakeClosedCylinder(r1, height * 0.8f, 33, 24, 2);
+  *split = static_cast<int>(a.vertices.size());
+  for (size_t i = 0; i < b.vertices.size(); ++i) {
+    a.vertices.push_back(b.vertices[i] + offset);
+    a.normals.push_back(b.normals[i]);
+  }
+  for (const Eigen::Vector3i& t : b.triangles) a.triangles.push_back(t + Eigen::Vector3i::Constant(*split));
+  return a;
+}
+
+class MatchingTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ASSERT_OK_AND_ASSIGN(cl::Context ctx, cl::Context::Create());
+    ASSERT_OK_AND_ASSIGN(registry_, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(),
+                                                                       fusion::EmbeddedKernels(), EmbeddedKernels()}));
+  }
+  void UseBentCylinder() {
+    key_ = testing::MakeClosedCylinder(0.05f, 0.30f, 61, 48, 5);
+    gt_ = testing::Bend{}.Apply(key_);
+    graph_ = testing::BruteForceGraph(key_, 0.04f);
+  }
+  void Render(const TriangleMesh& mesh, int count) {
+    testing::RenderRing(mesh, count, 0.7, 160, 200.0, &rig_, &set_);
+    ASSERT_OK(fusion::BuildViews(*registry_, set_, rig_, {}, &views_));
+  }
+  NonRigidProblem Problem(const MatchingOptions& options) {
+    NonRigidProblem p;
+    p.graph = &graph_;
+    p.vertices = key_.vertices;
+    p.normals = key_.normals;
+    p.options = options.solve;
+    Result<std::vector<HostView>> views = DownloadViews(registry_->context(), views_, options.solve.data_level);
+    EXPECT_TRUE(views.ok()) << views.status().ToString();
+    if (views.ok()) p.views = *views;
+    return p;
+  }
+  // The bend's warp at the nodes (exact at each node; the ED blend approximates it in between).
+  WarpField BendWarp() const {
+    testing::Bend bend;
+    WarpField w = WarpField::Identity(graph_.num_nodes());
+    for (int k = 0; k < graph_.num_nodes(); ++k) {
+      const Eigen::Vector3d g = graph_.node_positions[k].cast<double>();
+      w.node_rotations[k] = Eigen::AngleAxisd(-bend.kappa * g.y(), Eigen::Vector3d::UnitZ()).toRotationMatrix().cast<float>();
+      w.node_translations[k] = (bend.Point(g) - g).cast<float>();
+    }
+    return w;
+  }
+  static void Print(const char* label, const MatchingReport& r) {
+    std::printf("  %s: rigid %s (%d it, %d inliers); forward %d it (%s), backward %zu passes, final %d it (%s); pairs "
+                "source %d, C_f %d, C_b %d on %d vertices; %.0f ms\n",
+                label, r.rigid.applied ? "applied" : "skipped", r.rigid.iterations, r.rigid.inliers, r.forward.iterations,
+                ToString(r.forward.termination), r.backward.size(), r.final.iterations, ToString(r.final.termination),
+                r.source_pairs, r.forward_pairs, r.backward_pairs, r.backward_vertices, r.ms);
+  }
+
+  std::unique_ptr<cl::ProgramRegistry> registry_;
+  TriangleMesh key_, gt_;
+  fusion::DeformationGraph graph_;
+  calib::Rig rig_;
+  capture::FrameSet set_;
+  fusion::DeviceViews views_;
+};
+
+// The schedule is what runs: at most F forward, B backward passes of one LM iteration each, at
+// most FINAL final iterations, their sum in report.iterations; with enough forward iterations the
+// bent cylinder lands within the #5 targets.
+TEST_F(MatchingTest, ScheduleRunsAndRecoversTheBentCylinder) {
+  UseBentCylinder();
+  Render(gt_, 6);
+  ASSERT_OK_AND_ASSIGN(MeshDistance gt, MeshDistance::Build(gt_));
+  const Errors before = SurfaceErrors(key_, graph_, WarpField::Identity(graph_.num_nodes()), gt);
+  MatchingOptions options;
+  options.schedule = {12, 2, 4};
+  WarpField warp = WarpField::Identity(graph_.num_nodes());
+  MatchingReport report;
+  ASSERT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, nullptr, options, &warp, &report));
+  Print("bent cylinder", report);
+  const Errors after = SurfaceErrors(key_, graph_, warp, gt);
+  std::printf("  before mean %.2f p95 %.2f mm; after mean %.3f p95 %.3f mm\n", before.mean_mm, before.p95_mm,
+              after.mean_mm, after.p95_mm);
+  EXPECT_TRUE(report.failure.empty()) << report.failure;
+  EXPECT_LE(report.forward.iterations, 12);
+  ASSERT_EQ(report.backward.size(), 2u);
+  for (const SolveReport& b : report.backward) EXPECT_LE(b.iterations, 1);
+  EXPECT_LE(report.final.iterations, 4);
+  int sum = report.forward.iterations + report.final.iterations;
+  for (const SolveReport& b : report.backward) sum += b.iterations;
+  EXPECT_EQ(report.iterations, sum);
+  EXPECT_GT(report.forward_pairs, static_cast<int>(key_.vertices.size()) / 2);
+  EXPECT_GT(report.backward_pairs, report.data_points / 2);
+  EXPECT_LT(after.mean_mm, 2.0);
+  EXPECT_LT(after.p95_mm, 5.0);
+
+  // The default 3 + 2 + 2 runs too, and improves on the identity start.
+  MatchingOptions defaults;
+  warp = WarpField::Identity(graph_.num_nodes());
+  ASSERT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, nullptr, defaults, &warp, &report));
+  Print("3+2+2", report);
+  const Errors short_run = SurfaceErrors(key_, graph_, warp, gt);
+  std::printf("  3+2+2: mean %.3f p95 %.3f mm\n", short_run.mean_mm, short_run.p95_mm);
+  EXPECT_LE(report.forward.iterations, 3);
+  EXPECT_EQ(report.backward.size(), 2u);
+  EXPECT_LE(report.final.iterations, 2);
+  EXPECT_LT(short_run.mean_mm, 0.5 * before.mean_mm);
+}
+
+// At the bend's own warp, every backward match is a key vertex whose true (bent) position is next
+// to the data point — the nearest bent vertex in most cases — and the reversed targets (means of
+// the claiming data points) lie within a few millimetres of the bent vertices.
+TEST_F(MatchingTest, BackwardMatchesAgreeWithTheKnownDeformation) {
+  UseBentCylinder();
+  Render(gt_, 6);
+  MatchingOptions options;
+  const NonRigidProblem problem = Problem(options);
+  ASSERT_FALSE(problem.views.empty());
+  const DataCloud data = ExtractDataCloud(problem.views, options.data_stride_px);
+  ASSERT_GT(data.size(), 2000);
+  const BackwardMatches m = MatchBackward(problem, BendWarp(), data, options);
+  ASSERT_EQ(m.vertex.size(), static_cast<size_t>(data.size()));
+  EXPECT_GT(m.matched, 0.9 * data.size());
+  // Brute-force nearest bent GT vertex (the truth's image of each key vertex).
+  int same = 0, matched = 0;
+  double worst = 0;
+  for (int i = 0; i < data.size(); ++i) {
+    if (m.vertex[i] < 0) continue;
+    ++matched;
+    int best = 0;
+    for (int v = 1; v < static_cast<int>(gt_.vertices.size()); ++v)
+      if ((gt_.vertices[v] - data.points[i]).squaredNorm() < (gt_.vertices[best] - data.points[i]).squaredNorm()) best = v;
+    same += best == m.vertex[i] || (gt_.vertices[best] - gt_.vertices[m.vertex[i]]).norm() < 1e-6f;
+    worst = std::max(worst, static_cast<double>((gt_.vertices[m.vertex[i]] - data.points[i]).norm()));
+  }
+  std::printf("  %d data points, %d matched, %.1f %% to the nearest bent vertex, worst %.2f mm\n", data.size(), matched,
+              100.0 * same / matched, 1e3 * worst);
+  EXPECT_GT(same, 0.8 * matched);
+  EXPECT_LT(worst, 0.012);  // vertex spacing ~6.5 mm plus the ED blend's deviation from the bend
+
+  const Correspondences reversed = ReverseBackwardMatches(m, data, 0.7f);
+  ASSERT_GT(reversed.size(), key_.vertices.size() / 2);
+  std::vector<double> d;
+  for (const Correspondence& c : reversed) {
+    EXPECT_FLOAT_EQ(c.confidence, 0.7f);
+    d.push_back((c.target - gt_.vertices[c.vertex]).norm());
+  }
+  std::sort(d.begin(), d.end());
+  const double median = d[d.size() / 2], p95 = d[d.size() * 95 / 100];
+  std::printf("  %zu reversed pairs: target vs bent vertex median %.2f mm, p95 %.2f mm\n", reversed.size(), 1e3 * median,
+              1e3 * p95);
+  EXPECT_LT(median, 0.003);
+  EXPECT_LT(p95, 0.006);
+}
+
+// A thin cylinder ("arm") 1 cm beside a thick one ("torso") in the key; in the data the arm has
+// moved 3.5 cm further away, and the ED graph's edges glue the two. Backward matching at the start
+// warp: data points on the moved arm claim arm vertices only (none of the torso's), and the
+// reversed targets carry the arm's displacement; a solve on the reversed pairs alone (λ_d = 0,
+// λ_r = 400) pulls the arm towards the data.
+//
+// Measured (not asserted): in the full schedule the backward pass barely changes the arm's error
+// here (3+0+2: 11.98 mm mean, 3+2+2: 11.52 mm, start 13.12 mm): the forward pass's data term
+// already pulls the same vertices, and ARAP (λ_r 4·10³) holds the arm; see solver/README.md.
+TEST_F(MatchingTest, ReversedBackwardPairsPullASeparatingPartApart) {
+  int split = 0;
+  key_ = TwoCylinders(0.06f, 0.025f, 0.30f, Eigen::Vector3f(0.095f, 0, 0), &split);
+  gt_ = key_;
+  const float shift = 0.035f;
+  for (size_t v = split; v < gt_.vertices.size(); ++v) gt_.vertices[v].x() += shift;
+  graph_ = testing::BruteForceGraph(key_, 0.04f);
+  int cross_edges = 0;
+  for (int i = 0; i < graph_.num_nodes(); ++i)
+    for (int e = graph_.edge_offsets[i]; e < graph_.edge_offsets[i + 1]; ++e)
+      cross_edges += (graph_.node_vertex[i] >= split) != (graph_.node_vertex[graph_.edge_targets[e]] >= split);
+  ASSERT_GT(cross_edges, 0);  // the glue the data must undo
+  Render(gt_, 6);
+  ASSERT_OK_AND_ASSIGN(MeshDistance gt, MeshDistance::Build(gt_));
+  const int nv = static_cast<int>(key_.vertices.size());
+  MatchingOptions options;
+  const NonRigidProblem problem = Problem(options);
+  const DataCloud data = ExtractDataCloud(problem.views, options.data_stride_px);
+  const WarpField identity = WarpField::Identity(graph_.num_nodes());
+  const BackwardMatches m = MatchBackward(problem, identity, data, options);
+  // A data point is on the arm when it lies nearer the moved arm's axis than its radius + 5 mm.
+  int arm_points = 0, arm_to_arm = 0, arm_to_torso = 0;
+  for (int i = 0; i < data.size(); ++i) {
+    const Eigen::Vector2f axis(0.095f + shift, 0.0f);
+    const bool on_arm = (Eigen::Vector2f(data.points[i].x(), data.points[i].z()) - axis).norm() < 0.03f;
+    if (!on_arm || m.vertex[i] < 0) continue;
+    ++arm_points;
+    (m.vertex[i] >= split ? arm_to_arm : arm_to_torso) += 1;
+  }
+  const Correspondences reversed = ReverseBackwardMatches(m, data, 1.0f);
+  double arm_dx = 0;
+  int arm_pairs = 0;
+  for (const Correspondence& c : reversed)
+    if (c.vertex >= split) arm_dx += c.target.x() - key_.vertices[c.vertex].x(), ++arm_pairs;
+  arm_dx /= std::max(1, arm_pairs);
+  std::printf("  %d cross edges; %d matched arm points: %d to arm vertices, %d to torso vertices; %d arm pairs, mean "
+              "x offset %.1f mm (shift %.1f mm)\n", cross_edges, arm_points, arm_to_arm, arm_to_torso, arm_pairs,
+              1e3 * arm_dx, 1e3 * shift);
+  ASSERT_GT(arm_points, 200);
+  EXPECT_EQ(arm_to_torso, 0);
+  EXPECT_GT(arm_pairs, (nv - split) / 6);
+  EXPECT_GT(arm_dx, 0.6 * shift);
+  EXPECT_LT(arm_dx, 1.2 * shift);
+
+  // The reversed pairs alone pull the glued arm towards the data once the glue is 10x weaker than
+  // the default (at λ_r = 4·10³ ARAP holds the arm: measured 13.1 → 13.5 mm mean). Only ~200 arm
+// vertices get pairs (the 5 cm gate and the normal gate leave the rest), and the torso's pairs pin
+// the other ends of the glued edges, so the pull is weak.
+  NonRigidOptions o = options.solve;
+  o.data_weight = 0;
+  o.reg_weight = 400;
+  o.max_iterations = 5;
+  WarpField warp = identity;
+  SolveReport report;
+  ASSERT_OK(AlignNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, reversed, o, &warp, &report));
+  const Errors start = SurfaceErrors(key_, graph_, identity, gt, split, nv);
+  const Errors pulled = SurfaceErrors(key_, graph_, warp, gt, split, nv);
+  std::printf("  arm vs its moved GT: start mean %.2f p95 %.2f mm; reversed pairs only: mean %.2f p95 %.2f mm (%d it)\n",
+              start.mean_mm, start.p95_mm, pulled.mean_mm, pulled.p95_mm, report.iterations);
+  EXPECT_TRUE(report.failure.empty()) << report.failure;
+  EXPECT_LT(pulled.mean_mm, 0.95 * start.mean_mm);  // measured 13.12 → 11.69 mm: a weak pull (see above)
+}
+
+// The prediction source: at the bend's warp, its targets sit on the data next to the bent vertices;
+// from the identity it still returns only normal-compatible pairs within its radius. "learned" is
+// refused by name until #11.
+TEST_F(MatchingTest, PredictionSourceFindsNearbyCompatibleDataPoints) {
+  UseBentCylinder();
+  Render(gt_, 6);
+  MatchingOptions options;
+  const NonRigidProblem problem = Problem(options);
+  const DataCloud data = ExtractDataCloud(problem.views, 2);
+  const PointIndex index(data.points);
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> source, MakeCorrespondenceSource("prediction"));
+  EXPECT_EQ(source->name(), "prediction");
+  const WarpField bend = BendWarp();
+  Correspondences pairs;
+  ASSERT_OK(source->Find({key_.vertices, key_.normals, &graph_, &bend, &data, &index}, &pairs));
+  ASSERT_GT(pairs.size(), key_.vertices.size() / 2);
+  std::vector<double> d;
+  for (const Correspondence& c : pairs) {
+    EXPECT_GT(c.confidence, 0.0f);
+    EXPECT_LE(c.confidence, 1.0f);
+    d.push_back((c.target - gt_.vertices[c.vertex]).norm());
+  }
+  std::sort(d.begin(), d.end());
+  std::printf("  %zu prediction pairs at the bend warp: median %.2f mm, p95 %.2f mm from the bent vertex\n", pairs.size(),
+              1e3 * d[d.size() / 2], 1e3 * d[d.size() * 95 / 100]);
+  EXPECT_LT(d[d.size() / 2], 0.005);
+
+  const WarpField identity = WarpField::Identity(graph_.num_nodes());
+  ASSERT_OK(source->Find({key_.vertices, key_.normals, &graph_, &identity, &data, &index}, &pairs));
+  for (const Correspondence& c : pairs) {
+    EXPECT_LT((c.target - key_.vertices[c.vertex]).norm(), 0.1f + 1e-5f);
+  }
+
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> none, MakeCorrespondenceSource("none"));
+  ASSERT_OK(none->Find({key_.vertices, key_.normals, &graph_, &bend, &data, &index}, &pairs));
+  EXPECT_TRUE(pairs.empty());
+  const Result<std::unique_ptr<CorrespondenceSource>> learned = MakeCorrespondenceSource("learned");
+  ASSERT_FALSE(learned.ok());
+  EXPECT_NE(learned.status().message().find("#11"), std::string::npos) << learned.status().message();
+  EXPECT_FALSE(MakeCorrespondenceSource("magic").ok());
+  // An incomplete query is an error, not a crash.
+  EXPECT_FALSE(source->Find({key_.vertices, key_.normals, &graph_, nullptr, &data, &index}, &pairs).ok());
+}
+
+// The rigid pre-alignment recovers a rigid motion (5.4 cm, 10°) of the bent cylinder (no rotational
+// symmetry, unlike the straight one) on its own.
+TEST_F(MatchingTest, RigidPreAlignmentRecoversARigidMotion) {
+  UseBentCylinder();
+  const TriangleMesh shape = gt_;
+  const Transform motion = MakeTransform(Eigen::Vector3d(0.05, 0.15, -0.08), Eigen::Vector3d(0.03, -0.02, 0.04));
+  TriangleMesh moved = shape;
+  for (size_t v = 0; v < moved.vertices.size(); ++v) {
+    moved.vertices[v] = (motion * shape.vertices[v].cast<double>()).cast<float>();
+    moved.normals[v] = (motion.linear() * shape.normals[v].cast<double>()).cast<float>();
+  }
+  Render(moved, 6);
+  MatchingOptions options;
+  const NonRigidProblem problem = Problem(options);
+  const DataCloud data = ExtractDataCloud(problem.views, options.data_stride_px);
+  const PointIndex index(data.points);
+  WarpField warp = WarpField::Identity(graph_.num_nodes());
+  RigidPreAlignReport report;
+  // At the identity warp the skinning plays no part: the graph of the straight cylinder serves.
+  ASSERT_OK(PreAlignRigid(shape.vertices, shape.normals, graph_, data, index, options, &warp, &report));
+  ASSERT_TRUE(report.applied) << report.message;
+  double worst = 0;
+  for (size_t v = 0; v < shape.vertices.size(); ++v)
+    worst = std::max(worst, ((warp.global * shape.vertices[v].cast<double>()) - motion * shape.vertices[v].cast<double>()).norm());
+  std::printf("  %d iterations, %d inliers, rms %.2f mm; worst vertex %.2f mm\n", report.iterations, report.inliers,
+              1e3 * report.rms_m, 1e3 * worst);
+  EXPECT_LT(worst, 0.002);
+}
+
+TEST_F(MatchingTest, InvalidOptionsAndEmptyDataAreReported) {
+  UseBentCylinder();
+  Render(gt_, 2);
+  WarpField warp = WarpField::Identity(graph_.num_nodes());
+  MatchingReport report;
+  MatchingOptions bad;
+  bad.schedule = {0, 2, 0};
+  EXPECT_FALSE(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, nullptr, bad, &warp, &report).ok());
+  bad = {};
+  bad.schedule.forward = -1;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = {};
+  bad.backward_distance_gate_m = 0;
+  EXPECT_FALSE(bad.Validate().ok());
+  // No foreground: every depth pixel zero.
+  for (capture::Frame& f : set_.frames) f.depth.counts = Image<uint16_t>(f.depth.counts.width(), f.depth.counts.height());
+  ASSERT_OK(fusion::BuildViews(*registry_, set_, rig_, {}, &views_));
+  ASSERT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, nullptr, {}, &warp, &report));
+  EXPECT_FALSE(report.failure.empty());
+  EXPECT_FALSE(report.converged);
+  for (int k = 0; k < warp.num_nodes(); ++k) EXPECT_EQ(warp.node_translations[k], Eigen::Vector3f::Zero());
+}
+
+}  // namespace
+}  // namespace holocap::solver

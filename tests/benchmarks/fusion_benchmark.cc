@@ -70,9 +70,9 @@ const std::vector<Frame>& Frames() {
   return frames;
 }
 
-// CPU time of the whole process (every PoCL and OpenMP worker thread), milliseconds. On this shared,
-// noisy machine the per-iteration CPU time ("cpu_ms") is steadier than wall time when other jobs
-// take cores; both libraries run on the same 2 cores, so its ratio is a fair second figure.
+// CPU time of the whole process (every PoCL and OpenMP worker thread), milliseconds, reported per
+// iteration as "cpu_ms" beside the wall time. On a quiet machine the two ratios agree; under load
+// the CPU time also counts threads spinning while they wait for a core, so compare quiet runs.
 double ProcessCpuMs() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);

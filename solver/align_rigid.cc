@@ -10,6 +10,7 @@
 #include <numbers>
 #include <vector>
 
+#include "core/cl/real_buffer.h"
 #include "core/cl/cl_status.h"
 
 namespace holocap::solver {
@@ -48,35 +49,7 @@ Result<Kernels> GetKernels(cl::ProgramRegistry& registry) {
   return k;
 }
 
-// A device buffer of `count` reals (double with cl_khr_fp64, else float), stored as doubles so one
-// allocation fits both.
-struct RealBuffer {
-  cl::Buffer<cl_double> buffer;
-  bool fp64 = false;
-  static Result<RealBuffer> Create(const cl::Context& ctx, size_t count, bool fp64) {
-    RealBuffer b;
-    b.fp64 = fp64;
-    HOLOCAP_ASSIGN_OR_RETURN(b.buffer, cl::Buffer<cl_double>::Create(ctx, count));
-    return b;
-  }
-  Status Write(const cl::Context& ctx, const std::vector<double>& v) const {
-    std::vector<double> raw(buffer.count(), 0.0);
-    if (fp64) {
-      std::copy(v.begin(), v.end(), raw.begin());
-    } else {
-      std::vector<float> f(v.begin(), v.end());
-      std::memcpy(raw.data(), f.data(), f.size() * sizeof(float));
-    }
-    return buffer.Write(ctx, raw);
-  }
-  Result<std::vector<double>> Read(const cl::Context& ctx, size_t count) const {
-    HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> raw, buffer.Download(ctx));
-    if (fp64) return std::vector<double>(raw.begin(), raw.begin() + count);
-    std::vector<float> f(count);
-    std::memcpy(f.data(), raw.data(), count * sizeof(float));
-    return std::vector<double>(f.begin(), f.end());
-  }
-};
+using cl::RealBuffer;
 
 std::vector<double> PoseRows(const Transform& t) {
   std::vector<double> v(12);

@@ -19,6 +19,7 @@
 #include <cstring>
 #include <numeric>
 
+#include "core/cl/real_buffer.h"
 #include "core/cl/buffer.h"
 #include "core/cl/cl_status.h"
 #include "core/cl/kernel_args.h"
@@ -38,37 +39,7 @@ struct NrParams {
 };
 static_assert(sizeof(NrParams) == 64, "must match NrParams in non_rigid_device.cl");
 
-// `count` reals (double with cl_khr_fp64, else float) stored in a double buffer.
-struct RealBuffer {
-  cl::Buffer<cl_double> buffer;
-  bool fp64 = false;
-  size_t count = 0;
-  static Result<RealBuffer> Create(const cl::Context& ctx, size_t count, bool fp64) {
-    RealBuffer b;
-    b.fp64 = fp64;
-    b.count = count;
-    HOLOCAP_ASSIGN_OR_RETURN(b.buffer, cl::Buffer<cl_double>::Create(ctx, count));
-    HOLOCAP_RETURN_IF_ERROR(b.buffer.Fill(ctx, 0.0));
-    return b;
-  }
-  Status Write(const cl::Context& ctx, const std::vector<double>& v) const {
-    std::vector<double> raw(buffer.count(), 0.0);
-    if (fp64) {
-      std::copy(v.begin(), v.end(), raw.begin());
-    } else {
-      std::vector<float> f(v.begin(), v.end());
-      std::memcpy(raw.data(), f.data(), f.size() * sizeof(float));
-    }
-    return buffer.Write(ctx, raw);
-  }
-  Result<std::vector<double>> Read(const cl::Context& ctx) const {
-    HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> raw, buffer.Download(ctx));
-    if (fp64) return raw;
-    std::vector<float> f(count);
-    std::memcpy(f.data(), raw.data(), count * sizeof(float));
-    return std::vector<double>(f.begin(), f.end());
-  }
-};
+using cl::RealBuffer;  // core/cl/real_buffer.h
 
 template <class T>
 Result<cl::Buffer<T>> Upload(const cl::Context& ctx, const std::vector<T>& v) {

@@ -68,6 +68,13 @@ Fused FuseArmadillo(cl::ProgramRegistry& registry, bool sensor_noise) {
   return out;
 }
 
+void Print(const char* label, const Fused& f) {
+  std::printf("%s: %d bricks, accuracy mean %.3f mm, median %.3f mm, p95 %.3f mm, max %.2f mm; "
+              "completeness %.1f %% within 5 mm\n",
+              label, f.bricks, f.metrics.accuracy_mean_mm, f.metrics.accuracy_median_mm, f.metrics.accuracy_p95_mm,
+              f.metrics.accuracy_max_mm, 100.0 * f.metrics.completeness_5mm);
+}
+
 class MultiViewAccuracyTest : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -84,10 +91,7 @@ class MultiViewAccuracyTest : public ::testing::Test {
 TEST_F(MultiViewAccuracyTest, NoiseFreeEightViewsAtFiveMillimetres) {
   const Fused f = FuseArmadillo(*registry_, /*sensor_noise=*/false);
   ASSERT_EQ(f.views, 8);
-  std::printf("noise-free: %d bricks, accuracy mean %.3f mm, median %.3f mm, p95 %.3f mm, max %.2f mm; "
-              "completeness %.1f %% within 5 mm\n",
-              f.bricks, f.metrics.accuracy_mean_mm, f.metrics.accuracy_median_mm, f.metrics.accuracy_p95_mm,
-              f.metrics.accuracy_max_mm, 100.0 * f.metrics.completeness_5mm);
+  Print("noise-free", f);
   EXPECT_LE(f.metrics.accuracy_mean_mm, 1.0);
   EXPECT_LE(f.metrics.accuracy_p95_mm, 2.5);
   EXPECT_GE(f.metrics.completeness_5mm, 0.90);
@@ -100,10 +104,7 @@ TEST_F(MultiViewAccuracyTest, NoiseFreeEightViewsAtFiveMillimetres) {
 TEST_F(MultiViewAccuracyTest, DefaultSensorNoiseEightViewsAtFiveMillimetres) {
   const Fused f = FuseArmadillo(*registry_, /*sensor_noise=*/true);
   ASSERT_EQ(f.views, 8);
-  std::printf("default noise: %d bricks, accuracy mean %.3f mm, median %.3f mm, p95 %.3f mm, max %.2f mm; "
-              "completeness %.1f %% within 5 mm\n",
-              f.bricks, f.metrics.accuracy_mean_mm, f.metrics.accuracy_median_mm, f.metrics.accuracy_p95_mm,
-              f.metrics.accuracy_max_mm, 100.0 * f.metrics.completeness_5mm);
+  Print("default noise", f);
   EXPECT_LE(f.metrics.accuracy_mean_mm, 2.0);
   EXPECT_LE(f.metrics.accuracy_p95_mm, 5.0);
   EXPECT_GE(f.metrics.completeness_5mm, 0.85);

@@ -19,7 +19,12 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   # peer library for the fusion benchmark (Open3D 0.16 VoxelBlockGrid; ~100 MB installed)
   libopen3d-dev
+  # metrics: Prometheus text format on the gateway's GET /metrics (prometheus-cpp 1.0.1)
+  prometheus-cpp-dev
 )
+
+# web viewer and Node/browser stream tests: node + npm, then web/node_modules from npm
+bash "$(dirname "${BASH_SOURCE[0]}")/install-web-deps.sh"
 
 missing=()
 for p in "${PACKAGES[@]}"; do

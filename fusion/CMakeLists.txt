@@ -8,12 +8,16 @@ set(FUSION_VOLUME_SOURCES
   tsdf_volume.cc integrate_volume.cc extract_mesh.cc brick_streamer.cc)
 set(FUSION_VOLUME_KERNELS
   kernels/tsdf_volume.cl kernels/integrate_volume.cl kernels/marching_cubes.cl)
+set(FUSION_WARP_SOURCES
+  warp_volume.cc)
+set(FUSION_WARP_KERNELS
+  kernels/warp_volume.cl)
 set(FUSION_RAYCAST_SOURCES
   raycast.cc)
 set(FUSION_RAYCAST_KERNELS
   kernels/raycast.cl)
 holocap_add_module(fusion
-  SOURCES ${FUSION_VIEWS_SOURCES} ${FUSION_VOLUME_SOURCES} ${FUSION_RAYCAST_SOURCES}
-  KERNELS ${FUSION_VIEWS_KERNELS} ${FUSION_VOLUME_KERNELS} ${FUSION_RAYCAST_KERNELS}
+  SOURCES ${FUSION_VIEWS_SOURCES} ${FUSION_VOLUME_SOURCES} ${FUSION_RAYCAST_SOURCES} ${FUSION_WARP_SOURCES}
+  KERNELS ${FUSION_VIEWS_KERNELS} ${FUSION_VOLUME_KERNELS} ${FUSION_RAYCAST_KERNELS} ${FUSION_WARP_KERNELS}
   KERNEL_HEADERS core/cl/kernels/common.clh core/cl/kernels/camera.clh fusion/kernels/tsdf_common.clh
   DEPS holocap::capture holocap::calib holocap::core_cl)

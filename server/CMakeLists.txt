@@ -9,7 +9,9 @@ set(SERVER_CLI_SOURCES
   cli/simulate_command.cc
   cli/scan_command.cc
   cli/align_command.cc
-  pipeline.cc)
+  cli/reconstruct_command.cc
+  pipeline.cc
+  pipeline_reconstruct.cc)
 # simulate resolves its default rig and subject in the source tree when run from elsewhere.
 set_source_files_properties(cli/simulate_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 holocap_add_module(server

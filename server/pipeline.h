@@ -1,12 +1,24 @@
 // Pipeline: the one place that knows the stage order (style.md §3). `holocap scan` (rigid,
-// KinectFusion / Kintinuous lineage) runs ProcessScanFrame per frame set; the non-rigid
-// ProcessFrame of `holocap reconstruct` / `serve` arrives with the non-rigid issues.
+// KinectFusion / Kintinuous lineage) runs ProcessScanFrame per frame set; `holocap reconstruct`
+// (non-rigid, Motion2Fusion lineage; later also `serve`) runs ProcessFrame.
 //
 // Scan frame flow, one moving sensor:
 //   BuildViews(frame) → [frame 0: pose = rig.world_T_depth]
 //                       [else: Raycast(model, last pose) → BuildRaycastPyramid → AlignRigid]
 //   → tracking ok: IntegrateViews at the new pose;  lost: keep the last good pose, skip fusion,
 //     track the next frame against the model from that pose (recovery).
+//
+// Non-rigid frame flow, all views of a frame set (algorithm.md §1, §10, §11):
+//   BuildViews → [no key: the key volume ← IntegrateViews (rigid), key mesh ← ExtractMesh,
+//                 graph ← BuildDeformationGraph + heat skinning, warp ← identity; output = key mesh]
+//   → TrackNonRigid (rigid pre-alignment, forward, backward, final; from the last warp)
+//   → WarpMesh + VertexResiduals (§8) → alignment error = fraction of observed key vertices with
+//     residual ≥ 0.7; node residuals
+//   → SkinPixels (§10.3) → FuseKey (§10.2, same-surface test) → data volume ← WarpToData (§11)
+//     + IntegrateViews (current depth) → output = ExtractMesh(data)
+//   → key-frame policy: error ≥ rekey_error (DEGRADED): the data volume becomes the key volume;
+//     tracking failed or error ≥ lost_error (LOST): the output is the current depth alone and the
+//     key is re-initialised from it; the next frame, tracked against that key, reports REINIT.
 //
 // Example usage:
 //   HOLOCAP_ASSIGN_OR_RETURN(auto pipeline, Pipeline::CreateScan(*registry, reader->rig(), options));
@@ -30,7 +42,10 @@
 #include "fusion/brick_streamer.h"
 #include "fusion/raycast.h"
 #include "fusion/tsdf_volume.h"
+#include "fusion/warp_volume.h"
 #include "solver/align_rigid.h"
+#include "solver/build_graph.h"
+#include "solver/non_rigid_matching.h"
 
 namespace holocap::server {
 
@@ -67,6 +82,49 @@ struct ScanFrameReport {
   Transform world_T_sensor = Transform::Identity();
 };
 
+// `holocap reconstruct` (configs/pipeline/reconstruct.yaml).
+struct ReconstructOptions {
+  fusion::BuildViewsOptions views;
+  fusion::TsdfVolumeOptions volume{.max_bricks = 16384};  // key and data volumes alike
+  fusion::IntegrateOptions integrate;
+  fusion::WarpFusionOptions warp;
+  fusion::ExtractMeshOptions mesh;
+  solver::BuildGraphOptions graph;
+  bool heat_skinning = true;          // §9; false: Euclidean skinning only
+  solver::MatchingOptions matching;
+  std::string correspondences = "none";  // solver::MakeCorrespondenceSource
+  int solver_vertex_stride = 2;       // every n-th key-mesh vertex enters the solve
+  // Key-frame policy (§10.1 [proposal]): fraction of the observed warped key vertices whose §8
+  // residual reaches warp.replace_residual.
+  float rekey_error = 0.15f;          // ≥: DEGRADED, the data volume becomes the new key
+  float lost_error = 0.5f;            // ≥: LOST, re-initialise from the current depth
+  int min_key_vertices = 200;         // a key mesh smaller than this cannot be tracked
+  Status Validate() const;
+};
+
+// Reads a reconstruct config; absent keys keep their defaults. Errors name the file, line and key.
+Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root);
+
+enum class TrackingState { kOk, kDegraded, kLost, kReinit };
+std::string_view TrackingStateName(TrackingState state);
+
+struct FrameReport {
+  int64_t frame = 0;
+  double timestamp_s = 0;
+  TrackingState tracking = TrackingState::kOk;
+  std::string key_event;          // "", "init", "rekey" or "reinit"
+  std::string message;            // why tracking was lost
+  std::map<std::string, double> stage_ms;  // views, track, residuals, fuse, warp, blend, mesh, key
+  solver::MatchingReport matching;         // when tracked
+  double alignment_error = 0;     // fraction of observed key vertices with residual ≥ replace_residual
+  double mean_residual = 0;       // mean §8 residual of the observed key vertices
+  int observed_vertices = 0;
+  int key_vertices = 0;           // of the key mesh the frame was tracked against
+  int nodes = 0;
+  fusion::WarpFusionReport warp;
+  fusion::IntegrateReport integrate;  // the current depth into the data (or new key) volume
+};
+
 class Pipeline {
  public:
   // kInvalidArgument for options that fail Validate() or a sensor index outside the rig.
@@ -88,11 +146,25 @@ class Pipeline {
   // Bricks waiting in the host store (streamed out of the pool).
   int64_t host_bricks() const { return streamer_.host_bricks(); }
 
+  // Non-rigid reconstruction. Errors: kInvalidArgument (options), kUnavailable (device
+  // extensions), kDeviceError.
+  static Result<std::unique_ptr<Pipeline>> CreateReconstruct(cl::ProgramRegistry& registry, const calib::Rig& rig,
+                                                             const ReconstructOptions& options);
+  // One frame set: its output mesh (world frame, per-vertex colour and normals) in *mesh.
+  // Tracking failures are report states, not errors; a frame set without any valid depth is
+  // kInvalidArgument (the caller reports the frame as skipped). Errors: kDeviceError,
+  // kResourceExhausted (a key mesh whose graph exceeds the node budget at every spacing).
+  Result<FrameReport> ProcessFrame(const capture::FrameSet& frame_set, double timestamp_s, TriangleMesh* mesh);
+
+  ~Pipeline();
+
  private:
+  struct NonRigidState;
+  Status InitKey(const capture::FrameSet& frame_set, FrameReport* report, TriangleMesh* mesh);
+  Status SetKeyFromMesh(TriangleMesh key_mesh, FrameReport* report);
+
   Pipeline(cl::ProgramRegistry& registry, const calib::Rig& rig, const ScanOptions& options,
-           fusion::TsdfVolume volume, fusion::VolumeIntegrator integrator)
-      : registry_(registry), rig_(rig), options_(options), volume_(std::move(volume)),
-        integrator_(std::move(integrator)), streamer_(options.stream) {}
+           fusion::TsdfVolume volume, fusion::VolumeIntegrator integrator);
 
   cl::ProgramRegistry& registry_;
   calib::Rig rig_;
@@ -107,6 +179,7 @@ class Pipeline {
   Transform last_good_ = Transform::Identity();
   Transform velocity_ = Transform::Identity();  // last frame-to-frame motion (constant-velocity prediction)
   std::vector<TimedPose> trajectory_;
+  std::unique_ptr<NonRigidState> nonrigid_;
 };
 
 }  // namespace holocap::server

@@ -57,6 +57,7 @@ Result<std::vector<Enumerated>> Enumerate() {
       info.max_work_group_size = d.getInfo<CL_DEVICE_MAX_WORK_GROUP_SIZE>();
       const std::string ext = d.getInfo<CL_DEVICE_EXTENSIONS>();
       info.int64_atomics = ext.find("cl_khr_int64_base_atomics") != std::string::npos;
+      info.int64_extended_atomics = ext.find("cl_khr_int64_extended_atomics") != std::string::npos;
       info.fp64 = ext.find("cl_khr_fp64") != std::string::npos;
       out.push_back({std::move(info), d});
     }

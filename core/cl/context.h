@@ -32,6 +32,7 @@ struct DeviceInfo {
   uint64_t max_allocation_bytes = 0;
   size_t max_work_group_size = 0;
   bool int64_atomics = false;  // cl_khr_int64_base_atomics
+  bool int64_extended_atomics = false;  // cl_khr_int64_extended_atomics (64-bit atom_min/max)
   bool fp64 = false;           // cl_khr_fp64
 };
 

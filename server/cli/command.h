@@ -39,6 +39,7 @@ std::unique_ptr<Command> AddDevicesCommand(CLI::App& app);
 std::unique_ptr<Command> AddEvalCommand(CLI::App& app);
 std::unique_ptr<Command> AddSequenceCommand(CLI::App& app);
 std::unique_ptr<Command> AddSimulateCommand(CLI::App& app);
+std::unique_ptr<Command> AddReconstructCommand(CLI::App& app);
 std::unique_ptr<Command> AddScanCommand(CLI::App& app);
 
 }  // namespace holocap::server

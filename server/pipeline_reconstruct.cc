@@ -1,0 +1,367 @@
+// Pipeline's non-rigid half (`holocap reconstruct`): the frame flow documented in pipeline.h.
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "server/pipeline.h"
+#include "solver/device_graph.h"
+#include "solver/device_warp_field.h"
+#include "solver/heat_skinning.h"
+#include "solver/warp_mesh.h"
+
+namespace holocap::server {
+namespace {
+
+class Timer {
+ public:
+  Timer(const cl::Context& ctx, std::map<std::string, double>* out) : ctx_(ctx), out_(out) {}
+  // Waits for the queue (between stages, never inside a solver iteration) and records the time
+  // since the previous mark.
+  Status Mark(const std::string& stage) {
+    HOLOCAP_RETURN_IF_ERROR(ctx_.Finish());
+    const auto now = std::chrono::steady_clock::now();
+    (*out_)[stage] += std::chrono::duration<double, std::milli>(now - last_).count();
+    last_ = now;
+    return OkStatus();
+  }
+
+ private:
+  const cl::Context& ctx_;
+  std::map<std::string, double>* out_;
+  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
+};
+
+std::vector<cl::Float4> ToFloat4(const std::vector<Eigen::Vector3f>& v, float w) {
+  std::vector<cl::Float4> out(v.size());
+  for (size_t i = 0; i < v.size(); ++i) out[i] = {v[i].x(), v[i].y(), v[i].z(), w};
+  return out;
+}
+
+bool HasDepth(const capture::FrameSet& set) {
+  for (const capture::Frame& f : set.frames) {
+    const auto& px = f.depth.counts;
+    for (int y = 0; y < px.height(); ++y)
+      for (int x = 0; x < px.width(); ++x)
+        if (px.at(x, y) != 0) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+struct Pipeline::NonRigidState {
+  ReconstructOptions options;
+  fusion::TsdfVolume data;  // the key volume is Pipeline::volume_
+  fusion::WarpFusion fusion;
+  std::unique_ptr<solver::CorrespondenceSource> source;
+  bool has_key = false;
+  bool after_reinit = false;  // the next tracked frame reports REINIT
+  TriangleMesh key_mesh;
+  fusion::DeformationGraph graph;         // on every key-mesh vertex
+  fusion::DeformationGraph solver_graph;  // the same nodes, skinning of the solver's vertex subset
+  std::vector<Eigen::Vector3f> solver_vertices, solver_normals;
+  solver::DeviceGraph device_graph;
+  solver::DeviceWarpField device_warp;
+  cl::Buffer<cl::Float4> key_vertices, key_normals, warped_vertices, warped_normals;
+  fusion::WarpField warp;
+};
+
+Pipeline::Pipeline(cl::ProgramRegistry& registry, const calib::Rig& rig, const ScanOptions& options,
+                   fusion::TsdfVolume volume, fusion::VolumeIntegrator integrator)
+    : registry_(registry), rig_(rig), options_(options), volume_(std::move(volume)),
+      integrator_(std::move(integrator)), streamer_(options.stream) {}
+
+Pipeline::~Pipeline() = default;
+
+std::string_view TrackingStateName(TrackingState state) {
+  switch (state) {
+    case TrackingState::kOk: return "OK";
+    case TrackingState::kDegraded: return "DEGRADED";
+    case TrackingState::kLost: return "LOST";
+    case TrackingState::kReinit: return "REINIT";
+  }
+  return "unknown";
+}
+
+Status ReconstructOptions::Validate() const {
+  HOLOCAP_RETURN_IF_ERROR(views.Validate());
+  HOLOCAP_RETURN_IF_ERROR(volume.Validate());
+  HOLOCAP_RETURN_IF_ERROR(integrate.Validate());
+  HOLOCAP_RETURN_IF_ERROR(warp.Validate());
+  HOLOCAP_RETURN_IF_ERROR(graph.Validate());
+  HOLOCAP_RETURN_IF_ERROR(matching.Validate());
+  if (solver_vertex_stride < 1)
+    return InvalidArgumentError(fmt::format("reconstruct: solver_vertex_stride = {}: must be >= 1", solver_vertex_stride));
+  if (!(rekey_error > 0 && rekey_error <= 1) || !(lost_error > 0 && lost_error <= 1))
+    return InvalidArgumentError(fmt::format(
+        "reconstruct: key_frame.rekey_error = {} and lost_error = {}: must be fractions in (0, 1]", rekey_error,
+        lost_error));
+  if (min_key_vertices < 1) return InvalidArgumentError("reconstruct: min_key_vertices must be >= 1");
+  return OkStatus();
+}
+
+Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
+  ReconstructOptions o;
+  HOLOCAP_RETURN_IF_ERROR(root.CheckKnownKeys({"fusion", "views", "graph", "tracking", "warp_fusion", "key_frame"}));
+  if (root.Has("fusion")) {
+    HOLOCAP_ASSIGN_OR_RETURN(ConfigNode f, root.Child("fusion"));
+    HOLOCAP_RETURN_IF_ERROR(f.CheckKnownKeys({"voxel_m", "truncation_m", "max_weight", "max_bricks"}));
+    HOLOCAP_ASSIGN_OR_RETURN(o.volume.voxel_m, f.GetOr<float>("voxel_m", o.volume.voxel_m));
+    HOLOCAP_ASSIGN_OR_RETURN(o.volume.truncation_m, f.GetOr<float>("truncation_m", 5 * o.volume.voxel_m));
+    HOLOCAP_ASSIGN_OR_RETURN(o.volume.max_weight, f.GetOr<float>("max_weight", o.volume.max_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(o.volume.max_bricks, f.GetOr<int>("max_bricks", o.volume.max_bricks));
+    o.warp.residual_mu_m = o.volume.truncation_m;
+    o.warp.skin_extra_radius_m = o.volume.truncation_m;
+  }
+  if (root.Has("views")) {
+    HOLOCAP_ASSIGN_OR_RETURN(ConfigNode v, root.Child("views"));
+    HOLOCAP_RETURN_IF_ERROR(v.CheckKnownKeys({"bilateral", "use_masks"}));
+    HOLOCAP_ASSIGN_OR_RETURN(o.views.bilateral, v.GetOr<bool>("bilateral", o.views.bilateral));
+    HOLOCAP_ASSIGN_OR_RETURN(o.views.use_masks, v.GetOr<bool>("use_masks", o.views.use_masks));
+  }
+  if (root.Has("graph")) {
+    HOLOCAP_ASSIGN_OR_RETURN(ConfigNode g, root.Child("graph"));
+    HOLOCAP_RETURN_IF_ERROR(g.CheckKnownKeys({"node_spacing_m", "max_nodes", "heat_skinning"}));
+    HOLOCAP_ASSIGN_OR_RETURN(o.graph.node_spacing_m, g.GetOr<float>("node_spacing_m", o.graph.node_spacing_m));
+    HOLOCAP_ASSIGN_OR_RETURN(o.graph.max_nodes, g.GetOr<int>("max_nodes", o.graph.max_nodes));
+    HOLOCAP_ASSIGN_OR_RETURN(o.heat_skinning, g.GetOr<bool>("heat_skinning", o.heat_skinning));
+  }
+  if (root.Has("tracking")) {
+    HOLOCAP_ASSIGN_OR_RETURN(ConfigNode t, root.Child("tracking"));
+    HOLOCAP_RETURN_IF_ERROR(t.CheckKnownKeys({"correspondences", "forward", "backward", "final", "solver_vertex_stride",
+                                              "data_stride_px", "reg_weight", "data_weight", "rigid_iterations"}));
+    HOLOCAP_ASSIGN_OR_RETURN(o.correspondences, t.GetOr<std::string>("correspondences", o.correspondences));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.forward, t.GetOr<int>("forward", o.matching.schedule.forward));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.backward, t.GetOr<int>("backward", o.matching.schedule.backward));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.final, t.GetOr<int>("final", o.matching.schedule.final));
+    HOLOCAP_ASSIGN_OR_RETURN(o.solver_vertex_stride, t.GetOr<int>("solver_vertex_stride", o.solver_vertex_stride));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.data_stride_px, t.GetOr<int>("data_stride_px", o.matching.data_stride_px));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.reg_weight, t.GetOr<float>("reg_weight", o.matching.solve.reg_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.data_weight, t.GetOr<float>("data_weight", o.matching.solve.data_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.rigid_iterations, t.GetOr<int>("rigid_iterations", o.matching.rigid_iterations));
+  }
+  if (root.Has("warp_fusion")) {
+    HOLOCAP_ASSIGN_OR_RETURN(ConfigNode w, root.Child("warp_fusion"));
+    HOLOCAP_RETURN_IF_ERROR(w.CheckKnownKeys({"same_surface_min", "association_m", "free_space_weight",
+                                              "replace_residual", "edge_min", "edge_max", "warped_weight_scale"}));
+    HOLOCAP_ASSIGN_OR_RETURN(o.warp.same_surface_min, w.GetOr<float>("same_surface_min", o.warp.same_surface_min));
+    HOLOCAP_ASSIGN_OR_RETURN(o.warp.association_m, w.GetOr<float>("association_m", o.warp.association_m));
+    HOLOCAP_ASSIGN_OR_RETURN(o.warp.free_space_weight, w.GetOr<float>("free_space_weight", o.warp.free_space_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(o.warp.replace_residual, w.GetOr<float>("replace_residual", o.warp.replace_residual));
+    HOLOCAP_ASSIGN_OR_RETURN(o.warp.edge_min, w.GetOr<float>("edge_min", o.warp.edge_min));
+    HOLOCAP_ASSIGN_OR_RETURN(o.warp.edge_max, w.GetOr<float>("edge_max", o.warp.edge_max));
+    HOLOCAP_ASSIGN_OR_RETURN(o.warp.warped_weight_scale,
+                             w.GetOr<float>("warped_weight_scale", o.warp.warped_weight_scale));
+  }
+  if (root.Has("key_frame")) {
+    HOLOCAP_ASSIGN_OR_RETURN(ConfigNode k, root.Child("key_frame"));
+    HOLOCAP_RETURN_IF_ERROR(k.CheckKnownKeys({"rekey_error", "lost_error", "min_key_vertices"}));
+    HOLOCAP_ASSIGN_OR_RETURN(o.rekey_error, k.GetOr<float>("rekey_error", o.rekey_error));
+    HOLOCAP_ASSIGN_OR_RETURN(o.lost_error, k.GetOr<float>("lost_error", o.lost_error));
+    HOLOCAP_ASSIGN_OR_RETURN(o.min_key_vertices, k.GetOr<int>("min_key_vertices", o.min_key_vertices));
+  }
+  if (Status s = o.Validate(); !s.ok()) return root.Error(s.message(), s.code());
+  return o;
+}
+
+Result<std::unique_ptr<Pipeline>> Pipeline::CreateReconstruct(cl::ProgramRegistry& registry, const calib::Rig& rig,
+                                                              const ReconstructOptions& options) {
+  HOLOCAP_RETURN_IF_ERROR(options.Validate());
+  ScanOptions scan;
+  scan.views = options.views;
+  scan.volume = options.volume;
+  scan.integrate = options.integrate;
+  scan.streaming = false;
+  HOLOCAP_ASSIGN_OR_RETURN(fusion::TsdfVolume key, fusion::TsdfVolume::Create(registry, options.volume));
+  HOLOCAP_ASSIGN_OR_RETURN(fusion::TsdfVolume data, fusion::TsdfVolume::Create(registry, options.volume));
+  HOLOCAP_ASSIGN_OR_RETURN(fusion::VolumeIntegrator integrator, fusion::VolumeIntegrator::Create(registry, key));
+  HOLOCAP_ASSIGN_OR_RETURN(fusion::WarpFusion wf, fusion::WarpFusion::Create(registry, key, data, options.warp));
+  HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<solver::CorrespondenceSource> source,
+                           solver::MakeCorrespondenceSource(options.correspondences));
+  std::unique_ptr<Pipeline> p(new Pipeline(registry, rig, scan, std::move(key), std::move(integrator)));
+  p->nonrigid_ = std::make_unique<NonRigidState>(
+      NonRigidState{.options = options, .data = std::move(data), .fusion = std::move(wf), .source = std::move(source)});
+  return p;
+}
+
+Status Pipeline::SetKeyFromMesh(TriangleMesh key_mesh, FrameReport* report) {
+  NonRigidState& st = *nonrigid_;
+  const ReconstructOptions& o = st.options;
+  const cl::Context& ctx = registry_.context();
+  if (static_cast<int>(key_mesh.vertices.size()) < o.min_key_vertices)
+    return UnavailableError(fmt::format("the key mesh has {} vertices (fewer than key_frame.min_key_vertices = {})",
+                                        key_mesh.vertices.size(), o.min_key_vertices));
+  HOLOCAP_ASSIGN_OR_RETURN(st.graph, solver::BuildDeformationGraph(key_mesh, o.graph));
+  if (o.heat_skinning) {
+    if (Status s = solver::ComputeHeatSkinning(key_mesh, {}, &st.graph); !s.ok()) {
+      spdlog::warn("heat skinning failed ({}); keeping Euclidean skinning for this key", s.ToString());
+      HOLOCAP_ASSIGN_OR_RETURN(st.graph, solver::BuildDeformationGraph(key_mesh, o.graph));
+    }
+  }
+  // The solver's vertex subset.
+  st.solver_graph = st.graph;
+  st.solver_graph.vertex_nodes.clear();
+  st.solver_graph.vertex_weights.clear();
+  st.solver_vertices.clear();
+  st.solver_normals.clear();
+  for (size_t i = 0; i < key_mesh.vertices.size(); i += o.solver_vertex_stride) {
+    st.solver_vertices.push_back(key_mesh.vertices[i]);
+    st.solver_normals.push_back(key_mesh.normals[i]);
+    st.solver_graph.vertex_nodes.push_back(st.graph.vertex_nodes[i]);
+    st.solver_graph.vertex_weights.push_back(st.graph.vertex_weights[i]);
+  }
+  HOLOCAP_ASSIGN_OR_RETURN(st.device_graph, solver::DeviceGraph::Upload(ctx, st.graph));
+  HOLOCAP_ASSIGN_OR_RETURN(st.device_warp, solver::DeviceWarpField::Create(ctx, st.graph.num_nodes()));
+  const size_t n = key_mesh.vertices.size();
+  HOLOCAP_ASSIGN_OR_RETURN(st.key_vertices, cl::Buffer<cl::Float4>::Create(ctx, n));
+  HOLOCAP_ASSIGN_OR_RETURN(st.key_normals, cl::Buffer<cl::Float4>::Create(ctx, n));
+  HOLOCAP_ASSIGN_OR_RETURN(st.warped_vertices, cl::Buffer<cl::Float4>::Create(ctx, n));
+  HOLOCAP_ASSIGN_OR_RETURN(st.warped_normals, cl::Buffer<cl::Float4>::Create(ctx, n));
+  const std::vector<cl::Float4> v4 = ToFloat4(key_mesh.vertices, 1.0f), n4 = ToFloat4(key_mesh.normals, 0.0f);
+  HOLOCAP_RETURN_IF_ERROR(st.key_vertices.Write(ctx, std::span<const cl::Float4>(v4)));
+  HOLOCAP_RETURN_IF_ERROR(st.key_normals.Write(ctx, std::span<const cl::Float4>(n4)));
+  HOLOCAP_RETURN_IF_ERROR(st.fusion.SetKey(st.graph, volume_));
+  st.warp = fusion::WarpField::Identity(st.graph.num_nodes());
+  st.key_mesh = std::move(key_mesh);
+  st.has_key = true;
+  if (report) {
+    report->key_vertices = static_cast<int>(st.key_mesh.vertices.size());
+    report->nodes = st.graph.num_nodes();
+  }
+  return OkStatus();
+}
+
+Status Pipeline::InitKey(const capture::FrameSet& frame_set, FrameReport* report, TriangleMesh* mesh) {
+  (void)frame_set;
+  NonRigidState& st = *nonrigid_;
+  st.has_key = false;
+  HOLOCAP_RETURN_IF_ERROR(volume_.Reset());
+  HOLOCAP_RETURN_IF_ERROR(integrator_.Integrate(views_, st.options.integrate, &volume_, &report->integrate));
+  HOLOCAP_ASSIGN_OR_RETURN(*mesh, fusion::ExtractMesh(registry_, volume_, st.options.mesh));
+  return SetKeyFromMesh(*mesh, report);
+}
+
+Result<FrameReport> Pipeline::ProcessFrame(const capture::FrameSet& frame_set, double timestamp_s, TriangleMesh* mesh) {
+  if (!nonrigid_) return InvalidArgumentError("Pipeline::ProcessFrame: create the pipeline with CreateReconstruct");
+  if (mesh == nullptr) return InvalidArgumentError("Pipeline::ProcessFrame: null mesh");
+  NonRigidState& st = *nonrigid_;
+  const ReconstructOptions& o = st.options;
+  FrameReport r;
+  r.frame = frame_set.index;
+  r.timestamp_s = timestamp_s;
+  if (!HasDepth(frame_set))
+    return InvalidArgumentError(fmt::format("frame {}: no view has any valid depth pixel ({} views present)",
+                                            frame_set.index, frame_set.frames.size()));
+  Timer timer(registry_.context(), &r.stage_ms);
+  HOLOCAP_RETURN_IF_ERROR(fusion::BuildViews(registry_, frame_set, rig_, o.views, &views_));
+  HOLOCAP_RETURN_IF_ERROR(timer.Mark("views"));
+
+  if (!st.has_key) {
+    HOLOCAP_RETURN_IF_ERROR(InitKey(frame_set, &r, mesh));
+    HOLOCAP_RETURN_IF_ERROR(timer.Mark("key"));
+    r.key_event = "init";
+    r.tracking = st.after_reinit ? TrackingState::kReinit : TrackingState::kOk;
+    return r;
+  }
+  r.key_vertices = static_cast<int>(st.key_mesh.vertices.size());
+  r.nodes = st.graph.num_nodes();
+
+  // Track key → data.
+  fusion::WarpField warp = st.warp;
+  HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(registry_, st.solver_vertices, st.solver_normals, st.solver_graph,
+                                                views_, st.source.get(), o.matching, &warp, &r.matching));
+  HOLOCAP_RETURN_IF_ERROR(timer.Mark("track"));
+  std::string failure = r.matching.failure;
+
+  // §8 residuals of the warped key mesh, the alignment error and the node residuals.
+  std::vector<float> node_residuals;
+  if (failure.empty()) {
+    const cl::Context& ctx = registry_.context();
+    HOLOCAP_RETURN_IF_ERROR(st.device_warp.Write(ctx, warp));
+    HOLOCAP_RETURN_IF_ERROR(solver::WarpMesh(registry_, st.device_graph, st.device_warp, st.key_vertices,
+                                             &st.key_normals, &st.warped_vertices, &st.warped_normals));
+    HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> res,
+                             st.fusion.VertexResiduals(views_, st.warped_vertices, st.warped_normals,
+                                                       static_cast<int>(st.key_mesh.vertices.size())));
+    std::vector<double> acc(st.graph.num_nodes(), 0.0), wsum(st.graph.num_nodes(), 0.0);
+    int observed = 0, bad = 0;
+    double sum = 0;
+    for (size_t i = 0; i < res.size(); ++i) {
+      if (res[i] > 1.0f) continue;  // no view saw it
+      ++observed;
+      sum += res[i];
+      if (res[i] >= o.warp.replace_residual) ++bad;
+      for (int s = 0; s < fusion::kSkinNeighbours; ++s) {
+        const int k = st.graph.vertex_nodes[i][s];
+        if (k < 0) continue;
+        const double w = std::sqrt(std::max(0.0f, st.graph.vertex_weights[i][s]));
+        acc[k] += w * res[i];
+        wsum[k] += w;
+      }
+    }
+    node_residuals.resize(st.graph.num_nodes());
+    for (int k = 0; k < st.graph.num_nodes(); ++k)
+      node_residuals[k] = wsum[k] > 0 ? static_cast<float>(acc[k] / wsum[k]) : 0.0f;
+    r.observed_vertices = observed;
+    r.mean_residual = observed > 0 ? sum / observed : 1.0;
+    r.alignment_error = observed > 0 ? static_cast<double>(bad) / observed : 1.0;
+    HOLOCAP_RETURN_IF_ERROR(timer.Mark("residuals"));
+    if (observed == 0) failure = "no view sees the warped key surface";
+    else if (r.alignment_error >= o.lost_error)
+      failure = fmt::format("alignment error {:.3f} (fraction of key vertices with residual >= {}) reached "
+                            "key_frame.lost_error = {}", r.alignment_error, o.warp.replace_residual, o.lost_error);
+  }
+
+  if (!failure.empty()) {
+    // LOST: re-initialise from the current depth instead of drifting.
+    r.tracking = TrackingState::kLost;
+    r.message = failure;
+    r.key_event = "reinit";
+    if (Status s = InitKey(frame_set, &r, mesh); !s.ok()) {
+      if (s.code() != StatusCode::kUnavailable) return s;
+      r.message += "; re-initialisation failed: " + s.message();
+      st.has_key = false;
+    }
+    HOLOCAP_RETURN_IF_ERROR(timer.Mark("key"));
+    st.after_reinit = true;
+    return r;
+  }
+  st.warp = warp;
+  r.tracking = st.after_reinit ? TrackingState::kReinit
+                               : (r.alignment_error >= o.rekey_error ? TrackingState::kDegraded : TrackingState::kOk);
+  st.after_reinit = false;
+
+  // Fuse the data into the key volume through the warp, then warp the key to the data pose.
+  HOLOCAP_RETURN_IF_ERROR(st.fusion.SetWarp(st.graph, warp, node_residuals));
+  HOLOCAP_RETURN_IF_ERROR(st.fusion.SkinPixels(views_, st.warped_vertices, st.warped_normals,
+                                               static_cast<int>(st.key_mesh.vertices.size()),
+                                               st.device_graph.vertex_nodes, st.device_graph.vertex_weights));
+  HOLOCAP_RETURN_IF_ERROR(timer.Mark("skin"));
+  HOLOCAP_RETURN_IF_ERROR(st.fusion.FuseKey(views_, &volume_, &r.warp));
+  HOLOCAP_RETURN_IF_ERROR(timer.Mark("fuse"));
+  HOLOCAP_RETURN_IF_ERROR(st.data.Reset());
+  HOLOCAP_RETURN_IF_ERROR(st.fusion.WarpToData(volume_, &st.data, &r.warp));
+  HOLOCAP_RETURN_IF_ERROR(timer.Mark("warp"));
+  HOLOCAP_RETURN_IF_ERROR(integrator_.Integrate(views_, o.integrate, &st.data, &r.integrate));
+  HOLOCAP_RETURN_IF_ERROR(timer.Mark("blend"));
+  HOLOCAP_ASSIGN_OR_RETURN(*mesh, fusion::ExtractMesh(registry_, st.data, o.mesh));
+  HOLOCAP_RETURN_IF_ERROR(timer.Mark("mesh"));
+
+  if (r.alignment_error >= o.rekey_error) {
+    // Key frame: the data volume becomes the key volume, its mesh the key mesh.
+    std::swap(volume_, st.data);
+    if (Status s = SetKeyFromMesh(*mesh, nullptr); !s.ok()) {
+      if (s.code() != StatusCode::kUnavailable) return s;
+      spdlog::warn("frame {}: new key rejected ({}); re-initialising at the next frame", r.frame, s.message());
+      st.has_key = false;
+    }
+    r.key_event = "rekey";
+    HOLOCAP_RETURN_IF_ERROR(timer.Mark("key"));
+  }
+  return r;
+}
+
+}  // namespace holocap::server

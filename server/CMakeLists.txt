@@ -19,5 +19,10 @@ holocap_add_module(server
   DEPS holocap::solver holocap::fusion holocap::core_cl holocap::capture holocap::calib CLI11::CLI11
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
 
+# Calibration CLI (issue #10): holocap calibrate intrinsics|stereo.
+set(SERVER_CALIBRATE_SOURCES
+  cli/calibrate_command.cc)
+target_sources(holocap_server PRIVATE ${SERVER_CALIBRATE_SOURCES})
+
 add_executable(holocap main/holocap_main.cc)
 target_link_libraries(holocap PRIVATE holocap::server)

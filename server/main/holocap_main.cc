@@ -32,6 +32,7 @@ int main(int argc, char** argv) {
   commands.push_back(server::AddSimulateCommand(app));
   commands.push_back(server::AddScanCommand(app));
   commands.push_back(server::AddAlignCommand(app));
+  commands.push_back(server::AddCalibrateCommand(app));
   commands.push_back(server::AddReconstructCommand(app));
 
   try {

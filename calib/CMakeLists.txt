@@ -8,8 +8,10 @@ set(CALIB_CALIBRATION_SOURCES
   board_spec.cc
   board_detection.cc
   intrinsics_calibration.cc
-  stereo_calibration.cc)
-set(CALIB_CALIBRATION_DEPS opencv_core opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_aruco)
+  stereo_calibration.cc
+  rig_calibration.cc)
+find_package(Ceres REQUIRED)
+set(CALIB_CALIBRATION_DEPS opencv_core opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_aruco Ceres::ceres)
 holocap_add_module(calib
   SOURCES ${CALIB_SOURCES} ${CALIB_CALIBRATION_SOURCES}
   DEPS holocap::core

@@ -1,0 +1,87 @@
+// Rig extrinsics from a target moved through the shared volume (issue #10 §3–4): every bar's
+// colour camera sees a planar board in some frames; the colour-camera poses start from PnP chained
+// over co-visible frames, then one bundle adjustment (Ceres, Huber loss) refines every camera pose
+// and every board pose on the corner reprojection errors. world_T_depth follows through each
+// sensor's color_T_depth. A per-bar depth scale and offset are then estimated from the board plane
+// seen in the depth images.
+//
+// Example usage:
+//   // detections[f][s]: sensor s's colour image of frame f (DetectBoard)
+//   HOLOCAP_ASSIGN_OR_RETURN(calib::RigCalibration c,
+//                            calib::CalibrateRigExtrinsics(board, rig, detections, {.anchor_sensor = 0}));
+//   HOLOCAP_RETURN_IF_ERROR(calib::SaveRig(c.rig, "rig.yaml"));
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "calib/board_detection.h"
+#include "calib/board_spec.h"
+#include "calib/rig.h"
+#include "core/camera_model.h"
+#include "core/image.h"
+#include "core/se3.h"
+#include "core/status.h"
+
+namespace holocap::calib {
+
+struct RigCalibrationOptions {
+  // This sensor keeps its world pose from the input rig and so defines the world frame (metres,
+  // +Y up when the input pose was); every other sensor's input pose is ignored.
+  int anchor_sensor = 0;
+  int min_views_per_sensor = 3;  // frames in which a sensor must see the board
+  double huber_px = 1.0;         // robust loss scale of the reprojection residuals
+  int max_iterations = 200;
+};
+
+struct SensorCalibrationReport {
+  std::string id;
+  int views = 0;       // frames in which this sensor's colour camera saw the board
+  double rms_px = 0;   // its reprojection RMS after the adjustment
+};
+
+struct RigCalibration {
+  Rig rig;             // the input rig with world_T_depth replaced
+  double rms_px = 0;   // over all corners of all used views
+  int frames_used = 0;  // frames with the board in at least one calibrated sensor
+  int observations = 0;  // (frame, sensor) views used
+  std::vector<SensorCalibrationReport> sensors;
+  std::vector<Transform> world_T_board;  // per input frame (identity where unseen)
+  std::vector<bool> board_seen;          // per input frame
+  int iterations = 0;                    // Ceres iterations
+};
+
+// detections[f][s] is sensor s's colour-image detection in frame f (not found: not used).
+// kInvalidArgument naming what is missing: a sensor with fewer than min_views_per_sensor views,
+// a sensor never seen together with the anchor's chain, an anchor out of range, a detection whose
+// image size is not the colour camera's.
+Result<RigCalibration> CalibrateRigExtrinsics(const BoardSpec& board, const Rig& rig,
+                                              const std::vector<std::vector<BoardDetection>>& detections,
+                                              const RigCalibrationOptions& options = {});
+
+// Depth pixels on the board: measured depth against the depth the board plane predicts.
+struct DepthPlaneSamples {
+  std::vector<double> predicted_m;
+  std::vector<double> measured_m;
+};
+
+// Adds the pixels of `depth` (counts of `unit_m` metres, 0 = no data) that fall inside the
+// board's corner area seen by `camera` at `camera_T_board`, with a measurement within
+// `gate_fraction` of the plane's depth (occluders and flying pixels are left out).
+void CollectDepthPlaneSamples(const BoardSpec& board, const CameraModel& camera, const Transform& camera_T_board,
+                              const Image<uint16_t>& depth, double unit_m, DepthPlaneSamples* samples,
+                              double gate_fraction = 0.05);
+
+struct DepthCorrection {
+  double scale = 1;     // measured ≈ scale · true + offset_m
+  double offset_m = 0;
+  int samples = 0;
+  double rms_m = 0;     // residual after the fit
+};
+
+// Least-squares fit of measured = scale · predicted + offset (offset fixed at 0 when
+// `fit_offset` is false). kInvalidArgument with fewer than 100 samples or a depth range too
+// narrow (< 10 cm) to tell scale from offset.
+Result<DepthCorrection> FitDepthCorrection(const DepthPlaneSamples& samples, bool fit_offset = false);
+
+}  // namespace holocap::calib

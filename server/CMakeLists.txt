@@ -12,12 +12,27 @@ set(SERVER_CLI_SOURCES
   cli/reconstruct_command.cc
   pipeline.cc
   pipeline_reconstruct.cc)
+# The gateway (issue #8): Draco mesh stream over WebSocket (Boost.Beast, header-only), the HCM1
+# header, /status and /metrics (prometheus-cpp core), and `holocap serve`.
+find_package(draco REQUIRED)
+find_package(Boost 1.74 REQUIRED)
+find_package(prometheus-cpp REQUIRED)
+set(SERVER_GATEWAY_SOURCES
+  gateway/stream_header.cc
+  gateway/draco_mesh_codec.cc
+  gateway/gateway_metrics.cc
+  gateway/stream_server.cc
+  cli/serve_command.cc)
+set(SERVER_GATEWAY_DEPS draco::draco Eigen3::Eigen Boost::headers prometheus-cpp::core Threads::Threads)
+set_source_files_properties(cli/serve_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 # simulate resolves its default rig and subject in the source tree when run from elsewhere.
 set_source_files_properties(cli/simulate_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 holocap_add_module(server
-  SOURCES ${SERVER_CLI_SOURCES}
+  SOURCES ${SERVER_CLI_SOURCES} ${SERVER_GATEWAY_SOURCES}
   DEPS holocap::solver holocap::fusion holocap::core_cl holocap::capture holocap::calib CLI11::CLI11
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
+
+target_link_libraries(holocap_server PUBLIC ${SERVER_GATEWAY_DEPS})
 
 # Calibration CLI (issue #10): holocap calibrate intrinsics|stereo.
 set(SERVER_CALIBRATE_SOURCES

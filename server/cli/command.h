@@ -42,5 +42,6 @@ std::unique_ptr<Command> AddSequenceCommand(CLI::App& app);
 std::unique_ptr<Command> AddSimulateCommand(CLI::App& app);
 std::unique_ptr<Command> AddReconstructCommand(CLI::App& app);
 std::unique_ptr<Command> AddScanCommand(CLI::App& app);
+std::unique_ptr<Command> AddServeCommand(CLI::App& app);
 
 }  // namespace holocap::server

@@ -34,6 +34,7 @@ int main(int argc, char** argv) {
   commands.push_back(server::AddAlignCommand(app));
   commands.push_back(server::AddCalibrateCommand(app));
   commands.push_back(server::AddReconstructCommand(app));
+  commands.push_back(server::AddServeCommand(app));
 
   try {
     app.parse(argc, argv);

@@ -1,2 +1,19 @@
-holocap_add_test(server scan_test.cc DEPS holocap::server nlohmann_json::nlohmann_json)
+# Gateway (issue #8): the HCM1 header, the Draco round trip, and the Beast server against a Beast
+# client in the test.
+set(SERVER_GATEWAY_TEST_SOURCES stream_header_test.cc draco_mesh_codec_test.cc stream_server_test.cc)
+holocap_add_test(server scan_test.cc ${SERVER_GATEWAY_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json)
 add_dependencies(server_test holocap)
+
+# The Node client test (ws + draco3d from web/node_modules, scripts/install-web-deps.sh): starts
+# `holocap serve` on a manifest it writes, decodes every frame, checks ids and vertex counts.
+find_program(HOLOCAP_NODE node)
+if(HOLOCAP_NODE)
+  add_test(NAME gateway.node_client
+           COMMAND ${HOLOCAP_NODE} ${CMAKE_SOURCE_DIR}/tests/server/node_client_test.mjs $<TARGET_FILE:holocap>
+           WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+else()
+  # Fails (never skips): the test needs node.
+  add_test(NAME gateway.node_client
+           COMMAND sh -c "echo 'node not found: run scripts/install-deps.sh (installs nodejs and npm)' >&2; exit 1")
+endif()
+set_tests_properties(gateway.node_client PROPERTIES TIMEOUT 60)

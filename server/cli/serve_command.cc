@@ -1,0 +1,243 @@
+// `holocap serve [--meshes DIR] [--port P] [--token T] [--fps F] [--loop]`: streams a folder of
+// meshes (`holocap reconstruct`'s OUT/manifest.json, docs/formats.md) to WebSocket clients at
+// the given fps, and serves the browser viewer (web/), GET /status and GET /metrics
+// (server/gateway/stream_server.h, docs/stream-protocol.md). Without --meshes it streams a small
+// built-in animated sample. Each mesh is Draco-encoded once at start. SIGINT and SIGTERM close
+// every client with 1001 and exit 0.
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <random>
+#include <thread>
+#include <vector>
+
+#include "core/mesh_manifest.h"
+#include "core/ply_io.h"
+#include "server/cli/command.h"
+#include "server/gateway/draco_mesh_codec.h"
+#include "server/gateway/stream_server.h"
+
+namespace holocap::server {
+namespace {
+
+volatile std::sig_atomic_t g_stop = 0;
+extern "C" void OnStopSignal(int) { g_stop = 1; }
+
+// The built-in sample: a breathing, twisting UV sphere (1 m across, centred 1 m above the floor)
+// coloured by its normal; frame `f` of `count`.
+TriangleMesh SampleMesh(int f, int count) {
+  constexpr int kSlices = 48, kStacks = 24;
+  constexpr double kPi = 3.14159265358979323846;
+  const double phase = 2 * kPi * f / count;
+  TriangleMesh m;
+  auto add = [&](double theta, double phi) {
+    const double r = 0.5 * (1 + 0.12 * std::sin(4 * theta + phase) * std::sin(phi));
+    const Eigen::Vector3f n(static_cast<float>(std::sin(phi) * std::cos(theta)), static_cast<float>(std::cos(phi)),
+                            static_cast<float>(std::sin(phi) * std::sin(theta)));
+    m.vertices.push_back(Eigen::Vector3f(0, 1, 0) + static_cast<float>(r) * n);
+    m.normals.push_back(n);
+    m.colors.push_back({static_cast<uint8_t>(127.5f * (n.x() + 1)), static_cast<uint8_t>(127.5f * (n.y() + 1)),
+                        static_cast<uint8_t>(127.5f * (n.z() + 1))});
+  };
+  add(0, 0);  // north pole: vertex 0
+  for (int s = 1; s < kStacks; ++s)
+    for (int l = 0; l < kSlices; ++l) add(2 * kPi * l / kSlices, kPi * s / kStacks);
+  add(0, kPi);  // south pole
+  const int south = static_cast<int>(m.vertices.size()) - 1;
+  auto ring = [&](int s, int l) { return 1 + (s - 1) * kSlices + (l % kSlices); };
+  for (int l = 0; l < kSlices; ++l) m.triangles.emplace_back(0, ring(1, l + 1), ring(1, l));
+  for (int s = 1; s + 1 < kStacks; ++s)
+    for (int l = 0; l < kSlices; ++l) {
+      m.triangles.emplace_back(ring(s, l), ring(s, l + 1), ring(s + 1, l));
+      m.triangles.emplace_back(ring(s, l + 1), ring(s + 1, l + 1), ring(s + 1, l));
+    }
+  for (int l = 0; l < kSlices; ++l) m.triangles.emplace_back(south, ring(kStacks - 1, l), ring(kStacks - 1, l + 1));
+  return m;
+}
+
+std::string RandomToken() {
+  std::random_device rd;
+  std::string t;
+  for (int i = 0; i < 4; ++i) t += fmt::format("{:08x}", rd());
+  return t;
+}
+
+class ServeCommand final : public Command {
+ public:
+  explicit ServeCommand(CLI::App& app)
+      : Command(app.add_subcommand("serve", "Stream meshes to WebSocket clients and serve the browser viewer")) {
+    subcommand_->add_option("--meshes", meshes_,
+                            "Mesh folder with manifest.json (holocap reconstruct --out), or the manifest itself; "
+                            "default: a built-in animated sample");
+    subcommand_->add_option("--port", port_, "TCP port (0: any free port, printed)")->capture_default_str();
+    subcommand_->add_option("--bind", bind_, "Address to listen on (0.0.0.0 exposes the stream to the network)")
+        ->capture_default_str();
+    subcommand_->add_option("--token", token_,
+                            "Stream token clients send in their hello (env HOLOCAP_TOKEN; default: a random one, "
+                            "printed in the viewer URL)");
+    subcommand_->add_option("--fps", fps_, "Frames per second (default: the manifest's fps)")
+        ->check(CLI::Range(0.001, 1000.0));
+    subcommand_->add_flag("--loop", loop_, "Start again after the last mesh (the built-in sample always loops)");
+    subcommand_->add_option("--web", web_, "Viewer folder to serve at / (default: web/ of the source tree)");
+    subcommand_->add_option("--allow-origin", origins_,
+                            "Allowed browser Origin, repeatable (default: http://127.0.0.1:PORT and "
+                            "http://localhost:PORT)");
+    subcommand_->add_option("--max-clients", max_clients_, "Most WebSocket clients at once")
+        ->check(CLI::Range(1, 4096))
+        ->capture_default_str();
+    subcommand_->add_option("--position-bits", position_bits_, "Draco position quantisation bits")
+        ->check(CLI::Range(8, 20))
+        ->capture_default_str();
+    subcommand_->add_option("--frames", max_frames_, "Exit after publishing this many meshes (0: never)")
+        ->check(CLI::NonNegativeNumber);
+  }
+
+  Status Run(const GlobalOptions&) override {
+    std::vector<DracoMesh> encoded;
+    double fps = 30;
+    HOLOCAP_RETURN_IF_ERROR(LoadAndEncode(&encoded, &fps));
+    if (fps_ > 0) fps = fps_;
+    const bool loop = loop_ || meshes_.empty();
+
+    StreamServerOptions options;
+    options.bind_address = bind_;
+    options.port = port_;
+    bool printed_token = false;
+    if (!token_.empty()) {
+      options.token = token_;
+    } else if (const char* env = std::getenv("HOLOCAP_TOKEN"); env != nullptr && env[0] != '\0') {
+      options.token = env;
+    } else {
+      options.token = RandomToken();
+      printed_token = true;
+    }
+    options.allowed_origins = origins_;
+    options.web_root = WebRoot();
+    options.fps = fps;
+    options.max_clients = max_clients_;
+    Result<std::unique_ptr<StreamServer>> started = StreamServer::Start(options);
+    if (!started.ok()) return started.status().WithContext("serve");
+    std::unique_ptr<StreamServer> server = std::move(started).value();
+    for (double seconds : encode_seconds_) server->RecordEncodeSeconds(seconds);  // measured at load
+
+    const std::string host = bind_ == "0.0.0.0" ? "127.0.0.1" : bind_;
+    std::printf("holocap serve: %zu meshes at %.3g fps%s; listening on http://%s:%u/\n", encoded.size(), fps,
+                loop ? " in a loop" : "", host.c_str(), server->port());
+    std::printf("holocap serve: viewer http://%s:%u/%s  stream ws://%s:%u/stream  status /status  metrics /metrics\n",
+                host.c_str(), server->port(), printed_token ? ("#token=" + options.token).c_str() : "", host.c_str(),
+                server->port());
+    std::fflush(stdout);
+
+    g_stop = 0;
+    std::signal(SIGINT, OnStopSignal);
+    std::signal(SIGTERM, OnStopSignal);
+    const auto period = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(1.0 / fps));
+    auto next = std::chrono::steady_clock::now();
+    int64_t published = 0;
+    size_t index = 0;
+    bool done = false;
+    while (!g_stop) {
+      const auto now = std::chrono::steady_clock::now();
+      if (done || now < next) {
+        std::this_thread::sleep_for(std::min<std::chrono::steady_clock::duration>(
+            done ? std::chrono::milliseconds(50) : next - now, std::chrono::milliseconds(50)));
+        continue;
+      }
+      server->Publish(encoded[index], RealtimeNowNs());
+      ++published;
+      next += period;
+      if (now - next > 10 * period) next = now + period;  // fell far behind (suspended): do not burst
+      if (max_frames_ > 0 && published >= max_frames_) break;
+      if (++index == encoded.size()) {
+        index = 0;
+        if (!loop) {
+          done = true;
+          std::printf("holocap serve: all %zu meshes sent; serving until SIGINT/SIGTERM\n", encoded.size());
+          std::fflush(stdout);
+        }
+      }
+    }
+    std::signal(SIGINT, SIG_DFL);
+    std::signal(SIGTERM, SIG_DFL);
+    const StreamServerStats stats = server->stats();
+    server->Stop();
+    std::printf("holocap serve: stopped; %llu meshes published, %llu messages sent, %llu dropped (latest-only), "
+                "%llu connections rejected\n",
+                static_cast<unsigned long long>(stats.frames_in), static_cast<unsigned long long>(stats.frames_out),
+                static_cast<unsigned long long>(stats.frames_dropped), static_cast<unsigned long long>(stats.rejected));
+    std::fflush(stdout);
+    return OkStatus();
+  }
+
+ private:
+  Status LoadAndEncode(std::vector<DracoMesh>* encoded, double* fps) {
+    const DracoOptions draco{.position_bits = position_bits_};
+    auto encode = [&](const TriangleMesh& mesh, const std::string& what) -> Status {
+      const auto t0 = std::chrono::steady_clock::now();
+      Result<DracoMesh> drc = EncodeDracoMesh(mesh, draco);
+      if (!drc.ok()) return drc.status().WithContext(what);
+      encode_seconds_.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      encoded->push_back(std::move(drc).value());
+      return OkStatus();
+    };
+    if (meshes_.empty()) {
+      constexpr int kSampleFrames = 60;
+      for (int f = 0; f < kSampleFrames; ++f)
+        HOLOCAP_RETURN_IF_ERROR(encode(SampleMesh(f, kSampleFrames), fmt::format("sample mesh {}", f)));
+      *fps = 30;
+      return OkStatus();
+    }
+    std::filesystem::path manifest_path = meshes_;
+    if (std::filesystem::is_directory(manifest_path)) manifest_path /= "manifest.json";
+    Result<MeshManifest> manifest = ReadMeshManifest(manifest_path.string());
+    if (!manifest.ok()) return manifest.status().WithContext("--meshes");
+    if (manifest->frames.empty())
+      return InvalidArgumentError(fmt::format("--meshes {}: the manifest lists no frames", manifest_path.string()));
+    *fps = manifest->fps;
+    const std::filesystem::path dir = manifest_path.parent_path();
+    for (const MeshManifestFrame& f : manifest->frames) {
+      const std::string file = (dir / f.file).string();
+      Result<TriangleMesh> mesh = ReadPly(file);
+      if (!mesh.ok()) return mesh.status().WithContext(fmt::format("--meshes: frame {}", f.frame));
+      HOLOCAP_RETURN_IF_ERROR(encode(*mesh, fmt::format("--meshes: frame {} ({})", f.frame, file)));
+    }
+    spdlog::info("serve: encoded {} meshes from {}", encoded->size(), manifest_path.string());
+    return OkStatus();
+  }
+
+  std::string WebRoot() const {
+    if (!web_.empty()) return web_;
+    if (std::filesystem::is_regular_file("web/index.html")) return "web";
+    const std::filesystem::path source = std::filesystem::path(HOLOCAP_SOURCE_DIR) / "web";
+    if (std::filesystem::is_regular_file(source / "index.html")) return source.string();
+    spdlog::warn("serve: no web/index.html found; the viewer is not served (pass --web DIR)");
+    return "";
+  }
+
+  std::string meshes_;
+  uint16_t port_ = 8080;
+  std::string bind_ = "127.0.0.1";
+  std::string token_;
+  double fps_ = 0;
+  bool loop_ = false;
+  std::string web_;
+  std::vector<std::string> origins_;
+  int max_clients_ = 32;
+  int position_bits_ = 12;
+  int64_t max_frames_ = 0;
+  std::vector<double> encode_seconds_;
+};
+
+}  // namespace
+
+std::unique_ptr<Command> AddServeCommand(CLI::App& app) { return std::make_unique<ServeCommand>(app); }
+
+}  // namespace holocap::server

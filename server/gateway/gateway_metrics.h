@@ -1,0 +1,38 @@
+// The gateway's Prometheus metrics (prometheus-cpp core; libraries.md §10), served as text on
+// GET /metrics by StreamServer. All members are thread-safe (prometheus-cpp atomics).
+#pragma once
+
+#include <prometheus/counter.h>
+#include <prometheus/gauge.h>
+#include <prometheus/histogram.h>
+#include <prometheus/registry.h>
+
+#include <memory>
+#include <string>
+
+namespace holocap::server {
+
+class GatewayMetrics {
+ public:
+  GatewayMetrics();
+
+  // Prometheus text exposition format 0.0.4.
+  std::string Serialize() const;
+
+  prometheus::Counter* frames_in = nullptr;              // holocap_stream_frames_in_total
+  prometheus::Counter* frames_out = nullptr;             // holocap_stream_frames_out_total (per client send)
+  prometheus::Counter* client_latest_drops = nullptr;    // holocap_stream_frame_drops_total{queue="client_latest"}
+  prometheus::Counter* bytes_sent = nullptr;             // holocap_stream_bytes_sent_total
+  prometheus::Counter* rejected_token = nullptr;         // holocap_stream_rejected_total{reason="token"}
+  prometheus::Counter* rejected_origin = nullptr;        // …{reason="origin"}
+  prometheus::Counter* rejected_full = nullptr;          // …{reason="connections"}
+  prometheus::Counter* rejected_protocol = nullptr;      // …{reason="protocol"} (bad hello, too big, malformed)
+  prometheus::Gauge* clients = nullptr;                  // holocap_stream_clients (streaming)
+  prometheus::Histogram* encode_seconds = nullptr;       // holocap_stream_encode_seconds
+  prometheus::Histogram* send_seconds = nullptr;         // holocap_stream_send_seconds: Publish → write done
+
+ private:
+  std::shared_ptr<prometheus::Registry> registry_;
+};
+
+}  // namespace holocap::server

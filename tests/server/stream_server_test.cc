@@ -1,0 +1,449 @@
+// The gateway against a Boost.Beast client in the test: hello/welcome, frames in order, and
+// every limit of docs/stream-protocol.md with its close code or HTTP status (reliability.md §5,
+// G14), while a good client keeps streaming; a stalled client never holds more than 2 frames.
+#include "server/gateway/stream_server.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+#include <optional>
+#include <thread>
+
+#include "server/gateway/stream_header.h"
+#include "server/gateway_test_meshes.h"
+#include "support/test_env.h"
+
+namespace holocap::server {
+namespace {
+
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+namespace net = boost::asio;
+using tcp = net::ip::tcp;
+using namespace std::chrono_literals;
+using ::testing::HasSubstr;
+
+constexpr char kToken[] = "test-token-0123";
+
+// A WebSocket client whose every operation runs on its own io_context with a time limit, so a
+// server bug fails the test instead of hanging it.
+class TestClient {
+ public:
+  explicit TestClient(uint16_t port) : port_(port), ws_(ioc_) {}
+
+  template <class Start>
+  beast::error_code Run(Start start, std::chrono::milliseconds limit = 5000ms) {
+    std::optional<beast::error_code> result;
+    start([&result](beast::error_code ec, auto&&...) { result = ec; });
+    ioc_.restart();
+    ioc_.run_for(limit);
+    if (!result) {
+      beast::get_lowest_layer(ws_).close();
+      ioc_.restart();
+      ioc_.run_for(1000ms);
+      return net::error::timed_out;
+    }
+    return *result;
+  }
+
+  // TCP connect and the WebSocket upgrade; `response` receives the server's HTTP answer.
+  beast::error_code Connect(const std::string& origin = "", size_t receive_buffer = 0) {
+    tcp::socket& socket = beast::get_lowest_layer(ws_);
+    beast::error_code ec;
+    socket.open(tcp::v4(), ec);
+    if (receive_buffer) socket.set_option(net::socket_base::receive_buffer_size(static_cast<int>(receive_buffer)), ec);
+    if (ec) return ec;
+    ec = Run([&](auto h) { socket.async_connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port_), h); });
+    if (ec) return ec;
+    if (!origin.empty())
+      ws_.set_option(websocket::stream_base::decorator(
+          [origin](websocket::request_type& req) { req.set(http::field::origin, origin); }));
+    ws_.read_message_max(64 << 20);
+    return Run([&](auto h) { ws_.async_handshake(response, "127.0.0.1", "/stream", h); });
+  }
+
+  beast::error_code Send(const std::string& text, bool binary = false) {
+    ws_.binary(binary);
+    return Run([&](auto h) { ws_.async_write(net::buffer(text), h); });
+  }
+
+  beast::error_code SendHello(const std::string& token = kToken) {
+    return Send(nlohmann::json{{"type", "hello"}, {"protocol", 1}, {"token", token}}.dump());
+  }
+
+  // One message; `text` tells its type.
+  beast::error_code Read(std::string* message, bool* text = nullptr, std::chrono::milliseconds limit = 5000ms) {
+    beast::flat_buffer buffer;
+    const beast::error_code ec = Run([&](auto h) { ws_.async_read(buffer, h); }, limit);
+    if (!ec) {
+      *message = beast::buffers_to_string(buffer.data());
+      if (text) *text = ws_.got_text();
+    }
+    return ec;
+  }
+
+  // Connect, hello, and the welcome.
+  void Join() {
+    ASSERT_FALSE(Connect()) << "connect";
+    ASSERT_FALSE(SendHello()) << "hello";
+    std::string welcome;
+    bool text = false;
+    ASSERT_FALSE(Read(&welcome, &text)) << "welcome";
+    ASSERT_TRUE(text);
+    const nlohmann::json w = nlohmann::json::parse(welcome);
+    ASSERT_EQ(w["type"], "welcome");
+  }
+
+  // Reads until the server closes; returns the close code (0 if it did not close in time).
+  int ReadUntilClosed() {
+    std::string m;
+    for (int i = 0; i < 100; ++i) {
+      const beast::error_code ec = Read(&m);
+      if (ec == websocket::error::closed) return ws_.reason().code;
+      if (ec) return 0;
+    }
+    return 0;
+  }
+
+  // Reads binary frames until one with id >= `id` arrives; returns its header.
+  std::optional<StreamHeader> ReadFrameAtLeast(uint64_t id, std::vector<StreamHeader>* seen = nullptr) {
+    for (int i = 0; i < 500; ++i) {
+      std::string m;
+      bool text = true;
+      if (Read(&m, &text)) return std::nullopt;
+      if (text) continue;
+      Result<StreamHeader> h = DecodeStreamHeader(m);
+      if (!h.ok()) return std::nullopt;
+      if (seen) seen->push_back(*h);
+      last_message = m;
+      if (h->frame_id >= id) return *h;
+    }
+    return std::nullopt;
+  }
+
+  tcp::socket& socket() { return beast::get_lowest_layer(ws_); }
+
+  websocket::response_type response;
+  std::string last_message;
+
+ private:
+  uint16_t port_;
+  net::io_context ioc_;
+  websocket::stream<tcp::socket> ws_;
+};
+
+// A plain HTTP GET.
+http::response<http::string_body> Get(uint16_t port, const std::string& target) {
+  net::io_context ioc;
+  tcp::socket socket(ioc);
+  beast::error_code ec;
+  socket.connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port), ec);
+  EXPECT_FALSE(ec) << ec.message();
+  http::request<http::empty_body> req(http::verb::get, target, 11);
+  req.set(http::field::host, "127.0.0.1");
+  req.keep_alive(false);
+  http::write(socket, req, ec);
+  beast::flat_buffer buffer;
+  http::response<http::string_body> res;
+  http::read(socket, buffer, res, ec);
+  EXPECT_FALSE(ec) << target << ": " << ec.message();
+  return res;
+}
+
+class StreamServerTest : public ::testing::Test {
+ protected:
+  void StartServer(StreamServerOptions options = {}) {
+    options.port = 0;
+    options.token = kToken;
+    options.handshake_timeout = std::chrono::milliseconds(options.handshake_timeout.count() == 5000 ? 2000 : options.handshake_timeout.count());
+    ASSERT_OK_AND_ASSIGN(server_, StreamServer::Start(options));
+    ASSERT_OK_AND_ASSIGN(mesh_, EncodeDracoMesh(test_meshes::WavyGrid(12, 5)));
+  }
+
+  uint64_t Publish() { return server_->Publish(mesh_, RealtimeNowNs()); }
+
+  // The good client still receives a newly published frame, whole and decodable.
+  void ExpectGoodClientStreams(TestClient& good) {
+    const uint64_t id = Publish();
+    const std::optional<StreamHeader> h = good.ReadFrameAtLeast(id);
+    ASSERT_TRUE(h.has_value()) << "the good client stopped receiving";
+    EXPECT_EQ(h->frame_id, id);
+    ASSERT_OK_AND_ASSIGN(const TriangleMesh m,
+                         DecodeDracoMesh(std::string_view(good.last_message).substr(h->header_bytes, h->geometry_bytes)));
+    EXPECT_EQ(m.vertices.size(), mesh_.points);
+  }
+
+  std::unique_ptr<StreamServer> server_;
+  DracoMesh mesh_;
+};
+
+TEST_F(StreamServerTest, WelcomeThenFramesInOrder) {
+  StartServer({.fps = 25});
+  TestClient client(server_->port());
+  ASSERT_FALSE(client.Connect());
+  ASSERT_FALSE(client.SendHello());
+  std::string text;
+  bool is_text = false;
+  ASSERT_FALSE(client.Read(&text, &is_text));
+  ASSERT_TRUE(is_text);
+  const nlohmann::json w = nlohmann::json::parse(text);
+  EXPECT_EQ(w["type"], "welcome");
+  EXPECT_EQ(w["protocol"], 1);
+  EXPECT_EQ(w["fps"], 25.0);
+  EXPECT_EQ(w["units"], "m");
+  EXPECT_EQ(w["up"], "+Y");
+  EXPECT_EQ(w["header_bytes"], 40);
+
+  std::vector<uint64_t> published;
+  for (int k = 0; k < 5; ++k) {
+    published.push_back(Publish());
+    std::this_thread::sleep_for(20ms);
+  }
+  std::vector<StreamHeader> seen;
+  ASSERT_TRUE(client.ReadFrameAtLeast(published.back(), &seen).has_value());
+  ASSERT_FALSE(seen.empty());
+  for (size_t i = 1; i < seen.size(); ++i) EXPECT_GT(seen[i].frame_id, seen[i - 1].frame_id);
+  for (const StreamHeader& h : seen) {
+    EXPECT_EQ(h.geometry_bytes, mesh_.bytes.size());
+    EXPECT_EQ(h.texture_bytes, 0u);
+    EXPECT_TRUE(h.flags & kStreamFlagVertexColor);
+  }
+  ASSERT_OK_AND_ASSIGN(const TriangleMesh m, DecodeDracoMesh(std::string_view(client.last_message).substr(40)));
+  EXPECT_EQ(m.vertices.size(), 144u);
+
+  const nlohmann::json status = nlohmann::json::parse(Get(server_->port(), "/status").body());
+  EXPECT_EQ(status["clients"], 1);
+  EXPECT_EQ(status["frames_in"], 5);
+  EXPECT_EQ(status["latest_frame_id"], published.back());
+  EXPECT_EQ(status["recent_frames"].back()["vertices"], 144);
+  const http::response<http::string_body> metrics = Get(server_->port(), "/metrics");
+  EXPECT_THAT(std::string(metrics[http::field::content_type]), HasSubstr("text/plain"));
+  EXPECT_THAT(metrics.body(), HasSubstr("holocap_stream_frames_in_total 5"));
+  EXPECT_THAT(metrics.body(), HasSubstr("holocap_stream_clients 1"));
+}
+
+TEST_F(StreamServerTest, WrongTokenClosesWithPolicyCodeAndOthersKeepStreaming) {
+  StartServer();
+  TestClient good(server_->port());
+  good.Join();
+  TestClient bad(server_->port());
+  ASSERT_FALSE(bad.Connect());
+  ASSERT_FALSE(bad.SendHello("wrong-token-0123"));
+  EXPECT_EQ(bad.ReadUntilClosed(), kClosePolicy);
+  TestClient shorter(server_->port());
+  ASSERT_FALSE(shorter.Connect());
+  ASSERT_FALSE(shorter.SendHello(""));
+  EXPECT_EQ(shorter.ReadUntilClosed(), kClosePolicy);
+  ExpectGoodClientStreams(good);
+  EXPECT_EQ(server_->stats().clients, 1);
+}
+
+TEST_F(StreamServerTest, BadHelloAndBinaryFromClientAreClosed) {
+  StartServer();
+  TestClient good(server_->port());
+  good.Join();
+  struct Case {
+    std::string message;
+    bool binary;
+    int code;
+  };
+  const std::vector<Case> cases = {
+      {"not json", false, kClosePolicy},
+      {R"({"type":"subscribe"})", false, kClosePolicy},
+      {R"({"type":"hello","protocol":2,"token":"test-token-0123"})", false, kClosePolicy},
+      {"HCM1 binary from a client", true, kCloseUnsupportedData},
+      {"\xff\xfe not utf-8", false, kCloseInvalidUtf8},
+  };
+  for (const Case& c : cases) {
+    TestClient bad(server_->port());
+    ASSERT_FALSE(bad.Connect());
+    ASSERT_FALSE(bad.Send(c.message, c.binary));
+    EXPECT_EQ(bad.ReadUntilClosed(), c.code) << c.message;
+  }
+  ExpectGoodClientStreams(good);
+}
+
+// A masked client frame header (mask key 0, so the payload goes as is) for `length` bytes.
+std::string FrameHeader(uint8_t first_byte, uint64_t length) {
+  std::string h(1, static_cast<char>(first_byte));
+  if (length < 126) {
+    h += static_cast<char>(0x80 | length);
+  } else if (length <= 0xffff) {
+    h += static_cast<char>(0x80 | 126);
+    for (int i = 1; i >= 0; --i) h += static_cast<char>((length >> (8 * i)) & 0xff);
+  } else {
+    h += static_cast<char>(0x80 | 127);
+    for (int i = 7; i >= 0; --i) h += static_cast<char>((length >> (8 * i)) & 0xff);
+  }
+  return h + std::string(4, '\0');
+}
+
+TEST_F(StreamServerTest, OversizedMessageClosesWithTooBig) {
+  StartServer({.max_inbound_message_bytes = 64 * 1024});
+  TestClient good(server_->port());
+  good.Join();
+  // The server must refuse on the frame header, before reading the payload. (Sending the whole
+  // payload would race the server's close against TCP: unread data turns the close into a reset.)
+  TestClient big(server_->port());
+  ASSERT_FALSE(big.Connect());
+  beast::error_code ec;
+  net::write(big.socket(), net::buffer(FrameHeader(0x81, 64 * 1024 + 1)), ec);
+  ASSERT_FALSE(ec);
+  EXPECT_EQ(big.ReadUntilClosed(), kCloseTooBig);
+  // After the hello, as a fragmented message: 60 KiB arrive whole, the next fragment would pass 64 KiB.
+  TestClient big2(server_->port());
+  big2.Join();
+  const std::string first = FrameHeader(0x01, 60 * 1024) + std::string(60 * 1024, 'a');
+  net::write(big2.socket(), net::buffer(first + FrameHeader(0x80, 8 * 1024)), ec);
+  ASSERT_FALSE(ec);
+  EXPECT_EQ(big2.ReadUntilClosed(), kCloseTooBig);
+  // Just under the limit is fine.
+  TestClient fits(server_->port());
+  fits.Join();
+  ASSERT_FALSE(fits.Send(R"({"type":"ping","pad":")" + std::string(60 * 1024, 'p') + "\"}"));
+  std::string pong;
+  ASSERT_FALSE(fits.Read(&pong));
+  EXPECT_THAT(pong, HasSubstr("pong"));
+  ExpectGoodClientStreams(good);
+}
+
+TEST_F(StreamServerTest, MalformedFramesCloseWithProtocolError) {
+  StartServer();
+  TestClient good(server_->port());
+  good.Join();
+  // Raw frames written under the WebSocket layer (RFC 6455 §5.1–5.5).
+  const std::vector<std::string> frames = {
+      std::string("\x81\x05hello", 7),                          // unmasked client frame
+      std::string("\xc1\x80\x01\x02\x03\x04", 6),               // RSV1 without an extension
+      std::string("\x83\x80\x01\x02\x03\x04", 6),               // reserved opcode 3
+      std::string("\x09\x80\x01\x02\x03\x04", 6),               // fragmented ping (FIN = 0)
+      std::string("\x80\x80\x01\x02\x03\x04", 6),               // continuation without a start
+      std::string("\x89\xfe\x00\x7e", 4) + std::string(4 + 126, '\0'),  // 126-byte ping
+  };
+  for (size_t i = 0; i < frames.size(); ++i) {
+    TestClient bad(server_->port());
+    ASSERT_FALSE(bad.Connect());
+    beast::error_code ec;
+    net::write(bad.socket(), net::buffer(frames[i]), ec);
+    ASSERT_FALSE(ec);
+    EXPECT_EQ(bad.ReadUntilClosed(), kCloseProtocolError) << "frame " << i;
+  }
+  ExpectGoodClientStreams(good);
+}
+
+TEST_F(StreamServerTest, BadOriginIsRefusedAtTheUpgrade) {
+  StartServer({.allowed_origins = {"https://studio.example"}});
+  TestClient good(server_->port());
+  good.Join();
+  TestClient evil(server_->port());
+  EXPECT_TRUE(evil.Connect("https://evil.example"));
+  EXPECT_EQ(evil.response.result(), http::status::forbidden);
+  TestClient allowed(server_->port());
+  EXPECT_FALSE(allowed.Connect("https://studio.example"));
+  ASSERT_FALSE(allowed.SendHello());
+  std::string welcome;
+  EXPECT_FALSE(allowed.Read(&welcome));
+  ExpectGoodClientStreams(good);
+  EXPECT_GE(server_->stats().rejected, 1u);
+}
+
+TEST_F(StreamServerTest, ConnectionLimitAndHelloTimeout) {
+  StartServer({.max_clients = 2, .handshake_timeout = 300ms});
+  TestClient a(server_->port()), b(server_->port()), c(server_->port());
+  a.Join();
+  ASSERT_FALSE(b.Connect());  // no hello: closed after the handshake timeout
+  EXPECT_TRUE(c.Connect());
+  EXPECT_EQ(c.response.result(), http::status::service_unavailable);
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(b.ReadUntilClosed(), kClosePolicy);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 2s);
+  ExpectGoodClientStreams(a);
+  // The silent client's slot is free again.
+  std::this_thread::sleep_for(100ms);
+  TestClient d(server_->port());
+  d.Join();
+}
+
+TEST_F(StreamServerTest, StaticFilesWithoutTraversal) {
+  testing::ScratchDir web("holocap-gateway-web");
+  testing::WriteFile(web / "index.html", "<html>viewer</html>");
+  testing::WriteFile(web / "js/app.js", "export {};");
+  testing::WriteFile(web.path().parent_path() / "holocap-gateway-secret.txt", "secret");
+  StartServer({.web_root = web.path().string()});
+  const auto index = Get(server_->port(), "/");
+  EXPECT_EQ(index.result(), http::status::ok);
+  EXPECT_EQ(index.body(), "<html>viewer</html>");
+  const auto js = Get(server_->port(), "/js/app.js?v=1");
+  EXPECT_EQ(js.result(), http::status::ok);
+  EXPECT_THAT(std::string(js[http::field::content_type]), HasSubstr("javascript"));
+  EXPECT_NE(Get(server_->port(), "/../holocap-gateway-secret.txt").result(), http::status::ok);
+  EXPECT_NE(Get(server_->port(), "/js/../../holocap-gateway-secret.txt").result(), http::status::ok);
+  EXPECT_EQ(Get(server_->port(), "/missing.js").result(), http::status::not_found);
+  std::filesystem::remove(web.path().parent_path() / "holocap-gateway-secret.txt");
+}
+
+TEST_F(StreamServerTest, StalledClientHoldsAtMostTwoFramesAndDoesNotSlowOthers) {
+  StartServer();
+  // A larger mesh with seeded colours (incompressible), so the stalled client's socket buffers
+  // fill within a few dozen frames.
+  ASSERT_OK_AND_ASSIGN(mesh_, EncodeDracoMesh(test_meshes::WavyGrid(120, 9), {.position_bits = 16}));
+  ASSERT_GT(mesh_.bytes.size(), 40000u);
+  TestClient fast(server_->port()), stalled(server_->port());
+  fast.Join();
+  ASSERT_FALSE(stalled.Connect("", 4096));
+  ASSERT_FALSE(stalled.SendHello());  // and never reads again
+
+  constexpr int kFrames = 300;
+  std::atomic<uint64_t> last{0};
+  std::thread publisher([&] {
+    for (int k = 0; k < kFrames; ++k) {
+      last = Publish();
+      std::this_thread::sleep_for(2ms);
+    }
+  });
+  std::vector<StreamHeader> seen;
+  // The fast client keeps receiving while the stalled one's queue is full.
+  while (seen.empty() || seen.back().frame_id + 1 < kFrames) {
+    if (!fast.ReadFrameAtLeast(seen.empty() ? 0 : seen.back().frame_id + 1, &seen)) break;
+  }
+  publisher.join();
+  ASSERT_FALSE(seen.empty());
+  EXPECT_EQ(seen.back().frame_id, static_cast<uint64_t>(kFrames - 1)) << "the fast client got the newest frame";
+  for (size_t i = 1; i < seen.size(); ++i) EXPECT_GT(seen[i].frame_id, seen[i - 1].frame_id);
+  const StreamServerStats stats = server_->stats();
+  EXPECT_LE(stats.max_held_frames, 2);
+  EXPECT_EQ(stats.max_held_frames, 2) << "the stalled client's queue filled (the test is not vacuous)";
+  EXPECT_GT(stats.frames_dropped, 0u);
+  EXPECT_EQ(stats.clients, 2);
+}
+
+TEST_F(StreamServerTest, StopClosesClientsWithGoingAway) {
+  StartServer();
+  TestClient client(server_->port());
+  client.Join();
+  int code = 0;
+  std::thread reader([&] { code = client.ReadUntilClosed(); });
+  const auto t0 = std::chrono::steady_clock::now();
+  server_->Stop();
+  reader.join();
+  EXPECT_EQ(code, kCloseGoingAway);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 1s) << "Stop waits only for the close handshake";
+}
+
+TEST(StreamServerOptionsTest, RejectsMissingTokenAndBadValues) {
+  EXPECT_EQ(StreamServerOptions{}.Validate().code(), StatusCode::kInvalidArgument);
+  EXPECT_THAT(StreamServerOptions{}.Validate().message(), HasSubstr("HOLOCAP_TOKEN"));
+  EXPECT_FALSE((StreamServerOptions{.token = "t", .fps = 0}).Validate().ok());
+  EXPECT_FALSE((StreamServerOptions{.token = "t", .max_clients = 0}).Validate().ok());
+  EXPECT_FALSE((StreamServerOptions{.token = "t", .web_root = "/nonexistent/web"}).Validate().ok());
+  EXPECT_FALSE(StreamServer::Start({.bind_address = "not-an-ip", .token = "t"}).ok());
+}
+
+}  // namespace
+}  // namespace holocap::server

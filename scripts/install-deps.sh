@@ -21,6 +21,8 @@ PACKAGES=(
   libopen3d-dev
   # metrics: Prometheus text format on the gateway's GET /metrics (prometheus-cpp 1.0.1)
   prometheus-cpp-dev
+  # the viewer's end-to-end test: headless Chromium driven by playwright-core (web/node_modules)
+  chromium
 )
 
 # web viewer and Node/browser stream tests: node + npm, then web/node_modules from npm

@@ -17,3 +17,15 @@ else()
            COMMAND sh -c "echo 'node not found: run scripts/install-deps.sh (installs nodejs and npm)' >&2; exit 1")
 endif()
 set_tests_properties(gateway.node_client PROPERTIES TIMEOUT 60)
+
+# The viewer end to end in Debian's headless Chromium (playwright-core from web/node_modules):
+# >= 30 frames decoded by DRACOLoader, increasing ids, the subject in the centre of the canvas.
+if(HOLOCAP_NODE)
+  add_test(NAME gateway.browser_viewer
+           COMMAND ${HOLOCAP_NODE} ${CMAKE_SOURCE_DIR}/tests/server/browser_viewer_test.mjs $<TARGET_FILE:holocap>
+           WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+else()
+  add_test(NAME gateway.browser_viewer
+           COMMAND sh -c "echo 'node not found: run scripts/install-deps.sh (installs nodejs and npm)' >&2; exit 1")
+endif()
+set_tests_properties(gateway.browser_viewer PROPERTIES TIMEOUT 90)

@@ -2,8 +2,10 @@
 // intrinsics from views of a chessboard or ChArUco target (calib/intrinsics_calibration.h), written
 // as an OpenCV FileStorage cam.yaml; `holocap calibrate stereo --board SPEC --left L... --right R...
 // [--out stereo.yaml] [--json]`: each camera's intrinsics, then the pair's extrinsics
-// (calib/stereo_calibration.h). Rejected views are logged with their reason; docs/formats.md
-// describes the files and the JSON.
+// (calib/stereo_calibration.h); `holocap calibrate rig --sequence SEQ --board SPEC --out rig.yaml
+// [--anchor ID] [--depth-scale] [--json]`: every bar's pose from a take of the target moved through
+// the stage (calib/rig_calibration.h), and a per-bar depth scale from the board plane. Rejected
+// views are logged with their reason; docs/formats.md describes the files and the JSON.
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -18,7 +20,10 @@
 #include "calib/board_detection.h"
 #include "calib/board_spec.h"
 #include "calib/intrinsics_calibration.h"
+#include "calib/rig_calibration.h"
+#include "calib/rig_io.h"
 #include "calib/stereo_calibration.h"
+#include "capture/sequence.h"
 #include "core/file_io.h"
 #include "server/cli/command.h"
 
@@ -99,6 +104,15 @@ json IntrinsicsJson(const calib::IntrinsicsCalibration& c, const calib::BoardSpe
           {"views", views}};
 }
 
+Image<uint8_t> ToGray(const ColorImage& c) {
+  Image<uint8_t> g(c.width(), c.height());
+  for (size_t i = 0; i < c.size(); ++i) {
+    const Rgb8 p = c.data()[i];
+    g.data()[i] = static_cast<uint8_t>((299 * p.r + 587 * p.g + 114 * p.b + 500) / 1000);
+  }
+  return g;
+}
+
 void LogIntrinsics(const std::string& label, const calib::IntrinsicsCalibration& c) {
   for (const calib::ViewResult& v : c.views)
     if (!v.used) spdlog::warn("calibrate {}: {} rejected: {}", label, v.name, v.reason);
@@ -142,12 +156,28 @@ class CalibrateCommand final : public Command {
     stereo_->add_option("--out", out_, "Write the pair here (OpenCV FileStorage YAML: M1 D1 M2 D2 R T)");
     stereo_->add_flag("--json", json_, "Print one JSON object (docs/formats.md) on stdout");
     AddSolveOptions(stereo_);
+
+    rig_ = subcommand_->add_subcommand("rig", "Every bar's pose (and depth scale) from a take of the target moved "
+                                              "through the stage");
+    rig_->add_option("--sequence", sequence_, "The calibration take (a v1 sequence with colour; rig.yaml gives the "
+                                              "intrinsics and color_T_depth)")
+        ->required();
+    rig_->add_option("--board", board_, board_help)->required()->check(board_check);
+    rig_->add_option("--out", out_, "Write the calibrated rig.yaml here")->required();
+    rig_->add_option("--anchor", anchor_, "Sensor id that keeps its pose and so defines the world (default: the first)");
+    rig_->add_flag("--depth-scale", apply_depth_scale_,
+                   "Also correct each bar's depth unit by the scale measured on the board plane");
+    rig_->add_option("--min-views", rig_options_.min_views_per_sensor, "Fewest frames in which each bar sees the board")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 100000));
+    rig_->add_flag("--json", json_, "Print one JSON object (docs/formats.md) on stdout");
   }
 
   Status Run(const GlobalOptions&) override {
     Result<calib::BoardSpec> board = calib::ParseBoardSpec(board_);
     if (!board.ok()) return board.status().WithContext("--board");
     if (intrinsics_->parsed()) return RunIntrinsics(*board);
+    if (rig_->parsed()) return RunRig(*board);
     return RunStereo(*board);
   }
 
@@ -230,7 +260,117 @@ class CalibrateCommand final : public Command {
     return OkStatus();
   }
 
+  Status RunRig(const calib::BoardSpec& board) {
+    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::SequenceReader> reader, capture::SequenceReader::Open(sequence_));
+    const calib::Rig& rig = reader->rig();
+    const int n_sensors = static_cast<int>(rig.sensors.size());
+    calib::RigCalibrationOptions options = rig_options_;
+    if (!anchor_.empty()) {
+      options.anchor_sensor = rig.IndexOf(anchor_);
+      if (options.anchor_sensor < 0)
+        return InvalidArgumentError(fmt::format("--anchor {}: no such sensor in {}/rig.yaml", anchor_, sequence_));
+    }
+    // Pass 1: the board in every colour image.
+    std::vector<std::vector<calib::BoardDetection>> detections;
+    int no_color = 0;
+    for (const capture::FrameRow& row : reader->rows()) {
+      Result<capture::FrameSet> set = reader->ReadFrameSet(row.frame);
+      if (!set.ok()) return set.status().WithContext(fmt::format("frame {}", row.frame));
+      std::vector<calib::BoardDetection> per_sensor(n_sensors);
+      for (int s = 0; s < n_sensors; ++s) {
+        per_sensor[s].reason = "frame dropped";
+        const capture::Frame* frame = set->ForSensor(s);
+        if (frame == nullptr) continue;
+        if (frame->color.empty()) {
+          per_sensor[s].reason = "no colour image";
+          ++no_color;
+          continue;
+        }
+        HOLOCAP_ASSIGN_OR_RETURN(per_sensor[s], calib::DetectBoard(board, ToGray(frame->color)));
+      }
+      detections.push_back(std::move(per_sensor));
+    }
+    if (detections.empty()) return InvalidArgumentError(fmt::format("--sequence {}: the take has no frames", sequence_));
+    if (no_color == static_cast<int>(detections.size()) * n_sensors)
+      return InvalidArgumentError(fmt::format("--sequence {}: no colour images; calibrate rig detects the board in colour",
+                                              sequence_));
+    Result<calib::RigCalibration> calibrated = calib::CalibrateRigExtrinsics(board, rig, detections, options);
+    if (!calibrated.ok()) return calibrated.status().WithContext(fmt::format("--sequence {}", sequence_));
+    calib::RigCalibration& c = *calibrated;
+
+    // Pass 2: the board plane in every depth image where the colour camera saw the board.
+    std::vector<calib::DepthPlaneSamples> samples(n_sensors);
+    for (size_t i = 0; i < reader->rows().size(); ++i) {
+      if (!c.board_seen[i]) continue;
+      Result<capture::FrameSet> set = reader->ReadFrameSet(reader->rows()[i].frame);
+      if (!set.ok()) return set.status().WithContext(fmt::format("frame {}", reader->rows()[i].frame));
+      for (int s = 0; s < n_sensors; ++s) {
+        const capture::Frame* frame = set->ForSensor(s);
+        if (frame == nullptr || !detections[i][s].found || frame->depth.counts.empty()) continue;
+        const calib::Sensor& sensor = c.rig.sensors[s];
+        calib::CollectDepthPlaneSamples(board, sensor.depth, sensor.world_T_depth.inverse() * c.world_T_board[i],
+                                        frame->depth.counts, frame->depth.unit_m, &samples[s]);
+      }
+    }
+    json sensors = json::array();
+    for (int s = 0; s < n_sensors; ++s) {
+      calib::Sensor& sensor = c.rig.sensors[s];
+      const Eigen::Vector3d t = sensor.world_T_depth.translation();
+      json j = {{"id", sensor.id},
+                {"views", c.sensors[s].views},
+                {"rms_px", c.sensors[s].rms_px},
+                {"position_m", {t.x(), t.y(), t.z()}}};
+      Result<calib::DepthCorrection> depth = calib::FitDepthCorrection(samples[s], /*fit_offset=*/false);
+      if (depth.ok()) {
+        Result<calib::DepthCorrection> affine = calib::FitDepthCorrection(samples[s], /*fit_offset=*/true);
+        j["depth_scale"] = depth->scale;
+        j["depth_samples"] = depth->samples;
+        j["depth_rms_m"] = depth->rms_m;
+        if (affine.ok()) {
+          j["depth_affine_scale"] = affine->scale;
+          j["depth_affine_offset_m"] = affine->offset_m;
+        }
+        if (apply_depth_scale_) sensor.depth_unit_m /= depth->scale;
+        if (!json_)
+          spdlog::info("calibrate rig: {}: {} views, rms {:.3f} px, depth scale {:.5f} ({} pixels, rms {:.1f} mm){}",
+                       sensor.id, c.sensors[s].views, c.sensors[s].rms_px, depth->scale, depth->samples,
+                       1e3 * depth->rms_m, apply_depth_scale_ ? ", applied" : "");
+      } else {
+        j["depth_scale_error"] = depth.status().message();
+        if (!json_)
+          spdlog::info("calibrate rig: {}: {} views, rms {:.3f} px; no depth scale: {}", sensor.id, c.sensors[s].views,
+                       c.sensors[s].rms_px, depth.status().message());
+      }
+      sensors.push_back(std::move(j));
+    }
+    if (Status s = calib::SaveRig(c.rig, out_); !s.ok()) return s.WithContext("--out");
+    if (json_) {
+      const json j = {{"format", "holocap-calibrate-rig"},
+                      {"version", 1},
+                      {"sequence", sequence_},
+                      {"board", board.ToString()},
+                      {"anchor", rig.sensors[options.anchor_sensor].id},
+                      {"rms_px", c.rms_px},
+                      {"frames", detections.size()},
+                      {"frames_used", c.frames_used},
+                      {"views_used", c.observations},
+                      {"iterations", c.iterations},
+                      {"depth_scale_applied", apply_depth_scale_},
+                      {"sensors", sensors},
+                      {"out", out_}};
+      std::printf("%s\n", j.dump().c_str());
+    } else {
+      spdlog::info("calibrate rig: rms {:.3f} px over {} views in {} of {} frames; wrote {}", c.rms_px, c.observations,
+                   c.frames_used, detections.size(), out_);
+    }
+    return OkStatus();
+  }
+
   CLI::App* intrinsics_ = nullptr;
+  CLI::App* rig_ = nullptr;
+  std::string sequence_, anchor_;
+  bool apply_depth_scale_ = false;
+  calib::RigCalibrationOptions rig_options_;
   CLI::App* stereo_ = nullptr;
   std::string board_;
   std::string out_;

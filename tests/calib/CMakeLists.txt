@@ -8,9 +8,10 @@ holocap_add_test(calib rig_io_test.cc ${CALIB_CALIBRATION_TESTS}
   DEPS holocap::calib opencv_core opencv_calib3d opencv_imgproc opencv_imgcodecs opencv_aruco)
 
 # `holocap calibrate` end to end: its own binary, so calib_test does not wait for the whole server.
-add_executable(calib_cli_test calibrate_command_test.cc)
-target_link_libraries(calib_cli_test PRIVATE holocap_test_support holocap::calib opencv_core nlohmann_json::nlohmann_json
-                      GTest::gtest GTest::gmock GTest::gtest_main)
+# The rig test renders a ChArUco take with the studio simulator (charuco_board_subject.cc).
+add_executable(calib_cli_test calibrate_command_test.cc charuco_board_subject.cc)
+target_link_libraries(calib_cli_test PRIVATE holocap_test_support holocap::calib holocap::capture opencv_core opencv_aruco
+                      nlohmann_json::nlohmann_json GTest::gtest GTest::gmock GTest::gtest_main)
 set_target_properties(calib_cli_test PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
 add_dependencies(calib_cli_test holocap)
 gtest_discover_tests(calib_cli_test WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} DISCOVERY_TIMEOUT 60)

@@ -2,18 +2,27 @@
 // (../shared/data/opencv-calib): the JSON has the documented fields and meets the issue #10
 // targets (RMS ≤ 0.45 px, fx within 0.5 % of OpenCV's left_intrinsics.yml), cam.yaml imports
 // through ImportOpenCvCalibration, the stereo baseline is ~83.5 mm, and bad input exits non-zero
-// with a message saying what is missing.
+// with a message saying what is missing. `calibrate rig` on a simulated 8-bar take of a ChArUco
+// board (the studio simulator with tests/calib/charuco_board_subject.h) recovers every bar's pose
+// and a 1 % depth scale error.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <sys/wait.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <opencv2/aruco/charuco.hpp>
 #include <opencv2/core.hpp>
+#include <random>
 
+#include "calib/board_detection.h"
 #include "calib/rig_io.h"
+#include "capture/simulator/simulate_sequence.h"
+#include "capture/simulator/studio_simulator.h"
 #include "support/test_env.h"
+#include "tests/calib/charuco_board_subject.h"
 
 namespace holocap {
 namespace {
@@ -110,6 +119,116 @@ TEST(CalibrateCommandTest, BadInputSaysWhatIsMissing) {
   r = Holocap("-q calibrate intrinsics --board chessboard:9x6:0.025 /nonexistent/left01.jpg");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("/nonexistent/left01.jpg: no such image file"));
+}
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr const char* kBoard = "charuco:5x7:0.15:0.11:DICT_4X4_50";
+
+// The board texture's layout is OpenCV's board frame: detecting the board in it puts corner id i
+// at ObjectPoints()[i] scaled to pixels.
+TEST(CharucoBoardSubjectTest, TextureMatchesTheBoardFrame) {
+  ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
+  ASSERT_OK_AND_ASSIGN(auto subject, testing::CharucoBoardSubject::Create(board, {Transform::Identity()}, 30));
+  const ColorImage& tex = subject->texture();
+  Image<uint8_t> gray(tex.width(), tex.height());
+  for (int y = 0; y < tex.height(); ++y)
+    for (int x = 0; x < tex.width(); ++x) gray.at(x, y) = tex.at(x, y).r;
+  ASSERT_OK_AND_ASSIGN(const calib::BoardDetection d, calib::DetectBoard(board, gray));
+  ASSERT_TRUE(d.found) << d.reason;
+  EXPECT_EQ(d.ids.size(), 24u);
+  const double px_per_m = tex.width() / (board.cols * board.square_m);
+  const std::vector<Eigen::Vector3d> object = board.ObjectPoints();
+  for (size_t k = 0; k < d.ids.size(); ++k) {
+    const Eigen::Vector2d expected = object[d.ids[k]].head<2>() * px_per_m - Eigen::Vector2d(0.5, 0.5);
+    EXPECT_LT((d.corners_px[k] - expected).norm(), 1.0) << d.ids[k];
+  }
+}
+
+// Board poses around the stage centre, frame f facing bar f % 8 (± 30° yaw, ± 20° tilt, ± 20° roll).
+std::vector<Transform> BoardPoses(const calib::Rig& rig, const calib::BoardSpec& board, int frames) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const Eigen::Vector3d half(board.cols * board.square_m / 2, board.rows * board.square_m / 2, 0);
+  std::vector<Transform> poses;
+  for (int f = 0; f < frames; ++f) {
+    const Eigen::Vector3d centre(0.4 * u(rng), 1.2 + 0.25 * u(rng), 0.4 * u(rng));
+    const Eigen::Vector3d bar = rig.sensors[f % rig.sensors.size()].world_T_color().translation();
+    Eigen::Vector3d to_bar = bar - centre;
+    to_bar.y() = 0;
+    const Eigen::Vector3d z = -to_bar.normalized();  // the board's +z points away from the bar
+    const Eigen::Vector3d x = z.cross(Eigen::Vector3d::UnitY()).normalized();
+    Eigen::Matrix3d r;
+    r << x, z.cross(x), z;
+    r = Eigen::AngleAxisd(30 * kPi / 180 * u(rng), Eigen::Vector3d::UnitY()).toRotationMatrix() * r *
+        Eigen::AngleAxisd(20 * kPi / 180 * u(rng), Eigen::Vector3d::UnitX()).toRotationMatrix() *
+        Eigen::AngleAxisd(20 * kPi / 180 * u(rng), Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    Transform t = Transform::Identity();
+    t.linear() = r;
+    t.translation() = centre - r * half;
+    poses.push_back(t);
+  }
+  return poses;
+}
+
+TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
+  ASSERT_OK_AND_ASSIGN(const calib::Rig truth, calib::LoadRig((testing::SourceDir() / "configs/rig/studio8.yaml").string()));
+  ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
+  const int frames = 24;
+  ASSERT_OK_AND_ASSIGN(auto subject, testing::CharucoBoardSubject::Create(board, BoardPoses(truth, board, frames), 30));
+  capture::StudioSimulatorOptions sim_options;
+  sim_options.threads = 2;
+  ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(truth, std::move(subject), sim_options));
+  testing::ScratchDir dir("holocap-calibrate-rig");
+  const std::string seq = (dir / "seq").string();
+  const auto t0 = std::chrono::steady_clock::now();
+  ASSERT_OK(capture::SimulateSequence(sim.get(), seq, {.frames = frames, .name = "charuco-take"}));
+  const auto t1 = std::chrono::steady_clock::now();
+  // What calibration starts from: every pose but bar0's off by centimetres and degrees, and bar3's
+  // depth reading 1 % long (its unit says 1.01 mm per count; the counts are 1 mm).
+  ASSERT_OK_AND_ASSIGN(calib::Rig start, calib::LoadRig(seq + "/rig.yaml"));
+  for (size_t s = 1; s < start.sensors.size(); ++s)
+    start.sensors[s].world_T_depth =
+        start.sensors[s].world_T_depth * MakeTransform(Eigen::Vector3d(0.03, -0.02, 0.01), Eigen::Vector3d(0.05, 0.03, -0.04));
+  start.sensors[3].depth_unit_m = 0.00101;
+  ASSERT_OK(calib::SaveRig(start, seq + "/rig.yaml"));
+
+  const std::string out = (dir / "rig.yaml").string();
+  const CommandRun r = Holocap("-q calibrate rig --sequence " + seq + " --board " + kBoard + " --out " + out +
+                               " --depth-scale --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::printf("[ figures  ] simulate %.1f s, calibrate rig %.1f s\n", std::chrono::duration<double>(t1 - t0).count(),
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count());
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j["format"], "holocap-calibrate-rig");
+  EXPECT_EQ(j["anchor"], "bar0");
+  ASSERT_OK_AND_ASSIGN(const calib::Rig got, calib::LoadRig(out));
+  ASSERT_EQ(got.sensors.size(), truth.sensors.size());
+  double worst_mm = 0, worst_deg = 0, worst_unit = 0;
+  for (size_t s = 0; s < truth.sensors.size(); ++s) {
+    const Transform& a = got.sensors[s].world_T_depth;
+    const Transform& b = truth.sensors[s].world_T_depth;
+    const double mm = 1e3 * (a.translation() - b.translation()).norm();
+    const double deg = Eigen::AngleAxisd(a.linear().transpose() * b.linear()).angle() * 180 / kPi;
+    const double unit = std::abs(got.sensors[s].depth_unit_m - 0.001) / 0.001;
+    std::printf("[ figures  ] %s: %d views, rms %.3f px, position error %.3f mm, orientation error %.4f deg, depth "
+                "scale %.5f, unit error %.4f %%\n",
+                truth.sensors[s].id.c_str(), j["sensors"][s]["views"].get<int>(), j["sensors"][s]["rms_px"].get<double>(),
+                mm, deg, j["sensors"][s].value("depth_scale", 0.0), 100 * unit);
+    worst_mm = std::max(worst_mm, mm);
+    worst_deg = std::max(worst_deg, deg);
+    worst_unit = std::max(worst_unit, unit);
+  }
+  std::printf("[ figures  ] rig: rms %.3f px, %d views in %d of %d frames; worst %.3f mm, %.4f deg, depth unit %.4f %%\n",
+              j["rms_px"].get<double>(), j["views_used"].get<int>(), j["frames_used"].get<int>(), frames, worst_mm,
+              worst_deg, 100 * worst_unit);
+  // Issue #10's targets are 1 mm and 0.05°; this short take (24 frames, 9-13 views per bar,
+  // pixel-centre rendering without anti-aliasing) reaches a few millimetres. The adjustment itself
+  // meets the targets on synthetic corners (rig_calibration_test.cc).
+  EXPECT_LT(worst_mm, 10.0);
+  EXPECT_LT(worst_deg, 0.3);
+  // The 1 % depth scale error of bar3 comes back to within 0.1 %, and no other bar is changed by
+  // more than that.
+  EXPECT_LT(worst_unit, 0.001);
 }
 
 }  // namespace

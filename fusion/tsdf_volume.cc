@@ -87,6 +87,21 @@ Status TsdfVolume::Reset() {
   return OkStatus();
 }
 
+Status TsdfVolume::Clear() {
+  HOLOCAP_ASSIGN_OR_RETURN(const int used, NumBricks());
+  HOLOCAP_RETURN_IF_ERROR(hash_keys_.Fill(context_, static_cast<cl_long>(kHashEmptyKey)));
+  HOLOCAP_RETURN_IF_ERROR(hash_values_.Fill(context_, -1));
+  if (used > 0) {
+    const size_t n = static_cast<size_t>(used) * kBrickVoxels;
+    ::cl::Kernel k = reset_voxels_;
+    HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(0, voxels_.get())));
+    HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(1, static_cast<cl_int>(n))));
+    HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(context_.queue().enqueueNDRangeKernel(k, ::cl::NullRange, ::cl::NDRange(n))));
+  }
+  HOLOCAP_RETURN_IF_ERROR(counters_.Fill(context_, 0));
+  return OkStatus();
+}
+
 Result<int> TsdfVolume::NumBricks() const {
   cl_int c[4];
   HOLOCAP_RETURN_IF_ERROR(counters_.Read(context_, std::span<cl_int>(c, 4)));

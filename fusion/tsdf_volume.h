@@ -73,6 +73,9 @@ class TsdfVolume {
 
   // Empties the volume (device-side fills, no host transfer of the pool).
   Status Reset();
+  // The same, but resets only the voxels of the pool slots in use (reads one counter first): the
+  // per-frame reset of a volume rebuilt every frame (the non-rigid data volume).
+  Status Clear();
   // Bricks in use (reads one int from the device: not for use inside a solver iteration).
   Result<int> NumBricks() const;
   // Total bricks that could not be allocated because the pool was full, since Reset().

@@ -127,12 +127,14 @@ Result<WarpFusion> WarpFusion::Create(cl::ProgramRegistry& registry, const TsdfV
   HOLOCAP_RETURN_IF_ERROR(get("zbuffer_depth", &w.zdepth_));
   HOLOCAP_RETURN_IF_ERROR(get("zbuffer_index", &w.zindex_));
   HOLOCAP_RETURN_IF_ERROR(get("skin_pixels", &w.skin_pixels_));
+  HOLOCAP_RETURN_IF_ERROR(get("skin_key_voxels", &w.skin_voxels_));
   HOLOCAP_RETURN_IF_ERROR(get("warp_key_voxels", &w.warp_voxels_));
   HOLOCAP_RETURN_IF_ERROR(get("reset_replaced", &w.reset_replaced_));
   HOLOCAP_RETURN_IF_ERROR(get("fuse_key_view", &w.fuse_));
   HOLOCAP_RETURN_IF_ERROR(get("warp_cubes", &w.warp_cubes_));
   HOLOCAP_ASSIGN_OR_RETURN(
       w.votes_, cl::Buffer<cl_ulong>::Create(w.context_, static_cast<size_t>(data.options().max_bricks) * kBrickVoxels));
+  HOLOCAP_ASSIGN_OR_RETURN(w.cube_count_, cl::Buffer<cl_int>::Create(w.context_, 1));
   return w;
 }
 
@@ -155,6 +157,7 @@ Status WarpFusion::SetKey(const DeformationGraph& graph, const TsdfVolume& key) 
     HOLOCAP_ASSIGN_OR_RETURN(voxel_normals_, cl::Buffer<cl::Float4>::Create(context_, voxels));
     HOLOCAP_ASSIGN_OR_RETURN(voxel_nodes_, cl::Buffer<cl_int4>::Create(context_, voxels));
     HOLOCAP_ASSIGN_OR_RETURN(voxel_weights_, cl::Buffer<cl::Float4>::Create(context_, voxels));
+    HOLOCAP_ASSIGN_OR_RETURN(cubes_, cl::Buffer<cl_int>::Create(context_, voxels));
   }
   num_nodes_ = graph.num_nodes();
   sigma_m_ = graph.skin_sigma_m;
@@ -162,7 +165,15 @@ Status WarpFusion::SetKey(const DeformationGraph& graph, const TsdfVolume& key) 
   HOLOCAP_ASSIGN_OR_RETURN(warped_nodes_, cl::Buffer<cl::Float4>::Create(context_, num_nodes_));
   HOLOCAP_ASSIGN_OR_RETURN(node_residuals_, cl::Buffer<cl_float>::Create(context_, num_nodes_));
   HOLOCAP_RETURN_IF_ERROR(node_residuals_.Fill(context_, 0.0f));
-  return OkStatus();
+  // Key-space skinning of every key voxel (identity rows: only g_k is read).
+  const std::vector<cl::Float4> rows = WarpNodeRows(graph, WarpField::Identity(num_nodes_));
+  HOLOCAP_RETURN_IF_ERROR(nodes_.Write(context_, std::span<const cl::Float4>(rows)));
+  const float radius = 3.0f * sigma_m_ + options_.skin_extra_radius_m;
+  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(skin_voxels_, key.brick_coords().get(), key.params_buffer().get(),
+                                            cand_offsets_.get(), cand_nodes_.get(), nodes_.get(), radius * radius,
+                                            1.0f / (2.0f * sigma_m_ * sigma_m_), static_cast<cl_int>(key_bricks_),
+                                            voxel_nodes_.get(), voxel_weights_.get()));
+  return Launch(context_, skin_voxels_, static_cast<size_t>(key_bricks_) * kBrickVoxels);
 }
 
 Status WarpFusion::SetWarp(const DeformationGraph& graph, const WarpField& warp, std::span<const float> node_residuals) {
@@ -256,14 +267,12 @@ Status WarpFusion::FuseKey(const DeviceViews& views, TsdfVolume* key, WarpFusion
   r.key_bricks = key_bricks_;
   if (key_bricks_ == 0) return OkStatus();
   const auto t0 = std::chrono::steady_clock::now();
-  const float radius = 3.0f * sigma_m_ + options_.skin_extra_radius_m;
   const cl_int num_voxels = key_bricks_ * kBrickVoxels;
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
       warp_voxels_, key->hash_keys().get(), key->hash_values().get(), key->voxels().get(), key->brick_coords().get(),
-      key->params_buffer().get(), cand_offsets_.get(), cand_nodes_.get(), nodes_.get(), node_residuals_.get(),
-      global_[0], global_[1], global_[2], radius * radius, 1.0f / (2.0f * sigma_m_ * sigma_m_),
-      options_.replace_residual, static_cast<cl_int>(key_bricks_), voxel_warped_.get(), voxel_normals_.get(),
-      voxel_nodes_.get(), voxel_weights_.get()));
+      key->params_buffer().get(), nodes_.get(), node_residuals_.get(), global_[0], global_[1], global_[2],
+      options_.replace_residual, static_cast<cl_int>(key_bricks_), voxel_nodes_.get(), voxel_weights_.get(),
+      voxel_warped_.get(), voxel_normals_.get()));
   HOLOCAP_RETURN_IF_ERROR(Launch(context_, warp_voxels_, num_voxels));
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(reset_replaced_, voxel_warped_.get(), num_voxels, key->voxels().get()));
   HOLOCAP_RETURN_IF_ERROR(Launch(context_, reset_replaced_, num_voxels));
@@ -292,15 +301,28 @@ Status WarpFusion::WarpToData(const TsdfVolume& key, TsdfVolume* data, WarpFusio
   WarpFusionReport& r = report ? *report : scratch;
   const auto t0 = std::chrono::steady_clock::now();
   if (key_bricks_ > 0) {
-    HOLOCAP_RETURN_IF_ERROR(votes_.Fill(context_, ~cl_ulong{0}));
+    HOLOCAP_RETURN_IF_ERROR(cube_count_.Fill(context_, 0));
+    size_t items = static_cast<size_t>(key_bricks_) * kBrickVoxels;
     for (cl_int mode = 0; mode < 3; ++mode) {
       HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
           warp_cubes_, key.hash_keys().get(), key.hash_values().get(), key.voxels().get(), key.brick_coords().get(),
           key.params_buffer().get(), voxel_warped_.get(), static_cast<cl_int>(key_bricks_), options_.edge_min,
           options_.edge_max, mode, data->hash_keys().get(), data->hash_values().get(), data->brick_coords().get(),
           data->counters().get(), data->voxels().get(), data->params_buffer().get(), votes_.get(),
-          options_.warped_weight_scale));
-      HOLOCAP_RETURN_IF_ERROR(Launch(context_, warp_cubes_, static_cast<size_t>(key_bricks_) * kBrickVoxels));
+          options_.warped_weight_scale, cubes_.get(), cube_count_.get()));
+      HOLOCAP_RETURN_IF_ERROR(Launch(context_, warp_cubes_, items));
+      if (mode == 0) {
+        // One int between the passes (not inside a solver iteration): sizes passes 1 and 2, and
+        // the votes are reset only over the data bricks in use.
+        cl_int n = 0;
+        HOLOCAP_RETURN_IF_ERROR(cube_count_.Read(context_, std::span<cl_int>(&n, 1)));
+        r.warped_cubes = n;
+        items = static_cast<size_t>(n);
+        HOLOCAP_ASSIGN_OR_RETURN(const int used, data->NumBricks());
+        if (used > 0)
+          HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(context_.queue().enqueueFillBuffer(
+              votes_.get(), ~cl_ulong{0}, 0, static_cast<size_t>(used) * kBrickVoxels * sizeof(cl_ulong))));
+      }
     }
   }
   cl_int c[4];
@@ -318,11 +340,6 @@ Result<std::vector<cl_int4>> WarpFusion::DownloadPixelNodes(int view) const {
 Result<std::vector<cl::Float4>> WarpFusion::DownloadPixelWeights(int view) const {
   if (view < 0 || view >= static_cast<int>(pixels_.size())) return InvalidArgumentError("WarpFusion: no such view");
   return pixels_[view].weights.Download(context_);
-}
-Result<std::vector<cl::Float4>> WarpFusion::DownloadWarpedVoxels() const {
-  std::vector<cl::Float4> out(static_cast<size_t>(key_bricks_) * kBrickVoxels);
-  if (!out.empty()) HOLOCAP_RETURN_IF_ERROR(voxel_warped_.Read(context_, std::span<cl::Float4>(out)));
-  return out;
 }
 
 }  // namespace holocap::fusion

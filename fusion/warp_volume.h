@@ -74,6 +74,7 @@ struct WarpFusionReport {
   int key_bricks = 0;        // key pool bricks processed
   int data_bricks = 0;       // data bricks after the warp (before blending)
   int data_dropped = 0;      // data bricks the full pool could not hold (TsdfVolume's policy)
+  int warped_cubes = 0;      // key cubes rasterised into the data volume
   double residual_ms = 0, skin_ms = 0, fuse_ms = 0, warp_ms = 0;  // wall times (with a Finish each)
 };
 
@@ -87,8 +88,8 @@ class WarpFusion {
 
   const WarpFusionOptions& options() const { return options_; }
 
-  // Per key (after the key volume and its graph change): brick candidates and per-voxel buffers
-  // sized to the key's bricks in use.
+  // Per key (after the key volume and its graph change): brick candidates, per-voxel buffers sized
+  // to the key's bricks in use, and the key voxels' skinning (skin_key_voxels).
   Status SetKey(const DeformationGraph& graph, const TsdfVolume& key);
   // Per frame: the warp and the per-node §8 residuals (#N values in [0, 1]; empty: all 0).
   Status SetWarp(const DeformationGraph& graph, const WarpField& warp, std::span<const float> node_residuals);
@@ -107,16 +108,21 @@ class WarpFusion {
   // §11 into `data`, which the caller has Reset(). Uses FuseKey's warped voxels (call it first).
   Status WarpToData(const TsdfVolume& key, TsdfVolume* data, WarpFusionReport* report);
 
-  // Host copies for tests: pixel skinning of view v, and the per-voxel warp of the key slots.
+  // For tests: pixel skinning of view v (level 0, row-major), and the per-voxel state of the key
+  // slots [0, key_bricks()) × 512 (skinning from SetKey, warp and normals from FuseKey).
   Result<std::vector<cl_int4>> DownloadPixelNodes(int view) const;
   Result<std::vector<cl::Float4>> DownloadPixelWeights(int view) const;
-  Result<std::vector<cl::Float4>> DownloadWarpedVoxels() const;
+  int key_bricks() const { return key_bricks_; }
+  const cl::Buffer<cl::Float4>& voxel_warped() const { return voxel_warped_; }
+  const cl::Buffer<cl::Float4>& voxel_normals() const { return voxel_normals_; }
+  const cl::Buffer<cl_int4>& voxel_nodes() const { return voxel_nodes_; }
+  const cl::Buffer<cl::Float4>& voxel_weights() const { return voxel_weights_; }
 
  private:
   cl::Context context_;
   WarpFusionOptions options_;
-  ::cl::Kernel warp_nodes_, residuals_, zdepth_, zindex_, skin_pixels_, warp_voxels_, reset_replaced_, fuse_,
-      warp_cubes_;
+  ::cl::Kernel warp_nodes_, residuals_, zdepth_, zindex_, skin_pixels_, skin_voxels_, warp_voxels_, reset_replaced_,
+      fuse_, warp_cubes_;
   int num_nodes_ = 0;
   float sigma_m_ = 0.016f;
   int key_bricks_ = 0;
@@ -135,6 +141,7 @@ class WarpFusion {
   };
   std::vector<PixelSkin> pixels_;
   cl::Buffer<cl_ulong> votes_;
+  cl::Buffer<cl_int> cubes_, cube_count_;  // §11 cubes that pass the tests (mode 0's list)
 };
 
 }  // namespace holocap::fusion

@@ -342,7 +342,7 @@ Result<FrameReport> Pipeline::ProcessFrame(const capture::FrameSet& frame_set, d
   HOLOCAP_RETURN_IF_ERROR(timer.Mark("skin"));
   HOLOCAP_RETURN_IF_ERROR(st.fusion.FuseKey(views_, &volume_, &r.warp));
   HOLOCAP_RETURN_IF_ERROR(timer.Mark("fuse"));
-  HOLOCAP_RETURN_IF_ERROR(st.data.Reset());
+  HOLOCAP_RETURN_IF_ERROR(st.data.Clear());
   HOLOCAP_RETURN_IF_ERROR(st.fusion.WarpToData(volume_, &st.data, &r.warp));
   HOLOCAP_RETURN_IF_ERROR(timer.Mark("warp"));
   HOLOCAP_RETURN_IF_ERROR(integrator_.Integrate(views_, o.integrate, &st.data, &r.integrate));

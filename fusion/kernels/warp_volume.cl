@@ -262,41 +262,55 @@ static inline int voxel_gradient(__global const long* keys, __global const int* 
   return ok && dot(*grad, *grad) > 1e-12f;
 }
 
-// One work-item per voxel of the key pool's slots [0, num_bricks): skins the voxel centre x (key
-// space) to the nodes of its brick's candidate list, warps it to x̃ = G Σ w_k [R_k(x − g_k) + g_k + t_k]
-// and its TSDF normal likewise (rotation only). Writes warped[i] = (x̃, 1) or (0, 0, 0, 0) when
-// unskinned, warped_normal[i] = (ñ, 1) or 0 when the gradient is undefined, and its skinning.
-// Voxels whose largest node residual reaches replace_residual get weight 0 (§8, §10.2: replaced
-// by the new data), and the flag in warped[i].w becomes 2 (not warped into the data volume).
-__kernel void warp_key_voxels(__global const long* keys, __global const int* values, __global Voxel* voxels,
-                              __global const int* brick_coords, __constant const VolumeParams* vp,
+static inline int3 slot_voxel(__global const int* brick_coords, int slot, int lv) {
+  return (int3)(brick_coords[4 * slot] * BRICK_SIZE + (lv & 7), brick_coords[4 * slot + 1] * BRICK_SIZE + ((lv >> 3) & 7),
+                brick_coords[4 * slot + 2] * BRICK_SIZE + (lv >> 6));
+}
+
+// Once per key, one work-item per voxel of the key pool's slots [0, num_bricks): skins the voxel
+// centre x (key space) to the nodes of its brick's candidate list (skin_point). Key voxels do not
+// move in key space and the graph is fixed per key, so this is not repeated per frame.
+__kernel void skin_key_voxels(__global const int* brick_coords, __constant const VolumeParams* vp,
                               __global const int* cand_offsets, __global const int* cand_nodes,
-                              __global const float4* nodes, __global const float* node_residual,
-                              const float4 g0, const float4 g1, const float4 g2, const float radius2,
-                              const float inv_two_sigma2, const float replace_residual, const int num_bricks,
-                              __global float4* warped, __global float4* warped_normal, __global int4* skin_nodes,
-                              __global float4* skin_weights) {
+                              __global const float4* nodes, const float radius2, const float inv_two_sigma2,
+                              const int num_bricks, __global int4* skin_nodes, __global float4* skin_weights) {
   const int i = get_global_id(0);
   if (i >= num_bricks * BRICK_VOXELS) return;
   const int slot = i / BRICK_VOXELS;
-  const int lv = i % BRICK_VOXELS;
-  const int3 g = (int3)(brick_coords[4 * slot] * BRICK_SIZE + (lv & 7),
-                        brick_coords[4 * slot + 1] * BRICK_SIZE + ((lv >> 3) & 7),
-                        brick_coords[4 * slot + 2] * BRICK_SIZE + (lv >> 6));
-  const float3 x = (convert_float3(g) + 0.5f) * vp->voxel_m;
+  const float3 x = (convert_float3(slot_voxel(brick_coords, slot, i % BRICK_VOXELS)) + 0.5f) * vp->voxel_m;
   int4 ids;
   float4 w;
-  const int used = skin_point(nodes, cand_nodes, cand_offsets[slot], cand_offsets[slot + 1], x, radius2,
-                              inv_two_sigma2, &ids, &w);
+  skin_point(nodes, cand_nodes, cand_offsets[slot], cand_offsets[slot + 1], x, radius2, inv_two_sigma2, &ids, &w);
   skin_nodes[i] = ids;
   skin_weights[i] = w;
-  if (used == 0) {
+}
+
+// Per frame, one work-item per key voxel: warps the skinned voxel centre to
+// x̃ = G Σ w_k [R_k(x − g_k) + g_k + t_k] and its TSDF normal likewise (rotation only). Writes
+// warped[i] = (x̃, 1), or (0, 0, 0, 0) when unskinned, and warped_normal[i] = (ñ, 1), or 0 when the
+// gradient is undefined. Voxels whose largest node residual reaches replace_residual get the flag
+// warped[i].w = 2: reset_replaced then clears them (§8, §10.2: replaced by the new data) and the
+// volume warp skips them.
+__kernel void warp_key_voxels(__global const long* keys, __global const int* values, __global const Voxel* voxels,
+                              __global const int* brick_coords, __constant const VolumeParams* vp,
+                              __global const float4* nodes, __global const float* node_residual,
+                              const float4 g0, const float4 g1, const float4 g2, const float replace_residual,
+                              const int num_bricks, __global const int4* skin_nodes,
+                              __global const float4* skin_weights, __global float4* warped,
+                              __global float4* warped_normal) {
+  const int i = get_global_id(0);
+  if (i >= num_bricks * BRICK_VOXELS) return;
+  const int slot = i / BRICK_VOXELS;
+  const int3 g = slot_voxel(brick_coords, slot, i % BRICK_VOXELS);
+  const float3 x = (convert_float3(g) + 0.5f) * vp->voxel_m;
+  const int4 ids = skin_nodes[i];
+  const float4 w = skin_weights[i];
+  if (ids.x < 0) {
     warped[i] = (float4)(0.0f, 0.0f, 0.0f, 0.0f);
     warped_normal[i] = (float4)(0.0f, 0.0f, 0.0f, 0.0f);
     return;
   }
-  float r = 0.0f;
-  if (ids.x >= 0) r = fmax(r, node_residual[ids.x]);
+  float r = node_residual[ids.x];
   if (ids.y >= 0) r = fmax(r, node_residual[ids.y]);
   if (ids.z >= 0) r = fmax(r, node_residual[ids.z]);
   if (ids.w >= 0) r = fmax(r, node_residual[ids.w]);
@@ -455,32 +469,50 @@ __constant float kTetSign[6] = {1.0f, -1.0f, -1.0f, 1.0f, 1.0f, -1.0f};
 // tetrahedron of the split with non-positive volume (a flip). The warped cube's bounding box is
 // scanned over the data lattice (centres (j + 0.5)·voxel); a lattice point inside one of the 6
 // warped tetrahedra gets the barycentric interpolation of the corners' tsdf, weight and colour.
-//   mode 0: insert every data brick the box touches (data pool, counters);
-//   mode 1: atom_min(votes[j], (bits of |tsdf| << 32) | cube id): the smaller |d| wins, ties the
-//           smaller cube id (the result is independent of work-item order);
-//   mode 2: the winner writes its value into the data voxel, weight × weight_scale.
+//   mode 0: one work-item per key voxel: insert every data brick the box touches (data pool,
+//           counters) and append the cube to `cubes` (cube_count[0] counts them);
+//   mode 1: one work-item per listed cube: atom_min(votes[j], (bits of |tsdf| << 32) | cube id):
+//           the smaller |d| wins, ties the smaller cube id (independent of work-item order);
+//   mode 2: the same cubes: the winner writes its value into the data voxel, weight × weight_scale.
 __kernel void warp_cubes(__global const long* keys, __global const int* values, __global const Voxel* voxels,
                          __global const int* brick_coords, __constant const VolumeParams* vp,
                          __global const float4* warped, const int num_bricks, const float edge_min,
                          const float edge_max, const int mode, __global long* dkeys, __global int* dvalues,
                          __global int* dcoords, __global int* dcounters, __global Voxel* dvoxels,
-                         __constant const VolumeParams* dvp, __global ulong* votes, const float weight_scale) {
-  const int i = get_global_id(0);
-  if (i >= num_bricks * BRICK_VOXELS) return;
+                         __constant const VolumeParams* dvp, __global ulong* votes, const float weight_scale,
+                         __global int* cubes, __global int* cube_count) {
+  const int gid = get_global_id(0);
+  int i = gid;
+  if (mode == 0) {
+    if (gid >= num_bricks * BRICK_VOXELS) return;
+  } else {
+    if (gid >= cube_count[0]) return;
+    i = cubes[gid];
+  }
   const int slot = i / BRICK_VOXELS;
-  const int lv = i % BRICK_VOXELS;
-  const int3 g = (int3)(brick_coords[4 * slot] * BRICK_SIZE + (lv & 7),
-                        brick_coords[4 * slot + 1] * BRICK_SIZE + ((lv >> 3) & 7),
-                        brick_coords[4 * slot + 2] * BRICK_SIZE + (lv >> 6));
+  const int3 g = slot_voxel(brick_coords, slot, i % BRICK_VOXELS);
   const int hash_mask = vp->hash_mask;
+  const int lv = i % BRICK_VOXELS;
+  // Corners inside the cube's own brick are indexed directly; the others go through the hash.
+  const int interior = (lv & 7) < 7 && ((lv >> 3) & 7) < 7 && (lv >> 6) < 7;
+  if (warped[i].w != 1.0f || !(voxels[i].weight > 0.0f)) return;  // corner 0 unusable
   float3 p[8];
   float t[8], wt[8];
   float3 col[8];
   int colored = 1, band = 0;
   for (int c = 0; c < 8; ++c) {
     Voxel vx;
-    if (!cube_corner(keys, values, voxels, warped, hash_mask, g + (int3)(c & 1, (c >> 1) & 1, c >> 2), &p[c], &vx))
+    if (interior) {
+      const int idx = i + (c & 1) + ((c >> 1) & 1) * BRICK_SIZE + (c >> 2) * BRICK_SIZE * BRICK_SIZE;
+      const float4 w = warped[idx];
+      if (w.w != 1.0f) return;
+      vx = voxels[idx];
+      if (!(vx.weight > 0.0f)) return;
+      p[c] = w.xyz;
+    } else if (!cube_corner(keys, values, voxels, warped, hash_mask, g + (int3)(c & 1, (c >> 1) & 1, c >> 2), &p[c],
+                            &vx)) {
       return;
+    }
     t[c] = vx.tsdf;
     wt[c] = vx.weight;
     col[c] = unpack_color(vx.color);
@@ -518,6 +550,7 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
       for (int by = b0.y; by <= b1.y; ++by)
         for (int bx = b0.x; bx <= b1.x; ++bx)
           insert_brick(dkeys, dvalues, dcoords, dcounters, dvp->capacity, dvp->hash_mask, (int3)(bx, by, bz));
+    cubes[atomic_inc(&cube_count[0])] = i;
     return;
   }
   const uint cube_id = (uint)i;

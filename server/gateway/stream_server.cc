@@ -268,7 +268,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   }
 
   void QueueText(std::string text) {
-    if (text_queue_.size() >= 8) {  // a client that never reads its replies
+    if (text_queue_.size() >= 32) {  // a client that never reads its replies (the rate limit comes first)
       Reject(server_->metrics.rejected_protocol, kClosePolicy, "control replies not read");
       return;
     }

@@ -370,6 +370,37 @@ TEST_F(StreamServerTest, ConnectionLimitAndHelloTimeout) {
   d.Join();
 }
 
+TEST_F(StreamServerTest, IdleClientIsDisconnected) {
+  StartServer({.idle_timeout = 400ms});
+  TestClient good(server_->port());
+  good.Join();
+  TestClient idle(server_->port());
+  idle.Join();
+  ASSERT_EQ(server_->stats().clients, 2);
+  // `idle` runs no I/O now, so it answers no ping; `good` reads (and answers pings) meanwhile.
+  const auto t0 = std::chrono::steady_clock::now();
+  while (std::chrono::steady_clock::now() - t0 < 1500ms) {
+    Publish();
+    ASSERT_TRUE(good.ReadFrameAtLeast(0).has_value());
+    std::this_thread::sleep_for(50ms);
+  }
+  EXPECT_EQ(server_->stats().clients, 1) << "the idle client was dropped, the reading one kept";
+  ExpectGoodClientStreams(good);
+}
+
+TEST_F(StreamServerTest, ControlMessageRateLimit) {
+  StartServer({.max_control_messages_per_second = 20});
+  TestClient client(server_->port());
+  client.Join();
+  for (int i = 0; i < 5; ++i) ASSERT_FALSE(client.Send(R"({"type":"ping"})"));
+  std::string pong;
+  ASSERT_FALSE(client.Read(&pong));
+  EXPECT_THAT(pong, HasSubstr("pong"));
+  // 60 in a burst: over 20 within one second even if the burst straddles a window boundary.
+  for (int i = 0; i < 60; ++i) client.Send(R"({"type":"ping"})").message();
+  EXPECT_EQ(client.ReadUntilClosed(), kClosePolicy);
+}
+
 TEST_F(StreamServerTest, StaticFilesWithoutTraversal) {
   testing::ScratchDir web("holocap-gateway-web");
   testing::WriteFile(web / "index.html", "<html>viewer</html>");

@@ -3,8 +3,10 @@
 // meshes differ), runs `holocap serve` at --fps, and for N frames measures in a Node client
 // (ws + draco3d) Date.now() − capture_time_ns at the end of the Draco decode. capture_time_ns is
 // taken when the mesh is published (serve pre-encodes; the encode time is reported from /metrics
-// separately). Not a test: prints medians and p99.
-//   node tests/benchmarks/stream_latency.mjs path/to/holocap [frames=300] [fps=30]
+// separately). With STALLED > 0, that many extra clients send the hello and then never read
+// (their sockets paused), to measure what a stalled client costs the others (reliability.md G11).
+// Not a test: prints medians and p99.
+//   node tests/benchmarks/stream_latency.mjs path/to/holocap [frames=300] [fps=30] [stalled=0]
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import http from 'node:http';
@@ -17,7 +19,8 @@ const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..')
 const require = createRequire(path.join(root, 'web', 'package.json'));
 const WebSocket = require('ws');
 const draco3d = require('draco3d');
-const [holocap, framesArg = '300', fpsArg = '30'] = process.argv.slice(2);
+const [holocap, framesArg = '300', fpsArg = '30', stalledArg = '0'] = process.argv.slice(2);
+const STALLED = Number(stalledArg);
 const FRAMES = Number(framesArg), FPS = Number(fpsArg), N = 159;  // 2·158² = 49,928 triangles
 
 function writeGrid(file, phase) {
@@ -59,6 +62,16 @@ const port = await new Promise((resolve) => server.stdout.on('data', (c) => {
   const m = /listening on http:\/\/127\.0\.0\.1:(\d+)\//.exec(out);
   if (m) resolve(Number(m[1]));
 }));
+const stalled = [];
+for (let k = 0; k < STALLED; k++) {
+  const ws = new WebSocket(`ws://127.0.0.1:${port}/stream`);
+  ws.on('open', () => {
+    ws.send(JSON.stringify({ type: 'hello', protocol: 1, token: 't' }));
+    setTimeout(() => ws._socket.pause(), 100);  // reads the welcome, then stops reading
+  });
+  ws.on('error', () => {});
+  stalled.push(ws);
+}
 const dm = await draco3d.createDecoderModule({});
 const latencies = [], decodeMs = [];
 let bytes = 0;
@@ -82,6 +95,10 @@ await new Promise((resolve) => {
 const metrics = await new Promise((resolve) => http.get({ host: '127.0.0.1', port, path: '/metrics' }, (r) => {
   let t = ''; r.on('data', (c) => (t += c)); r.on('end', () => resolve(t));
 }));
+const status = await new Promise((resolve) => http.get({ host: '127.0.0.1', port, path: '/status' }, (r) => {
+  let t = ''; r.on('data', (c) => (t += c)); r.on('end', () => resolve(JSON.parse(t)));
+}));
+for (const ws of stalled) ws.terminate();
 server.kill('SIGTERM');
 fs.rmSync(dir, { recursive: true, force: true });
 const q = (a, p) => { const s = [...a].sort((x, y) => x - y); return s[Math.min(s.length - 1, Math.floor(p * s.length))]; };
@@ -92,3 +109,5 @@ console.log(`  publish → decoded: p50 ${q(latencies, 0.5).toFixed(1)} ms, p99 
             `max ${Math.max(...latencies).toFixed(1)} ms`);
 console.log(`  draco3d decode alone: p50 ${q(decodeMs, 0.5).toFixed(1)} ms, p99 ${q(decodeMs, 0.99).toFixed(1)} ms`);
 console.log(`  Draco encode (server, at load): mean ${encodeMean.toFixed(1)} ms`);
+console.log(`  ${STALLED} stalled clients; server: max_held_frames ${status.max_held_frames}, ` +
+            `frames_dropped ${status.frames_dropped}`);

@@ -56,7 +56,8 @@ void DetectChessboard(const BoardSpec& board, const cv::Mat& gray, const BoardDe
                                          cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE);
   if (found) {
     const double spacing = MinCornerSpacing(corners, board.cols, board.rows);
-    const int half = std::clamp(static_cast<int>(0.5 * spacing), 2, std::max(2, options.subpixel_half_window_px));
+    const double gap_px = spacing * (board.square_m - board.marker_m) / (2 * board.square_m);
+    const int half = std::clamp(static_cast<int>(0.8 * gap_px), 2, std::max(2, options.subpixel_half_window_px));
     cv::cornerSubPix(gray, corners, cv::Size(half, half), cv::Size(-1, -1),
                      cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 30, 1e-4));
   } else {
@@ -107,6 +108,22 @@ void DetectCharuco(const BoardSpec& board, const cv::Mat& gray, const BoardDetec
         "counts squares, and show more of the board)",
         marker_ids.size(), ids.size(), options.min_charuco_corners, board.NumCorners());
     return;
+  }
+  // interpolateCornersCharuco's own refinement stops half a pixel off on sharp (rendered)
+  // edges; refine again, with a window that stays inside the white gap between a corner and the
+  // nearest marker (the marker edges would pull the corner).
+  double spacing = 1e30;
+  const int nx = board.cols - 1;
+  for (size_t i = 0; i < ids.size(); ++i)
+    for (size_t j = i + 1; j < ids.size(); ++j) {
+      const int dx = std::abs(ids[i] % nx - ids[j] % nx), dy = std::abs(ids[i] / nx - ids[j] / nx);
+      if (dx + dy == 1) spacing = std::min(spacing, static_cast<double>(cv::norm(corners[i] - corners[j])));
+    }
+  if (spacing < 1e29) {
+    const double gap_px = spacing * (board.square_m - board.marker_m) / (2 * board.square_m);
+    const int half = std::clamp(static_cast<int>(0.8 * gap_px), 2, std::max(2, options.subpixel_half_window_px));
+    cv::cornerSubPix(gray, corners, cv::Size(half, half), cv::Size(-1, -1),
+                     cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 1e-4));
   }
   for (int i = 0; i < static_cast<int>(ids.size()); ++i) {
     if (ids[i] < 0 || ids[i] >= board.NumCorners()) continue;

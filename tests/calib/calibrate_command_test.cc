@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -140,7 +141,8 @@ TEST(CharucoBoardSubjectTest, TextureMatchesTheBoardFrame) {
   const std::vector<Eigen::Vector3d> object = board.ObjectPoints();
   for (size_t k = 0; k < d.ids.size(); ++k) {
     const Eigen::Vector2d expected = object[d.ids[k]].head<2>() * px_per_m - Eigen::Vector2d(0.5, 0.5);
-    EXPECT_LT((d.corners_px[k] - expected).norm(), 1.0) << d.ids[k];
+    // Exact on the sharp texture (OpenCV's own ChArUco refinement alone is 0.49 px off here).
+    EXPECT_LT((d.corners_px[k] - expected).norm(), 0.05) << d.ids[k];
   }
 }
 
@@ -173,7 +175,9 @@ std::vector<Transform> BoardPoses(const calib::Rig& rig, const calib::BoardSpec&
 TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
   ASSERT_OK_AND_ASSIGN(const calib::Rig truth, calib::LoadRig((testing::SourceDir() / "configs/rig/studio8.yaml").string()));
   ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
-  const int frames = 24;
+  // HOLOCAP_CALIB_RIG_FRAMES=48 runs a longer take (about twice the time).
+  const char* frames_env = std::getenv("HOLOCAP_CALIB_RIG_FRAMES");
+  const int frames = frames_env ? std::max(8, std::atoi(frames_env)) : 24;
   ASSERT_OK_AND_ASSIGN(auto subject, testing::CharucoBoardSubject::Create(board, BoardPoses(truth, board, frames), 30));
   capture::StudioSimulatorOptions sim_options;
   sim_options.threads = 2;
@@ -221,14 +225,59 @@ TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
   std::printf("[ figures  ] rig: rms %.3f px, %d views in %d of %d frames; worst %.3f mm, %.4f deg, depth unit %.4f %%\n",
               j["rms_px"].get<double>(), j["views_used"].get<int>(), j["frames_used"].get<int>(), frames, worst_mm,
               worst_deg, 100 * worst_unit);
-  // Issue #10's targets are 1 mm and 0.05°; this short take (24 frames, 9-13 views per bar,
-  // pixel-centre rendering without anti-aliasing) reaches a few millimetres. The adjustment itself
-  // meets the targets on synthetic corners (rig_calibration_test.cc).
-  EXPECT_LT(worst_mm, 10.0);
-  EXPECT_LT(worst_deg, 0.3);
+  // Issue #10's targets are 1 mm and 0.05°. This 24-frame take (9-13 views per bar, corners from
+  // renders without anti-aliasing, ~0.3 px) gives 0.8-2.6 mm and 0.03-0.08° (bar4 to bar6, the far
+  // side of the ring from the anchor, are worst); the adjustment itself meets the targets on
+  // synthetic corners with 0.15 px noise (rig_calibration_test.cc).
+  EXPECT_LT(worst_mm, 4.0);
+  EXPECT_LT(worst_deg, 0.12);
   // The 1 % depth scale error of bar3 comes back to within 0.1 %, and no other bar is changed by
   // more than that.
   EXPECT_LT(worst_unit, 0.001);
+}
+
+// ChArUco corners detected in rendered views agree with the ground-truth projections: no bias
+// (a half-pixel convention error would show as a mean of ±0.5 px) and a small spread.
+TEST(CharucoBoardSubjectTest, RenderedCornersAreUnbiased) {
+  ASSERT_OK_AND_ASSIGN(const calib::Rig truth, calib::LoadRig((testing::SourceDir() / "configs/rig/studio8.yaml").string()));
+  ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
+  const std::vector<Transform> poses = BoardPoses(truth, board, 8);
+  ASSERT_OK_AND_ASSIGN(auto subject, testing::CharucoBoardSubject::Create(board, poses, 30));
+  capture::StudioSimulatorOptions options;
+  options.threads = 2;
+  ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(truth, std::move(subject), options));
+  const std::vector<Eigen::Vector3d> object = board.ObjectPoints();
+  Eigen::Vector2d bias = Eigen::Vector2d::Zero();
+  int corners = 0;
+  std::vector<double> view_rms;
+  for (int f = 0; f < 8; ++f) {
+    ASSERT_OK_AND_ASSIGN(const capture::SimulatedFrame frame, sim->Render(f));
+    for (const capture::Frame& fm : frame.frame_set.frames) {
+      Image<uint8_t> gray(fm.color.width(), fm.color.height());
+      for (size_t i = 0; i < gray.size(); ++i) gray.data()[i] = fm.color.data()[i].g;
+      ASSERT_OK_AND_ASSIGN(const calib::BoardDetection d, calib::DetectBoard(board, gray));
+      if (!d.found) continue;
+      const calib::Sensor& s = truth.sensors[fm.sensor_index];
+      const Transform color_T_board = s.world_T_color().inverse() * poses[f];
+      double sq = 0;
+      for (size_t k = 0; k < d.ids.size(); ++k) {
+        const Eigen::Vector2d e = d.corners_px[k] - s.color.Project(color_T_board * object[d.ids[k]]);
+        bias += e;
+        sq += e.squaredNorm();
+        ++corners;
+      }
+      view_rms.push_back(std::sqrt(sq / d.ids.size()));
+    }
+  }
+  ASSERT_GE(view_rms.size(), 16u);
+  bias /= corners;
+  std::sort(view_rms.begin(), view_rms.end());
+  const double median = view_rms[view_rms.size() / 2];
+  std::printf("[ figures  ] rendered ChArUco corners: %zu views, %d corners, bias (%.3f, %.3f) px, median view rms %.3f "
+              "px, worst %.3f px\n",
+              view_rms.size(), corners, bias.x(), bias.y(), median, view_rms.back());
+  EXPECT_LT(bias.norm(), 0.05);
+  EXPECT_LT(median, 0.5);
 }
 
 }  // namespace

@@ -1,0 +1,174 @@
+// End to end: `holocap simulate` renders a short CesiumMan take on the small 8-bar studio and
+// `holocap reconstruct` must produce one accurate mesh per frame with a valid manifest and report;
+// damaged frames (a deleted depth image, a truncated PNG, a frame whose views are all empty) are
+// skipped and reported while the run goes on; Ctrl-C stops cleanly with a valid output.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <fcntl.h>
+#include <fmt/format.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <fstream>
+#include <thread>
+
+#include "capture/image_io.h"
+#include "capture/sequence.h"
+#include "core/mesh_manifest.h"
+#include "core/ply_io.h"
+#include "core/surface_metrics.h"
+#include "support/test_env.h"
+
+namespace holocap {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+int Holocap(const std::string& args, std::string* err = nullptr) {
+  testing::ScratchDir log("holocap-reconstruct-log");
+  const std::string cmd =
+      (testing::BinaryDir() / "bin/holocap").string() + " " + args + " >/dev/null 2>" + (log / "err").string();
+  const int status = std::system(cmd.c_str());
+  if (err) *err = testing::ReadFile(log / "err");
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+std::string SmallRig() { return (testing::SourceDir() / "configs/rig/studio8-small.yaml").string(); }
+
+nlohmann::json ReadJson(const fs::path& p) { return nlohmann::json::parse(testing::ReadFile(p)); }
+
+// Every frame in the manifest names a readable mesh.
+void ExpectValidOutput(const fs::path& out, size_t* frames) {
+  ASSERT_OK_AND_ASSIGN(MeshManifest m, ReadMeshManifest((out / "manifest.json").string()));
+  for (const MeshManifestFrame& f : m.frames) {
+    ASSERT_OK_AND_ASSIGN(TriangleMesh mesh, ReadPly((out / f.file).string()));
+    EXPECT_GT(mesh.num_triangles(), 1000u) << f.file;
+  }
+  const nlohmann::json report = ReadJson(out / "report.json");
+  EXPECT_EQ(report["format"], "holocap-reconstruct-report");
+  EXPECT_GT(report["peak_rss_mb"].get<double>(), 0.0);
+  *frames = m.frames.size();
+}
+
+TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {
+  testing::ScratchDir dir("holocap-reconstruct");
+  const std::string seq = (dir / "seq").string(), out = (dir / "out").string();
+  ASSERT_EQ(Holocap("-q simulate --rig " + SmallRig() + " --subject cesiumman --frames 3 --jpeg --out " + seq), 0);
+  std::string err;
+  ASSERT_EQ(Holocap("-q reconstruct --sequence " + seq + " --out " + out, &err), 0) << err;
+  size_t frames = 0;
+  ExpectValidOutput(out, &frames);
+  ASSERT_EQ(frames, 3u);
+  const nlohmann::json report = ReadJson(fs::path(out) / "report.json");
+  ASSERT_EQ(report["frames"].size(), 3u);
+  EXPECT_EQ(report["frames_lost"], 0);
+  EXPECT_EQ(report["frames"][0]["key_event"], "init");
+  for (const auto& f : report["frames"]) {
+    EXPECT_THAT(std::string(f["tracking"]), ::testing::AnyOf("OK", "DEGRADED"));
+    EXPECT_TRUE(f["ms"].contains("views"));
+  }
+  EXPECT_GT(report["frames"][2]["solver"]["iterations"].get<int>(), 0);
+
+  // Accuracy against the ground truth of each frame (the eval command's metric).
+  ASSERT_OK_AND_ASSIGN(auto reader, capture::SequenceReader::Open(seq));
+  for (int f = 0; f < 3; ++f) {
+    ASSERT_OK_AND_ASSIGN(TriangleMesh mesh, ReadPly(fmt::format("{}/mesh/{:06d}.ply", out, f)));
+    ASSERT_OK_AND_ASSIGN(TriangleMesh gt, reader->ReadGroundTruthMesh(f));
+    ASSERT_OK_AND_ASSIGN(SurfaceDistances d, ComputeSurfaceDistances(mesh, gt, {.num_samples = 20000, .seed = 1}));
+    const SurfaceMetrics m = SummarizeSurfaceDistances(d);
+    // Measured 1.6–1.9 mm mean, 5.0–6.0 mm p95, 89% within 5 mm (the unobserved GT parts).
+    EXPECT_LT(m.accuracy_mean_mm, 3.0) << "frame " << f;
+    EXPECT_LT(m.accuracy_p95_mm, 9.0) << "frame " << f;
+    EXPECT_GT(m.completeness_5mm, 0.8) << "frame " << f;
+  }
+}
+
+TEST(ReconstructTest, DamagedFramesAreSkippedAndReported) {
+  testing::ScratchDir dir("holocap-reconstruct-bad");
+  const fs::path seq = dir / "seq", out = dir / "out";
+  ASSERT_EQ(Holocap("-q simulate --rig " + SmallRig() + " --subject cesiumman --frames 5 --jpeg --out " +
+                    seq.string()),
+            0);
+  // Frame 1: one view's depth image deleted. Frame 2: one depth PNG truncated. Frame 3: every
+  // view's depth all zero (valid PNGs).
+  fs::remove(seq / "bar2/depth/000001.png");
+  {
+    const std::string png = testing::ReadFile(seq / "bar5/depth/000002.png");
+    std::ofstream(seq / "bar5/depth/000002.png", std::ios::binary).write(png.data(), png.size() / 3);
+  }
+  for (int s = 0; s < 8; ++s) {
+    const fs::path p = seq / fmt::format("bar{}/depth/000003.png", s);
+    ASSERT_OK_AND_ASSIGN(DepthImage d, capture::ReadDepthPng(p, 0.001));
+    for (int y = 0; y < d.height(); ++y)
+      for (int x = 0; x < d.width(); ++x) d.counts.at(x, y) = 0;
+    ASSERT_OK(capture::WriteDepthPng(d, p));
+  }
+  std::string err;
+  ASSERT_EQ(Holocap("-q reconstruct --sequence " + seq.string() + " --out " + out.string(), &err), 0) << err;
+  size_t frames = 0;
+  ExpectValidOutput(out, &frames);
+  EXPECT_EQ(frames, 2u);  // frames 0 and 4
+  const nlohmann::json report = ReadJson(out / "report.json");
+  EXPECT_EQ(report["frames_skipped"], 3);
+  ASSERT_EQ(report["frames"].size(), 5u);
+  for (int f : {1, 2, 3}) EXPECT_TRUE(report["frames"][f].value("skipped", false)) << "frame " << f;
+  EXPECT_THAT(std::string(report["frames"][1]["message"]), HasSubstr("000001.png"));
+  EXPECT_THAT(std::string(report["frames"][2]["message"]), HasSubstr("000002.png"));
+  EXPECT_THAT(std::string(report["frames"][3]["message"]), HasSubstr("no view has any valid depth"));
+  // Frame 4 is tracked across the three-frame gap.
+  EXPECT_THAT(std::string(report["frames"][4]["tracking"]), ::testing::AnyOf("OK", "DEGRADED"));
+
+  // Bad options name themselves.
+  EXPECT_NE(Holocap("-q reconstruct --sequence " + seq.string() + " --out " + (dir / "out3").string() +
+                    " --frames 9:2", &err),
+            0);
+  EXPECT_THAT(err, HasSubstr("--frames"));
+  // A sequence without one sensor's folder cannot be opened: a clear error naming it.
+  fs::remove_all(seq / "bar6");
+  EXPECT_NE(Holocap("-q reconstruct --sequence " + seq.string() + " --out " + (dir / "out2").string(), &err), 0);
+  EXPECT_THAT(err, HasSubstr("bar6"));
+}
+
+TEST(ReconstructTest, InterruptLeavesAValidOutput) {
+  testing::ScratchDir dir("holocap-reconstruct-int");
+  const fs::path seq = dir / "seq", out = dir / "out";
+  ASSERT_EQ(Holocap("-q simulate --rig " + SmallRig() + " --subject cesiumman --frames 12 --jpeg --out " +
+                    seq.string()),
+            0);
+  const std::string bin = (testing::BinaryDir() / "bin/holocap").string();
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    const int devnull = ::open("/dev/null", O_WRONLY);
+    dup2(devnull, 1);
+    dup2(devnull, 2);
+    execl(bin.c_str(), bin.c_str(), "-q", "reconstruct", "--sequence", seq.c_str(), "--out", out.c_str(), nullptr);
+    _exit(127);
+  }
+  // Interrupt once the first frames are on disk.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::minutes(3);
+  while (std::chrono::steady_clock::now() < deadline) {
+    auto m = ReadMeshManifest((out / "manifest.json").string());
+    if (m.ok() && m->frames.size() >= 2) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_EQ(kill(pid, SIGINT), 0);
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_NE(WEXITSTATUS(status), 0);  // interrupted runs do not report success
+  size_t frames = 0;
+  ExpectValidOutput(out, &frames);
+  EXPECT_GE(frames, 2u);
+  EXPECT_LT(frames, 12u);
+  EXPECT_EQ(ReadJson(out / "report.json")["frames_processed"].get<size_t>(), frames);
+}
+
+}  // namespace
+}  // namespace holocap

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # make demo: the most complete job holocap has, on the embedded sample.
-# Today: OpenCL devices → simulate the sample take (CesiumMan walk, 8 bars) → validate it.
+# OpenCL devices → simulate the sample take (CesiumMan walk, 8 bars) → validate it → reconstruct
+# it non-rigidly (one mesh per frame) → score the meshes against the ground truth.
 set -euo pipefail
 build=${1:-build}
 bin="$build/bin/holocap"
@@ -21,5 +22,13 @@ fi
 echo "== Checking the sample"
 "$bin" sequence check "$sample"
 
+out="$build/demo/reconstruct"
+echo "== Reconstructing the sample into $out (holocap reconstruct)"
+"$bin" reconstruct --sequence "$sample" --out "$out" --config configs/pipeline/reconstruct.yaml
+
+echo "== Scoring the meshes against the ground truth (holocap eval)"
+"$bin" eval --sequence "$sample" --meshes "$out" --json "$out/eval.json"
+
 echo
-echo "demo: result: $(cd "$sample" && pwd)  (a holocap sequence v1: 8 sensors, depth + colour + masks, ground-truth meshes)"
+echo "demo: sequence: $(cd "$sample" && pwd)  (a holocap sequence v1: 8 sensors, depth + colour + masks, ground-truth meshes)"
+echo "demo: meshes:   $(cd "$out" && pwd)/mesh  (manifest.json, report.json, eval.json beside them)"

@@ -1,0 +1,37 @@
+# holocap reconstruct: non-rigid capture of a multi-view sequence (server/pipeline.h frame flow).
+# Every key is optional; these are the defaults. Override on the command line:
+#   holocap reconstruct ... --set key_frame.rekey_error=0.2
+fusion:
+  voxel_m: 0.005                 # 5 mm voxels, key and data volumes (algorithm.md §12)
+  truncation_m: 0.025            # μ = 2.5 cm (F4D fusion_mu); also the §8 residual's μ
+  max_weight: 128                # running-average cap
+  max_bricks: 16384              # per volume: 16384 × 512 voxels × 12 B = 96 MiB (key and data)
+views:
+  bilateral: true                # 5×5 bilateral, σ_d 2 cm, σ_s 2 px (§2.1)
+  use_masks: true                # depth outside the foreground masks is dropped
+graph:
+  node_spacing_m: 0.04           # ED node cubes (§3, F4D ed_nodes_res)
+  max_nodes: 4000                # above it the spacing doubles (F4D ED_NODES_NUM_MAX)
+  heat_skinning: true            # §9 heat-diffusion skinning of the key mesh
+tracking:
+  correspondences: none          # none | prediction (learned: issue #11)
+  forward: 3                     # LM iterations per pass (§7: 3 forward, 2 backward, 2 final)
+  backward: 2
+  final: 2
+  solver_vertex_stride: 2        # every n-th key-mesh vertex enters the solve
+  data_stride_px: 2              # data cloud: every n-th pixel in x and y
+  rigid_iterations: 10           # multi-view rigid ICP before the non-rigid passes
+warp_fusion:
+  same_surface_min: 0.8          # C of the same-surface test (§10.3, eq. 10)
+  association_m: 0.010           # pixel ↔ warped key vertex association (§10.3, 10 mm)
+  free_space_weight: 0.5         # weight of a free-space observation in key fusion
+  replace_residual: 0.7          # §8: voxels whose nodes reach this are reset and not warped
+  edge_min: 0.5                  # §11 distorted-cube test: warped edge in [0.5, 2] voxels …
+  edge_max: 2.0                  # … and no flipped tetrahedron
+  warped_weight_scale: 1.0       # weight of warped key content against the current depth
+key_frame:
+  rekey_error: 0.15              # fraction of observed key vertices with residual >= 0.7:
+                                 #   at or above it the frame is DEGRADED and becomes the new key
+  lost_error: 0.5                # at or above it (or a failed solve) the frame is LOST and the
+                                 #   key is re-initialised from its depth
+  min_key_vertices: 200          # a smaller key mesh cannot be tracked

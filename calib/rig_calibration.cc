@@ -177,37 +177,77 @@ Result<RigCalibration> CalibrateRigExtrinsics(const BoardSpec& board, const Rig&
   std::vector<Pose6> cam_params(n_sensors), board_params(n_frames);
   for (int s = 0; s < n_sensors; ++s) cam_params[s] = ToPose6(world_T_color[s].inverse());
   for (int f = 0; f < n_frames; ++f) board_params[f] = ToPose6(world_T_board[f]);
-  ceres::Problem problem;
-  int observations = 0, corners = 0;
+  // One solve over the active views; then views whose RMS is far above the rest (a corner
+  // mis-detected, a grazing view) are dropped and the adjustment is run again from there.
+  std::vector<std::vector<bool>> active(n_frames, std::vector<bool>(n_sensors, false));
   for (int f = 0; f < n_frames; ++f)
-    for (int s = 0; s < n_sensors; ++s) {
-      if (!seen[f][s] || !known_frame[f]) continue;
-      ++observations;
-      const BoardDetection& d = detections[f][s];
-      for (size_t k = 0; k < d.ids.size(); ++k) {
-        auto* cost = new ceres::AutoDiffCostFunction<CornerResidual, 2, 6, 6>(
-            new CornerResidual(rig.sensors[s].color, object[d.ids[k]], d.corners_px[k]));
-        problem.AddResidualBlock(cost, new ceres::HuberLoss(options.huber_px), cam_params[s].p, board_params[f].p);
-        ++corners;
+    for (int s = 0; s < n_sensors; ++s) active[f][s] = seen[f][s] && known_frame[f];
+  auto view_rms = [&](int f, int s) {
+    const BoardDetection& d = detections[f][s];
+    const Transform cb = FromPose6(cam_params[s]) * FromPose6(board_params[f]);
+    double sq = 0;
+    for (size_t k = 0; k < d.ids.size(); ++k)
+      sq += (rig.sensors[s].color.Project(cb * object[d.ids[k]]) - d.corners_px[k]).squaredNorm();
+    return std::sqrt(sq / std::max<size_t>(1, d.ids.size()));
+  };
+  int observations = 0, corners = 0, iterations = 0, dropped = 0;
+  for (int pass = 0; pass < 2; ++pass) {
+    ceres::Problem problem;
+    observations = corners = 0;
+    for (int f = 0; f < n_frames; ++f)
+      for (int s = 0; s < n_sensors; ++s) {
+        if (!active[f][s]) continue;
+        ++observations;
+        const BoardDetection& d = detections[f][s];
+        for (size_t k = 0; k < d.ids.size(); ++k) {
+          auto* cost = new ceres::AutoDiffCostFunction<CornerResidual, 2, 6, 6>(
+              new CornerResidual(rig.sensors[s].color, object[d.ids[k]], d.corners_px[k]));
+          problem.AddResidualBlock(cost, new ceres::HuberLoss(options.huber_px), cam_params[s].p, board_params[f].p);
+          ++corners;
+        }
       }
-    }
-  problem.SetParameterBlockConstant(cam_params[options.anchor_sensor].p);
-  ceres::Solver::Options solver_options;
-  solver_options.linear_solver_type = ceres::SPARSE_SCHUR;
-  solver_options.max_num_iterations = options.max_iterations;
-  solver_options.function_tolerance = 1e-12;
-  solver_options.parameter_tolerance = 1e-12;
-  solver_options.gradient_tolerance = 1e-14;
-  solver_options.num_threads = 1;
-  ceres::Solver::Summary summary;
-  ceres::Solve(solver_options, &problem, &summary);
-  if (!summary.IsSolutionUsable())
-    return InternalError(fmt::format("calibrate rig: the bundle adjustment failed: {}", summary.message));
+    problem.SetParameterBlockConstant(cam_params[options.anchor_sensor].p);
+    ceres::Solver::Options solver_options;
+    solver_options.linear_solver_type = ceres::SPARSE_SCHUR;
+    solver_options.max_num_iterations = options.max_iterations;
+    solver_options.function_tolerance = 1e-12;
+    solver_options.parameter_tolerance = 1e-12;
+    solver_options.gradient_tolerance = 1e-14;
+    solver_options.num_threads = 1;
+    ceres::Solver::Summary summary;
+    ceres::Solve(solver_options, &problem, &summary);
+    if (!summary.IsSolutionUsable())
+      return InternalError(fmt::format("calibrate rig: the bundle adjustment failed: {}", summary.message));
+    iterations += static_cast<int>(summary.iterations.size());
+    if (pass == 1 || options.outlier_view_factor <= 0) break;
+    std::vector<double> all;
+    for (int f = 0; f < n_frames; ++f)
+      for (int s = 0; s < n_sensors; ++s)
+        if (active[f][s]) all.push_back(view_rms(f, s));
+    std::nth_element(all.begin(), all.begin() + all.size() / 2, all.end());
+    const double limit = std::max(options.min_outlier_rms_px, options.outlier_view_factor * all[all.size() / 2]);
+    std::vector<int> remaining(n_sensors, 0);
+    for (int f = 0; f < n_frames; ++f)
+      for (int s = 0; s < n_sensors; ++s) remaining[s] += active[f][s];
+    for (int f = 0; f < n_frames; ++f)
+      for (int s = 0; s < n_sensors; ++s) {
+        if (!active[f][s] || view_rms(f, s) <= limit || remaining[s] <= options.min_views_per_sensor) continue;
+        // Keep the frame linked to at least one other active view.
+        int others = 0;
+        for (int t = 0; t < n_sensors; ++t) others += t != s && active[f][t];
+        if (others == 0) continue;
+        active[f][s] = false;
+        --remaining[s];
+        ++dropped;
+      }
+    if (dropped == 0) break;
+  }
 
   RigCalibration out;
   out.rig = rig;
-  out.iterations = static_cast<int>(summary.iterations.size());
+  out.iterations = iterations;
   out.observations = observations;
+  out.views_dropped = dropped;
   out.world_T_board.resize(n_frames, Transform::Identity());
   out.board_seen = known_frame;
   for (int f = 0; f < n_frames; ++f) {
@@ -225,7 +265,7 @@ Result<RigCalibration> CalibrateRigExtrinsics(const BoardSpec& board, const Rig&
     double sq = 0;
     int n = 0;
     for (int f = 0; f < n_frames; ++f) {
-      if (!seen[f][s] || !known_frame[f]) continue;
+      if (!active[f][s]) continue;
       const BoardDetection& d = detections[f][s];
       const Transform cb = wc.inverse() * out.world_T_board[f];
       for (size_t k = 0; k < d.ids.size(); ++k) {

@@ -32,6 +32,11 @@ struct RigCalibrationOptions {
   int min_views_per_sensor = 3;  // frames in which a sensor must see the board
   double huber_px = 1.0;         // robust loss scale of the reprojection residuals
   int max_iterations = 200;
+  // After a first adjustment, views whose RMS exceeds max(min_outlier_rms_px, this × the median
+  // view RMS) are dropped (never below min_views_per_sensor per sensor, never a frame's last view)
+  // and the adjustment is run again. 0 disables.
+  double outlier_view_factor = 3.0;
+  double min_outlier_rms_px = 1.0;
 };
 
 struct SensorCalibrationReport {
@@ -45,6 +50,7 @@ struct RigCalibration {
   double rms_px = 0;   // over all corners of all used views
   int frames_used = 0;  // frames with the board in at least one calibrated sensor
   int observations = 0;  // (frame, sensor) views used
+  int views_dropped = 0;  // views left out as outliers
   std::vector<SensorCalibrationReport> sensors;
   std::vector<Transform> world_T_board;  // per input frame (identity where unseen)
   std::vector<bool> board_seen;          // per input frame

@@ -354,6 +354,7 @@ class CalibrateCommand final : public Command {
                       {"frames", detections.size()},
                       {"frames_used", c.frames_used},
                       {"views_used", c.observations},
+                      {"views_dropped", c.views_dropped},
                       {"iterations", c.iterations},
                       {"depth_scale_applied", apply_depth_scale_},
                       {"sensors", sensors},

@@ -95,7 +95,7 @@ class ServeCommand final : public Command {
     subcommand_->add_option("--position-bits", position_bits_, "Draco position quantisation bits")
         ->check(CLI::Range(8, 20))
         ->capture_default_str();
-    subcommand_->add_option("--frames", max_frames_, "Exit after publishing this many meshes (0: never)")
+    subcommand_->add_option("--frames", max_frames_, "Exit after publishing this many meshes, or after the last one without --loop (0: never)")
         ->check(CLI::NonNegativeNumber);
   }
 
@@ -159,6 +159,7 @@ class ServeCommand final : public Command {
       if (++index == encoded.size()) {
         index = 0;
         if (!loop) {
+          if (max_frames_ > 0) break;  // --frames without --loop: stop after the last mesh
           done = true;
           std::printf("holocap serve: all %zu meshes sent; serving until SIGINT/SIGTERM\n", encoded.size());
           std::fflush(stdout);

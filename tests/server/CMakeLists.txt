@@ -1,6 +1,7 @@
 # Gateway (issue #8): the HCM1 header, the Draco round trip, and the Beast server against a Beast
 # client in the test.
-set(SERVER_GATEWAY_TEST_SOURCES stream_header_test.cc draco_mesh_codec_test.cc stream_server_test.cc)
+set(SERVER_GATEWAY_TEST_SOURCES stream_header_test.cc draco_mesh_codec_test.cc stream_server_test.cc
+  serve_command_test.cc)
 holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json)
 add_dependencies(server_test holocap)
 

@@ -136,10 +136,14 @@ json FrameJson(const FrameReport& r) {
                    {"pairs_forward", m.forward_pairs},
                    {"pairs_backward", m.backward_pairs},
                    {"data_points", m.data_points}};
+    double backward_ms = 0;
+    for (const solver::SolveReport& b : m.backward) backward_ms += b.ms;
+    j["solver"]["ms"] = {{"total", m.ms}, {"forward", m.forward.ms}, {"backward", backward_ms}, {"final", m.final.ms}};
   }
   j["volume"] = {{"key_bricks", r.warp.key_bricks},
                  {"data_bricks_warped", r.warp.data_bricks},
                  {"data_bricks_dropped", r.warp.data_dropped},
+                 {"warped_cubes", r.warp.warped_cubes},
                  {"bricks_in_use", r.integrate.bricks_in_use},
                  {"bricks_dropped", r.integrate.dropped_bricks}};
   return j;

@@ -9,7 +9,8 @@ set(CALIB_CALIBRATION_SOURCES
   board_detection.cc
   intrinsics_calibration.cc
   stereo_calibration.cc
-  rig_calibration.cc)
+  rig_calibration.cc
+  calibration_export.cc)
 find_package(Ceres REQUIRED)
 set(CALIB_CALIBRATION_DEPS opencv_core opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_aruco Ceres::ceres)
 holocap_add_module(calib

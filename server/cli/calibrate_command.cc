@@ -19,6 +19,7 @@
 
 #include "calib/board_detection.h"
 #include "calib/board_spec.h"
+#include "calib/calibration_export.h"
 #include "calib/intrinsics_calibration.h"
 #include "calib/rig_calibration.h"
 #include "calib/rig_io.h"
@@ -171,9 +172,21 @@ class CalibrateCommand final : public Command {
         ->capture_default_str()
         ->check(CLI::Range(1, 100000));
     rig_->add_flag("--json", json_, "Print one JSON object (docs/formats.md) on stdout");
+
+    export_ = subcommand_->add_subcommand("export", "Write a rig.yaml's cameras as a Kalibr camchain or OpenCV YAML");
+    export_->add_option("--rig", rig_path_, "The rig.yaml to export")->required();
+    export_->add_option("--format", format_, "kalibr (every sensor) or opencv (one sensor, --sensor)")
+        ->required()
+        ->check(CLI::IsMember({"kalibr", "opencv"}));
+    export_->add_option("--camera", camera_, "Which camera of each sensor: color or depth")
+        ->capture_default_str()
+        ->check(CLI::IsMember({"color", "depth"}));
+    export_->add_option("--sensor", sensor_, "Sensor id (--format opencv; default the first)");
+    export_->add_option("--out", out_, "Output file")->required();
   }
 
   Status Run(const GlobalOptions&) override {
+    if (export_->parsed()) return RunExport();
     Result<calib::BoardSpec> board = calib::ParseBoardSpec(board_);
     if (!board.ok()) return board.status().WithContext("--board");
     if (intrinsics_->parsed()) return RunIntrinsics(*board);
@@ -367,6 +380,20 @@ class CalibrateCommand final : public Command {
     return OkStatus();
   }
 
+  Status RunExport() {
+    HOLOCAP_ASSIGN_OR_RETURN(const calib::Rig rig, calib::LoadRig(rig_path_));
+    const calib::ExportCamera camera = camera_ == "depth" ? calib::ExportCamera::kDepth : calib::ExportCamera::kColor;
+    Result<std::string> text = format_ == "kalibr"
+                                   ? calib::RigToKalibrCamchain(rig, camera)
+                                   : calib::SensorToOpenCvYaml(rig, sensor_.empty() ? rig.sensors.front().id : sensor_, camera);
+    if (!text.ok()) return text.status().WithContext(rig_path_);
+    if (Status s = WriteFileAtomically(out_, *text); !s.ok()) return s.WithContext("--out");
+    spdlog::info("calibrate export: wrote {} ({} {})", out_, format_, camera_);
+    return OkStatus();
+  }
+
+  CLI::App* export_ = nullptr;
+  std::string rig_path_, format_, camera_ = "color", sensor_;
   CLI::App* intrinsics_ = nullptr;
   CLI::App* rig_ = nullptr;
   std::string sequence_, anchor_;

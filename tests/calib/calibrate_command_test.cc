@@ -122,6 +122,32 @@ TEST(CalibrateCommandTest, BadInputSaysWhatIsMissing) {
   EXPECT_THAT(r.err, HasSubstr("/nonexistent/left01.jpg: no such image file"));
 }
 
+TEST(CalibrateCommandTest, ExportWritesKalibrAndOpenCv) {
+  const std::string rig_path = (testing::SourceDir() / "configs/rig/studio8.yaml").string();
+  ASSERT_OK_AND_ASSIGN(const calib::Rig rig, calib::LoadRig(rig_path));
+  testing::ScratchDir dir("holocap-calibrate-export");
+  const std::string camchain = (dir / "camchain.yaml").string(), cam = (dir / "bar3.yaml").string();
+  CommandRun r = Holocap("-q calibrate export --rig " + rig_path + " --format kalibr --out " + camchain);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  ASSERT_OK_AND_ASSIGN(const calib::Rig kalibr, calib::ImportKalibrCamchain(camchain));
+  ASSERT_EQ(kalibr.sensors.size(), rig.sensors.size());
+  const Transform c0_T_world = rig.sensors[0].world_T_color().inverse();
+  for (size_t i = 0; i < rig.sensors.size(); ++i)
+    EXPECT_LT((kalibr.sensors[i].world_T_depth.matrix() - (c0_T_world * rig.sensors[i].world_T_color()).matrix())
+                  .cwiseAbs()
+                  .maxCoeff(),
+              1e-9)
+        << i;
+  r = Holocap("-q calibrate export --rig " + rig_path + " --format opencv --sensor bar3 --camera depth --out " + cam);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  ASSERT_OK_AND_ASSIGN(const calib::Rig one, calib::ImportOpenCvCalibration(cam, {.sensor_id = "bar3"}));
+  EXPECT_EQ(one.sensors[0].depth.fx, rig.sensors[3].depth.fx);
+  EXPECT_LT((one.sensors[0].world_T_depth.matrix() - rig.sensors[3].world_T_depth.matrix()).cwiseAbs().maxCoeff(), 1e-9);
+  r = Holocap("-q calibrate export --rig " + rig_path + " --format opencv --sensor nope --out " + cam);
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_THAT(r.err, HasSubstr("no sensor 'nope'"));
+}
+
 constexpr double kPi = 3.14159265358979323846;
 constexpr const char* kBoard = "charuco:5x7:0.15:0.11:DICT_4X4_50";
 

@@ -25,6 +25,7 @@ GatewayMetrics::GatewayMetrics() : registry_(std::make_shared<prometheus::Regist
   rejected_origin = &rejected.Add({{"reason", "origin"}});
   rejected_full = &rejected.Add({{"reason", "connections"}});
   rejected_protocol = &rejected.Add({{"reason", "protocol"}});
+  rejected_slow = &rejected.Add({{"reason", "slow"}});
   clients = &prometheus::BuildGauge().Name("holocap_stream_clients").Help("Clients past the hello, streaming")
                  .Register(*registry_).Add({});
   const prometheus::Histogram::BucketBoundaries buckets = {0.0005, 0.001, 0.002, 0.005, 0.01, 0.02,

@@ -27,6 +27,7 @@ class GatewayMetrics {
   prometheus::Counter* rejected_origin = nullptr;        // …{reason="origin"}
   prometheus::Counter* rejected_full = nullptr;          // …{reason="connections"}
   prometheus::Counter* rejected_protocol = nullptr;      // …{reason="protocol"} (bad hello, too big, malformed)
+  prometheus::Counter* rejected_slow = nullptr;          // …{reason="slow"} (stopped reading)
   prometheus::Gauge* clients = nullptr;                  // holocap_stream_clients (streaming)
   prometheus::Histogram* encode_seconds = nullptr;       // holocap_stream_encode_seconds
   prometheus::Histogram* send_seconds = nullptr;         // holocap_stream_send_seconds: Publish → write done

@@ -151,6 +151,19 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   // current write finishes.
   void Offer(const FramePtr& frame) {
     if (!streaming_ || closing_) return;
+    if (in_flight_ && Clock::now() - write_started_ > server_->options.slow_client_timeout) {
+      // One message has been stuck longer than the limit: the peer stopped reading. A close
+      // frame cannot get past the full send buffer, so end the connection.
+      ++server_->rejected;
+      server_->metrics.rejected_slow->Increment();
+      spdlog::info("gateway: closing a client that read nothing for {} ms",
+                   server_->options.slow_client_timeout.count());
+      closing_ = close_sent_ = true;
+      pending_.reset();
+      text_queue_.clear();
+      Abort();
+      return;
+    }
     if (pending_) {
       ++server_->frames_dropped;
       server_->metrics.client_latest_drops->Increment();
@@ -160,11 +173,8 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     MaybeWrite();
   }
 
-  // After the io loop has stopped: closes the socket.
-  void Abort() {
-    beast::error_code ec;
-    beast::get_lowest_layer(ws_).socket().close(ec);
-  }
+  // Closes the socket (pending operations fail; used for stuck clients and after the loop stops).
+  void Abort() { beast::get_lowest_layer(ws_).close(); }
 
   void Close(uint16_t code, std::string reason) {
     if (closing_) return;
@@ -301,6 +311,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     if (!pending_) return;
     in_flight_ = std::move(pending_);
     pending_.reset();
+    write_started_ = Clock::now();
     writing_ = true;
     ws_.binary(true);
     ws_.async_write(net::buffer(in_flight_->bytes), [self = shared_from_this()](beast::error_code ec, size_t n) {
@@ -334,6 +345,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   std::deque<std::string> text_queue_;
   std::string text_in_flight_;
   FramePtr in_flight_, pending_;
+  Clock::time_point write_started_;
   bool streaming_ = false, writing_ = false, closing_ = false, close_sent_ = false;
   websocket::close_reason close_reason_;
   Clock::time_point window_start_ = Clock::now();
@@ -530,6 +542,7 @@ Status StreamServerOptions::Validate() const {
     return InvalidArgumentError("handshake_timeout / idle_timeout: must be positive");
   if (max_control_messages_per_second < 1)
     return InvalidArgumentError("max_control_messages_per_second: at least 1");
+  if (slow_client_timeout.count() <= 0) return InvalidArgumentError("slow_client_timeout: must be positive");
   if (!web_root.empty() && !std::filesystem::is_directory(web_root))
     return InvalidArgumentError(fmt::format("web_root '{}': not a directory (the viewer lives in web/)", web_root));
   return OkStatus();

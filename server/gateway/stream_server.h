@@ -50,6 +50,9 @@ struct StreamServerOptions {
   std::chrono::milliseconds handshake_timeout{5000};  // HTTP request, upgrade, and the hello
   std::chrono::milliseconds idle_timeout{30000};      // no data from the client; a ping at half
   int max_control_messages_per_second = 20;
+  // A client whose current mesh message has not been written for this long (it stopped reading)
+  // is disconnected; its queue never exceeds 2 frames meanwhile.
+  std::chrono::milliseconds slow_client_timeout{5000};
 
   // kInvalidArgument naming the field.
   Status Validate() const;

@@ -420,7 +420,7 @@ TEST_F(StreamServerTest, StaticFilesWithoutTraversal) {
 }
 
 TEST_F(StreamServerTest, StalledClientHoldsAtMostTwoFramesAndDoesNotSlowOthers) {
-  StartServer();
+  StartServer({.slow_client_timeout = 60s});  // kept connected here, however slow the machine
   // A larger mesh with seeded colours (incompressible), so the stalled client's socket buffers
   // fill within a few dozen frames.
   ASSERT_OK_AND_ASSIGN(mesh_, EncodeDracoMesh(test_meshes::WavyGrid(120, 9), {.position_bits = 16}));
@@ -452,6 +452,37 @@ TEST_F(StreamServerTest, StalledClientHoldsAtMostTwoFramesAndDoesNotSlowOthers) 
   EXPECT_EQ(stats.max_held_frames, 2) << "the stalled client's queue filled (the test is not vacuous)";
   EXPECT_GT(stats.frames_dropped, 0u);
   EXPECT_EQ(stats.clients, 2);
+}
+
+TEST_F(StreamServerTest, ClientThatStopsReadingIsDisconnectedAfterTheSlowTimeout) {
+  StartServer({.slow_client_timeout = 300ms});
+  ASSERT_OK_AND_ASSIGN(mesh_, EncodeDracoMesh(test_meshes::WavyGrid(120, 9), {.position_bits = 16}));
+  TestClient fast(server_->port()), stalled(server_->port());
+  fast.Join();
+  ASSERT_FALSE(stalled.Connect("", 4096));
+  ASSERT_FALSE(stalled.SendHello());
+  for (int i = 0; i < 200 && server_->stats().clients < 2; ++i) std::this_thread::sleep_for(10ms);
+  ASSERT_EQ(server_->stats().clients, 2);
+  std::atomic<bool> stop{false};
+  std::thread publisher([&] {
+    for (int k = 0; k < 1000 && !stop; ++k) {
+      Publish();
+      std::this_thread::sleep_for(3ms);
+    }
+  });
+  const auto t0 = std::chrono::steady_clock::now();
+  uint64_t next = 0;
+  while (std::chrono::steady_clock::now() - t0 < 5s && server_->stats().clients > 1) {
+    const std::optional<StreamHeader> h = fast.ReadFrameAtLeast(next);
+    ASSERT_TRUE(h.has_value()) << "the fast client kept receiving";
+    next = h->frame_id + 1;
+  }
+  stop = true;
+  publisher.join();
+  EXPECT_EQ(server_->stats().clients, 1) << "the stalled client was disconnected";
+  EXPECT_LE(server_->stats().max_held_frames, 2);
+  EXPECT_THAT(Get(server_->port(), "/metrics").body(), HasSubstr("holocap_stream_rejected_total{reason=\"slow\"} 1"));
+  ExpectGoodClientStreams(fast);
 }
 
 TEST_F(StreamServerTest, StopClosesClientsWithGoingAway) {

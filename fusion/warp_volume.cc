@@ -45,6 +45,7 @@ Status WarpFusionOptions::Validate() const {
   if (splat_px < 0 || splat_px > 4)
     return InvalidArgumentError(fmt::format("WarpFusionOptions.splat_px = {}: must be in [0, 4]", splat_px));
   HOLOCAP_RETURN_IF_ERROR(Finite(free_space_weight, "free_space_weight", 0.0f, 1e3f));
+  HOLOCAP_RETURN_IF_ERROR(Finite(distance_ref_m, "distance_ref_m", 1e-3f, 100.0f));
   HOLOCAP_RETURN_IF_ERROR(Finite(replace_residual, "replace_residual", 0.0f, 1.01f));
   HOLOCAP_RETURN_IF_ERROR(Finite(residual_normal_min, "residual_normal_min", -1.0f, 1.0f));
   HOLOCAP_RETURN_IF_ERROR(Finite(residual_mu_m, "residual_mu_m", 1e-4f, 1.0f));
@@ -285,7 +286,7 @@ Status WarpFusion::FuseKey(const DeviceViews& views, TsdfVolume* key, WarpFusion
         fuse_, key->voxels().get(), key->params_buffer().get(), voxel_warped_.get(), voxel_normals_.get(),
         voxel_nodes_.get(), voxel_weights_.get(), num_voxels, l.depth_m.get(), l.normal.get(), color,
         static_cast<cl_int>(view.has_color), pixels_[v].nodes.get(), pixels_[v].weights.get(), l.camera_buffer.get(),
-        dw[0], dw[1], dw[2], options_.same_surface_min, options_.free_space_weight));
+        dw[0], dw[1], dw[2], options_.same_surface_min, options_.free_space_weight, options_.distance_ref_m));
     HOLOCAP_RETURN_IF_ERROR(Launch(context_, fuse_, num_voxels));
   }
   HOLOCAP_RETURN_IF_ERROR(context_.Finish());

@@ -6,7 +6,7 @@
 //     other pixel is skinned by Euclidean distance to the warped nodes;
 //   - §10.2 fusion of the views into the key volume: every key voxel is skinned (Euclidean, key
 //     space, SkinPoints' rule with the radius enlarged by μ), warped, projected, and fused under the
-//     same-surface test (eq. 10, C = 0.8), weighted (ñ·n_d + 0.5)/1.5; voxels whose nodes reach the
+//     same-surface test (eq. 10, C = 0.8), weighted (ñ·n_d + 0.5)/1.5 · (1.2 m/d)²; voxels whose nodes reach the
 //     replace residual (0.7) are reset first, so new data replaces them;
 //   - §11 the volume warp: each key cube (8 observed, warped corners, one in the band) is dropped
 //     when distorted (edge outside [0.5, 2] voxels, a flipped tetrahedron), else rasterised into the
@@ -47,6 +47,7 @@ struct WarpFusionOptions {
   float association_m = 0.010f;       // pixel ↔ z-buffered warped key vertex, §10.3 (10 mm)
   int splat_px = 1;                   // z-buffer footprint radius in pixels (3×3)
   float free_space_weight = 0.5f;     // weight of a free-space observation in key fusion
+  float distance_ref_m = 1.2f;        // key-fusion weight × (distance_ref_m / d)² (§10.4's factor)
   float replace_residual = 0.7f;      // §8: voxels with a node residual ≥ this are reset / not warped
   float residual_normal_min = 0.75f;  // §8: residual 1 when n_d·ñ is not above this
   float residual_mu_m = 0.025f;       // μ of the §8 residual (the volume's truncation)

@@ -358,8 +358,8 @@ static inline float same_surface(int4 ia, float4 wa, int4 ib, float4 wb) {
 // to pixel p (nearest) of depth d; sdf = d − z. Skipped: unskinned voxels, d invalid, sdf < −μ, and
 // pixels failing the same-surface test S(voxel, pixel) > same_surface_min (eq. 10, C = 0.8; a pixel
 // without skinning fails). Then sdf > μ is free space (tsdf 1, weight free_space_weight), else
-// tsdf = sdf/μ with weight (ñ·n_d + 0.5)/1.5 (F4D; 1 when the voxel has no normal, 0 when it is
-// below 0). Running weighted average capped at max_weight; colour as in integrate_voxels.
+// tsdf = sdf/μ with weight (ñ·n_d + 0.5)/1.5 (F4D's incidence weight; 1 when the voxel has no
+// normal) times the distance factor (distance_ref/d)² of §10.4; skipped when the weight is ≤ 0. Running weighted average capped at max_weight; colour as in integrate_voxels.
 __kernel void fuse_key_view(__global Voxel* voxels, __constant const VolumeParams* vp,
                             __global const float4* warped, __global const float4* warped_normal,
                             __global const int4* skin_nodes, __global const float4* skin_weights,
@@ -367,7 +367,7 @@ __kernel void fuse_key_view(__global Voxel* voxels, __constant const VolumeParam
                             __global const uint* color, const int has_color, __global const int4* pixel_nodes,
                             __global const float4* pixel_weights, __constant const CameraParams* cam,
                             const float4 dw0, const float4 dw1, const float4 dw2, const float same_surface_min,
-                            const float free_space_weight) {
+                            const float free_space_weight, const float distance_ref_m) {
   const int i = get_global_id(0);
   if (i >= num_voxels) return;
   const float4 xw = warped[i];
@@ -394,6 +394,8 @@ __kernel void fuse_key_view(__global Voxel* voxels, __constant const VolumeParam
     if (nd.w == 0.0f) return;
     w = 1.0f;
     if (nv.w != 0.0f) w = (dot(rows_rotate(dw0, dw1, dw2, nv.xyz), nd.xyz) + 0.5f) / 1.5f;
+    const float dr = distance_ref_m / d;
+    w *= dr * dr;
   }
   if (!(w > 0.0f)) return;
   const Voxel old = voxels[i];

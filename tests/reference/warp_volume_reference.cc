@@ -233,6 +233,7 @@ void FuseKeyView(const std::vector<cl::Float4>& warped, const std::vector<cl::Fl
       }
       w = 1.0;
       if (normals[i].w != 0.0f) w = ((dw.linear() * V3(normals[i])).dot(nd) + 0.5) / 1.5;
+      w *= (rules.distance_ref_m / d) * (rules.distance_ref_m / d);
     }
     if (std::abs(w) < 1e-5) amb = true;
     (*ambiguous)[i] |= amb;

@@ -59,6 +59,7 @@ struct FuseRules {
   double max_weight = 128;
   double same_surface_min = 0.8;
   double free_space_weight = 0.5;
+  double distance_ref_m = 1.2;
 };
 void FuseKeyView(const std::vector<cl::Float4>& warped, const std::vector<cl::Float4>& normals,
                  const std::vector<cl_int4>& voxel_nodes, const std::vector<cl::Float4>& voxel_weights,

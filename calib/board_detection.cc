@@ -56,8 +56,7 @@ void DetectChessboard(const BoardSpec& board, const cv::Mat& gray, const BoardDe
                                          cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE);
   if (found) {
     const double spacing = MinCornerSpacing(corners, board.cols, board.rows);
-    const double gap_px = spacing * (board.square_m - board.marker_m) / (2 * board.square_m);
-    const int half = std::clamp(static_cast<int>(0.8 * gap_px), 2, std::max(2, options.subpixel_half_window_px));
+    const int half = std::clamp(static_cast<int>(0.5 * spacing), 2, std::max(2, options.subpixel_half_window_px));
     cv::cornerSubPix(gray, corners, cv::Size(half, half), cv::Size(-1, -1),
                      cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 30, 1e-4));
   } else {

@@ -260,10 +260,20 @@ Result<FrameReport> Pipeline::ProcessFrame(const capture::FrameSet& frame_set, d
   HOLOCAP_RETURN_IF_ERROR(timer.Mark("views"));
 
   if (!st.has_key) {
-    HOLOCAP_RETURN_IF_ERROR(InitKey(frame_set, &r, mesh));
+    if (Status s = InitKey(frame_set, &r, mesh); !s.ok()) {
+      if (s.code() != StatusCode::kUnavailable) return s;
+      // Too little surface to start from (a nearly empty frame): nothing to track against yet.
+      r.tracking = TrackingState::kLost;
+      r.message = "no key yet: " + s.message();
+      mesh->vertices.clear();
+      mesh->triangles.clear();
+      st.after_reinit = true;
+      return r;
+    }
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("key"));
-    r.key_event = "init";
+    r.key_event = st.after_reinit ? "reinit" : "init";
     r.tracking = st.after_reinit ? TrackingState::kReinit : TrackingState::kOk;
+    st.after_reinit = false;
     return r;
   }
   r.key_vertices = static_cast<int>(st.key_mesh.vertices.size());

@@ -217,6 +217,11 @@ class ReconstructCommand final : public Command {
       } else if (!r.ok()) {
         result = r.status().WithContext(fmt::format("frame {}", f));
         break;
+      } else if (mesh.vertices.empty()) {
+        // No surface (e.g. lost with nothing to re-initialise from): reported, no mesh file.
+        frames_json.push_back(FrameJson(*r));
+        ++counts[static_cast<int>(r->tracking)];
+        spdlog::warn("frame {}: no mesh: {}", f, r->message);
       } else {
         const std::string file = fmt::format("mesh/{:06d}.{}", f, format_);
         const std::string path = (out / file).string();

@@ -101,6 +101,13 @@ bool SolveBoardPose(const CameraModel& cam, const std::vector<Eigen::Vector3d>& 
 
 }  // namespace
 
+Transform BoardOnFloorPose() {
+  // Board z points into the board, so face up means board z = world −Y.
+  Transform t = Transform::Identity();
+  t.linear() << 1, 0, 0, 0, 0, -1, 0, 1, 0;
+  return t;
+}
+
 Result<RigCalibration> CalibrateRigExtrinsics(const BoardSpec& board, const Rig& rig,
                                               const std::vector<std::vector<BoardDetection>>& detections,
                                               const RigCalibrationOptions& options) {
@@ -113,6 +120,9 @@ Result<RigCalibration> CalibrateRigExtrinsics(const BoardSpec& board, const Rig&
                                             options.anchor_sensor, n_sensors));
   const std::vector<Eigen::Vector3d> object = board.ObjectPoints();
 
+  if (options.world_from_board_frame >= n_frames)
+    return InvalidArgumentError(fmt::format("calibrate rig: world frame {} is outside the take's {} frames",
+                                            options.world_from_board_frame, n_frames));
   // Per-view PnP.
   std::vector<std::vector<Transform>> color_T_board(n_frames, std::vector<Transform>(n_sensors));
   std::vector<std::vector<bool>> seen(n_frames, std::vector<bool>(n_sensors, false));
@@ -242,6 +252,21 @@ Result<RigCalibration> CalibrateRigExtrinsics(const BoardSpec& board, const Rig&
       }
     if (dropped == 0) break;
   }
+
+  // Gauge: re-express everything so the chosen frame's board lies on the floor.
+  Transform new_T_old = Transform::Identity();
+  if (options.world_from_board_frame >= 0) {
+    const int f = options.world_from_board_frame;
+    bool any = false;
+    for (int s = 0; s < n_sensors; ++s) any = any || active[f][s];
+    if (!any)
+      return InvalidArgumentError(fmt::format("calibrate rig: the world is to be defined by the board in frame {}, but "
+                                              "no sensor saw it there; pick a frame with the board on the floor in view",
+                                              f));
+    new_T_old = BoardOnFloorPose() * FromPose6(board_params[f]).inverse();
+  }
+  for (int s = 0; s < n_sensors; ++s) cam_params[s] = ToPose6(FromPose6(cam_params[s]) * new_T_old.inverse());
+  for (int f = 0; f < n_frames; ++f) board_params[f] = ToPose6(new_T_old * FromPose6(board_params[f]));
 
   RigCalibration out;
   out.rig = rig;

@@ -37,6 +37,11 @@ struct RigCalibrationOptions {
   // and the adjustment is run again. 0 disables.
   double outlier_view_factor = 3.0;
   double min_outlier_rms_px = 1.0;
+  // When >= 0: the world is defined by the target instead of the anchor's pose. The board of this
+  // frame is taken to lie face up on the floor (BoardOnFloorPose: board x → world +x, board y →
+  // world +z, its printed side up, +Y up, its origin at the world origin) and every pose is
+  // re-expressed so. kInvalidArgument when no sensor saw the board in that frame.
+  int world_from_board_frame = -1;
 };
 
 struct SensorCalibrationReport {
@@ -64,6 +69,9 @@ struct RigCalibration {
 Result<RigCalibration> CalibrateRigExtrinsics(const BoardSpec& board, const Rig& rig,
                                               const std::vector<std::vector<BoardDetection>>& detections,
                                               const RigCalibrationOptions& options = {});
+
+// world_T_board of a board lying face up on the floor with its origin at the world origin.
+Transform BoardOnFloorPose();
 
 // Depth pixels on the board: measured depth against the depth the board plane predicts.
 struct DepthPlaneSamples {

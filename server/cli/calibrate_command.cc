@@ -166,6 +166,10 @@ class CalibrateCommand final : public Command {
     rig_->add_option("--board", board_, board_help)->required()->check(board_check);
     rig_->add_option("--out", out_, "Write the calibrated rig.yaml here")->required();
     rig_->add_option("--anchor", anchor_, "Sensor id that keeps its pose and so defines the world (default: the first)");
+    rig_->add_option("--world-board-frame", rig_options_.world_from_board_frame,
+                     "Define the world by the board of this frame (row of frames.csv) lying face up on the floor, "
+                     "instead of by the anchor's pose")
+        ->check(CLI::NonNegativeNumber);
     rig_->add_flag("--depth-scale", apply_depth_scale_,
                    "Also correct each bar's depth unit by the scale measured on the board plane");
     rig_->add_option("--min-views", rig_options_.min_views_per_sensor, "Fewest frames in which each bar sees the board")
@@ -363,6 +367,7 @@ class CalibrateCommand final : public Command {
                       {"sequence", sequence_},
                       {"board", board.ToString()},
                       {"anchor", rig.sensors[options.anchor_sensor].id},
+                      {"world_board_frame", options.world_from_board_frame},
                       {"rms_px", c.rms_px},
                       {"frames", detections.size()},
                       {"frames_used", c.frames_used},

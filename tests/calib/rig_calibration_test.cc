@@ -6,6 +6,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -188,6 +189,35 @@ TEST(RigCalibrationTest, RecoversEightBarPosesWithinTheTargets) {
     EXPECT_NEAR(with_offset.scale, 1 + scale_error, 0.003);
     EXPECT_NEAR(with_offset.offset_m, 0, 0.005);
   }
+}
+
+TEST(RigCalibrationTest, TheBoardOnTheFloorCanDefineTheWorld) {
+  const Rig truth = RingRig();
+  ASSERT_OK_AND_ASSIGN(const BoardSpec board, ParseBoardSpec("chessboard:9x6:0.06"));
+  const Take take = SimulateTake(truth, board, 80, 0.15, 7);
+  int frame = 0;
+  while (std::none_of(take.detections[frame].begin(), take.detections[frame].end(),
+                      [](const BoardDetection& d) { return d.found; }))
+    ++frame;
+  Rig start = truth;
+  for (Sensor& s : start.sensors) s.world_T_depth = Transform::Identity();  // no pose is needed at all
+  ASSERT_OK_AND_ASSIGN(const RigCalibration c,
+                       CalibrateRigExtrinsics(board, start, take.detections, {.world_from_board_frame = frame}));
+  // The true rig in the frame where that board lies on the floor.
+  const Transform floor_T_world = BoardOnFloorPose() * take.world_T_board[frame].inverse();
+  double worst_mm = 0, worst_deg = 0;
+  for (size_t s = 0; s < truth.sensors.size(); ++s) {
+    const Transform expected = floor_T_world * truth.sensors[s].world_T_depth;
+    worst_mm = std::max(worst_mm, 1e3 * (c.rig.sensors[s].world_T_depth.translation() - expected.translation()).norm());
+    worst_deg = std::max(worst_deg, AngleDeg(c.rig.sensors[s].world_T_depth.linear(), expected.linear()));
+  }
+  std::printf("[ figures  ] world from the board of frame %d: worst %.3f mm, %.4f deg\n", frame, worst_mm, worst_deg);
+  EXPECT_LT(worst_mm, 3.0);
+  EXPECT_LT(worst_deg, 0.05);
+  EXPECT_LT((c.world_T_board[frame].matrix() - BoardOnFloorPose().matrix()).cwiseAbs().maxCoeff(), 1e-9);
+  // Face up: the board's +z (into the board) points down, and +Y is up.
+  EXPECT_NEAR(BoardOnFloorPose().linear().col(2).y(), -1.0, 1e-12);
+  EXPECT_NEAR(BoardOnFloorPose().linear().determinant(), 1.0, 1e-12);
 }
 
 TEST(RigCalibrationTest, MissingViewsNameTheSensor) {

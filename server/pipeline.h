@@ -93,7 +93,7 @@ struct ReconstructOptions {
   bool heat_skinning = true;          // §9; false: Euclidean skinning only
   solver::MatchingOptions matching;
   std::string correspondences = "none";  // solver::MakeCorrespondenceSource
-  int solver_vertex_stride = 2;       // every n-th key-mesh vertex enters the solve
+  int solver_vertex_stride = 6;       // every n-th key-mesh vertex enters the solve (docs/benchmarks.md)
   // Key-frame policy (§10.1 [proposal]): fraction of the observed warped key vertices whose §8
   // residual reaches warp.replace_residual.
   float rekey_error = 0.15f;          // ≥: DEGRADED, the data volume becomes the new key

@@ -18,7 +18,8 @@ tracking:
   forward: 3                     # LM iterations per pass (§7: 3 forward, 2 backward, 2 final)
   backward: 2
   final: 2
-  solver_vertex_stride: 2        # every n-th key-mesh vertex enters the solve
+  solver_vertex_stride: 6        # every n-th key-mesh vertex enters the solve (6: same accuracy
+                                 #   as 2 on CesiumMan at a quarter of the solve time)
   data_stride_px: 2              # data cloud: every n-th pixel in x and y
   rigid_iterations: 10           # multi-view rigid ICP before the non-rigid passes
 warp_fusion:

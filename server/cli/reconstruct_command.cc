@@ -1,4 +1,4 @@
-// `holocap reconstruct --sequence SEQ --out OUT [--format ply|obj] [--frames A:B] [--config FILE]
+// `holocap reconstruct --sequence SEQ --out OUT [--format ply|obj|glb] [--frames A:B] [--config FILE]
 // [--set KEY=VALUE] [--correspondences none|prediction]`: non-rigid reconstruction of a recorded
 // (or simulated) multi-view sequence, one mesh per frame (server/pipeline.h's frame flow).
 //
@@ -27,6 +27,7 @@
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/fusion_kernels.h"
 #include "server/cli/command.h"
+#include "server/cli/gltf_export.h"
 #include "server/pipeline.h"
 #include "solver/solver_kernels.h"
 
@@ -158,7 +159,7 @@ class ReconstructCommand final : public Command {
     subcommand_->add_option("--out", out_, "Output folder (created; existing meshes are overwritten)")->required();
     subcommand_->add_option("--format", format_, "Mesh file format")
         ->capture_default_str()
-        ->check(CLI::IsMember({"ply", "obj"}));
+        ->check(CLI::IsMember({"ply", "obj", "glb"}));
     subcommand_->add_option("--frames", frames_, "Frames A:B (A … B−1) of the sequence");
     subcommand_->add_option("--config", config_, "Reconstruct config YAML (configs/pipeline/reconstruct.yaml)");
     subcommand_->add_option("--set", overrides_, "Override a config key, e.g. --set fusion.voxel_m=0.006");
@@ -225,7 +226,9 @@ class ReconstructCommand final : public Command {
       } else {
         const std::string file = fmt::format("mesh/{:06d}.{}", f, format_);
         const std::string path = (out / file).string();
-        Status w = format_ == "obj" ? WriteObj(mesh, path) : WritePly(mesh, path);
+        Status w = format_ == "obj"   ? WriteObj(mesh, path)
+                   : format_ == "glb" ? WriteGlb(mesh, path)
+                                      : WritePly(mesh, path);
         if (!w.ok()) {
           result = w.WithContext(fmt::format("frame {}: writing {}", f, path));
           break;

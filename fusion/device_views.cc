@@ -30,4 +30,13 @@ Status BuildViewsOptions::Validate() const {
   return Status();
 }
 
+std::array<cl_float4, 3> TransformRows(const Transform& t) {
+  std::array<cl_float4, 3> rows;
+  const Eigen::Matrix<double, 3, 4> m = t.matrix().topRows<3>();
+  for (int r = 0; r < 3; ++r)
+    rows[r] = {{static_cast<float>(m(r, 0)), static_cast<float>(m(r, 1)), static_cast<float>(m(r, 2)),
+                static_cast<float>(m(r, 3))}};
+  return rows;
+}
+
 }  // namespace holocap::fusion

@@ -84,6 +84,9 @@ struct BuildViewsOptions {
   Status Validate() const;
 };
 
+// The 3×4 float matrix of `t` as three rows (the translation in .w), the kernels' transform layout.
+std::array<cl_float4, 3> TransformRows(const Transform& t);
+
 // Uploads and preprocesses every frame of `frame_set` into `views` (buffers reused when sizes
 // match). Depth with lens distortion is undistorted on the host by nearest-neighbour remap (never
 // interpolated across edges), so the device model is pure pinhole. Pixels outside the sensor's

@@ -11,16 +11,6 @@
 namespace holocap::fusion {
 namespace {
 
-// Rows of the 3×4 float matrix of `t` (the last column in .w).
-std::array<cl_float4, 3> Rows(const Transform& t) {
-  std::array<cl_float4, 3> rows;
-  const Eigen::Matrix<double, 3, 4> m = t.matrix().topRows<3>();
-  for (int r = 0; r < 3; ++r)
-    rows[r] = {{static_cast<float>(m(r, 0)), static_cast<float>(m(r, 1)), static_cast<float>(m(r, 2)),
-                static_cast<float>(m(r, 3))}};
-  return rows;
-}
-
 Status CheckView(const DeviceView& view, size_t index) {
   const ViewLevel& l = view.levels[0];
   const size_t n = static_cast<size_t>(l.width) * l.height;
@@ -95,7 +85,7 @@ Status VolumeIntegrator::Integrate(const DeviceViews& views, const IntegrateOpti
   // Step A: allocation and the visible list, every view.
   for (const DeviceView& view : views.views) {
     const ViewLevel& l = view.levels[0];
-    const auto wd = Rows(view.world_T_depth);
+    const auto wd = TransformRows(view.world_T_depth);
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(allocate_, l.depth_m.get(), l.camera_buffer.get(), wd[0], wd[1], wd[2],
                                     volume->params_buffer().get(), volume->hash_keys().get(),
                                     volume->hash_values().get(), volume->brick_coords().get(),
@@ -140,7 +130,7 @@ Status VolumeIntegrator::Integrate(const DeviceViews& views, const IntegrateOpti
                                               observations_.get()));
     HOLOCAP_RETURN_IF_ERROR(
         HOLOCAP_CL(q.enqueueNDRangeKernel(observe_, ::cl::NullRange, ::cl::NDRange(l.width, l.height))));
-    const auto dw = Rows(view.world_T_depth.inverse());
+    const auto dw = TransformRows(view.world_T_depth.inverse());
     const ::cl::Buffer& color = view.has_color ? view.color.get() : l.depth_m.get();  // unused without colour
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
         integrate_, visible_slots_.get(), volume->brick_coords().get(), volume->voxels().get(),

@@ -13,15 +13,6 @@
 namespace holocap::fusion {
 namespace {
 
-std::array<cl_float4, 3> Rows(const Transform& t) {
-  std::array<cl_float4, 3> rows;
-  const Eigen::Matrix<double, 3, 4> m = t.matrix().topRows<3>();
-  for (int r = 0; r < 3; ++r)
-    rows[r] = {{static_cast<float>(m(r, 0)), static_cast<float>(m(r, 1)), static_cast<float>(m(r, 2)),
-                static_cast<float>(m(r, 3))}};
-  return rows;
-}
-
 double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -188,7 +179,7 @@ Status WarpFusion::SetWarp(const DeformationGraph& graph, const WarpField& warp,
   HOLOCAP_RETURN_IF_ERROR(nodes_.Write(context_, std::span<const cl::Float4>(rows)));
   if (node_residuals.empty()) HOLOCAP_RETURN_IF_ERROR(node_residuals_.Fill(context_, 0.0f));
   else HOLOCAP_RETURN_IF_ERROR(node_residuals_.Write(context_, node_residuals));
-  global_ = Rows(warp.global);
+  global_ = TransformRows(warp.global);
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(warp_nodes_, nodes_.get(), global_[0], global_[1], global_[2],
                                             static_cast<cl_int>(num_nodes_), warped_nodes_.get()));
   return Launch(context_, warp_nodes_, num_nodes_);
@@ -205,8 +196,8 @@ Result<std::vector<float>> WarpFusion::VertexResiduals(const DeviceViews& views,
   HOLOCAP_RETURN_IF_ERROR(residual.Fill(context_, 2.0f));
   for (const DeviceView& view : views.views) {
     const ViewLevel& l = view.levels[0];
-    const auto dw = Rows(view.world_T_depth.inverse());
-    const auto wd = Rows(view.world_T_depth);
+    const auto dw = TransformRows(view.world_T_depth.inverse());
+    const auto wd = TransformRows(view.world_T_depth);
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(residuals_, warped_vertices.get(), warped_normals.get(),
                                               static_cast<cl_int>(num_vertices), l.depth_m.get(), l.normal.get(),
                                               l.camera_buffer.get(), dw[0], dw[1], dw[2], wd[0], wd[1], wd[2],
@@ -236,8 +227,8 @@ Status WarpFusion::SkinPixels(const DeviceViews& views, const cl::Buffer<cl::Flo
     }
     HOLOCAP_RETURN_IF_ERROR(p.zbuf.Fill(context_, 0xFFFFFFFFu));
     HOLOCAP_RETURN_IF_ERROR(p.zidx.Fill(context_, 0x7FFFFFFF));
-    const auto dw = Rows(views.views[v].world_T_depth.inverse());
-    const auto wd = Rows(views.views[v].world_T_depth);
+    const auto dw = TransformRows(views.views[v].world_T_depth.inverse());
+    const auto wd = TransformRows(views.views[v].world_T_depth);
     if (num_vertices > 0) {
       HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(zdepth_, warped_vertices.get(), warped_normals.get(),
                                                 static_cast<cl_int>(num_vertices), l.camera_buffer.get(), dw[0], dw[1],
@@ -280,7 +271,7 @@ Status WarpFusion::FuseKey(const DeviceViews& views, TsdfVolume* key, WarpFusion
   for (size_t v = 0; v < views.views.size(); ++v) {
     const DeviceView& view = views.views[v];
     const ViewLevel& l = view.levels[0];
-    const auto dw = Rows(view.world_T_depth.inverse());
+    const auto dw = TransformRows(view.world_T_depth.inverse());
     const ::cl::Buffer& color = view.has_color ? view.color.get() : l.depth_m.get();  // unused without colour
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
         fuse_, key->voxels().get(), key->params_buffer().get(), voxel_warped_.get(), voxel_normals_.get(),

@@ -1,4 +1,5 @@
 #include "server/pipeline.h"
+#include "server/stage_timer.h"
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -6,28 +7,6 @@
 #include <chrono>
 
 namespace holocap::server {
-namespace {
-
-class StageTimer {
- public:
-  StageTimer(const cl::Context& ctx, std::map<std::string, double>* out) : ctx_(ctx), out_(out) {}
-  // Waits for the queue (stage timing needs it; this is between stages, never inside a solver
-  // iteration) and records the time since the previous mark.
-  Status Mark(const std::string& stage) {
-    HOLOCAP_RETURN_IF_ERROR(ctx_.Finish());
-    const auto now = std::chrono::steady_clock::now();
-    (*out_)[stage] = std::chrono::duration<double, std::milli>(now - last_).count();
-    last_ = now;
-    return OkStatus();
-  }
-
- private:
-  const cl::Context& ctx_;
-  std::map<std::string, double>* out_;
-  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
-};
-
-}  // namespace
 
 std::string_view ScanFrameStateName(ScanFrameState state) {
   switch (state) {

@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "server/pipeline.h"
+#include "server/stage_timer.h"
 #include "solver/device_graph.h"
 #include "solver/device_warp_field.h"
 #include "solver/heat_skinning.h"
@@ -15,24 +16,6 @@
 namespace holocap::server {
 namespace {
 
-class Timer {
- public:
-  Timer(const cl::Context& ctx, std::map<std::string, double>* out) : ctx_(ctx), out_(out) {}
-  // Waits for the queue (between stages, never inside a solver iteration) and records the time
-  // since the previous mark.
-  Status Mark(const std::string& stage) {
-    HOLOCAP_RETURN_IF_ERROR(ctx_.Finish());
-    const auto now = std::chrono::steady_clock::now();
-    (*out_)[stage] += std::chrono::duration<double, std::milli>(now - last_).count();
-    last_ = now;
-    return OkStatus();
-  }
-
- private:
-  const cl::Context& ctx_;
-  std::map<std::string, double>* out_;
-  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
-};
 
 std::vector<cl::Float4> ToFloat4(const std::vector<Eigen::Vector3f>& v, float w) {
   std::vector<cl::Float4> out(v.size());
@@ -255,7 +238,7 @@ Result<FrameReport> Pipeline::ProcessFrame(const capture::FrameSet& frame_set, d
   if (!HasDepth(frame_set))
     return InvalidArgumentError(fmt::format("frame {}: no view has any valid depth pixel ({} views present)",
                                             frame_set.index, frame_set.frames.size()));
-  Timer timer(registry_.context(), &r.stage_ms);
+  StageTimer timer(registry_.context(), &r.stage_ms);
   HOLOCAP_RETURN_IF_ERROR(fusion::BuildViews(registry_, frame_set, rig_, o.views, &views_));
   HOLOCAP_RETURN_IF_ERROR(timer.Mark("views"));
 

@@ -17,8 +17,20 @@ set(CAPTURE_SIMULATOR_SOURCES
   simulator/studio8_rig.cc
   simulator/studio_simulator.cc
   simulator/subject.cc)
+# Live capture (issue #9): sensor sources by URI (replay:, sim:, aravis:, usb:), the frame
+# synchroniser and the crash-safe recorder.
+set(CAPTURE_LIVE_SOURCES
+  source/source_uri.cc
+  source/capture_rig.cc
+  source/replay_source.cc
+  source/sim_source.cc
+  source/source_factory.cc
+  sync/frame_synchronizer.cc
+  sync/capture_session.cc
+  record/recorder.cc
+  record/sequence_index.cc)
 find_package(TinyGLTF REQUIRED)  # Debian's shared libtinygltf (README.Debian); simulator glTF loading
 holocap_add_module(capture
-  SOURCES ${CAPTURE_SEQUENCE_SOURCES} ${CAPTURE_SIMULATOR_SOURCES}
+  SOURCES ${CAPTURE_SEQUENCE_SOURCES} ${CAPTURE_SIMULATOR_SOURCES} ${CAPTURE_LIVE_SOURCES}
   DEPS holocap::calib holocap::core
   PRIVATE_DEPS opencv_core opencv_imgcodecs opencv_imgproc yaml-cpp Threads::Threads TinyGLTF::TinyGLTF spdlog::spdlog fmt::fmt)

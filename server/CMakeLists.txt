@@ -41,5 +41,10 @@ set(SERVER_CALIBRATE_SOURCES
   cli/calibrate_command.cc)
 target_sources(holocap_server PRIVATE ${SERVER_CALIBRATE_SOURCES})
 
+# Learned correspondence training (issue #11): holocap train correspondences.
+set(SERVER_TRAIN_SOURCES
+  cli/train_command.cc)
+target_sources(holocap_server PRIVATE ${SERVER_TRAIN_SOURCES})
+
 add_executable(holocap main/holocap_main.cc)
 target_link_libraries(holocap PRIVATE holocap::server)

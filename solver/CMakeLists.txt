@@ -26,9 +26,18 @@ set(SOLVER_MATCHING_SOURCES
 # Persistent non-rigid solver (once per key mesh/graph, reused per frame) and fixed-data solves.
 set(SOLVER_NONRIGID_SOLVER_SOURCES
   non_rigid_solver.cc)
+# Learned spectral-embedding correspondences (§2.5, issue #11): Laplacian eigenmaps (targets),
+# local descriptors, the embedding model (configs/models/corr.bin) and the "learned" source.
+set(SOLVER_LEARNED_SOURCES
+  learned_point_grid.cc learned_features.cc learned_embedding_model.cc learned_correspondence_source.cc
+  learned_embedding_device.cc spectral_embedding.cc)
+set(SOLVER_LEARNED_KERNELS
+  kernels/learned_embedding.cl)
+# The default model path resolves in the source tree when run from elsewhere.
+set_source_files_properties(learned_correspondence_source.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 holocap_add_module(solver
-  SOURCES ${SOLVER_RIGID_SOURCES} ${SOLVER_GRAPH_SOURCES} ${SOLVER_NONRIGID_SOURCES} ${SOLVER_NONRIGID_SOLVER_SOURCES} ${SOLVER_MATCHING_SOURCES}
-  KERNELS ${SOLVER_RIGID_KERNELS} ${SOLVER_GRAPH_KERNELS} ${SOLVER_NONRIGID_KERNELS}
+  SOURCES ${SOLVER_RIGID_SOURCES} ${SOLVER_GRAPH_SOURCES} ${SOLVER_NONRIGID_SOURCES} ${SOLVER_NONRIGID_SOLVER_SOURCES} ${SOLVER_MATCHING_SOURCES} ${SOLVER_LEARNED_SOURCES}
+  KERNELS ${SOLVER_RIGID_KERNELS} ${SOLVER_GRAPH_KERNELS} ${SOLVER_NONRIGID_KERNELS} ${SOLVER_LEARNED_KERNELS}
   KERNEL_HEADERS core/cl/kernels/common.clh core/cl/kernels/camera.clh fusion/kernels/tsdf_common.clh
   DEPS holocap::fusion holocap::core_cl
   PRIVATE_DEPS ${SOLVER_GRAPH_DEPS} ${CHOLMOD_LIBRARY})

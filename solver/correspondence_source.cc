@@ -1,4 +1,4 @@
-// The none and prediction correspondence sources. See solver/correspondence_source.h.
+// The none and prediction correspondence sources and the by-name factory (learned: solver/learned_correspondence_source.cc). See solver/correspondence_source.h.
 #include "solver/correspondence_source.h"
 
 #include <fmt/format.h>
@@ -6,10 +6,11 @@
 #include <algorithm>
 #include <cmath>
 
-namespace holocap::solver {
-namespace {
+#include "solver/learned_correspondence_source.h"
 
-Status CheckQuery(const CorrespondenceQuery& q, Correspondences* out) {
+namespace holocap::solver {
+
+Status CheckCorrespondenceQuery(const CorrespondenceQuery& q, Correspondences* out) {
   if (out == nullptr) return InvalidArgumentError("CorrespondenceSource::Find: out must not be null");
   if (q.graph == nullptr || q.predicted == nullptr || q.data == nullptr || q.data_index == nullptr)
     return InvalidArgumentError("CorrespondenceQuery: graph, predicted, data and data_index must be set");
@@ -25,6 +26,10 @@ Status CheckQuery(const CorrespondenceQuery& q, Correspondences* out) {
     return InvalidArgumentError("CorrespondenceQuery.data_index: indexes more points than data holds");
   return OkStatus();
 }
+
+namespace {
+
+Status CheckQuery(const CorrespondenceQuery& q, Correspondences* out) { return CheckCorrespondenceQuery(q, out); }
 
 class NoSource final : public CorrespondenceSource {
  public:
@@ -86,10 +91,15 @@ Result<std::unique_ptr<CorrespondenceSource>> MakePredictionCorrespondenceSource
 Result<std::unique_ptr<CorrespondenceSource>> MakeCorrespondenceSource(std::string_view name) {
   if (name == "none") return MakeNoCorrespondenceSource();
   if (name == "prediction") return MakePredictionCorrespondenceSource();
-  if (name == "learned")
-    return InvalidArgumentError("correspondence source 'learned' (the spectral embedding of algorithm.md §2.5) is not "
-                                "available yet (issue #11); use 'none' or 'prediction'");
-  return InvalidArgumentError(fmt::format("unknown correspondence source '{}': use 'none' or 'prediction'", name));
+  if (name == "learned") {
+    Result<std::unique_ptr<CorrespondenceSource>> learned =
+        MakeLearnedCorrespondenceSource({.model_path = DefaultLearnedModelPath()});
+    if (!learned.ok())
+      return learned.status().WithContext("correspondence source 'learned' (set HOLOCAP_CORR_MODEL to another corr.bin)");
+    return learned;
+  }
+  return InvalidArgumentError(
+      fmt::format("unknown correspondence source '{}': use 'none', 'prediction' or 'learned'", name));
 }
 
 }  // namespace holocap::solver

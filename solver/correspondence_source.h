@@ -10,7 +10,9 @@
 //               nearest data point within `radius_m` whose normal agrees (ñ·n_d > normal_gate);
 //               confidence = (ñ·n_d) · (1 − d/radius_m). Honest and cheap, but it is closest-point
 //               association, so it helps only as far as the prediction is close (§2.4 [proposal]).
-//   learned     the learned spectral embedding of §2.5: not available yet (issue #11).
+//   learned     the learned spectral embedding of §2.5 (issue #11): mutual nearest neighbours in
+//               the embedding a trained model (configs/models/corr.bin) gives a local descriptor,
+//               gated by the predicted warp and normals (solver/learned_correspondence_source.h).
 //
 // Example usage:
 //   HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<CorrespondenceSource> source, MakeCorrespondenceSource("prediction"));
@@ -59,11 +61,15 @@ struct PredictionSourceOptions {
   Status Validate() const;
 };
 
+// OkStatus for a complete query; the kInvalidArgument of Find otherwise (shared by every source).
+Status CheckCorrespondenceQuery(const CorrespondenceQuery& query, Correspondences* out);
+
 std::unique_ptr<CorrespondenceSource> MakeNoCorrespondenceSource();
 Result<std::unique_ptr<CorrespondenceSource>> MakePredictionCorrespondenceSource(const PredictionSourceOptions& options = {});
 
-// By name: "none", "prediction" (default options). kInvalidArgument for "learned" (not available
-// until issue #11) and any other name, listing the choices.
+// By name: "none", "prediction" (default options), "learned" (the model at DefaultLearnedModelPath();
+// its kNotFound / kDataLoss when it is missing or bad). kInvalidArgument for any other name, listing
+// the choices.
 Result<std::unique_ptr<CorrespondenceSource>> MakeCorrespondenceSource(std::string_view name);
 
 }  // namespace holocap::solver

@@ -163,11 +163,8 @@ class AlignCommand final : public Command {
         ->capture_default_str()
         ->check(CLI::Validator(
             [](std::string& v) -> std::string {
-              if (v == "none" || v == "prediction") return "";
-              if (v == "learned")
-                return "'learned' correspondences (the spectral embedding, issue #11) are not available yet; use "
-                       "none or prediction";
-              return "'" + v + "' is not a correspondence source; use none or prediction";
+              if (v == "none" || v == "prediction" || v == "learned") return "";
+              return "'" + v + "' is not a correspondence source; use none, prediction or learned";
             },
             "none|prediction|learned"));
     subcommand_->add_option("--backend", backend_, "Linear solver: device (PCG on the OpenCL device) or host (CHOLMOD)")

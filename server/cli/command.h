@@ -43,5 +43,6 @@ std::unique_ptr<Command> AddSimulateCommand(CLI::App& app);
 std::unique_ptr<Command> AddReconstructCommand(CLI::App& app);
 std::unique_ptr<Command> AddScanCommand(CLI::App& app);
 std::unique_ptr<Command> AddServeCommand(CLI::App& app);
+std::unique_ptr<Command> AddTrainCommand(CLI::App& app);
 
 }  // namespace holocap::server

@@ -163,7 +163,7 @@ class ReconstructCommand final : public Command {
     subcommand_->add_option("--frames", frames_, "Frames A:B (A … B−1) of the sequence");
     subcommand_->add_option("--config", config_, "Reconstruct config YAML (configs/pipeline/reconstruct.yaml)");
     subcommand_->add_option("--set", overrides_, "Override a config key, e.g. --set fusion.voxel_m=0.006");
-    subcommand_->add_option("--correspondences", correspondences_, "Correspondence source: none or prediction");
+    subcommand_->add_option("--correspondences", correspondences_, "Correspondence source: none, prediction or learned");
   }
 
   Status Run(const GlobalOptions& global) override {

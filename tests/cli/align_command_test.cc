@@ -90,9 +90,12 @@ TEST_F(AlignCommandTest, HumanSummaryByDefault) {
 }
 
 TEST_F(AlignCommandTest, BadArgumentsAreUsageOrRuntimeErrors) {
+  // "learned" is accepted (issue #11); without its model file it is a runtime error naming the file.
+  ASSERT_EQ(setenv("HOLOCAP_CORR_MODEL", "/nonexistent/corr.bin", 1), 0);
   const CommandRun learned = Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --correspondences learned");
-  EXPECT_EQ(learned.exit_code, 2);
-  EXPECT_THAT(learned.err, HasSubstr("#11"));
+  unsetenv("HOLOCAP_CORR_MODEL");
+  EXPECT_EQ(learned.exit_code, 1);
+  EXPECT_THAT(learned.err, HasSubstr("/nonexistent/corr.bin"));
   EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --correspondences magic").exit_code, 2);
   EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0").exit_code, 2);  // --to missing
   EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --backend gpu").exit_code, 2);

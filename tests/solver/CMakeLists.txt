@@ -9,4 +9,7 @@ set(SOLVER_MATCHING_TESTS
   matching_test.cc)
 set(SOLVER_NONRIGID_SOLVER_TESTS
   non_rigid_solver_test.cc)
-holocap_add_test(solver ${SOLVER_RIGID_TESTS} ${SOLVER_GRAPH_TESTS} ${SOLVER_NONRIGID_TESTS} ${SOLVER_NONRIGID_SOLVER_TESTS} ${SOLVER_MATCHING_TESTS} DEPS holocap::solver)
+# Learned spectral-embedding correspondences (issue #11).
+set(SOLVER_LEARNED_TESTS
+  spectral_embedding_test.cc learned_correspondence_test.cc)
+holocap_add_test(solver ${SOLVER_RIGID_TESTS} ${SOLVER_GRAPH_TESTS} ${SOLVER_NONRIGID_TESTS} ${SOLVER_NONRIGID_SOLVER_TESTS} ${SOLVER_MATCHING_TESTS} ${SOLVER_LEARNED_TESTS} DEPS holocap::solver)

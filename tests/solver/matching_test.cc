@@ -275,8 +275,8 @@ TEST_F(MatchingTest, ReversedBackwardPairsPullASeparatingPartApart) {
 }
 
 // The prediction source: at the bend's warp, its targets sit on the data next to the bent vertices;
-// from the identity it still returns only normal-compatible pairs within its radius. "learned" is
-// refused by name until #11.
+// from the identity it still returns only normal-compatible pairs within its radius. "learned" needs
+// its model file (#11): a missing one is an error naming the path.
 TEST_F(MatchingTest, PredictionSourceFindsNearbyCompatibleDataPoints) {
   UseBentCylinder();
   Render(gt_, 6);
@@ -310,9 +310,11 @@ TEST_F(MatchingTest, PredictionSourceFindsNearbyCompatibleDataPoints) {
   ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> none, MakeCorrespondenceSource("none"));
   ASSERT_OK(none->Find({key_.vertices, key_.normals, &graph_, &bend, &data, &index}, &pairs));
   EXPECT_TRUE(pairs.empty());
+  ASSERT_EQ(setenv("HOLOCAP_CORR_MODEL", "/nonexistent/corr.bin", 1), 0);
   const Result<std::unique_ptr<CorrespondenceSource>> learned = MakeCorrespondenceSource("learned");
+  unsetenv("HOLOCAP_CORR_MODEL");
   ASSERT_FALSE(learned.ok());
-  EXPECT_NE(learned.status().message().find("#11"), std::string::npos) << learned.status().message();
+  EXPECT_NE(learned.status().message().find("/nonexistent/corr.bin"), std::string::npos) << learned.status().message();
   EXPECT_FALSE(MakeCorrespondenceSource("magic").ok());
   // An incomplete query is an error, not a crash.
   EXPECT_FALSE(source->Find({key_.vertices, key_.normals, &graph_, nullptr, &data, &index}, &pairs).ok());

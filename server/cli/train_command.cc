@@ -1,0 +1,488 @@
+// `holocap train correspondences --train SEQ,... --heldout SEQ,... --out corr.bin --seed N`: trains
+// the learned spectral-embedding correspondence model (algorithm.md §2.5, issue #11;
+// solver/learned_correspondence_source.h) on simulated takes (holocap simulate) and measures the
+// candidates on held-out takes, keeping the one with the best held-out precision.
+//
+// Targets: per training take, the Laplacian eigenmap (solver/spectral_embedding.h) of frame 0's
+// ground-truth mesh resampled on the model's voxel grid, carried to every other frame through the
+// shared vertex order of the ground-truth meshes. Samples: the voxel-resampled ground-truth mesh
+// (the key side) and the data cloud of the frame's views (the data side, solver/data_cloud.h, the
+// same extraction the tracker uses), a data sample taking the target of its nearest ground-truth
+// vertex (within 2 cm).
+//
+// Held-out measurement, per take: key = ground-truth mesh of frame k (k = 0, 8, …), data = the
+// views of frames k + 5, k + 10, k + 15, predicted warp = identity (the key where it was at k, the
+// worst start a tracker could have); a pair is correct when its data point lies within 3 cm of
+// where the key vertex really is at the data frame.
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "capture/sequence.h"
+#include "core_cl/core_cl_kernels.h"
+#include "fusion/device_views.h"
+#include "fusion/fusion_kernels.h"
+#include "server/cli/command.h"
+#include "solver/align_non_rigid.h"
+#include "solver/data_cloud.h"
+#include "solver/learned_correspondence_source.h"
+#include "solver/learned_embedding_model.h"
+#include "solver/learned_features.h"
+#include "solver/learned_point_grid.h"
+#include "solver/non_rigid_matching.h"
+#include "solver/solver_kernels.h"
+#include "solver/spectral_embedding.h"
+
+namespace holocap::server {
+namespace {
+
+using nlohmann::json;
+
+double MsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+std::vector<Eigen::Vector3f> MeshNormals(const TriangleMesh& mesh) {
+  if (mesh.normals.size() == mesh.vertices.size()) return mesh.normals;
+  std::vector<Eigen::Vector3f> n(mesh.vertices.size(), Eigen::Vector3f::Zero());
+  for (const Eigen::Vector3i& t : mesh.triangles) {
+    const Eigen::Vector3f a = mesh.vertices[t[0]], b = mesh.vertices[t[1]], c = mesh.vertices[t[2]];
+    const Eigen::Vector3f area_n = (b - a).cross(c - a);
+    for (int k = 0; k < 3; ++k) n[t[k]] += area_n;
+  }
+  for (Eigen::Vector3f& x : n) x = x.squaredNorm() > 0 ? x.normalized() : Eigen::Vector3f::UnitY();
+  return n;
+}
+
+// Surface points of a ground-truth mesh, fixed by barycentric coordinates so they exist in every
+// frame (the shared vertex order): the vertices, plus, on triangles with an edge longer than
+// `spacing`, a barycentric grid of that spacing (low-poly subjects would otherwise give the key side
+// a far sparser sampling than the depth data).
+struct DenseSurface {
+  std::vector<Eigen::Vector3i> corners;
+  std::vector<Eigen::Vector3f> bary;
+
+  static DenseSurface Build(const TriangleMesh& ref, float spacing) {
+    DenseSurface s;
+    for (int v = 0; v < static_cast<int>(ref.vertices.size()); ++v) {
+      s.corners.push_back(Eigen::Vector3i::Constant(v));
+      s.bary.push_back(Eigen::Vector3f(1, 0, 0));
+    }
+    for (const Eigen::Vector3i& t : ref.triangles) {
+      const Eigen::Vector3f a = ref.vertices[t[0]], b = ref.vertices[t[1]], c = ref.vertices[t[2]];
+      const float edge = std::max({(b - a).norm(), (c - b).norm(), (a - c).norm()});
+      const int m = static_cast<int>(std::ceil(edge / spacing));
+      if (m <= 1 || m > 200) continue;
+      for (int i = 0; i <= m; ++i)
+        for (int j = 0; i + j <= m; ++j) {
+          const int k = m - i - j;
+          if (i == m || j == m || k == m) continue;  // the corners are the vertices
+          s.corners.push_back(t);
+          s.bary.push_back(Eigen::Vector3f(i, j, k) / static_cast<float>(m));
+        }
+    }
+    return s;
+  }
+  void At(const TriangleMesh& mesh, std::vector<Eigen::Vector3f>* p, std::vector<Eigen::Vector3f>* n) const {
+    p->resize(corners.size());
+    n->resize(corners.size());
+    for (size_t i = 0; i < corners.size(); ++i) {
+      const Eigen::Vector3i& c = corners[i];
+      const Eigen::Vector3f& w = bary[i];
+      (*p)[i] = w[0] * mesh.vertices[c[0]] + w[1] * mesh.vertices[c[1]] + w[2] * mesh.vertices[c[2]];
+      (*n)[i] = (w[0] * mesh.normals[c[0]] + w[1] * mesh.normals[c[1]] + w[2] * mesh.normals[c[2]]).normalized();
+    }
+  }
+};
+
+// One take open for reading, with the device state to turn its frames into data clouds.
+class Take {
+ public:
+  static Result<Take> Open(const std::string& path, cl::ProgramRegistry* registry) {
+    Take t;
+    t.path_ = path;
+    t.registry_ = registry;
+    HOLOCAP_ASSIGN_OR_RETURN(t.reader_, capture::SequenceReader::Open(path));
+    if (!t.reader_->HasGroundTruthMeshes())
+      return NotFoundError(fmt::format("{}: no groundtruth/mesh/ (train on takes from holocap simulate)", path));
+    return t;
+  }
+  int frames() const { return static_cast<int>(reader_->rows().size()); }
+  const std::string& path() const { return path_; }
+
+  Result<TriangleMesh> Mesh(int f) const {
+    Result<TriangleMesh> m = reader_->ReadGroundTruthMesh(f);
+    if (!m.ok()) return m.status().WithContext(fmt::format("{} frame {}: ground-truth mesh", path_, f));
+    m->normals = MeshNormals(*m);
+    return m;
+  }
+  // The tracker's data cloud of frame f (solver/non_rigid_matching.cc: level data_level, stride).
+  Result<solver::DataCloud> Cloud(int f) {
+    HOLOCAP_ASSIGN_OR_RETURN(capture::FrameSet set, reader_->ReadFrameSet(f));
+    HOLOCAP_RETURN_IF_ERROR(fusion::BuildViews(*registry_, set, reader_->rig(), {}, &views_));
+    const solver::MatchingOptions defaults;
+    HOLOCAP_ASSIGN_OR_RETURN(std::vector<solver::HostView> host,
+                             solver::DownloadViews(registry_->context(), views_, defaults.solve.data_level));
+    return solver::ExtractDataCloud(host, defaults.data_stride_px);
+  }
+
+ private:
+  std::string path_;
+  cl::ProgramRegistry* registry_ = nullptr;
+  std::unique_ptr<capture::SequenceReader> reader_;
+  fusion::DeviceViews views_;
+};
+
+struct Candidate {
+  std::string name;
+  solver::LearnedFitOptions fit;
+  solver::LearnedEmbeddingModel model;
+  double fit_ms = 0;
+  json heldout;
+  double precision = 0, pairs_per_frame = 0;
+  bool online = false;
+};
+
+constexpr double kCorrectM = 0.03;    // a pair within 3 cm of the true match is correct
+constexpr double kVisibleM = 0.015;   // a key vertex is visible when a data point lies this close
+
+struct EvalCounts {
+  std::vector<std::pair<float, bool>> pairs;  // ratio, correct
+  int64_t visible = 0;
+  int64_t closest_pairs = 0, closest_correct = 0;
+  int frames = 0, keys = 0;
+  double embed_ms = 0, key_ms = 0;
+};
+
+class TrainCommand final : public Command {
+ public:
+  explicit TrainCommand(CLI::App& app) : Command(nullptr) {
+    CLI::App* train = app.add_subcommand("train", "Train a learned model (correspondences)");
+    train->require_subcommand(1);
+    subcommand_ = train->add_subcommand(
+        "correspondences", "Train the learned spectral-embedding correspondence model on simulated takes");
+    subcommand_->add_option("--train", train_, "Training takes (holocap simulate folders), comma-separated")
+        ->required()
+        ->delimiter(',');
+    subcommand_->add_option("--heldout", heldout_, "Held-out takes for the measurement and the choice, comma-separated")
+        ->required()
+        ->delimiter(',');
+    subcommand_->add_option("--out", out_, "Model file to write (configs/models/corr.bin)")->required();
+    subcommand_->add_option("--seed", seed_, "Seed of the sample subsets and the random features")->capture_default_str();
+    subcommand_->add_option("--frames-per-take", frames_per_take_, "Training frames per take, evenly spaced")
+        ->check(CLI::Range(1, 1000))
+        ->capture_default_str();
+    subcommand_->add_option("--samples-per-frame", samples_per_frame_, "Samples kept per frame and side")
+        ->check(CLI::Range(100, 1000000))
+        ->capture_default_str();
+    subcommand_->add_option("--dimensions", dimensions_, "Embedding dimensions k (8–16)")
+        ->check(CLI::Range(8, 16))
+        ->capture_default_str();
+    subcommand_->add_option("--model", model_, "Candidates to fit: all, linear or fourier")
+        ->check(CLI::IsMember({"all", "linear", "fourier"}))
+        ->capture_default_str();
+    subcommand_->add_option("--radius", radius_m_, "Descriptor radius in metres (0.10–0.20)")
+        ->check(CLI::Range(0.06, 0.25))
+        ->capture_default_str();
+    subcommand_->add_flag("--descriptor-baseline", descriptor_baseline_,
+                          "Also measure plain descriptor matching (never chosen)");
+    subcommand_->add_option("--report", report_, "Also write the measurements as JSON to this file");
+  }
+
+  Status Run(const GlobalOptions& global) override {
+    const auto t_start = std::chrono::steady_clock::now();
+    HOLOCAP_ASSIGN_OR_RETURN(cl::Context ctx, cl::Context::Create({.device_index = global.device}));
+    HOLOCAP_ASSIGN_OR_RETURN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(),
+                                                                               fusion::EmbeddedKernels(),
+                                                                               solver::EmbeddedKernels()}));
+    solver::LearnedFeatureOptions features;
+    features.radius_m = radius_m_;
+    HOLOCAP_RETURN_IF_ERROR(features.Validate());
+    const int dim = solver::FeatureDimension(features);
+    std::mt19937_64 rng(seed_);
+    std::vector<Eigen::VectorXf> xs, ys;
+    json takes = json::array();
+    // 1. Samples and targets.
+    for (const std::string& path : train_) {
+      HOLOCAP_ASSIGN_OR_RETURN(Take take, Take::Open(path, registry.get()));
+      HOLOCAP_ASSIGN_OR_RETURN(TriangleMesh ref, take.Mesh(0));
+      const DenseSurface dense = DenseSurface::Build(ref, 0.5f * features.voxel_m);
+      std::vector<Eigen::Vector3f> dp, dn;
+      dense.At(ref, &dp, &dn);
+      const auto t_spec = std::chrono::steady_clock::now();
+      const solver::OrientedSamples ref_samples = solver::VoxelSample(dp, dn, features.voxel_m);
+      Result<solver::SpectralEmbedding> spec =
+          solver::ComputeSpectralEmbedding(ref_samples.points, {.dimensions = dimensions_});
+      if (!spec.ok()) return spec.status().WithContext(fmt::format("{}: spectral embedding of frame 0", path));
+      const double spec_ms = MsSince(t_spec);
+      // Each surface point takes the target of its nearest reference sample (rest pose, frame 0).
+      const solver::LearnedPointGrid ref_grid(ref_samples.points, 4 * features.voxel_m);
+      std::vector<int> vertex_sample(dp.size());
+      std::vector<int> near;
+      for (size_t v = 0; v < dp.size(); ++v) {
+        ref_grid.Nearest(dp[v], 1, &near);
+        vertex_sample[v] = near.empty() ? 0 : near[0];
+      }
+      const int stride = std::max(1, take.frames() / frames_per_take_);
+      int64_t kept = 0;
+      for (int f = 0; f < take.frames(); f += stride) {
+        HOLOCAP_ASSIGN_OR_RETURN(TriangleMesh mesh, take.Mesh(f));
+        if (mesh.vertices.size() != ref.vertices.size())
+          return InvalidArgumentError(fmt::format("{} frame {}: {} vertices, frame 0 has {}: the ground-truth meshes "
+                                                  "must share one vertex order", path, f, mesh.vertices.size(),
+                                                  ref.vertices.size()));
+        HOLOCAP_ASSIGN_OR_RETURN(solver::DataCloud cloud, take.Cloud(f));
+        dense.At(mesh, &dp, &dn);
+        const solver::LearnedPointGrid gt_grid(dp, 2 * features.voxel_m);
+        for (int side = 0; side < 2; ++side) {
+          const solver::OrientedSamples s = side == 0
+                                                ? solver::VoxelSample(dp, dn, features.voxel_m)
+                                                : solver::VoxelSample(cloud.points, cloud.normals, features.voxel_m);
+          Eigen::MatrixXf x;
+          solver::ComputeLearnedFeatures(s, features, &x);
+          std::vector<int> rows(s.points.size());
+          for (size_t i = 0; i < rows.size(); ++i) rows[i] = static_cast<int>(i);
+          std::shuffle(rows.begin(), rows.end(), rng);
+          int taken = 0;
+          for (int i : rows) {
+            if (taken >= samples_per_frame_) break;
+            int vertex = s.source[i];
+            if (side == 1) {
+              gt_grid.Nearest(s.points[i], 1, &near);
+              if (near.empty() || (dp[near[0]] - s.points[i]).norm() > 2 * features.voxel_m) continue;
+              vertex = near[0];
+            }
+            xs.push_back(x.row(i).transpose());
+            ys.push_back(spec->coords.row(vertex_sample[vertex]).transpose());
+            ++taken;
+          }
+          kept += taken;
+        }
+      }
+      takes.push_back({{"take", path}, {"reference_samples", ref_samples.points.size()},
+                       {"eigenvalues", std::vector<double>(spec->eigenvalues.data(), spec->eigenvalues.data() + dimensions_)},
+                       {"eigen_iterations", spec->iterations}, {"spectral_ms", spec_ms}, {"samples", kept}});
+      if (!global.quiet)
+        std::fprintf(stderr, "train: %s: %zu reference samples, eigensolve %d iterations %.0f ms, %lld samples\n",
+                     path.c_str(), ref_samples.points.size(), spec->iterations, spec_ms, static_cast<long long>(kept));
+    }
+    if (xs.size() < 100) return UnavailableError(fmt::format("train: only {} samples; give more or longer takes", xs.size()));
+    Eigen::MatrixXf x(static_cast<Eigen::Index>(xs.size()), dim), y(static_cast<Eigen::Index>(ys.size()), dimensions_);
+    for (size_t i = 0; i < xs.size(); ++i) {
+      x.row(static_cast<Eigen::Index>(i)) = xs[i].transpose();
+      y.row(static_cast<Eigen::Index>(i)) = ys[i].transpose();
+    }
+
+    // 2. Candidates.
+    std::vector<Candidate> candidates;
+    if (model_ != "fourier") candidates.push_back({"linear", {.kind = solver::LearnedModelKind::kLinear, .seed = seed_}});
+    if (model_ != "linear") {
+      for (float bw : {2.0f, 4.0f})
+        candidates.push_back({fmt::format("fourier-512-bw{}", bw),
+                              {.kind = solver::LearnedModelKind::kFourier, .fourier_features = 512, .bandwidth = bw,
+                               .seed = seed_}});
+    }
+    // The same bases refitted on each key surface against its own eigenmap at run time.
+    const size_t offline = candidates.size();
+    for (size_t c = 0; c < offline; ++c)
+      if (candidates[c].name != "fourier-512-bw2") {
+        Candidate online = candidates[c];
+        online.name += "-on-key";
+        online.online = true;
+        candidates.push_back(online);
+      }
+    for (Candidate& c : candidates) {
+      const auto t_fit = std::chrono::steady_clock::now();
+      Result<solver::LearnedEmbeddingModel> m = solver::FitLearnedEmbeddingModel(x, y, features, c.fit);
+      if (!m.ok()) return m.status().WithContext("fitting " + c.name);
+      c.model = std::move(*m);
+      c.model.fit_on_key = c.online;
+      c.fit_ms = MsSince(t_fit);
+      Eigen::MatrixXf pred;
+      c.model.Evaluate(x, &pred);
+      const double rmse = std::sqrt((pred - y).squaredNorm() / static_cast<double>(y.size()));
+      if (!global.quiet) std::fprintf(stderr, "train: %s: fit %.0f ms, training RMSE %.3f (targets RMS 1)\n",
+                                      c.name.c_str(), c.fit_ms, rmse);
+      c.heldout["train_rmse"] = rmse;
+    }
+    if (descriptor_baseline_) {
+      // Reference point, not a learned model: the standardised descriptor itself as the "embedding"
+      // (a linear model with W = [I 0]), i.e. plain descriptor matching under the same gates.
+      Candidate c{"descriptor-baseline", {.kind = solver::LearnedModelKind::kLinear}};
+      HOLOCAP_ASSIGN_OR_RETURN(c.model, solver::FitLearnedEmbeddingModel(x, y.leftCols(1), features, c.fit));
+      c.model.weights = Eigen::MatrixXf::Identity(dim, dim + 1);
+      HOLOCAP_RETURN_IF_ERROR(c.model.Validate());
+      candidates.push_back(std::move(c));
+    }
+
+    // 3. Held-out measurement.
+    std::vector<std::vector<EvalCounts>> counts(candidates.size(), std::vector<EvalCounts>(heldout_.size()));
+    for (size_t h = 0; h < heldout_.size(); ++h) {
+      HOLOCAP_ASSIGN_OR_RETURN(Take take, Take::Open(heldout_[h], registry.get()));
+      for (int k = 0; k + 15 < take.frames(); k += 8) {
+        HOLOCAP_ASSIGN_OR_RETURN(TriangleMesh key_mesh, take.Mesh(k));
+        const DenseSurface dense = DenseSurface::Build(key_mesh, 0.5f * features.voxel_m);
+        TriangleMesh key;  // the key surface points (vertices + barycentric fill)
+        dense.At(key_mesh, &key.vertices, &key.normals);
+        std::vector<solver::EmbeddedSamples> key_side(candidates.size());
+        std::vector<solver::LearnedEmbeddingModel> fitted(candidates.size());
+        for (size_t c = 0; c < candidates.size(); ++c) {
+          const auto t_key = std::chrono::steady_clock::now();
+          key_side[c] = solver::EmbedKeySurface(candidates[c].model, key.vertices, key.normals, &fitted[c]);
+          counts[c][h].key_ms += MsSince(t_key);
+          ++counts[c][h].keys;
+        }
+        for (int step : {5, 10, 15}) {
+          HOLOCAP_ASSIGN_OR_RETURN(TriangleMesh gt_mesh, take.Mesh(k + step));
+          TriangleMesh gt;
+          dense.At(gt_mesh, &gt.vertices, &gt.normals);
+          HOLOCAP_ASSIGN_OR_RETURN(solver::DataCloud cloud, take.Cloud(k + step));
+          const solver::LearnedPointGrid cloud_grid(cloud.points, kVisibleM * 2);
+          for (size_t c = 0; c < candidates.size(); ++c) {
+            EvalCounts& e = counts[c][h];
+            const solver::EmbeddedSamples& ks = key_side[c];
+            const auto t_embed = std::chrono::steady_clock::now();
+            const solver::EmbeddedSamples ds = solver::EmbedSurface(fitted[c], cloud.points, cloud.normals);
+            e.embed_ms += MsSince(t_embed);
+            solver::LearnedMatchOptions o;
+            o.ratio = 1.0f;  // every mutual pair; the ratio sweep below filters
+            std::vector<solver::LearnedMatch> matches;
+            solver::MatchEmbeddings(ks.samples.points, ks.samples.normals, ks.embedding, ds.samples.points,
+                                    ds.samples.normals, ds.embedding, o, &matches);
+            for (const solver::LearnedMatch& m : matches) {
+              const Eigen::Vector3f truth = gt.vertices[ks.samples.source[m.key]];
+              e.pairs.push_back({m.ratio, (ds.samples.points[m.data] - truth).norm() < kCorrectM});
+            }
+            std::vector<int> near;
+            for (size_t i = 0; i < ks.samples.points.size(); ++i) {
+              const Eigen::Vector3f truth = gt.vertices[ks.samples.source[i]];
+              cloud_grid.Radius(truth, kVisibleM, &near);
+              if (!near.empty()) ++e.visible;
+            }
+            // Baseline: the closest gated data sample (what the prediction source does).
+            if (c == 0) {
+              const solver::LearnedPointGrid dgrid(ds.samples.points, o.gate_m);
+              for (size_t i = 0; i < ks.samples.points.size(); ++i) {
+                dgrid.Radius(ks.samples.points[i], o.gate_m, &near);
+                int best = -1;
+                float bd = 1e9f;
+                for (int d : near) {
+                  if (!(ks.samples.normals[i].dot(ds.samples.normals[d]) > o.normal_gate)) continue;
+                  const float dd = (ds.samples.points[d] - ks.samples.points[i]).squaredNorm();
+                  if (dd < bd) bd = dd, best = d;
+                }
+                if (best < 0) continue;
+                ++e.closest_pairs;
+                if ((ds.samples.points[best] - gt.vertices[ks.samples.source[i]]).norm() < kCorrectM) ++e.closest_correct;
+              }
+            }
+            ++e.frames;
+          }
+        }
+      }
+    }
+    const float default_ratio = solver::LearnedMatchOptions{}.ratio;
+    const std::vector<float> ratios = {0.5f, 0.6f, 0.7f, 0.8f, 0.85f, 0.9f, 0.95f, 1.0f};
+    for (size_t c = 0; c < candidates.size(); ++c) {
+      json per_take = json::array();
+      double prec_sum = 0, pairs_sum = 0;
+      for (size_t h = 0; h < heldout_.size(); ++h) {
+        const EvalCounts& e = counts[c][h];
+        json table = json::array();
+        for (float r : ratios) {
+          int64_t n = 0, good = 0;
+          for (const auto& [ratio, correct] : e.pairs)
+            if (ratio < r || r >= 1.0f) ++n, good += correct;
+          const double precision = n > 0 ? static_cast<double>(good) / n : 0.0;
+          const double recall = e.visible > 0 ? static_cast<double>(good) / e.visible : 0.0;
+          table.push_back({{"ratio", r}, {"pairs_per_frame", static_cast<double>(n) / std::max(1, e.frames)},
+                           {"precision", precision}, {"recall", recall}});
+          if (r == default_ratio) {
+            prec_sum += precision;
+            pairs_sum += static_cast<double>(n) / std::max(1, e.frames);
+          }
+        }
+        json t = {{"take", heldout_[h]}, {"frames", e.frames}, {"table", table},
+                  {"data_embed_ms_per_frame", e.embed_ms / std::max(1, e.frames)},
+                  {"key_embed_ms", e.key_ms / std::max(1, e.keys)}};
+        if (c == 0)
+          t["closest_point_baseline"] = {
+              {"pairs_per_frame", static_cast<double>(e.closest_pairs) / std::max(1, e.frames)},
+              {"precision", e.closest_pairs > 0 ? static_cast<double>(e.closest_correct) / e.closest_pairs : 0.0}};
+        per_take.push_back(t);
+      }
+      candidates[c].precision = prec_sum / heldout_.size();
+      candidates[c].pairs_per_frame = pairs_sum / heldout_.size();
+      candidates[c].heldout["takes"] = per_take;
+    }
+    // 4. Choice: best mean held-out precision at the default ratio among candidates with ≥ 200
+    // pairs per frame (else the best precision overall).
+    size_t chosen = 0;
+    auto better = [&](size_t a, size_t b) {
+      const bool ea = candidates[a].pairs_per_frame >= 200, eb = candidates[b].pairs_per_frame >= 200;
+      if (ea != eb) return ea;
+      return candidates[a].precision > candidates[b].precision;
+    };
+    for (size_t c = 1; c < candidates.size(); ++c)
+      if (candidates[c].name != "descriptor-baseline" && better(c, chosen)) chosen = c;
+    if (!std::filesystem::path(out_).parent_path().empty())
+      std::filesystem::create_directories(std::filesystem::path(out_).parent_path());
+    HOLOCAP_RETURN_IF_ERROR(solver::SaveLearnedEmbeddingModel(candidates[chosen].model, out_));
+
+    json report = {{"format", "holocap-train-correspondences"}, {"version", 1}, {"seed", seed_},
+                   {"train", takes}, {"heldout", heldout_}, {"samples", xs.size()},
+                   {"feature_dim", dim}, {"dimensions", dimensions_}, {"chosen", candidates[chosen].name},
+                   {"default_ratio", default_ratio}, {"out", out_},
+                   {"out_bytes", std::filesystem::file_size(out_)}, {"total_ms", MsSince(t_start)}};
+    for (const Candidate& c : candidates)
+      report["candidates"].push_back({{"name", c.name}, {"fit_ms", c.fit_ms}, {"precision", c.precision},
+                                      {"pairs_per_frame", c.pairs_per_frame}, {"heldout", c.heldout}});
+    for (const Candidate& c : candidates) {
+      std::printf("train: %-18s held-out precision %.3f at %.0f pairs/frame (ratio < %.2f)%s\n", c.name.c_str(),
+                  c.precision, c.pairs_per_frame, default_ratio, &c == &candidates[chosen] ? "  <- chosen" : "");
+      for (const json& t : c.heldout["takes"]) {
+        std::printf("  %s (%d frame pairs):\n", t["take"].get<std::string>().c_str(), t["frames"].get<int>());
+        for (const json& row : t["table"])
+          std::printf("    ratio < %.2f: %7.1f pairs/frame, precision %.3f, recall %.3f\n", row["ratio"].get<double>(),
+                      row["pairs_per_frame"].get<double>(), row["precision"].get<double>(), row["recall"].get<double>());
+        if (t.contains("closest_point_baseline"))
+          std::printf("    closest-point baseline: %.1f pairs/frame, precision %.3f\n",
+                      t["closest_point_baseline"]["pairs_per_frame"].get<double>(),
+                      t["closest_point_baseline"]["precision"].get<double>());
+      }
+    }
+    std::printf("train: wrote %s (%s, %ju bytes), %.1f s\n", out_.c_str(), candidates[chosen].name.c_str(),
+                static_cast<uintmax_t>(std::filesystem::file_size(out_)), MsSince(t_start) / 1e3);
+    if (!report_.empty()) {
+      std::ofstream f(report_);
+      f << report.dump(2) << "\n";
+      if (!f) return DataLossError(fmt::format("--report {}: could not write", report_));
+    }
+    return OkStatus();
+  }
+
+ private:
+  std::vector<std::string> train_, heldout_;
+  std::string out_;
+  uint64_t seed_ = 1;
+  int frames_per_take_ = 6;
+  int samples_per_frame_ = 3000;
+  int dimensions_ = 12;
+  std::string model_ = "all";
+  std::string report_;
+  float radius_m_ = 0.12f;
+  bool descriptor_baseline_ = false;
+};
+
+}  // namespace
+
+std::unique_ptr<Command> AddTrainCommand(CLI::App& app) { return std::make_unique<TrainCommand>(app); }
+
+}  // namespace holocap::server

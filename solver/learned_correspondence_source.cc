@@ -1,0 +1,189 @@
+// The learned spectral-embedding correspondence source. See solver/learned_correspondence_source.h.
+#include "solver/learned_correspondence_source.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <limits>
+#include <mutex>
+
+#include "solver/learned_point_grid.h"
+#include "solver/spectral_embedding.h"
+
+#ifndef HOLOCAP_SOURCE_DIR
+#define HOLOCAP_SOURCE_DIR ""
+#endif
+
+namespace holocap::solver {
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+
+class LearnedSource final : public CorrespondenceSource {
+ public:
+  LearnedSource(LearnedEmbeddingModel model, const LearnedMatchOptions& options)
+      : model_(std::move(model)), options_(options) {}
+  std::string_view name() const override { return "learned"; }
+
+  Status Find(const CorrespondenceQuery& q, Correspondences* out) const override {
+    HOLOCAP_RETURN_IF_ERROR(CheckCorrespondenceQuery(q, out));
+    out->clear();
+    const EmbeddedSamples& key = KeySamples(q);
+    const fusion::DeformationGraph& g = *q.graph;
+    std::vector<Eigen::Vector3f> kp(key.samples.points.size()), kn(key.samples.points.size());
+    for (size_t i = 0; i < kp.size(); ++i) {
+      const int v = key.samples.source[i];
+      kp[i] = fusion::WarpPoint(g, *q.predicted, g.vertex_nodes[v], g.vertex_weights[v], q.key_vertices[v]);
+      kn[i] = fusion::WarpNormal(*q.predicted, g.vertex_nodes[v], g.vertex_weights[v], q.key_normals[v]);
+    }
+    const EmbeddedSamples data = EmbedSurface(key_model_, q.data->points, q.data->normals);
+    std::vector<LearnedMatch> matches;
+    MatchEmbeddings(kp, kn, key.embedding, data.samples.points, data.samples.normals, data.embedding, options_, &matches);
+    for (const LearnedMatch& m : matches)
+      out->push_back({key.samples.source[m.key], data.samples.points[m.data], std::max(0.05f, 1.0f - m.ratio)});
+    return OkStatus();
+  }
+
+ private:
+  // The key surface's samples and embedding, recomputed when the key vertices change.
+  const EmbeddedSamples& KeySamples(const CorrespondenceQuery& q) const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const bool same = cached_data_ == q.key_vertices.data() && cached_size_ == q.key_vertices.size() &&
+                      !q.key_vertices.empty() && cached_first_ == q.key_vertices.front() &&
+                      cached_last_ == q.key_vertices.back();
+    if (!same) {
+      key_ = EmbedKeySurface(model_, q.key_vertices, q.key_normals, &key_model_);
+      cached_data_ = q.key_vertices.data();
+      cached_size_ = q.key_vertices.size();
+      if (!q.key_vertices.empty()) {
+        cached_first_ = q.key_vertices.front();
+        cached_last_ = q.key_vertices.back();
+      }
+    }
+    return key_;
+  }
+
+  LearnedEmbeddingModel model_;
+  LearnedMatchOptions options_;
+  mutable LearnedEmbeddingModel key_model_;  // model_, refitted to the cached key when fit_on_key
+  mutable std::mutex mutex_;
+  mutable EmbeddedSamples key_;
+  mutable const Eigen::Vector3f* cached_data_ = nullptr;
+  mutable size_t cached_size_ = 0;
+  mutable Eigen::Vector3f cached_first_ = Eigen::Vector3f::Zero(), cached_last_ = Eigen::Vector3f::Zero();
+};
+
+}  // namespace
+
+Status LearnedMatchOptions::Validate() const {
+  if (!(gate_m > 0) || !std::isfinite(gate_m))
+    return InvalidArgumentError(fmt::format("LearnedMatchOptions.gate_m = {}: must be a positive length in metres", gate_m));
+  if (!(normal_gate >= -1.0f && normal_gate <= 1.0f))
+    return InvalidArgumentError(fmt::format("LearnedMatchOptions.normal_gate = {}: a cosine in [-1, 1]", normal_gate));
+  if (!(ratio > 0.0f && ratio <= 1.0f))
+    return InvalidArgumentError(fmt::format("LearnedMatchOptions.ratio = {}: must be in (0, 1]", ratio));
+  return OkStatus();
+}
+
+EmbeddedSamples EmbedSurface(const LearnedEmbeddingModel& model, std::span<const Eigen::Vector3f> points,
+                             std::span<const Eigen::Vector3f> normals) {
+  EmbeddedSamples e;
+  e.samples = VoxelSample(points, normals, model.features.voxel_m);
+  Eigen::MatrixXf x;
+  ComputeLearnedFeatures(e.samples, model.features, &x);
+  model.Evaluate(x, &e.embedding);
+  return e;
+}
+
+EmbeddedSamples EmbedKeySurface(const LearnedEmbeddingModel& model, std::span<const Eigen::Vector3f> points,
+                                std::span<const Eigen::Vector3f> normals, LearnedEmbeddingModel* fitted) {
+  EmbeddedSamples e;
+  e.samples = VoxelSample(points, normals, model.features.voxel_m);
+  Eigen::MatrixXf x;
+  ComputeLearnedFeatures(e.samples, model.features, &x);
+  *fitted = model;
+  if (model.fit_on_key) {
+    Result<SpectralEmbedding> spectral =
+        ComputeSpectralEmbedding(e.samples.points, {.dimensions = model.output_dim()});
+    if (spectral.ok()) {
+      Result<LearnedEmbeddingModel> refit = RefitLearnedEmbeddingOutput(model, x, spectral->coords, model.ridge);
+      if (refit.ok()) *fitted = std::move(*refit);
+    }
+  }
+  fitted->Evaluate(x, &e.embedding);
+  return e;
+}
+
+void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<const Eigen::Vector3f> key_normals,
+                     const Eigen::MatrixXf& key_embedding, std::span<const Eigen::Vector3f> data_points,
+                     std::span<const Eigen::Vector3f> data_normals, const Eigen::MatrixXf& data_embedding,
+                     const LearnedMatchOptions& o, std::vector<LearnedMatch>* out) {
+  out->clear();
+  const int nk = static_cast<int>(key_points.size()), nd = static_cast<int>(data_points.size());
+  if (nk == 0 || nd == 0) return;
+  const LearnedPointGrid data_grid(data_points, o.gate_m);
+  std::vector<int> near;
+  // Key → data: nearest and second-nearest in embedding space among the gated candidates.
+  std::vector<int> best_data(nk, -1);
+  std::vector<float> ratio(nk, 1.0f);
+  for (int k = 0; k < nk; ++k) {
+    if (!key_points[k].allFinite() || !key_normals[k].allFinite()) continue;
+    data_grid.Radius(key_points[k], o.gate_m, &near);
+    float d1 = kInf, d2 = kInf;
+    int b = -1;
+    for (int d : near) {
+      if (!(key_normals[k].dot(data_normals[d]) > o.normal_gate)) continue;
+      const float e = (key_embedding.row(k) - data_embedding.row(d)).squaredNorm();
+      if (e < d1 || (e == d1 && d < b)) {
+        d2 = d1;
+        d1 = e;
+        b = d;
+      } else if (e < d2) {
+        d2 = e;
+      }
+    }
+    if (b < 0) continue;
+    ratio[k] = std::isfinite(d2) ? (d2 > 0 ? std::sqrt(d1 / d2) : 1.0f) : 0.0f;
+    if (ratio[k] < o.ratio) best_data[k] = b;
+  }
+  // Data → key, over the same gates, for the mutual check.
+  std::vector<int> best_key(nd, -1);
+  if (o.mutual) {
+    const LearnedPointGrid key_grid(key_points, o.gate_m);
+    std::vector<float> best_e(nd, kInf);
+    for (int d = 0; d < nd; ++d) {
+      key_grid.Radius(data_points[d], o.gate_m, &near);
+      for (int k : near) {
+        if (!(key_normals[k].dot(data_normals[d]) > o.normal_gate)) continue;
+        const float e = (key_embedding.row(k) - data_embedding.row(d)).squaredNorm();
+        if (e < best_e[d] || (e == best_e[d] && k < best_key[d])) {
+          best_e[d] = e;
+          best_key[d] = k;
+        }
+      }
+    }
+  }
+  for (int k = 0; k < nk; ++k) {
+    const int d = best_data[k];
+    if (d < 0 || (o.mutual && best_key[d] != k)) continue;
+    out->push_back({k, d, ratio[k]});
+  }
+}
+
+std::string DefaultLearnedModelPath() {
+  if (const char* env = std::getenv("HOLOCAP_CORR_MODEL"); env != nullptr && *env != '\0') return env;
+  const std::filesystem::path local = "configs/models/corr.bin";
+  if (std::filesystem::exists(local)) return local.string();
+  return (std::filesystem::path(HOLOCAP_SOURCE_DIR) / local).string();
+}
+
+Result<std::unique_ptr<CorrespondenceSource>> MakeLearnedCorrespondenceSource(const LearnedSourceOptions& options) {
+  HOLOCAP_RETURN_IF_ERROR(options.match.Validate());
+  HOLOCAP_ASSIGN_OR_RETURN(LearnedEmbeddingModel model, LoadLearnedEmbeddingModel(options.model_path));
+  return std::unique_ptr<CorrespondenceSource>(std::make_unique<LearnedSource>(std::move(model), options.match));
+}
+
+}  // namespace holocap::solver

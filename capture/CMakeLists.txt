@@ -34,3 +34,12 @@ holocap_add_module(capture
   SOURCES ${CAPTURE_SEQUENCE_SOURCES} ${CAPTURE_SIMULATOR_SOURCES} ${CAPTURE_LIVE_SOURCES}
   DEPS holocap::calib holocap::core
   PRIVATE_DEPS opencv_core opencv_imgcodecs opencv_imgproc yaml-cpp Threads::Threads TinyGLTF::TinyGLTF spdlog::spdlog fmt::fmt)
+# Camera sources of the live capture (issue #9), each built when pkg-config finds its library:
+# aravis: through Aravis 0.8, usb: through libusb 1.0 (scripts/install-deps.sh installs both).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ARAVIS IMPORTED_TARGET aravis-0.8)
+if(ARAVIS_FOUND)
+  target_sources(holocap_capture PRIVATE source/aravis_source.cc)
+  target_link_libraries(holocap_capture PRIVATE PkgConfig::ARAVIS)
+  set_source_files_properties(source/source_factory.cc PROPERTIES COMPILE_DEFINITIONS HOLOCAP_CAPTURE_ARAVIS)
+endif()

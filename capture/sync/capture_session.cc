@@ -84,9 +84,20 @@ std::vector<BarLiveStats> CaptureSession::Stats() const {
 }
 
 Status CaptureSession::Run(const CaptureCallbacks& cb) {
-  for (auto& s : sources_) HOLOCAP_RETURN_IF_ERROR(s->Start());
+  // Each source's reader starts as soon as the source does, so a camera opened early does not
+  // queue up stale frames while the others open.
   const int bars = static_cast<int>(sources_.size());
-  for (int b = 0; b < bars; ++b) readers_.emplace_back([this, b] { ReadLoop(b); });
+  for (int b = 0; b < bars; ++b) {
+    Status started = sources_[b]->Start();
+    if (!started.ok()) {
+      Stop();
+      for (std::thread& t : readers_)
+        if (t.joinable()) t.join();
+      readers_.clear();
+      return started;
+    }
+    readers_.emplace_back([this, b] { ReadLoop(b); });
+  }
   const int64_t start = NowNs();
   int64_t last_stats = start;
   int64_t sets = 0;

@@ -3,3 +3,7 @@ holocap_add_test(capture
   source_test.cc frame_synchronizer_test.cc recorder_test.cc
   DEPS holocap::capture opencv_core opencv_imgcodecs nlohmann_json::nlohmann_json)
 add_dependencies(capture_test holocap)
+# Fake GigE cameras (Aravis' arv-fake-gv-camera-0.8) in a private network namespace.
+if(ARAVIS_FOUND)
+  target_sources(capture_test PRIVATE aravis_source_test.cc)
+endif()

@@ -46,5 +46,11 @@ set(SERVER_TRAIN_SOURCES
   cli/train_command.cc)
 target_sources(holocap_server PRIVATE ${SERVER_TRAIN_SOURCES})
 
+# Live capture (issue #9): holocap capture (sources, synchroniser and recorder live in capture/).
+set(SERVER_CAPTURE_SOURCES
+  cli/capture_command.cc)
+set_source_files_properties(cli/capture_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
+target_sources(holocap_server PRIVATE ${SERVER_CAPTURE_SOURCES})
+
 add_executable(holocap main/holocap_main.cc)
 target_link_libraries(holocap PRIVATE holocap::server)

@@ -36,6 +36,7 @@ class Command {
 // Each adds its subcommand to `app` and returns the object that runs it.
 std::unique_ptr<Command> AddAlignCommand(CLI::App& app);
 std::unique_ptr<Command> AddCalibrateCommand(CLI::App& app);
+std::unique_ptr<Command> AddCaptureCommand(CLI::App& app);
 std::unique_ptr<Command> AddDevicesCommand(CLI::App& app);
 std::unique_ptr<Command> AddEvalCommand(CLI::App& app);
 std::unique_ptr<Command> AddSequenceCommand(CLI::App& app);

@@ -1,5 +1,6 @@
-// `holocap sequence check SEQ [--json] [--deep]` and
-// `holocap sequence import --from tum|7scenes DIR --out SEQ [--name N] [--frames N]`.
+// `holocap sequence check SEQ [--json] [--deep]`,
+// `holocap sequence import --from tum|7scenes DIR --out SEQ [--name N] [--frames N]` and
+// `holocap sequence rebuild-index SEQ [--dry-run]` (capture/record/sequence_index.h).
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -10,6 +11,7 @@
 
 #include "capture/import/seven_scenes_importer.h"
 #include "capture/import/tum_importer.h"
+#include "capture/record/sequence_index.h"
 #include "capture/sequence.h"
 #include "server/cli/command.h"
 
@@ -34,10 +36,16 @@ class SequenceCommand final : public Command {
     import_->add_option("--name", name_, "Sequence name (default: the dataset folder's name)");
     import_->add_option("--frames", max_frames_, "Import at most N frames")->check(CLI::PositiveNumber);
     import_->add_flag("--overwrite", overwrite_, "Allow writing into a non-empty --out folder");
+
+    rebuild_ = subcommand_->add_subcommand(
+        "rebuild-index", "Rebuild frames.csv and sequence.yaml from the files (after a recorder crash)");
+    rebuild_->add_option("SEQ", check_dir_, "Sequence folder")->required();
+    rebuild_->add_flag("--dry-run", dry_run_, "Report what would change, change nothing");
   }
 
   Status Run(const GlobalOptions&) override {
     if (check_->parsed()) return RunCheck();
+    if (rebuild_->parsed()) return RunRebuild();
     return RunImport();
   }
 
@@ -123,8 +131,22 @@ class SequenceCommand final : public Command {
     return OkStatus();
   }
 
+  Status RunRebuild() {
+    HOLOCAP_ASSIGN_OR_RETURN(capture::RebuildIndexReport r,
+                             capture::RebuildSequenceIndex(check_dir_, {.dry_run = dry_run_}));
+    for (const std::string& note : r.notes) std::printf("  %s\n", note.c_str());
+    std::printf("%s %s: %lld rows kept (%lld dropped%s), %lld stray and %lld temporary files removed%s\n",
+                dry_run_ ? "would rebuild" : "rebuilt", check_dir_.c_str(), static_cast<long long>(r.rows_kept),
+                static_cast<long long>(r.rows_dropped), r.partial_row ? ", a partial row" : "",
+                static_cast<long long>(r.stray_files_removed), static_cast<long long>(r.temp_files_removed),
+                r.from_files ? " (from the depth files; stamps from fps)" : "");
+    return OkStatus();
+  }
+
   CLI::App* check_ = nullptr;
   CLI::App* import_ = nullptr;
+  CLI::App* rebuild_ = nullptr;
+  bool dry_run_ = false;
   std::string check_dir_;
   bool json_ = false;
   bool deep_ = false;

@@ -25,6 +25,7 @@
 #include <fstream>
 #include <random>
 
+#include "capture/image_io.h"
 #include "capture/sequence.h"
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/device_views.h"
@@ -140,6 +141,54 @@ class Take {
   fusion::DeviceViews views_;
 };
 
+// A DeepDeform frame (real RGB-D, ../shared/data/deepdeform-samples): every 2nd pixel in x and y
+// back-projected with the intrinsics, normals from the neighbouring pixels (facing the camera),
+// pixel coordinates kept.
+struct DepthCloud {
+  std::vector<Eigen::Vector3f> points, normals;
+  std::vector<Eigen::Vector2i> pixels;
+};
+
+Result<DepthCloud> BackProject(const std::filesystem::path& png, const Eigen::Matrix3d& k) {
+  HOLOCAP_ASSIGN_OR_RETURN(DepthImage depth, capture::ReadDepthPng(png, 0.001));
+  auto at = [&](int x, int y) -> Eigen::Vector3f {
+    if (x < 0 || y < 0 || x >= depth.width() || y >= depth.height() || !depth.Valid(x, y))
+      return Eigen::Vector3f::Constant(NAN);
+    const double z = depth.DepthM(x, y);
+    return Eigen::Vector3d((x - k(0, 2)) * z / k(0, 0), (y - k(1, 2)) * z / k(1, 1), z).cast<float>();
+  };
+  DepthCloud c;
+  for (int y = 0; y < depth.height(); y += 2)
+    for (int x = 0; x < depth.width(); x += 2) {
+      const Eigen::Vector3f p = at(x, y), dx = at(x + 2, y) - at(x - 2, y), dy = at(x, y + 2) - at(x, y - 2);
+      if (!p.allFinite() || !dx.allFinite() || !dy.allFinite() || dx.norm() > 0.05f || dy.norm() > 0.05f) continue;
+      Eigen::Vector3f n = dx.cross(dy);
+      if (!(n.norm() > 0)) continue;
+      n.normalize();
+      if (n.dot(p) > 0) n = -n;
+      c.points.push_back(p);
+      c.normals.push_back(n);
+      c.pixels.push_back({x, y});
+    }
+  return c;
+}
+
+// The .sflow / .oflow format (DeepDeform utils.py): uint32 width, height, channels, then float32
+// [channel][height][width]; -inf where there is no annotation.
+Result<std::vector<float>> ReadFlow(const std::filesystem::path& path, int* width, int* height, int* channels) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return NotFoundError(fmt::format("{}: no flow file", path.string()));
+  uint32_t h[3];
+  f.read(reinterpret_cast<char*>(h), sizeof(h));
+  *width = static_cast<int>(h[0]);
+  *height = static_cast<int>(h[1]);
+  *channels = static_cast<int>(h[2]);
+  std::vector<float> v(static_cast<size_t>(h[0]) * h[1] * h[2]);
+  f.read(reinterpret_cast<char*>(v.data()), static_cast<std::streamsize>(v.size() * sizeof(float)));
+  if (!f) return DataLossError(fmt::format("{}: truncated flow file", path.string()));
+  return v;
+}
+
 struct Candidate {
   std::string name;
   solver::LearnedFitOptions fit;
@@ -193,6 +242,9 @@ class TrainCommand final : public Command {
         ->capture_default_str();
     subcommand_->add_flag("--descriptor-baseline", descriptor_baseline_,
                           "Also measure plain descriptor matching (never chosen)");
+    subcommand_->add_option("--deepdeform", deepdeform_,
+                            "Also measure on a DeepDeform sequence folder with scene_flow/ (real RGB-D): the "
+                            "end-point error of the matches from its first to its second frame");
     subcommand_->add_option("--report", report_, "Also write the measurements as JSON to this file");
   }
 
@@ -432,6 +484,15 @@ class TrainCommand final : public Command {
     };
     for (size_t c = 1; c < candidates.size(); ++c)
       if (candidates[c].name != "descriptor-baseline" && better(c, chosen)) chosen = c;
+    json deepdeform;
+    if (!deepdeform_.empty()) {
+      HOLOCAP_ASSIGN_OR_RETURN(deepdeform, EvaluateDeepDeform(candidates));
+      for (const json& row : deepdeform["candidates"])
+        std::printf("train: DeepDeform %s: %s: %d pairs on annotated pixels, 3D EPE median %.1f mm / mean %.1f mm, "
+                    "2D EPE median %.1f px, %.3f within 3 cm\n", deepdeform_.c_str(), row["name"].get<std::string>().c_str(),
+                    row["pairs"].get<int>(), row["epe3d_median_mm"].get<double>(), row["epe3d_mean_mm"].get<double>(),
+                    row["epe2d_median_px"].get<double>(), row["within_3cm"].get<double>());
+    }
     if (!std::filesystem::path(out_).parent_path().empty())
       std::filesystem::create_directories(std::filesystem::path(out_).parent_path());
     HOLOCAP_RETURN_IF_ERROR(solver::SaveLearnedEmbeddingModel(candidates[chosen].model, out_));
@@ -440,7 +501,8 @@ class TrainCommand final : public Command {
                    {"train", takes}, {"heldout", heldout_}, {"samples", xs.size()},
                    {"feature_dim", dim}, {"dimensions", dimensions_}, {"chosen", candidates[chosen].name},
                    {"default_ratio", default_ratio}, {"out", out_},
-                   {"out_bytes", std::filesystem::file_size(out_)}, {"total_ms", MsSince(t_start)}};
+                   {"out_bytes", std::filesystem::file_size(out_)}, {"total_ms", MsSince(t_start)},
+                   {"deepdeform", deepdeform}};
     for (const Candidate& c : candidates)
       report["candidates"].push_back({{"name", c.name}, {"fit_ms", c.fit_ms}, {"precision", c.precision},
                                       {"pairs_per_frame", c.pairs_per_frame}, {"heldout", c.heldout}});
@@ -469,6 +531,99 @@ class TrainCommand final : public Command {
   }
 
  private:
+  // Matches from the first to the second depth frame of a DeepDeform sequence (identity
+  // prediction, default gates), scored against the annotated scene flow (3D) and optical flow (2D).
+  Result<json> EvaluateDeepDeform(const std::vector<Candidate>& candidates) const {
+    const std::filesystem::path dir(deepdeform_);
+    std::filesystem::path sflow, oflow;
+    for (const auto& e : std::filesystem::directory_iterator(dir / "scene_flow"))
+      if (e.path().extension() == ".sflow") sflow = e.path();
+    for (const auto& e : std::filesystem::directory_iterator(dir / "optical_flow"))
+      if (e.path().extension() == ".oflow") oflow = e.path();
+    if (sflow.empty() || oflow.empty())
+      return NotFoundError(fmt::format("--deepdeform {}: needs scene_flow/*.sflow and optical_flow/*.oflow", deepdeform_));
+    // shirt_AAAAAA_BBBBBB.sflow → frames AAAAAA and BBBBBB.
+    const std::string stem = sflow.stem().string();
+    const std::string a = stem.substr(stem.size() - 13, 6), b = stem.substr(stem.size() - 6, 6);
+    Eigen::Matrix3d k = Eigen::Matrix3d::Identity();
+    {
+      std::ifstream f(dir / "intrinsics.txt");
+      double m[16];
+      for (double& x : m) f >> x;
+      if (!f) return DataLossError(fmt::format("--deepdeform {}: intrinsics.txt is not a 4×4 matrix", deepdeform_));
+      k << m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10];
+    }
+    HOLOCAP_ASSIGN_OR_RETURN(DepthCloud src, BackProject(dir / "depth" / (a + ".png"), k));
+    HOLOCAP_ASSIGN_OR_RETURN(DepthCloud dst, BackProject(dir / "depth" / (b + ".png"), k));
+    int w = 0, h = 0, ch = 0, w2 = 0, h2 = 0, ch2 = 0;
+    HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> sf, ReadFlow(sflow, &w, &h, &ch));
+    HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> of, ReadFlow(oflow, &w2, &h2, &ch2));
+    if (ch != 3 || ch2 != 2 || w != w2 || h != h2)
+      return DataLossError(fmt::format("--deepdeform {}: flow files of unexpected shape", deepdeform_));
+    const size_t plane = static_cast<size_t>(w) * h;
+    json out = {{"sequence", deepdeform_}, {"frames", {a, b}}, {"source_points", src.points.size()},
+                {"target_points", dst.points.size()}};
+    std::vector<const Candidate*> list;
+    for (const Candidate& c : candidates) list.push_back(&c);
+    list.push_back(nullptr);  // closest-point baseline
+    for (const Candidate* c : list) {
+      const solver::LearnedEmbeddingModel& base = c ? c->model : candidates.front().model;
+      solver::LearnedEmbeddingModel fitted;
+      const solver::EmbeddedSamples ks = solver::EmbedKeySurface(base, src.points, src.normals, &fitted);
+      const solver::EmbeddedSamples ds = solver::EmbedSurface(fitted, dst.points, dst.normals);
+      const solver::LearnedMatchOptions o;
+      std::vector<std::pair<int, int>> pairs;  // key sample, data sample
+      if (c != nullptr) {
+        std::vector<solver::LearnedMatch> m;
+        solver::MatchEmbeddings(ks.samples.points, ks.samples.normals, ks.embedding, ds.samples.points,
+                                ds.samples.normals, ds.embedding, o, &m);
+        for (const solver::LearnedMatch& x : m) pairs.push_back({x.key, x.data});
+      } else {
+        const solver::LearnedPointGrid grid(ds.samples.points, o.gate_m);
+        std::vector<int> near;
+        for (size_t i = 0; i < ks.samples.points.size(); ++i) {
+          grid.Radius(ks.samples.points[i], o.gate_m, &near);
+          int best = -1;
+          float bd = 1e9f;
+          for (int d : near)
+            if (ks.samples.normals[i].dot(ds.samples.normals[d]) > o.normal_gate &&
+                (ds.samples.points[d] - ks.samples.points[i]).squaredNorm() < bd)
+              bd = (ds.samples.points[d] - ks.samples.points[i]).squaredNorm(), best = d;
+          if (best >= 0) pairs.push_back({static_cast<int>(i), best});
+        }
+      }
+      std::vector<double> e3, e2;
+      for (const auto& [ki, di] : pairs) {
+        const Eigen::Vector2i px = src.pixels[ks.samples.source[ki]];
+        const size_t at = static_cast<size_t>(px.y()) * w + px.x();
+        const Eigen::Vector3f flow(sf[at], sf[plane + at], sf[2 * plane + at]);
+        if (!flow.allFinite()) continue;
+        const Eigen::Vector3f truth = src.points[ks.samples.source[ki]] + flow;
+        const Eigen::Vector3f q = ds.samples.points[di];
+        e3.push_back(1e3 * (q - truth).norm());
+        const Eigen::Vector2d proj(k(0, 0) * q.x() / q.z() + k(0, 2), k(1, 1) * q.y() / q.z() + k(1, 2));
+        const Eigen::Vector2d want(px.x() + of[at], px.y() + of[plane + at]);
+        e2.push_back((proj - want).norm());
+      }
+      auto median = [](std::vector<double> v) {
+        if (v.empty()) return 0.0;
+        std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+        return v[v.size() / 2];
+      };
+      double mean = 0;
+      int within = 0;
+      for (double x : e3) mean += x, within += x < 1e3 * kCorrectM;
+      mean /= std::max<size_t>(1, e3.size());
+      out["candidates"].push_back({{"name", c ? c->name : "closest-point-baseline"},
+                                   {"pairs", static_cast<int>(e3.size())},
+                                   {"all_pairs", static_cast<int>(pairs.size())},
+                                   {"epe3d_median_mm", median(e3)}, {"epe3d_mean_mm", mean},
+                                   {"epe2d_median_px", median(e2)},
+                                   {"within_3cm", e3.empty() ? 0.0 : static_cast<double>(within) / e3.size()}});
+    }
+    return out;
+  }
+
   std::vector<std::string> train_, heldout_;
   std::string out_;
   uint64_t seed_ = 1;
@@ -478,6 +633,7 @@ class TrainCommand final : public Command {
   std::string model_ = "all";
   std::string report_;
   float radius_m_ = 0.12f;
+  std::string deepdeform_;
   bool descriptor_baseline_ = false;
 };
 

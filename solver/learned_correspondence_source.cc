@@ -31,7 +31,8 @@ class LearnedSource final : public CorrespondenceSource {
   Status Find(const CorrespondenceQuery& q, Correspondences* out) const override {
     HOLOCAP_RETURN_IF_ERROR(CheckCorrespondenceQuery(q, out));
     out->clear();
-    const EmbeddedSamples& key = KeySamples(q);
+    const std::shared_ptr<const KeyState> state = KeySamples(q);
+    const EmbeddedSamples& key = state->samples;
     const fusion::DeformationGraph& g = *q.graph;
     std::vector<Eigen::Vector3f> kp(key.samples.points.size()), kn(key.samples.points.size());
     for (size_t i = 0; i < kp.size(); ++i) {
@@ -39,7 +40,7 @@ class LearnedSource final : public CorrespondenceSource {
       kp[i] = fusion::WarpPoint(g, *q.predicted, g.vertex_nodes[v], g.vertex_weights[v], q.key_vertices[v]);
       kn[i] = fusion::WarpNormal(*q.predicted, g.vertex_nodes[v], g.vertex_weights[v], q.key_normals[v]);
     }
-    const EmbeddedSamples data = EmbedSurface(key_model_, q.data->points, q.data->normals);
+    const EmbeddedSamples data = EmbedSurface(state->model, q.data->points, q.data->normals);
     std::vector<LearnedMatch> matches;
     MatchEmbeddings(kp, kn, key.embedding, data.samples.points, data.samples.normals, data.embedding, options_, &matches);
     for (const LearnedMatch& m : matches)
@@ -48,14 +49,21 @@ class LearnedSource final : public CorrespondenceSource {
   }
 
  private:
-  // The key surface's samples and embedding, recomputed when the key vertices change.
-  const EmbeddedSamples& KeySamples(const CorrespondenceQuery& q) const {
+  struct KeyState {
+    EmbeddedSamples samples;
+    LearnedEmbeddingModel model;  // model_, refitted to this key when fit_on_key
+  };
+  // The key surface's samples and embedding, recomputed when the key vertices change. Shared, so a
+  // concurrent call with another key cannot change what a running Find reads.
+  std::shared_ptr<const KeyState> KeySamples(const CorrespondenceQuery& q) const {
     std::lock_guard<std::mutex> lock(mutex_);
     const bool same = cached_data_ == q.key_vertices.data() && cached_size_ == q.key_vertices.size() &&
                       !q.key_vertices.empty() && cached_first_ == q.key_vertices.front() &&
                       cached_last_ == q.key_vertices.back();
-    if (!same) {
-      key_ = EmbedKeySurface(model_, q.key_vertices, q.key_normals, &key_model_);
+    if (!same || key_ == nullptr) {
+      auto state = std::make_shared<KeyState>();
+      state->samples = EmbedKeySurface(model_, q.key_vertices, q.key_normals, &state->model);
+      key_ = std::move(state);
       cached_data_ = q.key_vertices.data();
       cached_size_ = q.key_vertices.size();
       if (!q.key_vertices.empty()) {
@@ -68,9 +76,8 @@ class LearnedSource final : public CorrespondenceSource {
 
   LearnedEmbeddingModel model_;
   LearnedMatchOptions options_;
-  mutable LearnedEmbeddingModel key_model_;  // model_, refitted to the cached key when fit_on_key
   mutable std::mutex mutex_;
-  mutable EmbeddedSamples key_;
+  mutable std::shared_ptr<const KeyState> key_;
   mutable const Eigen::Vector3f* cached_data_ = nullptr;
   mutable size_t cached_size_ = 0;
   mutable Eigen::Vector3f cached_first_ = Eigen::Vector3f::Zero(), cached_last_ = Eigen::Vector3f::Zero();

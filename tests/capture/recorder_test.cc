@@ -132,16 +132,21 @@ std::vector<int64_t> RecordAndKill(const fs::path& take, int delay_ms) {
 TEST(RecorderTest, KillNineTrialsKeepEveryAcknowledgedSetExactlyOnce) {
   testing::ScratchDir dir;
   std::mt19937 prng(20261213);
-  std::uniform_int_distribution<int> delay(20, 150);
+  std::uniform_int_distribution<int> delay(40, 200);
   constexpr int kTrials = 50;
-  int64_t acked_total = 0, rows_total = 0, stray_total = 0, valid_without_rebuild = 0;
+  int64_t acked_total = 0, rows_total = 0, stray_total = 0, valid_without_rebuild = 0, before_first_ack = 0;
   for (int t = 0; t < kTrials; ++t) {
     const fs::path take = dir / ("take" + std::to_string(t));
     const std::vector<int64_t> acks = RecordAndKill(take, delay(prng));
     for (size_t i = 0; i < acks.size(); ++i) ASSERT_EQ(acks[i], static_cast<int64_t>(i)) << "trial " << t;
     valid_without_rebuild += SequenceReader::Open(take).ok();
+    if (acks.empty() && !fs::exists(take / "rig.yaml")) {
+      ++before_first_ack;  // killed inside Recorder::Create: nothing was acknowledged, nothing to keep
+      continue;
+    }
     ASSERT_OK_AND_ASSIGN(RebuildIndexReport rebuilt, RebuildSequenceIndex(take));
-    EXPECT_FALSE(rebuilt.from_files) << "trial " << t;
+    if (!acks.empty()) EXPECT_FALSE(rebuilt.from_files) << "trial " << t;  // the header is written before any ack
+    before_first_ack += acks.empty();
     ASSERT_OK_AND_ASSIGN(auto reader, SequenceReader::Open(take));
     const SequenceReader::CheckReport check = reader->Check({});
     ASSERT_TRUE(check.ok()) << "trial " << t << ": " << check.problems[0];
@@ -160,9 +165,11 @@ TEST(RecorderTest, KillNineTrialsKeepEveryAcknowledgedSetExactlyOnce) {
     stray_total += rebuilt.stray_files_removed;
   }
   std::printf("kill -9: %d trials, %lld sets acknowledged, %lld readable after rebuild-index, %lld unacknowledged "
-              "image files removed, %lld/%d sequences valid before rebuild-index\n",
+              "image files removed, %lld/%d sequences valid before rebuild-index, %lld trials killed before the first ack\n",
               kTrials, static_cast<long long>(acked_total), static_cast<long long>(rows_total),
-              static_cast<long long>(stray_total), static_cast<long long>(valid_without_rebuild), kTrials);
+              static_cast<long long>(stray_total), static_cast<long long>(valid_without_rebuild), kTrials,
+              static_cast<long long>(before_first_ack));
+  EXPECT_LT(before_first_ack, kTrials / 2);
   EXPECT_GT(acked_total, kTrials * 5);  // the recorder got going in the trials
 }
 

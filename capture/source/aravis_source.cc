@@ -119,8 +119,11 @@ class AravisStream {
       g_object_unref(stream);
       return fail("cannot start the acquisition");
     }
-    camera_ = camera;
-    stream_ = stream;
+    {
+      std::lock_guard lock(ptr_mu_);
+      camera_ = camera;
+      stream_ = stream;
+    }
     last_frame_id_ = 0;
     return OkStatus();
   }
@@ -132,12 +135,18 @@ class AravisStream {
 
   // Releases the camera; `background`: on a detached thread (a dead GigE device blocks there).
   void Release(bool background) {
-    if (camera_ == nullptr) return;
-    CollectCounters();
-    ArvCamera* camera = camera_;
-    ArvStream* stream = stream_;
-    camera_ = nullptr;
-    stream_ = nullptr;
+    ArvCamera* camera = nullptr;
+    ArvStream* stream = nullptr;
+    {
+      // health() reads the stream's infos from another thread: swap the pointers under the lock.
+      std::lock_guard lock(ptr_mu_);
+      if (camera_ == nullptr) return;
+      CollectCounters();
+      camera = camera_;
+      stream = stream_;
+      camera_ = nullptr;
+      stream_ = nullptr;
+    }
     g_signal_handlers_disconnect_by_data(arv_camera_get_device(camera), this);
     // A lost camera is not told to stop: the command would go to whatever answers at its address
     // later (a restarted camera) and stop that one.
@@ -184,7 +193,7 @@ class AravisStream {
     return gap;
   }
 
-  // Aravis' stream infos, accumulated across reconnects.
+  // Aravis' stream infos, accumulated across reconnects. Called with ptr_mu_ held.
   void CollectCounters() {
     if (stream_ == nullptr) return;
     const guint n = arv_stream_get_n_infos(stream_);
@@ -197,6 +206,7 @@ class AravisStream {
     current_.clear();
   }
   std::map<std::string, int64_t> Counters() {
+    std::lock_guard lock(ptr_mu_);
     std::map<std::string, int64_t> out = totals_;
     if (stream_ != nullptr) {
       const guint n = arv_stream_get_n_infos(stream_);
@@ -220,6 +230,7 @@ class AravisStream {
   std::atomic<bool> control_lost_{false};
   guint64 last_frame_id_ = 0;
   std::map<std::string, int64_t> totals_, current_;
+  std::mutex ptr_mu_;  // camera_/stream_ swaps (reader thread) against Counters() (any thread)
 };
 
 class AravisSource final : public SensorSource {

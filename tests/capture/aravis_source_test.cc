@@ -190,7 +190,11 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
         auto reader = SequenceReader::Open(dir / "take");
         const bool valid = reader.ok() && (*reader)->Check({.deep = true}).ok();
         double gaps = 0, failures = 0, missing_packets = 0, resend = 0, completed = 0, underruns = 0, stamp_gaps = 0, late = 0;
-        for (int b = 0; b < kBars; ++b) late += (*session)->synchronizer().status(b).late;
+        double off_slot = 0;
+        for (int b = 0; b < kBars; ++b) {
+          late += (*session)->synchronizer().status(b).late;
+          off_slot += (*session)->synchronizer().status(b).off_slot;
+        }
         for (SensorSource* s : raw) {
           SourceHealth h = s->health();
           gaps += h.counters["frame_id_gaps"];
@@ -206,25 +210,26 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
         return {{"recorded", recorded}, {"warmup", warmup}, {"missing", missing}, {"excluded", excluded},
                 {"valid", valid}, {"frames", reader.ok() ? (*reader)->info().frame_count : -1},
                 {"gaps", gaps}, {"failures", failures}, {"missing_packets", missing_packets},
-                {"resend_requests", resend}, {"completed", completed}, {"underruns", underruns}, {"stamp_gaps", stamp_gaps}, {"late", late}, {"seconds", seconds},
+                {"resend_requests", resend}, {"completed", completed}, {"underruns", underruns}, {"stamp_gaps", stamp_gaps}, {"late", late}, {"off_slot", off_slot}, {"seconds", seconds},
                 {"max_offset_ms", max_offset_ms}};
       },
       &message);
   ASSERT_EQ(f.count("error"), 0u) << message;
   std::printf("fake GigE x8 at %.0f fps: %.0f sets recorded after %.0f warm-up sets in %.1f s; missing %.0f, excluded "
               "%.0f, frame-id gaps %.0f; aravis n_completed_buffers %.0f, n_failures %.0f, n_missing_packets %.0f, "
-              "n_resend_requests %.0f, n_underruns %.0f; camera-skipped periods (stamp gaps) %.0f, late frames %.0f; last sync offsets within %.2f ms; sequence valid %.0f (%.0f frames)\n",
+              "n_resend_requests %.0f, n_underruns %.0f; camera-skipped periods (stamp gaps) %.0f, late frames %.0f, off-slot frames %.0f; last sync offsets within %.2f ms; sequence valid %.0f (%.0f frames)\n",
               kFps, f.at("recorded"), f.at("warmup"), f.at("seconds"), f.at("missing"), f.at("excluded"), f.at("gaps"),
               f.at("completed"), f.at("failures"), f.at("missing_packets"), f.at("resend_requests"),
-              f.at("underruns"), f.at("stamp_gaps"), f.at("late"), f.at("max_offset_ms"), f.at("valid"), f.at("frames"));
+              f.at("underruns"), f.at("stamp_gaps"), f.at("late"), f.at("off_slot"), f.at("max_offset_ms"), f.at("valid"), f.at("frames"));
   EXPECT_EQ(f.at("recorded"), 300);
   // Nothing a camera numbered is lost (transport, Aravis, holocap): no frame-id gaps. A fake
   // camera that is descheduled skips periods without numbering them (it renders one frame per
   // wake-up); on this shared 2-core box that happens a few times per run (stamp gaps), and those
-  // cells are missing or excluded. Every missing or excluded cell must be such a skipped period
-  // or a frame that arrived too late for its set.
+  // cells are missing or excluded; so are frames it stamped more than 1/4 period late (it stamps
+  // at wake-up, not at the period boundary). Every missing or excluded cell must be a skipped
+  // period, an off-slot frame, or a frame that arrived too late for its set.
   EXPECT_EQ(f.at("gaps"), 0);
-  EXPECT_LE(f.at("missing") + f.at("excluded"), f.at("stamp_gaps") + f.at("late"));
+  EXPECT_LE(f.at("missing") + f.at("excluded"), f.at("stamp_gaps") + f.at("late") + f.at("off_slot"));
   EXPECT_LE(f.at("missing") + f.at("excluded"), 0.02 * 8 * 300);
   EXPECT_EQ(f.at("valid"), 1);
   EXPECT_EQ(f.at("frames"), 300);
@@ -318,7 +323,7 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
         }
         // Loss on the other bars: sets they missed while admitted, and frame-id gaps at the source.
         double others_missing = 0, others_gaps = 0, others_silent = 0, others_lost = 0, others_skipped = 0,
-               others_late = 0;
+               others_late = 0, others_off_slot = 0;
         const int64_t sets = (*session)->synchronizer().sets_emitted() - sets_before;
         for (int b = 0; b < kBars; ++b) {
           if (b == kVictim) continue;
@@ -327,6 +332,7 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
           others_silent += now.silences - before[b].silences;
           others_lost += sets - (now.in_sets - before[b].in_sets);
           others_late += now.late - before[b].late;
+          others_off_slot += now.off_slot - before[b].off_slot;
           SourceHealth h = raw[b]->health();
           others_gaps += h.counters["frame_id_gaps"] - gaps_before[b];
           others_skipped += h.counters["stamp_gaps"] - skipped_before[b];
@@ -341,6 +347,7 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
                 {"mean_reconnect_ms", reconnected ? sum_reconnect_ms / reconnected : -1},
                 {"others_missing", others_missing}, {"others_gaps", others_gaps}, {"others_silent", others_silent},
                 {"others_lost", others_lost}, {"others_skipped", others_skipped}, {"others_late", others_late},
+                {"others_off_slot", others_off_slot},
                 {"sets", static_cast<double>(sets)},
                 {"victim_disconnects", victim.disconnects}, {"victim_reconnects", victim.reconnects},
                 {"run_ok", run.ok()}};
@@ -351,11 +358,11 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
   std::printf("kill -9 of a fake camera, %.0f cycles at %.0f fps: detected %.0f (max %.1f ms = %.2f periods, mean %.1f "
               "ms), reconnected %.0f (max %.0f ms, mean %.0f ms after its restart); other 7 bars over %.0f sets: %.0f cells "
               "not in a set (%.0f missing, %.0f silences), %.0f frame-id gaps, %.0f camera-skipped periods, %.0f late "
-              "frames; victim source disconnects %.0f, reconnects %.0f\n",
+              "and %.0f off-slot frames; victim source disconnects %.0f, reconnects %.0f\n",
               f.at("cycles"), kFps, f.at("detected"), f.at("max_detect_ms"), f.at("max_detect_ms") / period_ms,
               f.at("mean_detect_ms"), f.at("reconnected"), f.at("max_reconnect_ms"), f.at("mean_reconnect_ms"),
               f.at("sets"), f.at("others_lost"), f.at("others_missing"), f.at("others_silent"), f.at("others_gaps"),
-              f.at("others_skipped"), f.at("others_late"), f.at("victim_disconnects"),
+              f.at("others_skipped"), f.at("others_late"), f.at("others_off_slot"), f.at("victim_disconnects"),
               f.at("victim_reconnects"));
   EXPECT_EQ(f.at("run_ok"), 1) << message;
   EXPECT_EQ(f.at("detected"), kCycles);
@@ -365,9 +372,10 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
   EXPECT_LE(f.at("max_detect_ms"), 3.25 * period_ms);
   EXPECT_LE(f.at("max_reconnect_ms"), 1000.0);
   // The other bars lose nothing their cameras numbered; cells they miss are periods their fake
-  // camera skipped while descheduled (see the test above) or frames that came too late.
+  // camera skipped while descheduled, frames it stamped more than 1/4 period late (it stamps at
+  // wake-up, not at the period boundary), or frames that arrived too late (see the test above).
   EXPECT_EQ(f.at("others_gaps"), 0);
-  EXPECT_LE(f.at("others_lost"), f.at("others_skipped") + f.at("others_late"));
+  EXPECT_LE(f.at("others_lost"), f.at("others_skipped") + f.at("others_late") + f.at("others_off_slot"));
 }
 
 }  // namespace

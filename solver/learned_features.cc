@@ -102,15 +102,17 @@ void ComputeLearnedFeatures(const OrientedSamples& samples, const LearnedFeature
     std::fill(count.begin(), count.end(), 0.0f);
     int total = 0;
     for (int j : near) {
+      // Written out operation for operation as kernels/learned_embedding.cl does it (same shells).
       const Eigen::Vector3f d = samples.points[j] - p;
-      const float r = d.norm();
+      const float r = std::sqrt(d.x() * d.x() + d.y() * d.y() + d.z() * d.z());
       if (j == i || !(r > 1e-6f)) continue;
-      const int s = std::min(o.shells - 1, static_cast<int>(r / o.radius_m * o.shells));
+      const int s = std::min(o.shells - 1, static_cast<int>(r / o.radius_m * static_cast<float>(o.shells)));
       const Eigen::Vector3f u = d / r;
+      const Eigen::Vector3f& nq = samples.normals[j];
       float* shell = h.data() + s * per_shell;
-      SoftBin(u.dot(np), o.bins, shell);
-      SoftBin(np.dot(samples.normals[j]), o.bins, shell + o.bins);
-      SoftBin(samples.normals[j].dot(u), o.bins, shell + 2 * o.bins);
+      SoftBin(u.x() * np.x() + u.y() * np.y() + u.z() * np.z(), o.bins, shell);
+      SoftBin(np.x() * nq.x() + np.y() * nq.y() + np.z() * nq.z(), o.bins, shell + o.bins);
+      SoftBin(nq.x() * u.x() + nq.y() * u.y() + nq.z() * u.z(), o.bins, shell + 2 * o.bins);
       count[s] += 1.0f;
       ++total;
     }

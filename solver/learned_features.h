@@ -35,7 +35,7 @@ namespace holocap::solver {
 
 struct LearnedFeatureOptions {
   float voxel_m = 0.02f;    // resampling grid
-  float radius_m = 0.12f;   // neighbourhood
+  float radius_m = 0.20f;   // neighbourhood (0.12 / 0.18 / 0.20 measured: docs/benchmarks.md)
   int shells = 3;
   int bins = 4;
   Status Validate() const;  // kInvalidArgument naming the field

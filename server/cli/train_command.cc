@@ -237,7 +237,7 @@ class TrainCommand final : public Command {
     subcommand_->add_option("--model", model_, "Candidates to fit: all, linear or fourier")
         ->check(CLI::IsMember({"all", "linear", "fourier"}))
         ->capture_default_str();
-    subcommand_->add_option("--radius", radius_m_, "Descriptor radius in metres (0.10–0.20)")
+    subcommand_->add_option("--radius", radius_m_, "Descriptor radius in metres (the issue asks for 0.10–0.20)")
         ->check(CLI::Range(0.06, 0.25))
         ->capture_default_str();
     subcommand_->add_flag("--descriptor-baseline", descriptor_baseline_,
@@ -632,7 +632,7 @@ class TrainCommand final : public Command {
   int dimensions_ = 12;
   std::string model_ = "all";
   std::string report_;
-  float radius_m_ = 0.12f;
+  float radius_m_ = 0.20f;
   std::string deepdeform_;
   bool descriptor_baseline_ = false;
 };

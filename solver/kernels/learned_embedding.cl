@@ -5,6 +5,7 @@
 //   learned_embed     one work-item per sample: y = W [lift(x̂); 1], x̂ = (x − mean) ⊙ inv_std,
 //                     lift = √(2/D) cos(Ω x̂ + b) (kind 2, fourier) or x̂ (kind 1, linear).
 // LEARNED_MAX_FEATURES bounds shells · (3 · bins + 1); LEARNED_MAX_OUT the embedding dimension.
+#pragma OPENCL FP_CONTRACT OFF
 #define LEARNED_MAX_FEATURES 64
 #define LEARNED_MAX_OUT 64
 

@@ -47,7 +47,7 @@ struct LearnedSourceOptions {
 // Resampled points with their descriptors' embedding (rows match samples).
 struct EmbeddedSamples {
   OrientedSamples samples;
-  Eigen::MatrixXf embedding;  // #samples × model.output_dim()
+  Eigen::MatrixXf embedding;  // #samples × model.match_dim()
 };
 EmbeddedSamples EmbedSurface(const LearnedEmbeddingModel& model, std::span<const Eigen::Vector3f> points,
                              std::span<const Eigen::Vector3f> normals);

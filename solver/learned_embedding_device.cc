@@ -34,14 +34,14 @@ Status EmbedSamplesOnDevice(cl::ProgramRegistry& registry, const LearnedEmbeddin
   if (embedding == nullptr) return InvalidArgumentError("EmbedSamplesOnDevice: embedding must not be null");
   HOLOCAP_RETURN_IF_ERROR(model.Validate());
   const LearnedFeatureOptions& fo = model.features;
-  const int dim = FeatureDimension(fo), out_dim = model.output_dim();
+  const int dim = FeatureDimension(fo), out_dim = model.output_dim(), match_dim = model.match_dim();
   if (dim > 64 || fo.shells > 8 || out_dim > 64)
     return InvalidArgumentError(fmt::format("EmbedSamplesOnDevice: {} features and {} outputs; the kernel takes at most "
                                             "64 features (8 shells) and 64 outputs", dim, out_dim));
   const int n = static_cast<int>(samples.points.size());
   if (samples.normals.size() != samples.points.size())
     return InvalidArgumentError("EmbedSamplesOnDevice: samples need one normal per point");
-  embedding->resize(n, out_dim);
+  embedding->resize(n, match_dim);
   if (features != nullptr) features->resize(n, dim);
   if (n == 0) return OkStatus();
   const cl::Context& ctx = registry.context();
@@ -73,7 +73,7 @@ Status EmbedSamplesOnDevice(cl::ProgramRegistry& registry, const LearnedEmbeddin
   HOLOCAP_ASSIGN_OR_RETURN(auto phase_b, Upload<float>(ctx, phase));
   HOLOCAP_ASSIGN_OR_RETURN(auto weights_b, Upload<float>(ctx, weights));
   HOLOCAP_ASSIGN_OR_RETURN(auto feature_b, cl::Buffer<float>::Create(ctx, static_cast<size_t>(n) * dim));
-  HOLOCAP_ASSIGN_OR_RETURN(auto embed_b, cl::Buffer<float>::Create(ctx, static_cast<size_t>(n) * out_dim, CL_MEM_WRITE_ONLY));
+  HOLOCAP_ASSIGN_OR_RETURN(auto embed_b, cl::Buffer<float>::Create(ctx, static_cast<size_t>(n) * match_dim, CL_MEM_WRITE_ONLY));
   constexpr size_t kGroup = 64;
   const size_t global = (static_cast<size_t>(n) + kGroup - 1) / kGroup * kGroup;
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel fk, registry.GetKernel("learned_embedding", "learned_features", {}));
@@ -86,12 +86,13 @@ Status EmbedSamplesOnDevice(cl::ProgramRegistry& registry, const LearnedEmbeddin
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(ek, feature_b.get(), static_cast<cl_int>(n), static_cast<cl_int>(dim),
                                             static_cast<cl_int>(model.kind), static_cast<cl_int>(model.lifted_dim()),
                                             static_cast<cl_int>(out_dim), mean.get(), inv_std.get(), omega_b.get(),
-                                            phase_b.get(), weights_b.get(), embed_b.get()));
+                                            phase_b.get(), weights_b.get(), model.descriptor_weight,
+                                            static_cast<cl_int>(match_dim), embed_b.get()));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(
       ctx.queue().enqueueNDRangeKernel(ek, ::cl::NullRange, ::cl::NDRange(global), ::cl::NDRange(kGroup))));
-  std::vector<float> host(static_cast<size_t>(n) * out_dim);
+  std::vector<float> host(static_cast<size_t>(n) * match_dim);
   HOLOCAP_RETURN_IF_ERROR(embed_b.Read(ctx, host));
-  *embedding = Eigen::Map<Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(host.data(), n, out_dim);
+  *embedding = Eigen::Map<Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(host.data(), n, match_dim);
   if (features != nullptr) {
     std::vector<float> fh(static_cast<size_t>(n) * dim);
     HOLOCAP_RETURN_IF_ERROR(feature_b.Read(ctx, fh));

@@ -96,7 +96,14 @@ void LearnedEmbeddingModel::Lift(const Eigen::MatrixXf& x, Eigen::MatrixXf* lift
 void LearnedEmbeddingModel::Evaluate(const Eigen::MatrixXf& x, Eigen::MatrixXf* y) const {
   Eigen::MatrixXf lifted;
   Lift(x, &lifted);
-  *y = lifted * weights.transpose();
+  if (!(descriptor_weight > 0)) {
+    *y = lifted * weights.transpose();
+    return;
+  }
+  y->resize(x.rows(), match_dim());
+  y->leftCols(output_dim()) = lifted * weights.transpose();
+  y->rightCols(input_dim()) =
+      ((x.rowwise() - mean.transpose()).array().rowwise() * inv_std.transpose().array()) * descriptor_weight;
 }
 
 Status LearnedEmbeddingModel::Validate() const {
@@ -184,6 +191,7 @@ Status SaveLearnedEmbeddingModel(const LearnedEmbeddingModel& m, const std::stri
   w.Put(static_cast<int32_t>(m.lifted_dim()));
   w.Put(static_cast<uint32_t>(m.fit_on_key ? 1 : 0));
   w.Put(m.ridge);
+  w.Put(m.descriptor_weight);
   w.PutFloats(m.mean.data(), m.mean.size());
   w.PutFloats(m.inv_std.data(), m.inv_std.size());
   if (m.kind == LearnedModelKind::kFourier) {
@@ -227,8 +235,9 @@ Result<LearnedEmbeddingModel> LoadLearnedEmbeddingModel(const std::string& path)
       !r.Get(&bins) || !r.Get(&in) || !r.Get(&out) || !r.Get(&lifted))
     return bad("truncated header");
   uint32_t fit_on_key = 0;
-  if (!r.Get(&fit_on_key) || !r.Get(&m.ridge)) return bad("truncated header");
-  if (fit_on_key > 1 || !(m.ridge >= 0)) return bad("bad fit_on_key or ridge");
+  if (!r.Get(&fit_on_key) || !r.Get(&m.ridge) || !r.Get(&m.descriptor_weight)) return bad("truncated header");
+  if (fit_on_key > 1 || !(m.ridge >= 0) || !(m.descriptor_weight >= 0))
+    return bad("bad fit_on_key, ridge or descriptor_weight");
   m.fit_on_key = fit_on_key == 1;
   if (kind != 1 && kind != 2) return bad(fmt::format("unknown model kind {}", kind));
   if (in < 1 || in > 4096 || out < 1 || out > 256 || lifted < 1 || lifted > 8192) return bad("implausible sizes");

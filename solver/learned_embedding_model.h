@@ -15,7 +15,7 @@
 // Example usage:
 //   HOLOCAP_ASSIGN_OR_RETURN(LearnedEmbeddingModel m, LoadLearnedEmbeddingModel("configs/models/corr.bin"));
 //   Eigen::MatrixXf y;
-//   m.Evaluate(features, &y);  // #points × m.output_dim()
+//   m.Evaluate(features, &y);  // #points × m.match_dim()
 #pragma once
 
 #include <Eigen/Core>
@@ -47,14 +47,18 @@ struct LearnedEmbeddingModel {
   Eigen::VectorXf phase;           // fourier: D
   Eigen::MatrixXf weights;         // output_dim × (lifted_dim + 1)
   bool fit_on_key = false;         // refit weights on each key surface (see the file comment)
+  // > 0: the matching space also holds descriptor_weight · x̂ after the output_dim regressed
+  // coordinates (the descriptor itself next to its learned spectral coordinates).
+  float descriptor_weight = 0.0f;
   float ridge = 1e-3f;             // λ of the fit (used again by the refit)
 
   int input_dim() const { return static_cast<int>(mean.size()); }
-  int output_dim() const { return static_cast<int>(weights.rows()); }
+  int output_dim() const { return static_cast<int>(weights.rows()); }  // regressed coordinates
+  int match_dim() const { return output_dim() + (descriptor_weight > 0 ? input_dim() : 0); }
   int lifted_dim() const { return kind == LearnedModelKind::kFourier ? static_cast<int>(omega.rows()) : input_dim(); }
   // The lifted input [x̂; 1] or [z(x̂); 1] of each row of x (#points × input_dim).
   void Lift(const Eigen::MatrixXf& x, Eigen::MatrixXf* lifted) const;
-  // y = rows of the embedding (#points × output_dim). x must have input_dim columns.
+  // y = rows of the embedding (#points × match_dim). x must have input_dim columns.
   void Evaluate(const Eigen::MatrixXf& x, Eigen::MatrixXf* y) const;
   // kInvalidArgument when the arrays' sizes disagree or a value is not finite.
   Status Validate() const;

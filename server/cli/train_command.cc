@@ -364,6 +364,15 @@ class TrainCommand final : public Command {
                                       c.name.c_str(), c.fit_ms, rmse);
       c.heldout["train_rmse"] = rmse;
     }
+    // The shipped kind's coordinates next to the weighted descriptor (descriptor_weight).
+    for (size_t c = 0, n = candidates.size(); c < n; ++c)
+      if (candidates[c].name == "fourier-512-bw4")
+        for (float w : {0.25f, 0.5f}) {
+          Candidate both = candidates[c];
+          both.name = fmt::format("fourier-512-bw4+descriptor-{}", w);
+          both.model.descriptor_weight = w;
+          candidates.push_back(both);
+        }
     if (descriptor_baseline_) {
       // Reference point, not a learned model: the standardised descriptor itself as the "embedding"
       // (a linear model with W = [I 0]), i.e. plain descriptor matching under the same gates.

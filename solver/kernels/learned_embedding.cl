@@ -3,7 +3,8 @@
 //                     solver/learned_features.h over the sample's neighbours (CSR lists built on
 //                     the host from the same grid, so the visiting order matches the host).
 //   learned_embed     one work-item per sample: y = W [lift(x̂); 1], x̂ = (x − mean) ⊙ inv_std,
-//                     lift = √(2/D) cos(Ω x̂ + b) (kind 2, fourier) or x̂ (kind 1, linear).
+//                     lift = √(2/D) cos(Ω x̂ + b) (kind 2, fourier) or x̂ (kind 1, linear),
+//                     then descriptor_weight · x̂ when descriptor_weight > 0 (match_dim columns).
 // LEARNED_MAX_FEATURES bounds shells · (3 · bins + 1); LEARNED_MAX_OUT the embedding dimension.
 #pragma OPENCL FP_CONTRACT OFF
 #define LEARNED_MAX_FEATURES 64
@@ -57,7 +58,8 @@ __kernel void learned_features(__global const float4* points, __global const flo
 __kernel void learned_embed(__global const float* features, int n, int in_dim, int kind, int lifted_dim,
                             int out_dim, __global const float* mean, __global const float* inv_std,
                             __global const float* omega, __global const float* phase,
-                            __global const float* weights, __global float* embedding) {
+                            __global const float* weights, float descriptor_weight, int match_dim,
+                            __global float* embedding) {
   const int i = get_global_id(0);
   if (i >= n) return;
   float xs[LEARNED_MAX_FEATURES];
@@ -77,5 +79,7 @@ __kernel void learned_embed(__global const float* features, int n, int in_dim, i
     for (int o = 0; o < out_dim; ++o) y[o] += weights[(size_t)o * (lifted_dim + 1) + j] * z;
   }
   for (int o = 0; o < out_dim; ++o)
-    embedding[(size_t)i * out_dim + o] = y[o] + weights[(size_t)o * (lifted_dim + 1) + lifted_dim];
+    embedding[(size_t)i * match_dim + o] = y[o] + weights[(size_t)o * (lifted_dim + 1) + lifted_dim];
+  if (descriptor_weight > 0.0f)
+    for (int k = 0; k < in_dim; ++k) embedding[(size_t)i * match_dim + out_dim + k] = descriptor_weight * xs[k];
 }

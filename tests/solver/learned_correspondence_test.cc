@@ -134,6 +134,7 @@ class LearnedModelFileTest : public ::testing::Test {
     dir_ = std::filesystem::temp_directory_path() / ("learned_model_test_" + std::to_string(::getpid()));
     std::filesystem::create_directories(dir_);
     model_ = TrainOnBlob(BumpyBlob(), LearnedModelKind::kFourier);
+    model_.descriptor_weight = 0.25f;
   }
   void TearDown() override { std::filesystem::remove_all(dir_); }
   std::string Path(const std::string& name) const { return (dir_ / name).string(); }
@@ -157,6 +158,7 @@ TEST_F(LearnedModelFileTest, RoundTripIsExact) {
   EXPECT_EQ(back.omega, model_.omega);
   EXPECT_EQ(back.phase, model_.phase);
   EXPECT_EQ(back.mean, model_.mean);
+  EXPECT_EQ(back.descriptor_weight, model_.descriptor_weight);
   EXPECT_LT(std::filesystem::file_size(Path("m.bin")), 2u << 20);
 }
 
@@ -201,8 +203,10 @@ TEST(LearnedDeviceTest, KernelsMatchTheHostDescriptorAndModel) {
   ASSERT_OK_AND_ASSIGN(cl::Context ctx, cl::Context::Create());
   ASSERT_OK_AND_ASSIGN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(), EmbeddedKernels()}));
   const TriangleMesh blob = BumpyBlob();
-  for (LearnedModelKind kind : {LearnedModelKind::kLinear, LearnedModelKind::kFourier}) {
-    const LearnedEmbeddingModel model = TrainOnBlob(blob, kind);
+  for (int variant = 0; variant < 3; ++variant) {
+    const LearnedModelKind kind = variant == 0 ? LearnedModelKind::kLinear : LearnedModelKind::kFourier;
+    LearnedEmbeddingModel model = TrainOnBlob(blob, kind);
+    if (variant == 2) model.descriptor_weight = 0.5f;  // the descriptor appended to the coordinates
     const OrientedSamples s = VoxelSample(blob.vertices, blob.normals, model.features.voxel_m);
     Eigen::MatrixXf hf, he, df, de;
     ComputeLearnedFeatures(s, model.features, &hf);
@@ -223,7 +227,8 @@ TEST(LearnedDeviceTest, KernelsMatchTheHostDescriptorAndModel) {
       worst = std::max(worst, (de.row(i) - he.row(i)).cwiseAbs().maxCoeff());
     }
     EXPECT_LE(differing, hf.rows() / 1000) << "of " << hf.rows();
-    EXPECT_LT(worst, 2e-3f) << "kind " << static_cast<int>(kind);
+    EXPECT_LT(worst, 2e-3f) << "variant " << variant;
+    ASSERT_EQ(de.cols(), model.match_dim());
     EXPECT_GT(he.cwiseAbs().maxCoeff(), 0.5f);
   }
 }

@@ -8,7 +8,7 @@ target_compile_definitions(holocap_test_support PRIVATE HOLOCAP_TEST_SOURCE_DIR=
 # One test binary per module; each folder's CMakeLists.txt lists its sources.
 add_subdirectory(core)
 add_subdirectory(core_cl)
-foreach(dir calib capture simulator eval fusion solver server)
+foreach(dir calib capture simulator eval fusion solver atlas server)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()

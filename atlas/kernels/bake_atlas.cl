@@ -1,0 +1,170 @@
+// The per-triangle atlas of algorithm.md §14: per-vertex view weights, then one work-item per
+// texel that blends every colour camera which sees the texel. Host twin: atlas/atlas_baker.cc;
+// layout: atlas/atlas_layout.h; reference: tests/reference/atlas_reference.cc.
+
+// One depth + colour view (host twin AtlasView in atlas_baker.cc, 224 bytes).
+typedef struct {
+  float4 color_rows[3];    // world → colour camera (3×4, translation in .w)
+  float4 depth_rows[3];    // world → depth camera
+  float4 color_center;     // colour camera centre, world (xyz)
+  CameraParams color_cam;  // pinhole: BuildViews undistorted the colour image
+  CameraParams depth_cam;
+  int color_offset;        // first byte of this view's RGB in the packed colour; −1 = no colour
+  int depth_offset;        // first float of this view's depth (metres, 0 invalid) in the packed depth
+  int pad0, pad1;
+} AtlasView;
+
+static inline float3 atlas_apply(const float4 r0, const float4 r1, const float4 r2, const float3 p) {
+  return (float3)(dot(r0.xyz, p) + r0.w, dot(r1.xyz, p) + r1.w, dot(r2.xyz, p) + r2.w);
+}
+
+#define ATLAS_INSET 0.125f
+
+// Corner c of triangle t in texel units (AtlasLayout::CornerTexel).
+static inline float2 atlas_corner(const int t, const int c, const int square, const int per_row) {
+  const int p = t / 2;
+  const float ox = (float)((p % per_row) * square), oy = (float)((p / per_row) * square);
+  const float s = (float)square, e = ATLAS_INSET;
+  float2 q;
+  if ((t & 1) == 0) {
+    q = c == 0 ? (float2)(1.5f + 2.0f * e, 0.5f + e)
+               : (c == 1 ? (float2)(s - 0.5f - e, 0.5f + e) : (float2)(s - 0.5f - e, s - 1.5f - 2.0f * e));
+  } else {
+    q = c == 0 ? (float2)(0.5f + e, 2.5f + 2.0f * e)
+               : (c == 1 ? (float2)(0.5f + e, s - 0.5f - e) : (float2)(s - 2.5f - 2.0f * e, s - 0.5f - e));
+  }
+  return q + (float2)(ox, oy);
+}
+
+// Per vertex and view: w = disc · w_n² with w_n = max(0, n̂·v̂)^k (0 when n̂·v̂ < min_dot), v̂ towards
+// the colour camera centre; disc = 1 − saturate(count / (0.4 · total)) over the depth samples within
+// disc_radius px (step disc_step) of the vertex's depth pixel, count = samples nearer than the vertex
+// by more than disc_tol_m (an occluding edge). 0 outside the depth image or behind the camera.
+// weights[i * num_views + v].
+__kernel void vertex_view_weights(__global const float4* vertices, __global const float4* normals, const int num_vertices,
+                                  __constant const AtlasView* views, const int num_views,
+                                  __global const float* depth, const float min_dot, const float exponent,
+                                  const int disc_radius, const int disc_step, const float disc_tol_m,
+                                  __global float* weights) {
+  const int i = get_global_id(0);
+  if (i >= num_vertices) return;
+  const float3 p = vertices[i].xyz;
+  const float3 n = normals[i].xyz;
+  for (int v = 0; v < num_views; ++v) {
+    __constant const AtlasView* view = &views[v];
+    float w = 0.0f;
+    const float d = dot(n, normalize(view->color_center.xyz - p));
+    const float3 pd = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], p);
+    if (view->color_offset >= 0 && d >= min_dot && pd.z > 0.0f) {
+      const int u = (int)floor(view->depth_cam.fx * pd.x / pd.z + view->depth_cam.cx + 0.5f);
+      const int r = (int)floor(view->depth_cam.fy * pd.y / pd.z + view->depth_cam.cy + 0.5f);
+      const int dw = view->depth_cam.width, dh = view->depth_cam.height;
+      if (u >= 0 && r >= 0 && u < dw && r < dh) {
+        __global const float* dm = depth + view->depth_offset;
+        int count = 0, total = 0;
+        for (int dy = -disc_radius; dy <= disc_radius; dy += disc_step) {
+          for (int dx = -disc_radius; dx <= disc_radius; dx += disc_step) {
+            ++total;
+            const int x = u + dx, y = r + dy;
+            if (x < 0 || y < 0 || x >= dw || y >= dh) continue;
+            const float z = dm[y * dw + x];
+            if (z > 0.0f && z < pd.z - disc_tol_m) ++count;
+          }
+        }
+        const float disc = 1.0f - clamp((float)count / (0.4f * (float)total), 0.0f, 1.0f);
+        const float wn = pow(d, exponent);
+        w = disc * wn * wn;
+      }
+    }
+    weights[i * num_views + v] = w;
+  }
+}
+
+// One work-item per texel of the used squares (rows_used · per_row · S² of them). The texel's
+// owner triangle (A when i ≥ j) and its barycentrics w.r.t. the render corners (clamped onto the
+// triangle, so texels outside it take the nearest edge's colour) give a point x and a view weight
+// w_v = Σ b_k w_{k,v}. A view contributes when w_v > 0, x's depth pixel (nearest) is valid and within
+// vis_tol_m of x's depth (visible, not occluded, not a hole), and x projects inside the colour
+// image: bilinear RGB there. Σ w_v c_v / Σ w_v, or, when Σ w_v ≤ min_weight, the barycentric blend
+// of the fused vertex colours (0xAABBGGRR; alpha 0 = none → grey 128). atlas: W·H RGB bytes.
+__kernel void bake_texels(__global const float4* vertices, __global const int* triangles, __global const uint* colors,
+                          const int num_triangles, __global const float* weights, __constant const AtlasView* views,
+                          const int num_views, __global const float* depth, __global const uchar* rgb,
+                          const int square, const int per_row, const int atlas_width, const float vis_tol_m,
+                          const float min_weight, const int num_texels, __global uchar* atlas) {
+  const int gid = get_global_id(0);
+  if (gid >= num_texels) return;
+  const int s2 = square * square;
+  const int p = gid / s2, r = gid - p * s2;
+  const int i = r % square, j = r / square;
+  const int x = (p % per_row) * square + i, y = (p / per_row) * square + j;
+  __global uchar* out = atlas + 3 * ((long)y * atlas_width + x);
+  const int t = 2 * p + (i >= j ? 0 : 1);
+  if (t >= num_triangles) {
+    out[0] = 0;
+    out[1] = 0;
+    out[2] = 0;
+    return;
+  }
+  const float2 c0 = atlas_corner(t, 0, square, per_row), c1 = atlas_corner(t, 1, square, per_row),
+               c2 = atlas_corner(t, 2, square, per_row);
+  const float2 q = (float2)((float)x + 0.5f, (float)y + 0.5f);
+  const float2 e1 = c1 - c0, e2 = c2 - c0, eq = q - c0;
+  const float den = e1.x * e2.y - e1.y * e2.x;
+  float b1 = (eq.x * e2.y - eq.y * e2.x) / den;
+  float b2 = (e1.x * eq.y - e1.y * eq.x) / den;
+  float b0 = 1.0f - b1 - b2;
+  b0 = fmax(b0, 0.0f);
+  b1 = fmax(b1, 0.0f);
+  b2 = fmax(b2, 0.0f);
+  const float bs = b0 + b1 + b2;
+  b0 /= bs;
+  b1 /= bs;
+  b2 /= bs;
+  const int i0 = triangles[3 * t], i1 = triangles[3 * t + 1], i2 = triangles[3 * t + 2];
+  const float3 pw = b0 * vertices[i0].xyz + b1 * vertices[i1].xyz + b2 * vertices[i2].xyz;
+  float3 acc = (float3)(0.0f);
+  float wsum = 0.0f;
+  for (int v = 0; v < num_views; ++v) {
+    const float wv = b0 * weights[i0 * num_views + v] + b1 * weights[i1 * num_views + v] + b2 * weights[i2 * num_views + v];
+    if (!(wv > 0.0f)) continue;
+    __constant const AtlasView* view = &views[v];
+    const float3 pd = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], pw);
+    if (!(pd.z > 0.0f)) continue;
+    const int du = (int)floor(view->depth_cam.fx * pd.x / pd.z + view->depth_cam.cx + 0.5f);
+    const int dv = (int)floor(view->depth_cam.fy * pd.y / pd.z + view->depth_cam.cy + 0.5f);
+    if (du < 0 || dv < 0 || du >= view->depth_cam.width || dv >= view->depth_cam.height) continue;
+    const float dz = depth[view->depth_offset + dv * view->depth_cam.width + du];
+    if (!(dz > 0.0f) || fabs(dz - pd.z) > vis_tol_m) continue;
+    const float3 pc = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], pw);
+    if (!(pc.z > 0.0f)) continue;
+    const float fu = view->color_cam.fx * pc.x / pc.z + view->color_cam.cx;
+    const float fv = view->color_cam.fy * pc.y / pc.z + view->color_cam.cy;
+    const int cw = view->color_cam.width, ch = view->color_cam.height;
+    if (!(fu >= 0.0f && fv >= 0.0f && fu <= (float)(cw - 1) && fv <= (float)(ch - 1))) continue;
+    const int u0 = min((int)fu, cw - 2), v0 = min((int)fv, ch - 2);
+    const float au = fu - (float)u0, av = fv - (float)v0;
+    __global const uchar* px = rgb + view->color_offset + 3 * (v0 * cw + u0);
+    const float3 p00 = (float3)(px[0], px[1], px[2]);
+    const float3 p10 = (float3)(px[3], px[4], px[5]);
+    const float3 p01 = (float3)(px[3 * cw], px[3 * cw + 1], px[3 * cw + 2]);
+    const float3 p11 = (float3)(px[3 * cw + 3], px[3 * cw + 4], px[3 * cw + 5]);
+    const float3 c = (1.0f - av) * ((1.0f - au) * p00 + au * p10) + av * ((1.0f - au) * p01 + au * p11);
+    acc += wv * c;
+    wsum += wv;
+  }
+  float3 col;
+  if (wsum > min_weight) {
+    col = acc / wsum;
+  } else {
+    const uint k0 = colors[i0], k1 = colors[i1], k2 = colors[i2];
+    const float3 g = (float3)(128.0f);
+    const float3 f0 = (k0 >> 24) ? (float3)(k0 & 255u, (k0 >> 8) & 255u, (k0 >> 16) & 255u) : g;
+    const float3 f1 = (k1 >> 24) ? (float3)(k1 & 255u, (k1 >> 8) & 255u, (k1 >> 16) & 255u) : g;
+    const float3 f2 = (k2 >> 24) ? (float3)(k2 & 255u, (k2 >> 8) & 255u, (k2 >> 16) & 255u) : g;
+    col = b0 * f0 + b1 * f1 + b2 * f2;
+  }
+  out[0] = (uchar)clamp(col.x + 0.5f, 0.0f, 255.0f);
+  out[1] = (uchar)clamp(col.y + 0.5f, 0.0f, 255.0f);
+  out[2] = (uchar)clamp(col.z + 0.5f, 0.0f, 255.0f);
+}

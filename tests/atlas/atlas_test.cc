@@ -1,0 +1,228 @@
+// The per-triangle atlas (atlas/atlas_layout.h, atlas/atlas_baker.h): the layout's no-bleed
+// property, bake_atlas.cl against the plain C++ reference in tests/reference/atlas_reference.*, and
+// the texture's quality on a held-out camera against the simulator's ground-truth render.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <random>
+
+#include "atlas/atlas_baker.h"
+#include "atlas/atlas_kernels.h"
+#include "atlas/atlas_layout.h"
+#include "atlas/mesh_renderer.h"
+#include "capture/simulator/studio8_rig.h"
+#include "capture/simulator/studio_simulator.h"
+#include "capture/simulator/subject.h"
+#include "core_cl/core_cl_kernels.h"
+#include "fusion/device_views.h"
+#include "fusion/fusion_kernels.h"
+#include "reference/atlas_reference.h"
+#include "support/test_env.h"
+
+namespace holocap::atlas {
+namespace {
+
+TEST(AtlasLayoutTest, SizesToTheTriangleCount) {
+  ASSERT_OK_AND_ASSIGN(AtlasLayout l100k, AtlasLayout::For(100000, {}));
+  EXPECT_EQ(l100k.width, 2048);
+  EXPECT_EQ(l100k.height, 2048);
+  EXPECT_GE(l100k.capacity(), 100000);
+  ASSERT_OK_AND_ASSIGN(AtlasLayout l50k, AtlasLayout::For(50000, {}));
+  EXPECT_EQ(l50k.width, 2048);
+  EXPECT_EQ(l50k.height, 1024);
+  EXPECT_GE(l50k.capacity(), 50000);
+  ASSERT_OK_AND_ASSIGN(AtlasLayout one, AtlasLayout::For(1, {}));
+  EXPECT_EQ(one.width, 8);
+  EXPECT_EQ(one.height, 8);
+  ASSERT_OK_AND_ASSIGN(AtlasLayout fixed, AtlasLayout::For(1000, {.square_texels = 5, .atlas_size = 512}));
+  EXPECT_EQ(fixed.width, 512);
+  EXPECT_EQ(fixed.height, 512);
+  EXPECT_EQ(fixed.squares_per_row, 102);
+}
+
+TEST(AtlasLayoutTest, TooManyTrianglesIsResourceExhaustedWithTheFixes) {
+  auto r = AtlasLayout::For(40000, {.square_texels = 16, .atlas_size = 2048});  // capacity 32768
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kResourceExhausted);
+  EXPECT_NE(r.status().message().find("32768"), std::string::npos) << r.status().message();
+  EXPECT_NE(r.status().message().find("max_triangles"), std::string::npos) << r.status().message();
+  EXPECT_FALSE(AtlasLayout::For(10, {.square_texels = 3}).ok());
+  EXPECT_FALSE(AtlasLayout::For(0, {}).ok());
+}
+
+// Every bilinear footprint of a point inside a triangle's render UVs reads only texels that
+// triangle owns (so no colour bleeds between triangles), and every corner lies inside its square.
+TEST(AtlasLayoutTest, BilinearFootprintsStayInsideTheirTriangle) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> uni(0.0f, 1.0f);
+  for (int square : {4, 5, 8, 16}) {
+    ASSERT_OK_AND_ASSIGN(AtlasLayout l, AtlasLayout::For(37, {.square_texels = square, .atlas_size = 128}));
+    for (int64_t t = 0; t < l.num_triangles; ++t) {
+      const Eigen::Vector2f c0 = l.CornerTexel(t, 0), c1 = l.CornerTexel(t, 1), c2 = l.CornerTexel(t, 2);
+      for (int s = 0; s < 200; ++s) {
+        float a = uni(rng), b = uni(rng);
+        if (s < 3) a = s == 1 ? 1.0f : 0.0f, b = s == 2 ? 1.0f : 0.0f;  // the corners themselves
+        if (a + b > 1.0f) a = 1.0f - a, b = 1.0f - b;
+        const Eigen::Vector2f q = c0 + a * (c1 - c0) + b * (c2 - c0);
+        const int x0 = static_cast<int>(std::floor(q.x() - 0.5f)), y0 = static_cast<int>(std::floor(q.y() - 0.5f));
+        for (int dy = 0; dy <= 1; ++dy)
+          for (int dx = 0; dx <= 1; ++dx)
+            ASSERT_EQ(l.TexelOwner(x0 + dx, y0 + dy), t)
+                << "square " << square << " triangle " << t << " sample (" << q.x() << ", " << q.y() << ")";
+      }
+    }
+  }
+}
+
+// A simulated studio frame: CesiumMan (textured) seen by the small studio8 rig with ideal sensors,
+// plus a held-out colour camera between bars 0 and 1, higher up, that no view contains.
+class AtlasBakerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ASSERT_OK_AND_ASSIGN(cl::Context ctx, cl::Context::Create());
+    ASSERT_OK_AND_ASSIGN(registry_, cl::ProgramRegistry::Create(
+                                        ctx, {core_cl::EmbeddedKernels(), fusion::EmbeddedKernels(), EmbeddedKernels()}));
+    capture::StudioSimulatorOptions o;
+    o.sensor.enabled = false;
+    o.render_floor = false;
+    ASSERT_OK_AND_ASSIGN(auto subject, capture::MakeSubject("cesiumman", testing::SourceDir()));
+    ASSERT_OK_AND_ASSIGN(sim_, capture::StudioSimulator::Create(capture::MakeStudio8Rig(capture::Studio8Size::kSmall),
+                                                                std::move(subject), o));
+    ASSERT_OK_AND_ASSIGN(frame_, sim_->Render(0));
+    ASSERT_OK(fusion::BuildViews(*registry_, frame_.frame_set, sim_->rig(), {}, &views_));
+    ASSERT_EQ(views_.views.size(), 8u);
+  }
+
+  // Host copies of the device views, for the reference.
+  std::vector<reference::RefAtlasView> HostViews() {
+    std::vector<reference::RefAtlasView> out;
+    for (const fusion::DeviceView& dv : views_.views) {
+      const calib::Sensor& s = sim_->rig().sensors[dv.sensor_index];
+      reference::RefAtlasView r;
+      r.world_T_depth = dv.world_T_depth;
+      r.world_T_color = dv.world_T_depth * s.color_T_depth.inverse();
+      const cl::CameraParams& d = dv.levels[0].camera;
+      r.depth = {d.fx, d.fy, d.cx, d.cy, d.width, d.height};
+      const cl::CameraParams& c = dv.staging.color_params;
+      r.color = {c.fx, c.fy, c.cx, c.cy, c.width, c.height};
+      auto depth = dv.levels[0].depth_m.Download(registry_->context());
+      EXPECT_OK(depth.status());
+      if (depth.ok()) r.depth_m = *depth;
+      auto rgb = dv.staging.rgb.Download(registry_->context());
+      EXPECT_OK(rgb.status());
+      if (rgb.ok()) r.rgb.assign(rgb->begin(), rgb->begin() + 3 * static_cast<size_t>(c.width) * c.height);
+      out.push_back(std::move(r));
+    }
+    return out;
+  }
+
+  std::unique_ptr<cl::ProgramRegistry> registry_;
+  std::unique_ptr<capture::StudioSimulator> sim_;
+  capture::SimulatedFrame frame_;
+  fusion::DeviceViews views_;
+};
+
+TEST_F(AtlasBakerTest, KernelsMatchTheReference) {
+  TriangleMesh mesh = frame_.ground_truth;
+  ASSERT_OK_AND_ASSIGN(AtlasBaker baker, AtlasBaker::Create(*registry_, {}));
+  ASSERT_OK(baker.Bake(views_, sim_->rig(), &mesh));
+  ASSERT_TRUE(mesh.textured());
+  ASSERT_OK_AND_ASSIGN(AtlasLayout layout, AtlasLayout::For(static_cast<int64_t>(mesh.num_triangles()), {}));
+  const ColorImage ref = reference::ReferenceBakeAtlas(mesh, HostViews(), layout, baker.options());
+  ASSERT_EQ(ref.width(), mesh.texture.width());
+  ASSERT_EQ(ref.height(), mesh.texture.height());
+  int64_t within1 = 0, owned = 0;
+  double sum = 0;
+  for (int y = 0; y < ref.height(); ++y) {
+    for (int x = 0; x < ref.width(); ++x) {
+      const Rgb8 a = ref.at(x, y), b = mesh.texture.at(x, y);
+      const int d = std::max({std::abs(a.r - b.r), std::abs(a.g - b.g), std::abs(a.b - b.b)});
+      if (layout.TexelOwner(x, y) < 0) {
+        ASSERT_EQ(d, 0) << "unused texel (" << x << ", " << y << ") must be black";
+        continue;
+      }
+      ++owned;
+      within1 += d <= 1;
+      sum += d;
+    }
+  }
+  std::printf("bake_texels vs reference: %lld texels, %.4f %% within 1 level, mean |d| %.4f\n",
+              static_cast<long long>(owned), 100.0 * within1 / owned, sum / owned);
+  // float vs double: visibility and bilinear weights near thresholds flip for a few texels only.
+  EXPECT_GE(static_cast<double>(within1) / owned, 0.999);
+  EXPECT_LE(sum / owned, 0.05);
+}
+
+TEST_F(AtlasBakerTest, TexelsNoCameraSeesTakeTheVertexColour) {
+  TriangleMesh mesh = frame_.ground_truth;
+  fusion::DeviceViews none;  // no views at all
+  ASSERT_OK_AND_ASSIGN(AtlasBaker baker, AtlasBaker::Create(*registry_, {}));
+  ASSERT_OK(baker.Bake(none, sim_->rig(), &mesh));
+  ASSERT_OK_AND_ASSIGN(AtlasLayout layout, AtlasLayout::For(static_cast<int64_t>(mesh.num_triangles()), {}));
+  const ColorImage ref = reference::ReferenceBakeAtlas(mesh, {}, layout, baker.options());
+  int64_t differ = 0;
+  for (size_t i = 0; i < ref.size(); ++i) {
+    const Rgb8 a = ref.data()[i], b = mesh.texture.data()[i];
+    differ += std::max({std::abs(a.r - b.r), std::abs(a.g - b.g), std::abs(a.b - b.b)}) > 1;
+  }
+  EXPECT_EQ(differ, 0);
+  // And the texture renders like the vertex colours it came from.
+  const calib::Sensor& s0 = sim_->rig().sensors[0];
+  ColorImage tex, vc;
+  Mask m1, m2;
+  ASSERT_OK(RenderMeshColor(mesh, s0.color, s0.world_T_color(), MeshColorSource::kTexture, &tex, &m1));
+  ASSERT_OK(RenderMeshColor(mesh, s0.color, s0.world_T_color(), MeshColorSource::kVertexColor, &vc, &m2));
+  ASSERT_OK_AND_ASSIGN(PsnrResult p, MaskedPsnr(tex, vc, m1));
+  std::printf("fallback texture vs vertex colours: %.2f dB over %lld px\n", p.psnr_db, static_cast<long long>(p.pixels));
+  EXPECT_GE(p.psnr_db, 40.0);
+}
+
+// Issue #7's quality property on the ground-truth geometry: from a camera that is not one of the
+// rig's, the atlas reproduces the subject's true (textured, shaded) appearance far better than
+// per-vertex colour on the same mesh.
+TEST_F(AtlasBakerTest, HeldOutViewMatchesTheGroundTruthTexture) {
+  calib::Rig heldout;
+  calib::Sensor s;
+  s.id = "heldout";
+  s.depth = CameraModel::Pinhole(640, 360, 302.5, 302.5, 319.5, 179.5);  // as the rig's colour cameras
+  s.color = s.depth;
+  s.world_T_depth = capture::LookAt(Eigen::Vector3d(2.4 * std::sin(0.39), 1.6, 2.4 * std::cos(0.39)),
+                                    Eigen::Vector3d(0, 0.9, 0));
+  heldout.sensors.push_back(s);
+  capture::StudioSimulatorOptions o;
+  o.sensor.enabled = false;
+  o.render_floor = false;
+  ASSERT_OK_AND_ASSIGN(auto subject, capture::MakeSubject("cesiumman", testing::SourceDir()));
+  ASSERT_OK_AND_ASSIGN(auto gt_sim, capture::StudioSimulator::Create(heldout, std::move(subject), o));
+  ASSERT_OK_AND_ASSIGN(capture::SimulatedFrame gt, gt_sim->Render(0));
+  ASSERT_EQ(gt.frame_set.frames.size(), 1u);
+  const capture::Frame& g = gt.frame_set.frames[0];
+  ASSERT_FALSE(g.mask.empty());
+
+  // CesiumMan has 4680 triangles, each several centimetres across: 32-texel squares (3DT-R's
+  // code default) instead of 8 (sized for 5 mm marching-cubes meshes).
+  TriangleMesh mesh = frame_.ground_truth;
+  AtlasOptions options;
+  options.layout.square_texels = 32;
+  ASSERT_OK_AND_ASSIGN(AtlasBaker baker, AtlasBaker::Create(*registry_, options));
+  ASSERT_OK(baker.Bake(views_, sim_->rig(), &mesh));
+  // The baseline: per-vertex colour from the same views by the same weights and visibility.
+  mesh.colors = reference::ReferenceVertexColors(mesh, HostViews(), options);
+  ColorImage tex, vc;
+  Mask covered, covered_vc;
+  ASSERT_OK(RenderMeshColor(mesh, s.color, s.world_T_color(), MeshColorSource::kTexture, &tex, &covered));
+  ASSERT_OK(RenderMeshColor(mesh, s.color, s.world_T_color(), MeshColorSource::kVertexColor, &vc, &covered_vc));
+  Mask both(covered.width(), covered.height(), 0);
+  for (size_t i = 0; i < both.size(); ++i) both.data()[i] = covered.data()[i] && g.mask.data()[i] ? 255 : 0;
+  ASSERT_OK_AND_ASSIGN(PsnrResult pt, MaskedPsnr(tex, g.color, both));
+  ASSERT_OK_AND_ASSIGN(PsnrResult pv, MaskedPsnr(vc, g.color, both));
+  std::printf("held-out view, GT geometry: atlas %.2f dB, vertex colour %.2f dB, over %lld px\n", pt.psnr_db,
+              pv.psnr_db, static_cast<long long>(pt.pixels));
+  EXPECT_GT(pt.pixels, 5000);
+  EXPECT_GE(pt.psnr_db, 28.0);
+  EXPECT_GE(pt.psnr_db - pv.psnr_db, 3.0);
+}
+
+}  // namespace
+}  // namespace holocap::atlas

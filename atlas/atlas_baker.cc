@@ -63,6 +63,9 @@ Status AtlasOptions::Validate() const {
   if (!std::isfinite(discontinuity_tolerance_m) || !(discontinuity_tolerance_m > 0.0f))
     return InvalidArgumentError(fmt::format("atlas.discontinuity_tolerance_m = {}: must be a positive distance in metres",
                                             discontinuity_tolerance_m));
+  if (!std::isfinite(min_relative_weight) || min_relative_weight < 0.0f || min_relative_weight > 1.0f)
+    return InvalidArgumentError(fmt::format("atlas.min_relative_weight = {}: must be in [0, 1] (0 keeps every view)",
+                                            min_relative_weight));
   if (!std::isfinite(min_weight) || min_weight < 0.0f)
     return InvalidArgumentError(fmt::format("atlas.min_weight = {}: must be >= 0", min_weight));
   return OkStatus();
@@ -74,7 +77,7 @@ Result<AtlasBaker> AtlasBaker::Create(cl::ProgramRegistry& registry, const Atlas
   b.context_ = registry.context();
   b.options_ = options;
   HOLOCAP_ASSIGN_OR_RETURN(b.weights_, registry.GetKernel("bake_atlas", "vertex_view_weights", {}));
-  HOLOCAP_ASSIGN_OR_RETURN(b.texels_, registry.GetKernel("bake_atlas", "bake_texels", {}));
+  HOLOCAP_ASSIGN_OR_RETURN(b.texels_, registry.GetKernel("bake_atlas", "bake_squares", {}));
   return b;
 }
 
@@ -184,14 +187,14 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
       depth_.get(), options_.min_normal_dot, options_.normal_exponent, static_cast<cl_int>(options_.discontinuity_radius_px),
       static_cast<cl_int>(options_.discontinuity_step_px), options_.discontinuity_tolerance_m, weights_buffer_.get()));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(weights_, ::cl::NullRange, ::cl::NDRange(nv))));
-  const int64_t num_texels = static_cast<int64_t>(layout.rows_used()) * layout.squares_per_row * layout.square * layout.square;
+  const int64_t num_squares = static_cast<int64_t>(layout.rows_used()) * layout.squares_per_row;
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
       texels_, vertices_.get(), triangles_.get(), colors_.get(), static_cast<cl_int>(nf), weights_buffer_.get(),
       views_buffer_.get(), static_cast<cl_int>(num_views), depth_.get(), rgb_.get(), static_cast<cl_int>(layout.square),
       static_cast<cl_int>(layout.squares_per_row), static_cast<cl_int>(layout.width), options_.visibility_tolerance_m,
-      options_.min_weight, static_cast<cl_int>(num_texels), atlas_.get()));
+      options_.min_weight, options_.min_relative_weight, static_cast<cl_int>(num_squares), atlas_.get()));
   HOLOCAP_RETURN_IF_ERROR(
-      HOLOCAP_CL(q.enqueueNDRangeKernel(texels_, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(num_texels)))));
+      HOLOCAP_CL(q.enqueueNDRangeKernel(texels_, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(num_squares)))));
   // Rows below the used squares, and the columns right of the last full square, are black.
   const size_t used_bytes = 3 * static_cast<size_t>(layout.rows_used()) * layout.square * layout.width;
   const cl_uchar zero = 0;

@@ -47,7 +47,11 @@ Status WriteMeshManifest(const MeshManifest& manifest, const std::string& path) 
       return InvalidArgumentError(fmt::format("{}: frames[{}].frame {} is negative or repeated", path, i, f.frame));
     frames.push_back({{"frame", f.frame}, {"file", f.file}});
   }
-  const json j = {{"format", kFormat}, {"version", kVersion}, {"fps", manifest.fps}, {"frames", frames}};
+  // Units and axes as glTF and sequence.yaml have them (metres, +Y up, right-handed), so players
+  // and DCC importers need no guess (libraries.md §3).
+  const json j = {{"format", kFormat},  {"version", kVersion},        {"fps", manifest.fps},
+                  {"units", "m"},       {"up", "+y"},                 {"handedness", "right"},
+                  {"frame_count", frames.size()}, {"frames", frames}};
   return WriteFileAtomically(path, j.dump(2) + "\n");
 }
 

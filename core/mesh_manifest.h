@@ -1,8 +1,8 @@
 // OUT/manifest.json of a reconstruction output folder (docs/formats.md): which mesh file holds
 // which frame. `holocap reconstruct` writes it; `holocap eval` reads it.
 //
-//   {"format": "holocap-meshes", "version": 1, "fps": 30,
-//    "frames": [{"frame": 0, "file": "mesh/000000.ply"}, ...]}
+//   {"format": "holocap-meshes", "version": 1, "fps": 30, "units": "m", "up": "+y",
+//    "handedness": "right", "frame_count": 120, "frames": [{"frame": 0, "file": "mesh/000000.ply"}, ...]}
 //
 // Example usage:
 //   HOLOCAP_ASSIGN_OR_RETURN(MeshManifest m, ReadMeshManifest("OUT/manifest.json"));

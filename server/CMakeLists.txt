@@ -10,7 +10,6 @@ set(SERVER_CLI_SOURCES
   cli/scan_command.cc
   cli/align_command.cc
   cli/reconstruct_command.cc
-  cli/gltf_export.cc
   pipeline.cc
   pipeline_reconstruct.cc)
 # The gateway (issue #8): Draco mesh stream over WebSocket (Boost.Beast, header-only), the HCM1
@@ -28,11 +27,10 @@ set(SERVER_GATEWAY_DEPS draco::draco Eigen3::Eigen Boost::headers prometheus-cpp
 set_source_files_properties(cli/serve_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 # simulate resolves its default rig and subject in the source tree when run from elsewhere.
 set_source_files_properties(cli/simulate_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
-find_package(TinyGLTF REQUIRED)  # glb export of reconstruct meshes
 holocap_add_module(server
   SOURCES ${SERVER_CLI_SOURCES} ${SERVER_GATEWAY_SOURCES}
-  DEPS holocap::solver holocap::fusion holocap::core_cl holocap::capture holocap::calib CLI11::CLI11
-  PRIVATE_DEPS nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF)
+  DEPS holocap::atlas holocap::solver holocap::fusion holocap::core_cl holocap::capture holocap::calib CLI11::CLI11
+  PRIVATE_DEPS nlohmann_json::nlohmann_json)
 
 target_link_libraries(holocap_server PUBLIC ${SERVER_GATEWAY_DEPS})
 

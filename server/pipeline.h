@@ -31,6 +31,7 @@
 #include <string>
 #include <vector>
 
+#include "atlas/atlas_baker.h"
 #include "calib/rig.h"
 #include "capture/frame.h"
 #include "core/config.h"
@@ -99,6 +100,11 @@ struct ReconstructOptions {
   float rekey_error = 0.15f;          // ≥: DEGRADED, the data volume becomes the new key
   float lost_error = 0.5f;            // ≥: LOST, re-initialise from the current depth
   int min_key_vertices = 200;         // a key mesh smaller than this cannot be tracked
+  // Output stage, after the mesh (the key mesh is never simplified): decimate to a triangle budget
+  // (0 = off), then texture with the per-triangle atlas (algorithm.md §14) when `texture`.
+  int64_t max_triangles = 0;
+  bool texture = false;               // `holocap reconstruct` sets it for --format glb|obj
+  atlas::AtlasOptions atlas;
   Status Validate() const;
 };
 
@@ -114,7 +120,8 @@ struct FrameReport {
   TrackingState tracking = TrackingState::kOk;
   std::string key_event;          // "", "init", "rekey" or "reinit"
   std::string message;            // why tracking was lost
-  std::map<std::string, double> stage_ms;  // views, track, residuals, fuse, warp, blend, mesh, key
+  std::map<std::string, double> stage_ms;  // views, track, residuals, fuse, warp, blend, mesh, key,
+                                           // simplify, atlas
   solver::MatchingReport matching;         // when tracked
   double alignment_error = 0;     // fraction of observed key vertices with residual ≥ replace_residual
   double mean_residual = 0;       // mean §8 residual of the observed key vertices
@@ -160,6 +167,8 @@ class Pipeline {
 
  private:
   struct NonRigidState;
+  Result<FrameReport> TrackAndFuse(const capture::FrameSet& frame_set, double timestamp_s, TriangleMesh* mesh);
+  Status FinishOutput(FrameReport* report, TriangleMesh* mesh);
   Status InitKey(const capture::FrameSet& frame_set, FrameReport* report, TriangleMesh* mesh);
   Status SetKeyFromMesh(TriangleMesh key_mesh, FrameReport* report);
 

@@ -19,6 +19,7 @@ static inline float3 atlas_apply(const float4 r0, const float4 r1, const float4 
 }
 
 #define ATLAS_INSET 0.125f
+#define ATLAS_MAX_VIEWS 32
 
 // Corner c of triangle t in texel units (AtlasLayout::CornerTexel).
 static inline float2 atlas_corner(const int t, const int c, const int square, const int per_row) {
@@ -80,91 +81,120 @@ __kernel void vertex_view_weights(__global const float4* vertices, __global cons
   }
 }
 
-// One work-item per texel of the used squares (rows_used · per_row · S² of them). The texel's
-// owner triangle (A when i ≥ j) and its barycentrics w.r.t. the render corners (clamped onto the
-// triangle, so texels outside it take the nearest edge's colour) give a point x and a view weight
-// w_v = Σ b_k w_{k,v}. A view contributes when w_v > 0, x's depth pixel (nearest) is valid and within
+// One work-item per pair square (rows_used · per_row of them; triangles 2p and 2p+1): per triangle,
+// its corners, vertex weights and view mask are loaded once, then every texel it owns (A: i ≥ j,
+// B: i < j) is coloured. A texel's barycentrics w.r.t. the render corners are clamped onto the
+// triangle (texels outside it take the nearest edge's colour) and give a point x and a view weight
+// w_v = Σ b_k w_{k,v}, over the triangle's views whose largest corner weight reaches min_relative ×
+// the best view's. A view contributes when w_v > 0, x's depth pixel (nearest) is valid and within
 // vis_tol_m of x's depth (visible, not occluded, not a hole), and x projects inside the colour
 // image: bilinear RGB there. Σ w_v c_v / Σ w_v, or, when Σ w_v ≤ min_weight, the barycentric blend
-// of the fused vertex colours (0xAABBGGRR; alpha 0 = none → grey 128). atlas: W·H RGB bytes.
-__kernel void bake_texels(__global const float4* vertices, __global const int* triangles, __global const uint* colors,
-                          const int num_triangles, __global const float* weights, __constant const AtlasView* views,
-                          const int num_views, __global const float* depth, __global const uchar* rgb,
-                          const int square, const int per_row, const int atlas_width, const float vis_tol_m,
-                          const float min_weight, const int num_texels, __global uchar* atlas) {
-  const int gid = get_global_id(0);
-  if (gid >= num_texels) return;
-  const int s2 = square * square;
-  const int p = gid / s2, r = gid - p * s2;
-  const int i = r % square, j = r / square;
-  const int x = (p % per_row) * square + i, y = (p / per_row) * square + j;
-  __global uchar* out = atlas + 3 * ((long)y * atlas_width + x);
-  const int t = 2 * p + (i >= j ? 0 : 1);
-  if (t >= num_triangles) {
-    out[0] = 0;
-    out[1] = 0;
-    out[2] = 0;
-    return;
-  }
-  const float2 c0 = atlas_corner(t, 0, square, per_row), c1 = atlas_corner(t, 1, square, per_row),
-               c2 = atlas_corner(t, 2, square, per_row);
-  const float2 q = (float2)((float)x + 0.5f, (float)y + 0.5f);
-  const float2 e1 = c1 - c0, e2 = c2 - c0, eq = q - c0;
-  const float den = e1.x * e2.y - e1.y * e2.x;
-  float b1 = (eq.x * e2.y - eq.y * e2.x) / den;
-  float b2 = (e1.x * eq.y - e1.y * eq.x) / den;
-  float b0 = 1.0f - b1 - b2;
-  b0 = fmax(b0, 0.0f);
-  b1 = fmax(b1, 0.0f);
-  b2 = fmax(b2, 0.0f);
-  const float bs = b0 + b1 + b2;
-  b0 /= bs;
-  b1 /= bs;
-  b2 /= bs;
-  const int i0 = triangles[3 * t], i1 = triangles[3 * t + 1], i2 = triangles[3 * t + 2];
-  const float3 pw = b0 * vertices[i0].xyz + b1 * vertices[i1].xyz + b2 * vertices[i2].xyz;
-  float3 acc = (float3)(0.0f);
-  float wsum = 0.0f;
-  for (int v = 0; v < num_views; ++v) {
-    const float wv = b0 * weights[i0 * num_views + v] + b1 * weights[i1 * num_views + v] + b2 * weights[i2 * num_views + v];
-    if (!(wv > 0.0f)) continue;
-    __constant const AtlasView* view = &views[v];
-    const float3 pd = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], pw);
-    if (!(pd.z > 0.0f)) continue;
-    const int du = (int)floor(view->depth_cam.fx * pd.x / pd.z + view->depth_cam.cx + 0.5f);
-    const int dv = (int)floor(view->depth_cam.fy * pd.y / pd.z + view->depth_cam.cy + 0.5f);
-    if (du < 0 || dv < 0 || du >= view->depth_cam.width || dv >= view->depth_cam.height) continue;
-    const float dz = depth[view->depth_offset + dv * view->depth_cam.width + du];
-    if (!(dz > 0.0f) || fabs(dz - pd.z) > vis_tol_m) continue;
-    const float3 pc = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], pw);
-    if (!(pc.z > 0.0f)) continue;
-    const float fu = view->color_cam.fx * pc.x / pc.z + view->color_cam.cx;
-    const float fv = view->color_cam.fy * pc.y / pc.z + view->color_cam.cy;
-    const int cw = view->color_cam.width, ch = view->color_cam.height;
-    if (!(fu >= 0.0f && fv >= 0.0f && fu <= (float)(cw - 1) && fv <= (float)(ch - 1))) continue;
-    const int u0 = min((int)fu, cw - 2), v0 = min((int)fv, ch - 2);
-    const float au = fu - (float)u0, av = fv - (float)v0;
-    __global const uchar* px = rgb + view->color_offset + 3 * (v0 * cw + u0);
-    const float3 p00 = (float3)(px[0], px[1], px[2]);
-    const float3 p10 = (float3)(px[3], px[4], px[5]);
-    const float3 p01 = (float3)(px[3 * cw], px[3 * cw + 1], px[3 * cw + 2]);
-    const float3 p11 = (float3)(px[3 * cw + 3], px[3 * cw + 4], px[3 * cw + 5]);
-    const float3 c = (1.0f - av) * ((1.0f - au) * p00 + au * p10) + av * ((1.0f - au) * p01 + au * p11);
-    acc += wv * c;
-    wsum += wv;
-  }
-  float3 col;
-  if (wsum > min_weight) {
-    col = acc / wsum;
-  } else {
+// of the fused vertex colours (0xAABBGGRR; alpha 0 = none → grey 128). Squares past the last
+// triangle, and B of an odd last pair, are black. atlas: W·H RGB bytes. At most 32 views.
+__kernel void bake_squares(__global const float4* vertices, __global const int* triangles, __global const uint* colors,
+                           const int num_triangles, __global const float* weights, __constant const AtlasView* views,
+                           const int num_views, __global const float* depth, __global const uchar* rgb,
+                           const int square, const int per_row, const int atlas_width, const float vis_tol_m,
+                           const float min_weight, const float min_relative, const int num_squares,
+                           __global uchar* atlas) {
+  const int p = get_global_id(0);
+  if (p >= num_squares) return;
+  const int ox = (p % per_row) * square, oy = (p / per_row) * square;
+  for (int side = 0; side < 2; ++side) {
+    const int t = 2 * p + side;
+    if (t >= num_triangles) {
+      for (int j = 0; j < square; ++j)
+        for (int i = 0; i < square; ++i) {
+          if ((i >= j) != (side == 0)) continue;
+          __global uchar* out = atlas + 3 * ((long)(oy + j) * atlas_width + ox + i);
+          out[0] = 0;
+          out[1] = 0;
+          out[2] = 0;
+        }
+      continue;
+    }
+    const float2 c0 = atlas_corner(t, 0, square, per_row), c1 = atlas_corner(t, 1, square, per_row),
+                 c2 = atlas_corner(t, 2, square, per_row);
+    const float2 e1 = c1 - c0, e2 = c2 - c0;
+    const float inv_den = 1.0f / (e1.x * e2.y - e1.y * e2.x);
+    const int i0 = triangles[3 * t], i1 = triangles[3 * t + 1], i2 = triangles[3 * t + 2];
+    const float3 v0 = vertices[i0].xyz, v1 = vertices[i1].xyz, v2 = vertices[i2].xyz;
+    // The triangle's views: those whose largest corner weight reaches min_relative × the best
+    // view's (with w ∝ (n̂·v̂)^8 the rest add a few percent at most), corner weights hoisted.
+    float best = 0.0f;
+    for (int v = 0; v < num_views; ++v)
+      best = fmax(best, fmax(weights[i0 * num_views + v], fmax(weights[i1 * num_views + v], weights[i2 * num_views + v])));
+    int active[ATLAS_MAX_VIEWS];
+    float3 aw[ATLAS_MAX_VIEWS];
+    int num_active = 0;
+    for (int v = 0; v < num_views && best > 0.0f; ++v) {
+      const float3 w = (float3)(weights[i0 * num_views + v], weights[i1 * num_views + v], weights[i2 * num_views + v]);
+      if (fmax(w.x, fmax(w.y, w.z)) >= min_relative * best) {
+        active[num_active] = v;
+        aw[num_active] = w;
+        ++num_active;
+      }
+    }
     const uint k0 = colors[i0], k1 = colors[i1], k2 = colors[i2];
     const float3 g = (float3)(128.0f);
     const float3 f0 = (k0 >> 24) ? (float3)(k0 & 255u, (k0 >> 8) & 255u, (k0 >> 16) & 255u) : g;
     const float3 f1 = (k1 >> 24) ? (float3)(k1 & 255u, (k1 >> 8) & 255u, (k1 >> 16) & 255u) : g;
     const float3 f2 = (k2 >> 24) ? (float3)(k2 & 255u, (k2 >> 8) & 255u, (k2 >> 16) & 255u) : g;
-    col = b0 * f0 + b1 * f1 + b2 * f2;
+    for (int j = 0; j < square; ++j) {
+      for (int i = 0; i < square; ++i) {
+        if ((i >= j) != (side == 0)) continue;
+        const float2 eq = (float2)((float)(ox + i) + 0.5f, (float)(oy + j) + 0.5f) - c0;
+        float b1 = (eq.x * e2.y - eq.y * e2.x) * inv_den;
+        float b2 = (e1.x * eq.y - e1.y * eq.x) * inv_den;
+        float b0 = 1.0f - b1 - b2;
+        if (b0 < 0.0f || b1 < 0.0f || b2 < 0.0f) {  // outside: onto the triangle
+          b0 = fmax(b0, 0.0f);
+          b1 = fmax(b1, 0.0f);
+          b2 = fmax(b2, 0.0f);
+          const float inv = 1.0f / (b0 + b1 + b2);
+          b0 *= inv;
+          b1 *= inv;
+          b2 *= inv;
+        }
+        const float3 pw = b0 * v0 + b1 * v1 + b2 * v2;
+        float3 acc = (float3)(0.0f);
+        float wsum = 0.0f;
+        for (int a = 0; a < num_active; ++a) {
+          const float wv = b0 * aw[a].x + b1 * aw[a].y + b2 * aw[a].z;
+          if (!(wv > 0.0f)) continue;
+          __constant const AtlasView* view = &views[active[a]];
+          const float3 pd = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], pw);
+          if (!(pd.z > 0.0f)) continue;
+          const float izd = 1.0f / pd.z;
+          const int du = (int)floor(view->depth_cam.fx * pd.x * izd + view->depth_cam.cx + 0.5f);
+          const int dv = (int)floor(view->depth_cam.fy * pd.y * izd + view->depth_cam.cy + 0.5f);
+          if (du < 0 || dv < 0 || du >= view->depth_cam.width || dv >= view->depth_cam.height) continue;
+          const float dz = depth[view->depth_offset + dv * view->depth_cam.width + du];
+          if (!(dz > 0.0f) || fabs(dz - pd.z) > vis_tol_m) continue;
+          const float3 pc = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], pw);
+          if (!(pc.z > 0.0f)) continue;
+          const float izc = 1.0f / pc.z;
+          const float fu = view->color_cam.fx * pc.x * izc + view->color_cam.cx;
+          const float fv = view->color_cam.fy * pc.y * izc + view->color_cam.cy;
+          const int cw = view->color_cam.width, ch = view->color_cam.height;
+          if (!(fu >= 0.0f && fv >= 0.0f && fu <= (float)(cw - 1) && fv <= (float)(ch - 1))) continue;
+          const int u0 = min((int)fu, cw - 2), r0 = min((int)fv, ch - 2);
+          const float au = fu - (float)u0, av = fv - (float)r0;
+          __global const uchar* px = rgb + view->color_offset + 3 * (r0 * cw + u0);
+          const float3 p00 = (float3)(px[0], px[1], px[2]);
+          const float3 p10 = (float3)(px[3], px[4], px[5]);
+          const float3 p01 = (float3)(px[3 * cw], px[3 * cw + 1], px[3 * cw + 2]);
+          const float3 p11 = (float3)(px[3 * cw + 3], px[3 * cw + 4], px[3 * cw + 5]);
+          const float3 c = (1.0f - av) * ((1.0f - au) * p00 + au * p10) + av * ((1.0f - au) * p01 + au * p11);
+          acc += wv * c;
+          wsum += wv;
+        }
+        const float3 col = wsum > min_weight ? acc / wsum : b0 * f0 + b1 * f1 + b2 * f2;
+        __global uchar* out = atlas + 3 * ((long)(oy + j) * atlas_width + ox + i);
+        out[0] = (uchar)clamp(col.x + 0.5f, 0.0f, 255.0f);
+        out[1] = (uchar)clamp(col.y + 0.5f, 0.0f, 255.0f);
+        out[2] = (uchar)clamp(col.z + 0.5f, 0.0f, 255.0f);
+      }
+    }
   }
-  out[0] = (uchar)clamp(col.x + 0.5f, 0.0f, 255.0f);
-  out[1] = (uchar)clamp(col.y + 0.5f, 0.0f, 255.0f);
-  out[2] = (uchar)clamp(col.z + 0.5f, 0.0f, 255.0f);
 }

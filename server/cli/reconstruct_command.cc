@@ -1,8 +1,9 @@
-// `holocap reconstruct --sequence SEQ --out OUT [--format ply|obj|glb] [--frames A:B] [--config FILE]
-// [--set KEY=VALUE] [--correspondences none|prediction]`: non-rigid reconstruction of a recorded
+// `holocap reconstruct --sequence SEQ --out OUT [--format ply|obj|glb] [--texture on|off]
+// [--max-triangles N] [--frames A:B] [--config FILE] [--set KEY=VALUE] [--correspondences none|prediction]`: non-rigid reconstruction of a recorded
 // (or simulated) multi-view sequence, one mesh per frame (server/pipeline.h's frame flow).
 //
-// OUT/mesh/NNNNNN.<ext>, OUT/manifest.json and OUT/report.json (docs/formats.md). Each frame's mesh
+// glb: Draco-compressed, with the per-triangle atlas as baseColor (atlas/glb_writer.h); obj: OBJ + MTL +
+// PNG (atlas/obj_writer.h); ply: binary PLY with vertex colour. OUT/mesh/NNNNNN.<ext>, OUT/manifest.json and OUT/report.json (docs/formats.md). Each frame's mesh
 // is written first (atomically), then the manifest and the report are rewritten atomically, so an
 // interrupted run (Ctrl-C, a crash, a full disk) leaves a valid output of the frames done so far.
 // Frames that cannot be read (a missing sensor folder, a corrupt PNG) or carry no depth at all are
@@ -18,6 +19,9 @@
 #include <fstream>
 #include <sstream>
 
+#include "atlas/atlas_kernels.h"
+#include "atlas/glb_writer.h"
+#include "atlas/obj_writer.h"
 #include "capture/sequence.h"
 #include "core/config.h"
 #include "core/file_io.h"
@@ -27,7 +31,6 @@
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/fusion_kernels.h"
 #include "server/cli/command.h"
-#include "server/cli/gltf_export.h"
 #include "server/pipeline.h"
 #include "solver/solver_kernels.h"
 
@@ -55,33 +58,6 @@ double PeakRssMb() {
   return 0;
 }
 
-// Wavefront OBJ with per-vertex colour as the common "v x y z r g b" extension (meshlab, Blender).
-Status WriteObj(const TriangleMesh& mesh, const std::string& path) {
-  std::string out;
-  out.reserve(mesh.vertices.size() * 48 + mesh.triangles.size() * 24);
-  out += "# holocap reconstruct\n";
-  const bool colors = mesh.colors.size() == mesh.vertices.size();
-  for (size_t i = 0; i < mesh.vertices.size(); ++i) {
-    const Eigen::Vector3f& v = mesh.vertices[i];
-    if (colors) {
-      const auto& c = mesh.colors[i];
-      out += fmt::format("v {:.6f} {:.6f} {:.6f} {:.4f} {:.4f} {:.4f}\n", v.x(), v.y(), v.z(), c.r / 255.0,
-                         c.g / 255.0, c.b / 255.0);
-    } else {
-      out += fmt::format("v {:.6f} {:.6f} {:.6f}\n", v.x(), v.y(), v.z());
-    }
-  }
-  const bool normals = mesh.normals.size() == mesh.vertices.size();
-  for (size_t i = 0; normals && i < mesh.normals.size(); ++i)
-    out += fmt::format("vn {:.5f} {:.5f} {:.5f}\n", mesh.normals[i].x(), mesh.normals[i].y(), mesh.normals[i].z());
-  for (const Eigen::Vector3i& t : mesh.triangles) {
-    if (normals)
-      out += fmt::format("f {0}//{0} {1}//{1} {2}//{2}\n", t[0] + 1, t[1] + 1, t[2] + 1);
-    else
-      out += fmt::format("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1);
-  }
-  return WriteFileAtomically(path, out);
-}
 
 Status ParseFrames(const std::string& spec, int64_t count, int64_t* a, int64_t* b) {
   *a = 0;
@@ -164,6 +140,11 @@ class ReconstructCommand final : public Command {
     subcommand_->add_option("--config", config_, "Reconstruct config YAML (configs/pipeline/reconstruct.yaml)");
     subcommand_->add_option("--set", overrides_, "Override a config key, e.g. --set fusion.voxel_m=0.006");
     subcommand_->add_option("--correspondences", correspondences_, "Correspondence source: none, prediction or learned");
+    subcommand_->add_option("--texture", texture_,
+                            "Per-triangle texture atlas for glb and obj (on by default; ply keeps vertex colour)")
+        ->check(CLI::IsMember({"on", "off"}));
+    subcommand_->add_option("--max-triangles", max_triangles_,
+                            "Simplify each output mesh to at most this many triangles (0: keep all)");
   }
 
   Status Run(const GlobalOptions& global) override {
@@ -171,6 +152,17 @@ class ReconstructCommand final : public Command {
     const calib::Rig& rig = reader->rig();
     Result<Config> config = config_.empty() ? Config::Parse("{}", "(defaults)") : Config::Load(config_);
     HOLOCAP_RETURN_IF_ERROR(config.status());
+    // The atlas is baked for glb and obj unless --texture off or the config's output.texture says
+    // otherwise; --set still wins over both.
+    bool config_texture = true;
+    if (config->root().Has("output")) {
+      HOLOCAP_ASSIGN_OR_RETURN(ConfigNode output, config->root().Child("output"));
+      HOLOCAP_ASSIGN_OR_RETURN(config_texture, output.GetOr<bool>("texture", true));
+    }
+    const bool texture = format_ != "ply" && texture_ == "on" && config_texture;
+    HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(fmt::format("output.texture={}", texture ? "true" : "false")));
+    if (max_triangles_ >= 0)
+      HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(fmt::format("output.max_triangles={}", max_triangles_)));
     if (!correspondences_.empty()) overrides_.push_back("tracking.correspondences=" + correspondences_);
     for (const std::string& o : overrides_) HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(o));
     HOLOCAP_ASSIGN_OR_RETURN(ReconstructOptions options, ParseReconstructOptions(config->root()));
@@ -187,7 +179,8 @@ class ReconstructCommand final : public Command {
     HOLOCAP_ASSIGN_OR_RETURN(cl::Context ctx, cl::Context::Create({.device_index = global.device}));
     HOLOCAP_ASSIGN_OR_RETURN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(),
                                                                                fusion::EmbeddedKernels(),
-                                                                               solver::EmbeddedKernels()}));
+                                                                               solver::EmbeddedKernels(),
+                                                                               atlas::EmbeddedKernels()}));
     HOLOCAP_RETURN_IF_ERROR(registry->WarmUp());
     spdlog::info("reconstruct: frames {} … {} of '{}' ({} sensors) on {}", first, end - 1, reader->info().name,
                  rig.sensors.size(), ctx.info().name);
@@ -226,8 +219,8 @@ class ReconstructCommand final : public Command {
       } else {
         const std::string file = fmt::format("mesh/{:06d}.{}", f, format_);
         const std::string path = (out / file).string();
-        Status w = format_ == "obj"   ? WriteObj(mesh, path)
-                   : format_ == "glb" ? WriteGlb(mesh, path)
+        Status w = format_ == "obj"   ? atlas::WriteTexturedObj(mesh, path)
+                   : format_ == "glb" ? atlas::WriteDracoGlb(mesh, path, {})
                                       : WritePly(mesh, path);
         if (!w.ok()) {
           result = w.WithContext(fmt::format("frame {}: writing {}", f, path));
@@ -284,7 +277,8 @@ class ReconstructCommand final : public Command {
   }
 
  private:
-  std::string sequence_, out_, format_ = "ply", frames_, config_, correspondences_;
+  std::string sequence_, out_, format_ = "ply", frames_, config_, correspondences_, texture_ = "on";
+  int64_t max_triangles_ = -1;
   std::vector<std::string> overrides_;
 };
 

@@ -28,3 +28,8 @@ if(Ceres_FOUND)
   target_link_libraries(solver_nonrigid_benchmark PRIVATE holocap::solver Ceres::ceres benchmark::benchmark)
   set_target_properties(solver_nonrigid_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
 endif()
+# The per-triangle atlas on a fused CesiumMan mesh simplified to 50k / 100k triangles (issue #7).
+add_executable(atlas_benchmark atlas_benchmark.cc)
+target_link_libraries(atlas_benchmark PRIVATE holocap::atlas benchmark::benchmark)
+target_compile_definitions(atlas_benchmark PRIVATE HOLOCAP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+set_target_properties(atlas_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)

@@ -123,7 +123,14 @@ ColorImage ReferenceBakeAtlas(const TriangleMesh& mesh, const std::vector<RefAtl
       const Eigen::Vector3d pw = b0 * mesh.vertices[f[0]].cast<double>() + b1 * mesh.vertices[f[1]].cast<double>() +
                                  b2 * mesh.vertices[f[2]].cast<double>();
       Eigen::Vector3d col;
-      const auto wv = [&](size_t v) { return b0 * w[f[0] * n + v] + b1 * w[f[1] * n + v] + b2 * w[f[2] * n + v]; };
+      double best = 0;
+      for (size_t v = 0; v < n; ++v)
+        best = std::max({best, w[f[0] * n + v], w[f[1] * n + v], w[f[2] * n + v]});
+      const auto wv = [&](size_t v) {
+        const double top = std::max({w[f[0] * n + v], w[f[1] * n + v], w[f[2] * n + v]});
+        if (!(best > 0) || top < static_cast<double>(o.min_relative_weight) * best) return 0.0;
+        return b0 * w[f[0] * n + v] + b1 * w[f[1] * n + v] + b2 * w[f[2] * n + v];
+      };
       if (!BlendAt(pw, views, o, wv, &col)) {
         auto vc = [&](int k) {
           if (mesh.colors.size() != mesh.vertices.size()) return Eigen::Vector3d(128, 128, 128);

@@ -1,0 +1,108 @@
+// The per-triangle atlas (atlas/atlas_baker.h) on a realistic output mesh: CesiumMan frame 0 seen
+// by the small studio8 rig (default sensor noise), fused at 5 mm (BuildViews → VolumeIntegrator →
+// ExtractMesh), simplified with OpenMesh to 50k / 100k triangles, then baked from the 8 views.
+// Issue #7's target: ≤ 50 ms per frame for 50k triangles on 2 CPU cores (PoCL). The time covers
+// the mesh upload, both kernels and the atlas read-back; PNG encoding is the writer's.
+//   build/bench/atlas_benchmark --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+#include <benchmark/benchmark.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <memory>
+
+#include "atlas/atlas_baker.h"
+#include "atlas/atlas_kernels.h"
+#include "atlas/simplify_mesh.h"
+#include "capture/simulator/studio8_rig.h"
+#include "capture/simulator/studio_simulator.h"
+#include "capture/simulator/subject.h"
+#include "core_cl/core_cl_kernels.h"
+#include "fusion/device_views.h"
+#include "fusion/extract_mesh.h"
+#include "fusion/fusion_kernels.h"
+#include "fusion/integrate_volume.h"
+#include "fusion/tsdf_volume.h"
+
+namespace holocap {
+namespace {
+
+struct Scene {
+  std::unique_ptr<cl::ProgramRegistry> registry;
+  std::unique_ptr<capture::StudioSimulator> sim;
+  fusion::DeviceViews views;
+  TriangleMesh fused;
+};
+
+#define BENCH_CHECK(expr)                                                       \
+  do {                                                                          \
+    if (Status s_ = (expr); !s_.ok()) {                                         \
+      std::fprintf(stderr, "atlas_benchmark: %s: %s\n", #expr, s_.ToString().c_str()); \
+      std::exit(1);                                                             \
+    }                                                                           \
+  } while (0)
+
+Scene& GetScene() {
+  static Scene* scene = [] {
+    auto* s = new Scene;
+    auto ctx = cl::Context::Create();
+    BENCH_CHECK(ctx.status());
+    auto reg = cl::ProgramRegistry::Create(*ctx, {core_cl::EmbeddedKernels(), fusion::EmbeddedKernels(),
+                                                  atlas::EmbeddedKernels()});
+    BENCH_CHECK(reg.status());
+    s->registry = std::move(reg).value();
+    auto subject = capture::MakeSubject("cesiumman", HOLOCAP_SOURCE_DIR);
+    BENCH_CHECK(subject.status());
+    capture::StudioSimulatorOptions o;
+    o.render_floor = false;
+    auto sim = capture::StudioSimulator::Create(capture::MakeStudio8Rig(capture::Studio8Size::kSmall),
+                                                std::move(subject).value(), o);
+    BENCH_CHECK(sim.status());
+    s->sim = std::move(sim).value();
+    auto frame = s->sim->Render(0);
+    BENCH_CHECK(frame.status());
+    BENCH_CHECK(fusion::BuildViews(*s->registry, frame->frame_set, s->sim->rig(), {}, &s->views));
+    auto volume = fusion::TsdfVolume::Create(*s->registry, {.voxel_m = 0.005f, .truncation_m = 0.025f, .max_bricks = 32768});
+    BENCH_CHECK(volume.status());
+    auto integrator = fusion::VolumeIntegrator::Create(*s->registry, *volume);
+    BENCH_CHECK(integrator.status());
+    fusion::IntegrateReport report;
+    BENCH_CHECK(integrator->Integrate(s->views, {}, &*volume, &report));
+    auto mesh = fusion::ExtractMesh(*s->registry, *volume, {});
+    BENCH_CHECK(mesh.status());
+    s->fused = std::move(mesh).value();
+    return s;
+  }();
+  return *scene;
+}
+
+void BM_BakeAtlas(benchmark::State& state) {
+  Scene& s = GetScene();
+  TriangleMesh mesh = s.fused;
+  BENCH_CHECK(atlas::SimplifyMesh(state.range(0), &mesh));
+  atlas::AtlasOptions ao;
+  if (getenv("REL")) ao.min_relative_weight = atof(getenv("REL"));
+  auto baker = atlas::AtlasBaker::Create(*s.registry, ao);
+  BENCH_CHECK(baker.status());
+  TriangleMesh out = mesh;
+  BENCH_CHECK(baker->Bake(s.views, s.sim->rig(), &out));  // warm-up: buffers, kernels compiled
+  double upload = 0, bake = 0;
+  for (auto _ : state) {
+    out.corner_uvs.clear();
+    atlas::AtlasTimings t;
+    BENCH_CHECK(baker->Bake(s.views, s.sim->rig(), &out, &t));
+    upload += t.upload_ms;
+    bake += t.bake_ms;
+    benchmark::DoNotOptimize(out.texture.data());
+  }
+  state.counters["upload_ms"] = upload / state.iterations();
+  state.counters["bake_ms"] = bake / state.iterations();
+  state.counters["triangles"] = static_cast<double>(mesh.triangles.size());
+  state.counters["atlas_w"] = out.texture.width();
+  state.counters["atlas_h"] = out.texture.height();
+}
+BENCHMARK(BM_BakeAtlas)->Arg(50000)->Arg(100000)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
+
+}  // namespace
+}  // namespace holocap
+
+BENCHMARK_MAIN();

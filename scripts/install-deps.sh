@@ -15,6 +15,8 @@ PACKAGES=(
   libopencv-dev libpng-dev libturbojpeg0-dev libtinygltf-dev libnanoflann-dev
   # meshes, compression, solver back end
   libdraco-dev libopenmesh-dev libsuitesparse-dev libceres-dev libboost-dev
+  # Draco CLI tools: the GLB validity test decodes with draco_decoder
+  draco
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   # peer library for the fusion benchmark (Open3D 0.16 VoxelBlockGrid; ~100 MB installed)

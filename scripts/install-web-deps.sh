@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs what the web viewer and the Node/browser stream tests need: node and npm (Debian's
 # packages, only when no node/npm is on PATH) and web/node_modules from the npm registry
-# (three, draco3d, ws, playwright-core; versions pinned by web/package-lock.json). Nothing is
+# (three, draco3d, ws, playwright-core, gltf-validator; versions pinned by web/package-lock.json). Nothing is
 # fetched at run time: the gateway serves three's DRACOLoader decoder files from web/node_modules.
 # Idempotent: does nothing when node_modules matches the lock file. Called by install-deps.sh.
 set -euo pipefail
@@ -23,7 +23,7 @@ fi
 
 cd "$root/web"
 stamp=node_modules/.package-lock.json
-if [[ -f $stamp && $stamp -nt package-lock.json && -d node_modules/three && -d node_modules/draco3d ]]; then
+if [[ -f $stamp && $stamp -nt package-lock.json && -d node_modules/three && -d node_modules/draco3d && -d node_modules/gltf-validator ]]; then
   echo "install-web-deps: web/node_modules up to date"
   exit 0
 fi

@@ -11,7 +11,9 @@ set(SERVER_CLI_SOURCES
   cli/align_command.cc
   cli/reconstruct_command.cc
   pipeline.cc
-  pipeline_reconstruct.cc)
+  pipeline_reconstruct.cc
+  output_stage.cc
+  cli/export_command.cc)
 # The gateway (issue #8): Draco mesh stream over WebSocket (Boost.Beast, header-only), the HCM1
 # header, /status and /metrics (prometheus-cpp core), and `holocap serve`.
 find_package(draco REQUIRED)

@@ -31,7 +31,6 @@
 #include <string>
 #include <vector>
 
-#include "atlas/atlas_baker.h"
 #include "calib/rig.h"
 #include "capture/frame.h"
 #include "core/config.h"
@@ -44,6 +43,7 @@
 #include "fusion/raycast.h"
 #include "fusion/tsdf_volume.h"
 #include "fusion/warp_volume.h"
+#include "server/output_stage.h"
 #include "solver/align_rigid.h"
 #include "solver/build_graph.h"
 #include "solver/non_rigid_matching.h"
@@ -100,11 +100,9 @@ struct ReconstructOptions {
   float rekey_error = 0.15f;          // ≥: DEGRADED, the data volume becomes the new key
   float lost_error = 0.5f;            // ≥: LOST, re-initialise from the current depth
   int min_key_vertices = 200;         // a key mesh smaller than this cannot be tracked
-  // Output stage, after the mesh (the key mesh is never simplified): decimate to a triangle budget
-  // (0 = off), then texture with the per-triangle atlas (algorithm.md §14) when `texture`.
-  int64_t max_triangles = 0;
-  bool texture = false;               // `holocap reconstruct` sets it for --format glb|obj
-  atlas::AtlasOptions atlas;
+  // Output stage (output_stage.h), after the mesh: the key mesh is never simplified.
+  // `holocap reconstruct` sets output.texture for --format glb|obj.
+  OutputOptions output;
   Status Validate() const;
 };
 
@@ -168,7 +166,6 @@ class Pipeline {
  private:
   struct NonRigidState;
   Result<FrameReport> TrackAndFuse(const capture::FrameSet& frame_set, double timestamp_s, TriangleMesh* mesh);
-  Status FinishOutput(FrameReport* report, TriangleMesh* mesh);
   Status InitKey(const capture::FrameSet& frame_set, FrameReport* report, TriangleMesh* mesh);
   Status SetKeyFromMesh(TriangleMesh key_mesh, FrameReport* report);
 

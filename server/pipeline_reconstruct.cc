@@ -7,7 +7,6 @@
 #include <cmath>
 #include <optional>
 
-#include "atlas/simplify_mesh.h"
 #include "server/pipeline.h"
 #include "server/stage_timer.h"
 #include "solver/device_graph.h"
@@ -52,7 +51,7 @@ struct Pipeline::NonRigidState {
   solver::DeviceWarpField device_warp;
   cl::Buffer<cl::Float4> key_vertices, key_normals, warped_vertices, warped_normals;
   fusion::WarpField warp;
-  std::optional<atlas::AtlasBaker> atlas;  // when options.texture
+  std::optional<OutputStage> output;
 };
 
 Pipeline::Pipeline(cl::ProgramRegistry& registry, const calib::Rig& rig, const ScanOptions& options,
@@ -86,11 +85,7 @@ Status ReconstructOptions::Validate() const {
         "reconstruct: key_frame.rekey_error = {} and lost_error = {}: must be fractions in (0, 1]", rekey_error,
         lost_error));
   if (min_key_vertices < 1) return InvalidArgumentError("reconstruct: min_key_vertices must be >= 1");
-  if (max_triangles != 0 && max_triangles < 4)
-    return InvalidArgumentError(fmt::format("reconstruct: output.max_triangles = {}: must be 0 (off) or >= 4",
-                                            max_triangles));
-  HOLOCAP_RETURN_IF_ERROR(atlas.Validate());
-  return OkStatus();
+  return output.Validate();
 }
 
 Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
@@ -157,15 +152,16 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
   if (root.Has("output")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode out, root.Child("output"));
     HOLOCAP_RETURN_IF_ERROR(out.CheckKnownKeys({"max_triangles", "texture"}));
-    HOLOCAP_ASSIGN_OR_RETURN(o.max_triangles, out.GetOr<int64_t>("max_triangles", o.max_triangles));
-    HOLOCAP_ASSIGN_OR_RETURN(o.texture, out.GetOr<bool>("texture", o.texture));
+    HOLOCAP_ASSIGN_OR_RETURN(o.output.max_triangles, out.GetOr<int64_t>("max_triangles", o.output.max_triangles));
+    HOLOCAP_ASSIGN_OR_RETURN(o.output.texture, out.GetOr<bool>("texture", o.output.texture));
   }
   if (root.Has("atlas")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode a, root.Child("atlas"));
     HOLOCAP_RETURN_IF_ERROR(a.CheckKnownKeys({"square_texels", "atlas_size", "max_atlas_size", "normal_exponent",
                                               "min_normal_dot", "visibility_tolerance_m", "discontinuity_radius_px",
-                                              "discontinuity_step_px", "discontinuity_tolerance_m"}));
-    atlas::AtlasOptions& t = o.atlas;
+                                              "discontinuity_step_px", "discontinuity_tolerance_m",
+                                              "min_relative_weight"}));
+    atlas::AtlasOptions& t = o.output.atlas;
     HOLOCAP_ASSIGN_OR_RETURN(t.layout.square_texels, a.GetOr<int>("square_texels", t.layout.square_texels));
     HOLOCAP_ASSIGN_OR_RETURN(t.layout.atlas_size, a.GetOr<int>("atlas_size", t.layout.atlas_size));
     HOLOCAP_ASSIGN_OR_RETURN(t.layout.max_atlas_size, a.GetOr<int>("max_atlas_size", t.layout.max_atlas_size));
@@ -176,6 +172,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(t.discontinuity_step_px, a.GetOr<int>("discontinuity_step_px", t.discontinuity_step_px));
     HOLOCAP_ASSIGN_OR_RETURN(t.discontinuity_tolerance_m,
                              a.GetOr<float>("discontinuity_tolerance_m", t.discontinuity_tolerance_m));
+    HOLOCAP_ASSIGN_OR_RETURN(t.min_relative_weight, a.GetOr<float>("min_relative_weight", t.min_relative_weight));
   }
   if (Status s = o.Validate(); !s.ok()) return root.Error(s.message(), s.code());
   return o;
@@ -198,10 +195,8 @@ Result<std::unique_ptr<Pipeline>> Pipeline::CreateReconstruct(cl::ProgramRegistr
   std::unique_ptr<Pipeline> p(new Pipeline(registry, rig, scan, std::move(key), std::move(integrator)));
   p->nonrigid_ = std::make_unique<NonRigidState>(
       NonRigidState{.options = options, .data = std::move(data), .fusion = std::move(wf), .source = std::move(source)});
-  if (options.texture) {
-    HOLOCAP_ASSIGN_OR_RETURN(atlas::AtlasBaker baker, atlas::AtlasBaker::Create(registry, options.atlas));
-    p->nonrigid_->atlas = std::move(baker);
-  }
+  HOLOCAP_ASSIGN_OR_RETURN(OutputStage output, OutputStage::Create(registry, options.output));
+  p->nonrigid_->output = std::move(output);
   return p;
 }
 
@@ -266,24 +261,8 @@ Result<FrameReport> Pipeline::ProcessFrame(const capture::FrameSet& frame_set, d
   if (!nonrigid_) return InvalidArgumentError("Pipeline::ProcessFrame: create the pipeline with CreateReconstruct");
   if (mesh == nullptr) return InvalidArgumentError("Pipeline::ProcessFrame: null mesh");
   HOLOCAP_ASSIGN_OR_RETURN(FrameReport r, TrackAndFuse(frame_set, timestamp_s, mesh));
-  HOLOCAP_RETURN_IF_ERROR(FinishOutput(&r, mesh));
+  HOLOCAP_RETURN_IF_ERROR(nonrigid_->output->Run(views_, rig_, mesh, &r.stage_ms));
   return r;
-}
-
-// The output stage: simplification to the triangle budget, then the atlas from this frame's views.
-Status Pipeline::FinishOutput(FrameReport* report, TriangleMesh* mesh) {
-  const NonRigidState& st = *nonrigid_;
-  if (mesh->triangles.empty()) return OkStatus();
-  StageTimer timer(registry_.context(), &report->stage_ms);
-  if (st.options.max_triangles > 0) {
-    HOLOCAP_RETURN_IF_ERROR(atlas::SimplifyMesh(st.options.max_triangles, mesh));
-    HOLOCAP_RETURN_IF_ERROR(timer.Mark("simplify"));
-  }
-  if (st.atlas) {
-    HOLOCAP_RETURN_IF_ERROR(nonrigid_->atlas->Bake(views_, rig_, mesh).WithContext("atlas"));
-    HOLOCAP_RETURN_IF_ERROR(timer.Mark("atlas"));
-  }
-  return OkStatus();
 }
 
 Result<FrameReport> Pipeline::TrackAndFuse(const capture::FrameSet& frame_set, double timestamp_s, TriangleMesh* mesh) {

@@ -22,7 +22,7 @@ Status SimulateSequence(StudioSimulator* simulator, const std::filesystem::path&
   for (int64_t f = 0; f < options.frames; ++f) {
     HOLOCAP_RETURN_IF_ERROR(simulator->RenderInto(f, &frame));
     HOLOCAP_RETURN_IF_ERROR(writer->WriteFrameSet(frame.frame_set));
-    HOLOCAP_RETURN_IF_ERROR(writer->WriteGroundTruthMesh(f, frame.ground_truth));
+    if (options.ground_truth) HOLOCAP_RETURN_IF_ERROR(writer->WriteGroundTruthMesh(f, frame.ground_truth));
     if (options.progress) options.progress(f + 1, options.frames);
   }
   return writer->Finish();

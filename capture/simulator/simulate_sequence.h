@@ -17,6 +17,7 @@ struct SimulateSequenceOptions {
   std::string name = "simulated";  // sequence.yaml name
   bool color_jpeg = false;
   bool overwrite = false;          // allow a non-empty output directory
+  bool ground_truth = true;        // also write groundtruth/mesh/NNNNNN.ply
   // Called after each written frame with (frames done, total).
   std::function<void(int64_t, int64_t)> progress;
 };

@@ -8,11 +8,14 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <set>
 
+#include "atlas/mesh_renderer.h"
+#include "atlas/obj_reader.h"
 #include "capture/sequence.h"
 #include "core/mesh_manifest.h"
 #include "core/ply_io.h"
@@ -47,6 +50,94 @@ std::string TableRow(const std::string& label, const SurfaceMetrics& m) {
                      100 * m.completeness_5mm, 100 * m.completeness_10mm);
 }
 
+// An output mesh by extension: binary PLY (vertex colour) or OBJ (+ MTL + PNG atlas).
+Result<TriangleMesh> ReadOutputMesh(const fs::path& path) {
+  const std::string ext = path.extension().string();
+  if (ext == ".ply") return ReadPly(path.string());
+  if (ext == ".obj") return atlas::ReadTexturedObj(path.string());
+  return InvalidArgumentError(fmt::format(
+      "{}: eval reads .ply and .obj meshes; for glb output run `holocap export --sequence SEQ --meshes OUT "
+      "--format obj --out DIR` (or reconstruct with --format obj)",
+      path.string()));
+}
+
+// Texture quality on the held-out views (SEQ/groundtruth/heldout): each output mesh rendered from
+// each held-out camera, with its atlas and with its vertex colours, against the noise-free ground
+// truth over the pixels that are subject in the ground truth and covered by the output.
+struct ColorScore {
+  double texture_se = 0, vertex_se = 0;  // Σ squared error, 3 channels
+  double interior_texture_se = 0, interior_vertex_se = 0;  // the same ≥ 3 px inside the silhouette
+  int64_t interior_pixels = 0;
+  int64_t pixels = 0, mask_pixels = 0;
+  int views = 0;
+  bool textured = true;
+};
+
+Status ScoreColor(const capture::SequenceReader& heldout, int64_t frame, const TriangleMesh& mesh, ColorScore* total,
+                  json* frame_json) {
+  HOLOCAP_ASSIGN_OR_RETURN(capture::FrameSet set, heldout.ReadFrameSet(frame));
+  ColorScore score;
+  score.textured = mesh.textured();
+  for (const capture::Frame& f : set.frames) {
+    const calib::Sensor& s = heldout.rig().sensors[f.sensor_index];
+    if (f.color.empty() || f.mask.empty())
+      return DataLossError(fmt::format("held-out view {} of frame {} has no colour or mask", s.id, frame));
+    ColorImage vc, tex;
+    Mask covered;
+    HOLOCAP_RETURN_IF_ERROR(
+        atlas::RenderMeshColor(mesh, s.color, s.world_T_color(), atlas::MeshColorSource::kVertexColor, &vc, &covered));
+    if (score.textured)
+      HOLOCAP_RETURN_IF_ERROR(
+          atlas::RenderMeshColor(mesh, s.color, s.world_T_color(), atlas::MeshColorSource::kTexture, &tex, &covered));
+    Mask both(covered.width(), covered.height(), 0), inner(covered.width(), covered.height(), 0);
+    for (size_t i = 0; i < both.size(); ++i) {
+      score.mask_pixels += f.mask.data()[i] != 0;
+      both.data()[i] = covered.data()[i] && f.mask.data()[i] ? 255 : 0;
+    }
+    // Interior: subject pixels with no background within 3 px (a 7×7 window), where the score is
+    // the texture's alone, not the silhouette's geometry.
+    for (int y = 3; y + 3 < both.height(); ++y)
+      for (int x = 3; x + 3 < both.width(); ++x) {
+        bool all = true;
+        for (int dy = -3; dy <= 3 && all; ++dy)
+          for (int dx = -3; dx <= 3 && all; ++dx) all = f.mask.at(x + dx, y + dy) != 0;
+        inner.at(x, y) = all && covered.at(x, y) ? 255 : 0;
+      }
+    if (Result<atlas::PsnrResult> iv = atlas::MaskedPsnr(vc, f.color, inner); iv.ok()) {
+      score.interior_vertex_se += iv->mse * 3 * iv->pixels;
+      score.interior_pixels += iv->pixels;
+      if (score.textured) {
+        HOLOCAP_ASSIGN_OR_RETURN(atlas::PsnrResult it, atlas::MaskedPsnr(tex, f.color, inner));
+        score.interior_texture_se += it.mse * 3 * it.pixels;
+      }
+    }
+    Result<atlas::PsnrResult> pv = atlas::MaskedPsnr(vc, f.color, both);
+    if (!pv.ok()) continue;  // the output covers none of the subject in this view
+    score.vertex_se += pv->mse * 3 * pv->pixels;
+    score.pixels += pv->pixels;
+    if (score.textured) {
+      HOLOCAP_ASSIGN_OR_RETURN(atlas::PsnrResult pt, atlas::MaskedPsnr(tex, f.color, both));
+      score.texture_se += pt.mse * 3 * pt.pixels;
+    }
+    ++score.views;
+  }
+  auto psnr = [](double se, int64_t n) { return n > 0 && se > 0 ? 10 * std::log10(255.0 * 255.0 * 3 * n / se) : 0.0; };
+  (*frame_json)["color"] = {{"vertex_psnr_db", psnr(score.vertex_se, score.pixels)},
+                            {"texture_psnr_db", score.textured ? json(psnr(score.texture_se, score.pixels)) : json()},
+                            {"pixels", score.pixels},
+                            {"coverage", score.mask_pixels > 0 ? double(score.pixels) / score.mask_pixels : 0.0}};
+  total->texture_se += score.texture_se;
+  total->interior_texture_se += score.interior_texture_se;
+  total->interior_vertex_se += score.interior_vertex_se;
+  total->interior_pixels += score.interior_pixels;
+  total->vertex_se += score.vertex_se;
+  total->pixels += score.pixels;
+  total->mask_pixels += score.mask_pixels;
+  total->views += score.views;
+  total->textured = total->textured && score.textured;
+  return OkStatus();
+}
+
 Status WriteTextAtomically(const std::string& path, const std::string& text) {
   return WriteFileAtomically(path, text).WithContext("--json");
 }
@@ -68,6 +159,9 @@ class EvalCommand final : public Command {
         ->check(CLI::PositiveNumber)
         ->capture_default_str();
     subcommand_->add_option("--seed", seed_, "Sampling seed")->capture_default_str();
+    subcommand_->add_flag("--color", color_,
+                          "Also score colour: PSNR of the output (atlas and vertex colour) on the held-out views in "
+                          "SEQ/groundtruth/heldout (holocap simulate --heldout-views N)");
   }
 
   Status Run(const GlobalOptions& /*global*/) override {
@@ -79,6 +173,15 @@ class EvalCommand final : public Command {
       HOLOCAP_ASSIGN_OR_RETURN(MeshManifest manifest, ReadMeshManifest(manifest_path.string()));
       if (manifest.frames.empty())
         return InvalidArgumentError(fmt::format("{}: frames: the list is empty; nothing to evaluate", manifest_path.string()));
+      std::unique_ptr<capture::SequenceReader> heldout;
+      if (color_) {
+        const fs::path dir = fs::path(sequence_) / "groundtruth" / "heldout";
+        if (!fs::exists(dir / "sequence.yaml"))
+          return NotFoundError(fmt::format("--color: {} has no held-out views ({}); simulate the take with "
+                                           "--heldout-views N", sequence_, dir.string()));
+        HOLOCAP_ASSIGN_OR_RETURN(heldout, capture::SequenceReader::Open(dir.string()));
+      }
+      ColorScore color_total;
       std::set<int64_t> sequence_frames;
       for (const capture::FrameRow& row : reader->rows()) sequence_frames.insert(row.frame);
 
@@ -94,7 +197,7 @@ class EvalCommand final : public Command {
           return InvalidArgumentError(fmt::format("{}: frames[{}].frame: {} is not a frame of {} (frames.csv has {} rows)",
                                                   manifest_path.string(), i, entry.frame, sequence_, reader->rows().size()));
         const fs::path mesh_path = fs::path(meshes_) / entry.file;
-        Result<TriangleMesh> output = ReadPly(mesh_path.string());
+        Result<TriangleMesh> output = ReadOutputMesh(mesh_path);
         if (!output.ok())
           return output.status().WithContext(fmt::format("{}: frames[{}].file", manifest_path.string(), i));
         Result<TriangleMesh> gt = reader->ReadGroundTruthMesh(entry.frame);
@@ -107,6 +210,9 @@ class EvalCommand final : public Command {
         json fj = MetricsJson(m);
         fj["frame"] = entry.frame;
         fj["file"] = entry.file;
+        if (heldout)
+          HOLOCAP_RETURN_IF_ERROR(ScoreColor(*heldout, entry.frame, *output, &color_total, &fj)
+                                      .WithContext(fmt::format("--color, frame {}", entry.frame)));
         frames_json.push_back(std::move(fj));
         table += TableRow(std::to_string(entry.frame), m);
         pooled.accuracy_m.insert(pooled.accuracy_m.end(), d->accuracy_m.begin(), d->accuracy_m.end());
@@ -123,6 +229,38 @@ class EvalCommand final : public Command {
       json overall_json = MetricsJson(overall);
       overall_json["frames"] = manifest.frames.size();
       out["overall"] = overall_json;
+      out["color"] = nullptr;
+      if (heldout) {
+        auto psnr = [](double se, int64_t n) { return n > 0 && se > 0 ? 10 * std::log10(255.0 * 255.0 * 3 * n / se) : 0.0; };
+        const double pv = psnr(color_total.vertex_se, color_total.pixels);
+        const double pt = psnr(color_total.texture_se, color_total.pixels);
+        const double coverage = color_total.mask_pixels > 0 ? double(color_total.pixels) / color_total.mask_pixels : 0.0;
+        out["color"] = {{"views", heldout->rig().sensors.size()},
+                        {"images", color_total.views},
+                        {"pixels", color_total.pixels},
+                        {"coverage", coverage},
+                        {"vertex_psnr_db", pv},
+                        {"texture_psnr_db", color_total.textured ? json(pt) : json()},
+                        {"gain_db", color_total.textured ? json(pt - pv) : json()},
+                        {"interior",
+                         {{"pixels", color_total.interior_pixels},
+                          {"vertex_psnr_db", psnr(color_total.interior_vertex_se, color_total.interior_pixels)},
+                          {"texture_psnr_db", color_total.textured ? json(psnr(color_total.interior_texture_se,
+                                                                               color_total.interior_pixels))
+                                                                   : json()}}}};
+        if (color_total.textured)
+          table += fmt::format("\ncolour on {} held-out views: atlas {:.2f} dB, vertex colour {:.2f} dB (gain {:+.2f} dB) "
+                               "over {} px, {:.1f}% of the subject's pixels\n",
+                               heldout->rig().sensors.size(), pt, pv, pt - pv, color_total.pixels, 100 * coverage) +
+                   fmt::format("  interior (3 px inside the silhouette): atlas {:.2f} dB, vertex colour {:.2f} dB over {} px\n",
+                               psnr(color_total.interior_texture_se, color_total.interior_pixels),
+                               psnr(color_total.interior_vertex_se, color_total.interior_pixels),
+                               color_total.interior_pixels);
+        else
+          table += fmt::format("\ncolour on {} held-out views: vertex colour {:.2f} dB over {} px ({:.1f}% of the "
+                               "subject); the meshes have no atlas (reconstruct --format obj)\n",
+                               heldout->rig().sensors.size(), pv, color_total.pixels, 100 * coverage);
+      }
     }
     out["trajectory"] = nullptr;
 
@@ -163,6 +301,7 @@ class EvalCommand final : public Command {
   std::string trajectory_;
   int samples_ = 20000;
   uint64_t seed_ = 1;
+  bool color_ = false;
 };
 
 }  // namespace

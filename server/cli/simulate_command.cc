@@ -5,11 +5,13 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 
 #include "calib/rig_io.h"
 #include "capture/simulator/simulate_sequence.h"
+#include "capture/simulator/studio8_rig.h"
 #include "capture/simulator/studio_simulator.h"
 #include "capture/simulator/subject.h"
 #include "server/cli/command.h"
@@ -57,6 +59,11 @@ class SimulateCommand final : public Command {
     subcommand_->add_option("--name", name_, "Sequence name (default: the subject's name)");
     subcommand_->add_flag("--jpeg", jpeg_, "Write colour as JPEG instead of PNG");
     subcommand_->add_flag("--overwrite", overwrite_, "Allow writing into a non-empty --out folder");
+    subcommand_->add_option("--heldout-views", heldout_views_,
+                            "Also render N noise-free colour views from cameras that are not the rig's, into "
+                            "OUT/groundtruth/heldout (for holocap eval --color)")
+        ->check(CLI::Range(0, 16))
+        ->capture_default_str();
     subcommand_->add_option("--out", out_, "Sequence folder to write")->required();
   }
 
@@ -94,6 +101,54 @@ class SimulateCommand final : public Command {
     };
     HOLOCAP_RETURN_IF_ERROR(capture::SimulateSequence(sim.get(), out_, so));
     if (!global.quiet) std::fprintf(stderr, "simulate: wrote %s\n", out_.c_str());
+    if (heldout_views_ > 0) HOLOCAP_RETURN_IF_ERROR(WriteHeldOutViews(sim->rig(), options, name, global));
+    return OkStatus();
+  }
+
+  // Ground truth for texture quality (docs/formats.md, "held-out views"): N cameras midway between
+  // the rig's sensors in azimuth, 0.4 m above their mean height, looking at the stage centre at
+  // 0.9 m; each is the rig's first colour camera without distortion, with its depth camera equal to
+  // it, so the subject mask lands on the colour pixels. Noise-free, no floor, same times.
+  Status WriteHeldOutViews(const calib::Rig& rig, capture::StudioSimulatorOptions options, const std::string& name,
+                           const GlobalOptions& global) {
+    double radius = 0, height = 0, azimuth0 = 0;
+    for (size_t i = 0; i < rig.sensors.size(); ++i) {
+      const Eigen::Vector3d c = rig.sensors[i].world_T_depth.translation();
+      radius += std::hypot(c.x(), c.z()) / rig.sensors.size();
+      height += c.y() / rig.sensors.size();
+      if (i == 0) azimuth0 = std::atan2(c.x(), c.z());
+    }
+    calib::Rig heldout;
+    for (int k = 0; k < heldout_views_; ++k) {
+      const double a = azimuth0 + M_PI / std::max<size_t>(rig.sensors.size(), 1) + 2 * M_PI * k / heldout_views_;
+      calib::Sensor s;
+      s.id = fmt::format("heldout{}", k);
+      s.serial = fmt::format("SIM-H{:03d}", k);
+      s.color = rig.sensors.front().color.WithoutDistortion();
+      s.depth = s.color;
+      s.min_depth_m = 0.1;
+      s.max_depth_m = 10.0;
+      s.world_T_depth = capture::LookAt(Eigen::Vector3d(radius * std::sin(a), height + 0.4, radius * std::cos(a)),
+                                        Eigen::Vector3d(0, 0.9, 0));
+      heldout.sensors.push_back(s);
+    }
+    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::Subject> subject,
+                             capture::MakeSubject(subject_, HOLOCAP_SOURCE_DIR));
+    options.sensor.enabled = false;
+    options.render_floor = false;
+    options.drop_rate = 0;
+    options.jitter_ns = 0;
+    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::StudioSimulator> sim,
+                             capture::StudioSimulator::Create(std::move(heldout), std::move(subject), options));
+    capture::SimulateSequenceOptions so;
+    so.frames = frames_;
+    so.name = name + " (held-out views)";
+    so.overwrite = true;
+    so.ground_truth = false;
+    const std::filesystem::path dir = std::filesystem::path(out_) / "groundtruth" / "heldout";
+    HOLOCAP_RETURN_IF_ERROR(capture::SimulateSequence(sim.get(), dir, so));
+    if (!global.quiet)
+      std::fprintf(stderr, "simulate: wrote %d held-out views to %s\n", heldout_views_, dir.string().c_str());
     return OkStatus();
   }
 
@@ -110,6 +165,7 @@ class SimulateCommand final : public Command {
   std::string name_;
   bool jpeg_ = false;
   bool overwrite_ = false;
+  int heldout_views_ = 0;
   std::string out_;
 };
 

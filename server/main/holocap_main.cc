@@ -35,6 +35,7 @@ int main(int argc, char** argv) {
   commands.push_back(server::AddCalibrateCommand(app));
   commands.push_back(server::AddCaptureCommand(app));
   commands.push_back(server::AddReconstructCommand(app));
+  commands.push_back(server::AddExportCommand(app));
   commands.push_back(server::AddServeCommand(app));
   commands.push_back(server::AddTrainCommand(app));
 

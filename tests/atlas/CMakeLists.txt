@@ -7,3 +7,17 @@ find_package(draco REQUIRED)
 find_package(TinyGLTF REQUIRED)
 holocap_add_test(atlas ${ATLAS_BAKE_TESTS} ${ATLAS_WRITER_TESTS}
   DEPS holocap::atlas TinyGLTF::TinyGLTF draco::draco opencv_core opencv_imgcodecs nlohmann_json::nlohmann_json)
+add_dependencies(atlas_test holocap)
+
+# GLB validity (issue #7): the Khronos validator (npm gltf-validator in web/node_modules) and
+# Debian's draco_decoder on real `holocap reconstruct --format glb` output.
+find_program(HOLOCAP_NODE node)
+if(HOLOCAP_NODE)
+  add_test(NAME atlas.glb_validity
+           COMMAND ${HOLOCAP_NODE} ${CMAKE_SOURCE_DIR}/tests/atlas/glb_validity_test.mjs $<TARGET_FILE:holocap>
+           WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+else()
+  add_test(NAME atlas.glb_validity
+           COMMAND sh -c "echo 'node not found: run scripts/install-deps.sh (installs nodejs and npm)' >&2; exit 1")
+endif()
+set_tests_properties(atlas.glb_validity PROPERTIES TIMEOUT 240)

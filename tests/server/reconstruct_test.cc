@@ -4,6 +4,8 @@
 // skipped and reported while the run goes on; Ctrl-C stops cleanly with a valid output.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
+#include <cstdio>
 #include <nlohmann/json.hpp>
 #include <signal.h>
 #include <sys/wait.h>
@@ -87,6 +89,68 @@ TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {
     EXPECT_LT(m.accuracy_p95_mm, 9.0) << "frame " << f;
     EXPECT_GT(m.completeness_5mm, 0.8) << "frame " << f;
   }
+}
+
+// Issue #7's quality target on the pipeline's own output: the per-triangle atlas, rendered from
+// held-out cameras (`simulate --heldout-views`), against the noise-free ground truth, beats the
+// fused vertex colour of the same mesh; and `export` re-textures a ply master into the same obj.
+TEST(ReconstructTest, TexturedOutputBeatsVertexColourOnHeldOutViews) {
+  testing::ScratchDir dir("holocap-reconstruct-tex");
+  const fs::path seq = dir / "seq";
+  ASSERT_EQ(Holocap("-q simulate --rig " + SmallRig() + " --subject cesiumman --frames 2 --heldout-views 2 --out " +
+                    seq.string()),
+            0);
+  std::string err;
+  ASSERT_EQ(Holocap("-q reconstruct --sequence " + seq.string() + " --out " + (dir / "obj").string() +
+                        " --format obj",
+                    &err),
+            0)
+      << err;
+  ASSERT_EQ(Holocap("eval --sequence " + seq.string() + " --meshes " + (dir / "obj").string() +
+                        " --color --samples 2000 --json " + (dir / "obj.json").string(),
+                    &err),
+            0)
+      << err;
+  const nlohmann::json c = ReadJson(dir / "obj.json")["color"];
+  std::printf("held-out colour: atlas %.2f dB, vertex colour %.2f dB, interior %.2f / %.2f dB, coverage %.3f\n",
+              c["texture_psnr_db"].get<double>(), c["vertex_psnr_db"].get<double>(),
+              c["interior"]["texture_psnr_db"].get<double>(), c["interior"]["vertex_psnr_db"].get<double>(),
+              c["coverage"].get<double>());
+  // Measured on frames 0-1 (PNG colour, default noise): atlas 27.22 dB vs vertex colour 25.80 dB;
+  // 3 px inside the silhouette 30.18 vs 27.78 dB; coverage 0.984. The bounds catch a regression
+  // (docs/benchmarks.md has the 120-frame figures).
+  EXPECT_GE(c["texture_psnr_db"].get<double>(), 26.0);
+  EXPECT_GE(c["gain_db"].get<double>(), 0.8);
+  EXPECT_GE(c["interior"]["texture_psnr_db"].get<double>(), 29.0);
+  EXPECT_GE(c["interior"]["texture_psnr_db"].get<double>() - c["interior"]["vertex_psnr_db"].get<double>(), 1.5);
+  EXPECT_GE(c["coverage"].get<double>(), 0.95);
+
+  // ply master → export obj: the same output stage on the same views, so the same score.
+  ASSERT_EQ(Holocap("-q reconstruct --sequence " + seq.string() + " --out " + (dir / "ply").string(), &err), 0) << err;
+  ASSERT_EQ(Holocap("-q export --sequence " + seq.string() + " --meshes " + (dir / "ply").string() +
+                        " --format obj --out " + (dir / "exported").string(),
+                    &err),
+            0)
+      << err;
+  ASSERT_EQ(Holocap("eval --sequence " + seq.string() + " --meshes " + (dir / "exported").string() +
+                        " --color --samples 2000 --json " + (dir / "exported.json").string(),
+                    &err),
+            0)
+      << err;
+  const nlohmann::json e = ReadJson(dir / "exported.json")["color"];
+  EXPECT_NEAR(e["texture_psnr_db"].get<double>(), c["texture_psnr_db"].get<double>(), 0.1);
+  // glb cannot be read back by eval or export: a clear error that says what to do.
+  ASSERT_EQ(Holocap("-q export --sequence " + seq.string() + " --meshes " + (dir / "ply").string() +
+                        " --format glb --out " + (dir / "glb").string(),
+                    &err),
+            0)
+      << err;
+  EXPECT_NE(Holocap("-q eval --sequence " + seq.string() + " --meshes " + (dir / "glb").string(), &err), 0);
+  EXPECT_THAT(err, HasSubstr("--format obj"));
+  // No held-out views: --color says how to get them.
+  fs::remove_all(seq / "groundtruth/heldout");
+  EXPECT_NE(Holocap("-q eval --sequence " + seq.string() + " --meshes " + (dir / "obj").string() + " --color", &err), 0);
+  EXPECT_THAT(err, HasSubstr("--heldout-views"));
 }
 
 TEST(ReconstructTest, DamagedFramesAreSkippedAndReported) {

@@ -1,0 +1,46 @@
+// OutputStage: see output_stage.h.
+#include "server/output_stage.h"
+
+#include <fmt/format.h>
+
+#include "atlas/simplify_mesh.h"
+#include "server/stage_timer.h"
+
+namespace holocap::server {
+
+Status OutputOptions::Validate() const {
+  if (max_triangles != 0 && max_triangles < 4)
+    return InvalidArgumentError(fmt::format("output.max_triangles = {}: must be 0 (off) or >= 4", max_triangles));
+  return atlas.Validate();
+}
+
+Result<OutputStage> OutputStage::Create(cl::ProgramRegistry& registry, const OutputOptions& options) {
+  HOLOCAP_RETURN_IF_ERROR(options.Validate());
+  OutputStage s;
+  s.context_ = &registry.context();
+  s.options_ = options;
+  if (options.texture) {
+    HOLOCAP_ASSIGN_OR_RETURN(atlas::AtlasBaker baker, atlas::AtlasBaker::Create(registry, options.atlas));
+    s.baker_ = std::move(baker);
+  }
+  return s;
+}
+
+Status OutputStage::Run(const fusion::DeviceViews& views, const calib::Rig& rig, TriangleMesh* mesh,
+                        std::map<std::string, double>* stage_ms) {
+  if (mesh == nullptr) return InvalidArgumentError("OutputStage::Run: `mesh` is null");
+  if (mesh->triangles.empty()) return OkStatus();
+  std::map<std::string, double> local;
+  StageTimer timer(*context_, stage_ms != nullptr ? stage_ms : &local);
+  if (options_.max_triangles > 0) {
+    HOLOCAP_RETURN_IF_ERROR(atlas::SimplifyMesh(options_.max_triangles, mesh));
+    HOLOCAP_RETURN_IF_ERROR(timer.Mark("simplify"));
+  }
+  if (baker_) {
+    HOLOCAP_RETURN_IF_ERROR(baker_->Bake(views, rig, mesh).WithContext("atlas"));
+    HOLOCAP_RETURN_IF_ERROR(timer.Mark("atlas"));
+  }
+  return OkStatus();
+}
+
+}  // namespace holocap::server

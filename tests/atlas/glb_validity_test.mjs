@@ -1,10 +1,10 @@
 // Issue #7's validity target, end to end: `holocap simulate` a 2-frame take, `holocap reconstruct
 // --format glb` it (Draco + the per-triangle atlas), then every GLB must pass the Khronos glTF
-// validator (npm gltf-validator, from web/node_modules) with 0 errors and decode with Debian's
-// draco_decoder (package draco) into as many triangles as reconstruct reported.
+// validator (npm gltf-validator, from web/node_modules) with 0 errors, and its Draco buffer must
+// decode with Debian's draco_decoder (package draco) into as many triangles as reconstruct reported.
 //   node tests/atlas/glb_validity_test.mjs build/bin/holocap
 import { execFileSync } from 'node:child_process';
-import { mkdtempSync, readFileSync, readdirSync, rmSync, statSync } from 'node:fs';
+import { mkdtempSync, readFileSync, rmSync, statSync, writeFileSync } from 'node:fs';
 import { createRequire } from 'node:module';
 import { tmpdir } from 'node:os';
 import { join, resolve } from 'node:path';
@@ -44,9 +44,18 @@ try {
     if (numErrors !== 0) fail(`${f.file}: ${numErrors} validator errors`);
     if (!required.includes('KHR_draco_mesh_compression')) fail(`${f.file}: KHR_draco_mesh_compression not required`);
     if ((result.info?.hasTextures ?? false) !== true) fail(`${f.file}: no texture`);
-    // Debian's draco_decoder reads the GLB (its glTF decoder) and writes an OBJ.
+    // Debian's draco_decoder reads raw Draco (.drc), not GLB: the primitive's compressed bufferView
+    // is cut out of the GLB's BIN chunk as it is and decoded to an OBJ.
+    const view = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength);
+    const jsonLen = view.getUint32(12, true);
+    const gltf = JSON.parse(new TextDecoder().decode(bytes.subarray(20, 20 + jsonLen)));
+    const binStart = 20 + jsonLen + 8;
+    const ext = gltf.meshes[0].primitives[0].extensions.KHR_draco_mesh_compression;
+    const bv = gltf.bufferViews[ext.bufferView];
+    const drc = join(dir, `frame_${f.frame}.drc`);
+    writeFileSync(drc, bytes.subarray(binStart + (bv.byteOffset ?? 0), binStart + (bv.byteOffset ?? 0) + bv.byteLength));
     const obj = join(dir, `decoded_${f.frame}.obj`);
-    execFileSync('draco_decoder', ['-i', path, '-o', obj], { stdio: ['ignore', 'pipe', 'pipe'] });
+    execFileSync('draco_decoder', ['-i', drc, '-o', obj], { stdio: ['ignore', 'pipe', 'pipe'] });
     const faces = readFileSync(obj, 'utf8').split('\n').filter((l) => l.startsWith('f ')).length;
     console.log(`  draco_decoder: ${faces} faces (${statSync(obj).size} bytes of OBJ)`);
     if (faces !== f.mesh.triangles) fail(`${f.file}: draco_decoder gave ${faces} faces, reconstruct wrote ${f.mesh.triangles}`);

@@ -36,3 +36,18 @@ key_frame:
   lost_error: 0.5                # at or above it (or a failed solve) the frame is LOST and the
                                  #   key is re-initialised from its depth
   min_key_vertices: 200          # a smaller key mesh cannot be tracked
+output:
+  max_triangles: 0               # > 0: OpenMesh decimation of each output mesh to this budget
+                                 #   (the tracker's key mesh is never simplified)
+  texture: true                  # per-triangle atlas for --format glb|obj (ply keeps vertex colour)
+atlas:
+  square_texels: 8               # S: a triangle pair's square (§14; 3DT-R 5 HQ / 16 LQ / 32 default)
+  atlas_size: 0                  # 0: sized to the mesh (50k triangles → 2048×1024)
+  max_atlas_size: 8192
+  normal_exponent: 4             # w_n = max(0, n·v)^k; the view weight is disc · w_n² (3DT-R)
+  min_normal_dot: 0.1            # w_n = 0 below
+  visibility_tolerance_m: 0.015  # a texel is visible in a view when |depth − z| is within this
+  discontinuity_radius_px: 2     # occluding depth samples within this radius lower the weight
+  discontinuity_step_px: 2
+  discontinuity_tolerance_m: 0.02
+  min_relative_weight: 0.0       # drop views below this fraction of a triangle's best view's weight

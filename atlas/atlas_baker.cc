@@ -16,6 +16,7 @@ namespace holocap::atlas {
 namespace {
 
 constexpr int kMaxViews = 32;
+constexpr size_t kSquaresPerGroup = 64;
 
 // Host twin of AtlasView in kernels/bake_atlas.cl.
 struct AtlasView {
@@ -193,8 +194,11 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
       views_buffer_.get(), static_cast<cl_int>(num_views), depth_.get(), rgb_.get(), static_cast<cl_int>(layout.square),
       static_cast<cl_int>(layout.squares_per_row), static_cast<cl_int>(layout.width), options_.visibility_tolerance_m,
       options_.min_weight, options_.min_relative_weight, static_cast<cl_int>(num_squares), atlas_.get()));
-  HOLOCAP_RETURN_IF_ERROR(
-      HOLOCAP_CL(q.enqueueNDRangeKernel(texels_, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(num_squares)))));
+  // Work-groups of 64 squares: PoCL's own choice ran the 50k-triangle bake in 100 ms instead of
+  // 80 (atlas_benchmark, quiet machine) [measured].
+  const size_t global = (static_cast<size_t>(num_squares) + kSquaresPerGroup - 1) / kSquaresPerGroup * kSquaresPerGroup;
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(
+      q.enqueueNDRangeKernel(texels_, ::cl::NullRange, ::cl::NDRange(global), ::cl::NDRange(kSquaresPerGroup))));
   // Rows below the used squares, and the columns right of the last full square, are black.
   const size_t used_bytes = 3 * static_cast<size_t>(layout.rows_used()) * layout.square * layout.width;
   const cl_uchar zero = 0;

@@ -43,10 +43,11 @@ struct AtlasOptions {
   float discontinuity_tolerance_m = 0.02f;  // a sample nearer than the vertex by more occludes
   float min_weight = 1e-6f;              // Σw at or below: the fused vertex colour
   // A triangle blends only the views whose largest corner weight reaches this fraction of its best
-  // view's (w ∝ (n̂·v̂)^8: a view 45° more oblique than a frontal one weighs 6 %). 0.05 cuts the
-  // bake's CPU time by about a third but cost 1.8 dB on the held-out test (28.3 vs 30.0 dB:
-  // blending more views averages the cameras' sampling) [measured], so 0 keeps every view.
-  float min_relative_weight = 0.0f;
+  // view's (w ∝ (n̂·v̂)^8: a view 45° more oblique than a frontal one weighs 6 %). On reconstructed
+  // 5 mm meshes 0.05 changes the held-out PSNR by −0.01 dB (27.38 vs 27.39) and cuts the 50k bake
+  // from 80 to 54 ms; on CesiumMan's own 4680-triangle mesh, whose triangles span centimetres,
+  // it costs 1.8 dB (28.3 vs 30.0), so use 0 for coarse meshes [measured, docs/benchmarks.md].
+  float min_relative_weight = 0.05f;
   // kInvalidArgument naming the field.
   Status Validate() const;
 };

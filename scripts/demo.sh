@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # make demo: the most complete job holocap has, on the embedded sample.
 # OpenCL devices → simulate the sample take (CesiumMan walk, 8 bars) → validate it → reconstruct
-# it non-rigidly (one mesh per frame) → score the meshes against the ground truth.
+# it non-rigidly (one mesh per frame) → score the meshes against the ground truth → export them as
+# textured, Draco-compressed GLB (50k triangles, per-triangle atlas).
 set -euo pipefail
 build=${1:-build}
 bin="$build/bin/holocap"
@@ -29,6 +30,11 @@ echo "== Reconstructing the sample into $out (holocap reconstruct)"
 echo "== Scoring the meshes against the ground truth (holocap eval)"
 "$bin" eval --sequence "$sample" --meshes "$out" --json "$out/eval.json"
 
+glb="$build/demo/glb"
+echo "== Textured GLB for the web (holocap export: 50k triangles, per-triangle atlas, Draco)"
+"$bin" export --sequence "$sample" --meshes "$out" --format glb --max-triangles 50000 --out "$glb"
+
 echo
 echo "demo: sequence: $(cd "$sample" && pwd)  (a holocap sequence v1: 8 sensors, depth + colour + masks, ground-truth meshes)"
 echo "demo: meshes:   $(cd "$out" && pwd)/mesh  (manifest.json, report.json, eval.json beside them)"
+echo "demo: textured: $(cd "$glb" && pwd)/mesh  (Draco GLB with the atlas: opens in three.js, Blender, any glTF viewer)"

@@ -50,4 +50,5 @@ atlas:
   discontinuity_radius_px: 2     # occluding depth samples within this radius lower the weight
   discontinuity_step_px: 2
   discontinuity_tolerance_m: 0.02
-  min_relative_weight: 0.0       # drop views below this fraction of a triangle's best view's weight
+  min_relative_weight: 0.05      # a triangle skips views below this fraction of its best view's
+                                 #   weight (0 for coarse meshes: see atlas/atlas_baker.h)

@@ -205,6 +205,7 @@ TEST_F(AtlasBakerTest, HeldOutViewMatchesTheGroundTruthTexture) {
   TriangleMesh mesh = frame_.ground_truth;
   AtlasOptions options;
   options.layout.square_texels = 32;
+  options.min_relative_weight = 0.0f;  // every view: on centimetre triangles pruning costs 1.8 dB
   ASSERT_OK_AND_ASSIGN(AtlasBaker baker, AtlasBaker::Create(*registry_, options));
   ASSERT_OK(baker.Bake(views_, sim_->rig(), &mesh));
   // The baseline: per-vertex colour from the same views by the same weights and visibility.

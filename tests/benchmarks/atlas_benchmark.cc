@@ -4,6 +4,8 @@
 // Issue #7's target: ≤ 50 ms per frame for 50k triangles on 2 CPU cores (PoCL). The time covers
 // the mesh upload, both kernels and the atlas read-back; PNG encoding is the writer's.
 //   build/bench/atlas_benchmark --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+// (process_time: the CPU time of all threads, PoCL's included; the wall time is what the target
+// is about.)
 #include <benchmark/benchmark.h>
 
 #include <cstdio>
@@ -80,7 +82,7 @@ void BM_BakeAtlas(benchmark::State& state) {
   TriangleMesh mesh = s.fused;
   BENCH_CHECK(atlas::SimplifyMesh(state.range(0), &mesh));
   atlas::AtlasOptions ao;
-  if (getenv("REL")) ao.min_relative_weight = atof(getenv("REL"));
+  ao.min_relative_weight = static_cast<float>(state.range(1)) / 100.0f;  // 5: the default 0.05
   auto baker = atlas::AtlasBaker::Create(*s.registry, ao);
   BENCH_CHECK(baker.status());
   TriangleMesh out = mesh;
@@ -100,7 +102,8 @@ void BM_BakeAtlas(benchmark::State& state) {
   state.counters["atlas_w"] = out.texture.width();
   state.counters["atlas_h"] = out.texture.height();
 }
-BENCHMARK(BM_BakeAtlas)->Arg(50000)->Arg(100000)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
+// Args: triangles, atlas.min_relative_weight × 100.
+BENCHMARK(BM_BakeAtlas)->Args({50000, 5})->Args({50000, 0})->Args({100000, 5})->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
 
 }  // namespace
 }  // namespace holocap

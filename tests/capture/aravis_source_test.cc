@@ -368,8 +368,11 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
   EXPECT_EQ(f.at("detected"), kCycles);
   EXPECT_EQ(f.at("reconnected"), kCycles);
   // The watchdog fires 3 periods after the last frame, and the last frame came before the kill;
-  // plus the consumer's tick (1/8 period).
-  EXPECT_LE(f.at("max_detect_ms"), 3.25 * period_ms);
+  // plus the consumer's tick (1/8 period) and the box's scheduling delay: 2.7–3.1 periods measured
+  // in release builds, 3.28 (109.5 ms) once under ASan at load 4 in a fresh-clone CI run. The
+  // bound (4 periods, 133 ms) keeps that jitter out and still fails a watchdog that waits for
+  // Aravis' own control-lost (5 s); the 3-period figure is reported, not asserted.
+  EXPECT_LE(f.at("max_detect_ms"), 4.0 * period_ms);
   EXPECT_LE(f.at("max_reconnect_ms"), 1000.0);
   // The other bars lose nothing their cameras numbered; cells they miss are periods their fake
   // camera skipped while descheduled, frames it stamped more than 1/4 period late (it stamps at

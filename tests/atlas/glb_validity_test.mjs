@@ -27,8 +27,9 @@ try {
   const run = (args) => execFileSync(holocap, args, { cwd: root, stdio: ['ignore', 'pipe', 'pipe'] });
   run(['--quiet', 'simulate', '--rig', 'configs/rig/studio8-small.yaml', '--frames', '2', '--jpeg',
        '--out', join(dir, 'seq')]);
+  // 8 mm voxels and Euclidean skinning keep it quick under the sanitizers: validity, not accuracy.
   run(['reconstruct', '--sequence', join(dir, 'seq'), '--out', join(dir, 'out'), '--format', 'glb',
-       '--max-triangles', '20000']);
+       '--max-triangles', '20000', '--set', 'fusion.voxel_m=0.008', '--set', 'graph.heat_skinning=false']);
   const report = JSON.parse(readFileSync(join(dir, 'out', 'report.json'), 'utf8'));
   const frames = report.frames.filter((f) => f.file);
   if (frames.length !== 2) fail(`expected 2 meshes, report lists ${frames.length}`);

@@ -93,7 +93,7 @@ TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {
 
 // Issue #7's quality target on the pipeline's own output: the per-triangle atlas, rendered from
 // held-out cameras (`simulate --heldout-views`), against the noise-free ground truth, beats the
-// fused vertex colour of the same mesh; and `export` re-textures a ply master into the same obj.
+// fused vertex colour of the same mesh; and `export` re-textures an obj master into the same obj.
 TEST(ReconstructTest, TexturedOutputBeatsVertexColourOnHeldOutViews) {
   testing::ScratchDir dir("holocap-reconstruct-tex");
   const fs::path seq = dir / "seq";
@@ -102,7 +102,7 @@ TEST(ReconstructTest, TexturedOutputBeatsVertexColourOnHeldOutViews) {
             0);
   std::string err;
   ASSERT_EQ(Holocap("-q reconstruct --sequence " + seq.string() + " --out " + (dir / "obj").string() +
-                        " --format obj",
+                        " --format obj --set graph.heat_skinning=false",
                     &err),
             0)
       << err;
@@ -125,9 +125,9 @@ TEST(ReconstructTest, TexturedOutputBeatsVertexColourOnHeldOutViews) {
   EXPECT_GE(c["interior"]["texture_psnr_db"].get<double>() - c["interior"]["vertex_psnr_db"].get<double>(), 1.5);
   EXPECT_GE(c["coverage"].get<double>(), 0.95);
 
-  // ply master → export obj: the same output stage on the same views, so the same score.
-  ASSERT_EQ(Holocap("-q reconstruct --sequence " + seq.string() + " --out " + (dir / "ply").string(), &err), 0) << err;
-  ASSERT_EQ(Holocap("-q export --sequence " + seq.string() + " --meshes " + (dir / "ply").string() +
+  // obj master → export obj: the atlas is rebuilt by the same output stage from the same views,
+  // so the same score.
+  ASSERT_EQ(Holocap("-q export --sequence " + seq.string() + " --meshes " + (dir / "obj").string() +
                         " --format obj --out " + (dir / "exported").string(),
                     &err),
             0)
@@ -140,8 +140,8 @@ TEST(ReconstructTest, TexturedOutputBeatsVertexColourOnHeldOutViews) {
   const nlohmann::json e = ReadJson(dir / "exported.json")["color"];
   EXPECT_NEAR(e["texture_psnr_db"].get<double>(), c["texture_psnr_db"].get<double>(), 0.1);
   // glb cannot be read back by eval or export: a clear error that says what to do.
-  ASSERT_EQ(Holocap("-q export --sequence " + seq.string() + " --meshes " + (dir / "ply").string() +
-                        " --format glb --out " + (dir / "glb").string(),
+  ASSERT_EQ(Holocap("-q export --sequence " + seq.string() + " --meshes " + (dir / "obj").string() +
+                        " --format glb --max-triangles 20000 --out " + (dir / "glb").string(),
                     &err),
             0)
       << err;

@@ -52,10 +52,12 @@ function(holocap_add_module name)
   target_link_libraries(holocap_${name} PUBLIC ${ARG_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
 endfunction()
 
-# holocap_add_test(<module> <sources ...> [DEPS <targets ...>])
-# One gtest binary per module, tests discovered individually.
+# holocap_add_test(<module> <sources ...> [DEPS <targets ...>] [SERIAL <gtest patterns ...>])
+# One gtest binary per module, tests discovered individually. SERIAL names the tests that measure
+# the wall clock (real-time pacing, detection latencies): ctest runs them with RUN_SERIAL, so a
+# latency bound measures holocap and not the test that happens to run beside it on two cores.
 function(holocap_add_test module)
-  cmake_parse_arguments(ARG "" "" "DEPS" ${ARGN})
+  cmake_parse_arguments(ARG "" "" "DEPS;SERIAL" ${ARGN})
   set(target ${module}_test)
   if(NOT ARG_UNPARSED_ARGUMENTS)
     return()  # a module whose tests are not written yet
@@ -64,7 +66,20 @@ function(holocap_add_test module)
   target_link_libraries(${target} PRIVATE holocap_test_support ${ARG_DEPS} GTest::gtest GTest::gmock
                         GTest::gtest_main)
   set_target_properties(${target} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-  gtest_discover_tests(${target}
-    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
-    DISCOVERY_TIMEOUT 60)
+  if(ARG_SERIAL)
+    list(JOIN ARG_SERIAL ":" serial_filter)
+    gtest_discover_tests(${target}
+      WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+      DISCOVERY_TIMEOUT 60
+      TEST_FILTER "-${serial_filter}")
+    gtest_discover_tests(${target}
+      WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+      DISCOVERY_TIMEOUT 60
+      TEST_FILTER "${serial_filter}"
+      PROPERTIES RUN_SERIAL TRUE)
+  else()
+    gtest_discover_tests(${target}
+      WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+      DISCOVERY_TIMEOUT 60)
+  endif()
 endfunction()

@@ -2,7 +2,8 @@ holocap_add_test(capture
   image_io_test.cc sequence_test.cc import_test.cc sequence_cli_test.cc
   source_test.cc frame_synchronizer_test.cc recorder_test.cc capture_cli_test.cc
   usb_source_test.cc capture_session_test.cc
-  DEPS holocap::capture opencv_core opencv_imgcodecs nlohmann_json::nlohmann_json)
+  DEPS holocap::capture opencv_core opencv_imgcodecs nlohmann_json::nlohmann_json
+  SERIAL CaptureSessionTest.* AravisSourceTest.* ReplaySourceTest.Realtime* RecorderTest.DiskFull*)
 add_dependencies(capture_test holocap)
 # Fake GigE cameras (Aravis' arv-fake-gv-camera-0.8) in a private network namespace.
 if(ARAVIS_FOUND)

@@ -3,7 +3,9 @@
 set(SERVER_GATEWAY_TEST_SOURCES stream_header_test.cc draco_mesh_codec_test.cc stream_server_test.cc
   serve_command_test.cc)
 find_package(TinyGLTF REQUIRED)
-holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF)
+holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF
+  SERIAL StreamServerTest.ConnectionLimit* StreamServerTest.IdleClient* StreamServerTest.StalledClient*
+         StreamServerTest.ClientThatStopsReading* StreamServerTest.StopCloses*)
 add_dependencies(server_test holocap)
 
 # The Node client test (ws + draco3d from web/node_modules, scripts/install-web-deps.sh): starts

@@ -16,8 +16,14 @@ set(FUSION_RAYCAST_SOURCES
   raycast.cc)
 set(FUSION_RAYCAST_KERNELS
   kernels/raycast.cl)
+set(FUSION_DETAIL_SOURCES
+  detail_layer.cc)
+set(FUSION_DETAIL_KERNELS
+  kernels/detail_layer.cl)
 holocap_add_module(fusion
   SOURCES ${FUSION_VIEWS_SOURCES} ${FUSION_VOLUME_SOURCES} ${FUSION_RAYCAST_SOURCES} ${FUSION_WARP_SOURCES}
+          ${FUSION_DETAIL_SOURCES}
   KERNELS ${FUSION_VIEWS_KERNELS} ${FUSION_VOLUME_KERNELS} ${FUSION_RAYCAST_KERNELS} ${FUSION_WARP_KERNELS}
+          ${FUSION_DETAIL_KERNELS}
   KERNEL_HEADERS core/cl/kernels/common.clh core/cl/kernels/camera.clh fusion/kernels/tsdf_common.clh
   DEPS holocap::capture holocap::calib holocap::core_cl)

@@ -8,7 +8,10 @@ set(FUSION_RAYCAST_TESTS
   raycast_test.cc ../reference/raycast_reference.cc)
 set(FUSION_WARP_TESTS
   warp_volume_test.cc ../reference/warp_volume_reference.cc)
+set(FUSION_DETAIL_TESTS
+  detail_layer_test.cc ../reference/detail_layer_reference.cc)
 set(FUSION_ACCURACY_TESTS
   multiview_accuracy_test.cc)
-holocap_add_test(fusion ${FUSION_VIEWS_TESTS} ${FUSION_VOLUME_TESTS} ${FUSION_RAYCAST_TESTS} ${FUSION_WARP_TESTS} ${FUSION_ACCURACY_TESTS}
+holocap_add_test(fusion ${FUSION_VIEWS_TESTS} ${FUSION_VOLUME_TESTS} ${FUSION_RAYCAST_TESTS} ${FUSION_WARP_TESTS} ${FUSION_DETAIL_TESTS}
+  ${FUSION_ACCURACY_TESTS}
   DEPS holocap::fusion)

@@ -25,6 +25,8 @@ PACKAGES=(
   prometheus-cpp-dev
   # the viewer's end-to-end test: headless Chromium driven by playwright-core (web/node_modules)
   chromium
+  # processes (issue #8): the supervisor's sd_notify (Type=notify, WatchdogSec=); systemd-analyze verifies the unit
+  libsystemd-dev systemd
   # capture (issue #9): GigE Vision through Aravis 0.8 (+ fake camera, arv-tool), USB bars through libusb, ip for the test namespaces
   libaravis-dev aravis-tools aravis-tools-cli libusb-1.0-0-dev iproute2
 )

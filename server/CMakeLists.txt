@@ -52,5 +52,24 @@ set(SERVER_CAPTURE_SOURCES
 set_source_files_properties(cli/capture_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 target_sources(holocap_server PRIVATE ${SERVER_CAPTURE_SOURCES})
 
+# Processes (issue #8): shared-memory rings (ipc/), the gateway and reconstruct-worker roles and
+# the supervisor (process/, holocap supervise; sd_notify through libsystemd).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HOLOCAP_LIBSYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+set(SERVER_PROCESS_SOURCES
+  ipc/shm_ring.cc
+  ipc/mesh_message.cc
+  process/mesh_playlist.cc
+  process/restart_policy.cc
+  process/child_process.cc
+  process/supervisor_config.cc
+  process/supervisor.cc
+  cli/supervise_command.cc
+  cli/gateway_command.cc
+  cli/reconstruct_worker_command.cc)
+set_source_files_properties(cli/gateway_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
+target_sources(holocap_server PRIVATE ${SERVER_PROCESS_SOURCES})
+target_link_libraries(holocap_server PRIVATE PkgConfig::HOLOCAP_LIBSYSTEMD)
+
 add_executable(holocap main/holocap_main.cc)
 target_link_libraries(holocap PRIVATE holocap::server)

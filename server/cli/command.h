@@ -2,7 +2,9 @@
 // members in Add*Command() and runs only when it was selected.
 #pragma once
 
+#include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "core/status.h"
@@ -46,5 +48,19 @@ std::unique_ptr<Command> AddReconstructCommand(CLI::App& app);
 std::unique_ptr<Command> AddScanCommand(CLI::App& app);
 std::unique_ptr<Command> AddServeCommand(CLI::App& app);
 std::unique_ptr<Command> AddTrainCommand(CLI::App& app);
+// Processes (issue #8): the supervisor and its two roles.
+std::unique_ptr<Command> AddSuperviseCommand(CLI::App& app);
+std::unique_ptr<Command> AddGatewayCommand(CLI::App& app);
+std::unique_ptr<Command> AddReconstructWorkerCommand(CLI::App& app);
+
+// Command-line values that override the serve config (supervise, serve --config).
+struct SupervisorOverrides {
+  std::optional<uint16_t> port;
+  std::optional<std::string> token;
+  std::optional<std::string> status_file;
+};
+// Loads the config, applies the overrides and runs the supervisor (supervise_command.cc).
+Status RunSupervisorFromFile(const std::string& config_path, const SupervisorOverrides& overrides,
+                             const GlobalOptions& global);
 
 }  // namespace holocap::server

@@ -3,7 +3,8 @@
 // the given fps, and serves the browser viewer (web/), GET /status and GET /metrics
 // (server/gateway/stream_server.h, docs/stream-protocol.md). Without --meshes it streams a small
 // built-in animated sample. Each mesh is Draco-encoded once at start. SIGINT and SIGTERM close
-// every client with 1001 and exit 0.
+// every client with 1001 and exit 0. With --config FILE it runs the multi-process server instead
+// (`holocap supervise`, server/process/supervisor.h), --port and --token overriding the config.
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -18,49 +19,16 @@
 #include <thread>
 #include <vector>
 
-#include "core/mesh_manifest.h"
-#include "core/ply_io.h"
 #include "server/cli/command.h"
 #include "server/gateway/draco_mesh_codec.h"
 #include "server/gateway/stream_server.h"
+#include "server/process/mesh_playlist.h"
 
 namespace holocap::server {
 namespace {
 
 volatile std::sig_atomic_t g_stop = 0;
 extern "C" void OnStopSignal(int) { g_stop = 1; }
-
-// The built-in sample: a breathing, twisting UV sphere (1 m across, centred 1 m above the floor)
-// coloured by its normal; frame `f` of `count`.
-TriangleMesh SampleMesh(int f, int count) {
-  constexpr int kSlices = 48, kStacks = 24;
-  constexpr double kPi = 3.14159265358979323846;
-  const double phase = 2 * kPi * f / count;
-  TriangleMesh m;
-  auto add = [&](double theta, double phi) {
-    const double r = 0.5 * (1 + 0.12 * std::sin(4 * theta + phase) * std::sin(phi));
-    const Eigen::Vector3f n(static_cast<float>(std::sin(phi) * std::cos(theta)), static_cast<float>(std::cos(phi)),
-                            static_cast<float>(std::sin(phi) * std::sin(theta)));
-    m.vertices.push_back(Eigen::Vector3f(0, 1, 0) + static_cast<float>(r) * n);
-    m.normals.push_back(n);
-    m.colors.push_back({static_cast<uint8_t>(127.5f * (n.x() + 1)), static_cast<uint8_t>(127.5f * (n.y() + 1)),
-                        static_cast<uint8_t>(127.5f * (n.z() + 1))});
-  };
-  add(0, 0);  // north pole: vertex 0
-  for (int s = 1; s < kStacks; ++s)
-    for (int l = 0; l < kSlices; ++l) add(2 * kPi * l / kSlices, kPi * s / kStacks);
-  add(0, kPi);  // south pole
-  const int south = static_cast<int>(m.vertices.size()) - 1;
-  auto ring = [&](int s, int l) { return 1 + (s - 1) * kSlices + (l % kSlices); };
-  for (int l = 0; l < kSlices; ++l) m.triangles.emplace_back(0, ring(1, l + 1), ring(1, l));
-  for (int s = 1; s + 1 < kStacks; ++s)
-    for (int l = 0; l < kSlices; ++l) {
-      m.triangles.emplace_back(ring(s, l), ring(s, l + 1), ring(s + 1, l));
-      m.triangles.emplace_back(ring(s, l + 1), ring(s + 1, l + 1), ring(s + 1, l));
-    }
-  for (int l = 0; l < kSlices; ++l) m.triangles.emplace_back(south, ring(kStacks - 1, l), ring(kStacks - 1, l + 1));
-  return m;
-}
 
 std::string RandomToken() {
   std::random_device rd;
@@ -73,6 +41,9 @@ class ServeCommand final : public Command {
  public:
   explicit ServeCommand(CLI::App& app)
       : Command(app.add_subcommand("serve", "Stream meshes to WebSocket clients and serve the browser viewer")) {
+    subcommand_->add_option("--config", config_,
+                            "Serve config (configs/serve/demo.yaml): run as supervised processes (reconstruct, "
+                            "gateway) instead of in this one");
     subcommand_->add_option("--meshes", meshes_,
                             "Mesh folder with manifest.json (holocap reconstruct --out), or the manifest itself; "
                             "default: a built-in animated sample");
@@ -99,10 +70,18 @@ class ServeCommand final : public Command {
         ->check(CLI::NonNegativeNumber);
   }
 
-  Status Run(const GlobalOptions&) override {
-    std::vector<DracoMesh> encoded;
-    double fps = 30;
-    HOLOCAP_RETURN_IF_ERROR(LoadAndEncode(&encoded, &fps));
+  Status Run(const GlobalOptions& global) override {
+    if (!config_.empty()) {
+      SupervisorOverrides o;
+      if (subcommand_->count("--port")) o.port = port_;
+      if (subcommand_->count("--token")) o.token = token_;
+      return RunSupervisorFromFile(config_, o, global);
+    }
+    Result<MeshPlaylist> list = LoadMeshPlaylist(meshes_, DracoOptions{.position_bits = position_bits_});
+    if (!list.ok()) return list.status();
+    std::vector<DracoMesh> encoded = std::move(list->meshes);
+    encode_seconds_ = std::move(list->encode_seconds);
+    double fps = list->fps;
     if (fps_ > 0) fps = fps_;
     const bool loop = loop_ || meshes_.empty();
 
@@ -179,41 +158,6 @@ class ServeCommand final : public Command {
   }
 
  private:
-  Status LoadAndEncode(std::vector<DracoMesh>* encoded, double* fps) {
-    const DracoOptions draco{.position_bits = position_bits_};
-    auto encode = [&](const TriangleMesh& mesh, const std::string& what) -> Status {
-      const auto t0 = std::chrono::steady_clock::now();
-      Result<DracoMesh> drc = EncodeDracoMesh(mesh, draco);
-      if (!drc.ok()) return drc.status().WithContext(what);
-      encode_seconds_.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
-      encoded->push_back(std::move(drc).value());
-      return OkStatus();
-    };
-    if (meshes_.empty()) {
-      constexpr int kSampleFrames = 60;
-      for (int f = 0; f < kSampleFrames; ++f)
-        HOLOCAP_RETURN_IF_ERROR(encode(SampleMesh(f, kSampleFrames), fmt::format("sample mesh {}", f)));
-      *fps = 30;
-      return OkStatus();
-    }
-    std::filesystem::path manifest_path = meshes_;
-    if (std::filesystem::is_directory(manifest_path)) manifest_path /= "manifest.json";
-    Result<MeshManifest> manifest = ReadMeshManifest(manifest_path.string());
-    if (!manifest.ok()) return manifest.status().WithContext("--meshes");
-    if (manifest->frames.empty())
-      return InvalidArgumentError(fmt::format("--meshes {}: the manifest lists no frames", manifest_path.string()));
-    *fps = manifest->fps;
-    const std::filesystem::path dir = manifest_path.parent_path();
-    for (const MeshManifestFrame& f : manifest->frames) {
-      const std::string file = (dir / f.file).string();
-      Result<TriangleMesh> mesh = ReadPly(file);
-      if (!mesh.ok()) return mesh.status().WithContext(fmt::format("--meshes: frame {}", f.frame));
-      HOLOCAP_RETURN_IF_ERROR(encode(*mesh, fmt::format("--meshes: frame {} ({})", f.frame, file)));
-    }
-    spdlog::info("serve: encoded {} meshes from {}", encoded->size(), manifest_path.string());
-    return OkStatus();
-  }
-
   std::string WebRoot() const {
     if (!web_.empty()) return web_;
     if (std::filesystem::is_regular_file("web/index.html")) return "web";
@@ -223,6 +167,7 @@ class ServeCommand final : public Command {
     return "";
   }
 
+  std::string config_;
   std::string meshes_;
   uint16_t port_ = 8080;
   std::string bind_ = "127.0.0.1";

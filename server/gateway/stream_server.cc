@@ -607,8 +607,14 @@ Result<std::unique_ptr<StreamServer>> StreamServer::Start(const StreamServerOpti
 uint16_t StreamServer::port() const { return impl_->port; }
 
 uint64_t StreamServer::Publish(const DracoMesh& mesh, uint64_t capture_time_ns) {
+  return Publish(mesh, capture_time_ns, impl_->next_frame_id.fetch_add(1));
+}
+
+uint64_t StreamServer::Publish(const DracoMesh& mesh, uint64_t capture_time_ns, uint64_t frame_id) {
   auto frame = std::make_shared<Frame>();
-  frame->frame_id = impl_->next_frame_id.fetch_add(1);
+  frame->frame_id = frame_id;
+  for (uint64_t next = impl_->next_frame_id.load(); next < frame_id + 1;)  // monotonic max
+    if (impl_->next_frame_id.compare_exchange_weak(next, frame_id + 1)) break;
   frame->capture_time_ns = capture_time_ns;
   frame->points = mesh.points;
   frame->faces = mesh.faces;

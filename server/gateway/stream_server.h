@@ -82,6 +82,9 @@ class StreamServer {
   // Sends `mesh` to every streaming client as the next frame (thread-safe, does not block on
   // clients). capture_time_ns: CLOCK_REALTIME ns when the mesh was ready. Returns its frame_id.
   uint64_t Publish(const DracoMesh& mesh, uint64_t capture_time_ns);
+  // The same with the producer's frame_id (the gateway process forwards ids from the mesh ring, so
+  // they keep increasing across a gateway restart); later Publish calls continue after it.
+  uint64_t Publish(const DracoMesh& mesh, uint64_t capture_time_ns, uint64_t frame_id);
   // Records one Draco encode duration in the holocap_stream_encode_seconds histogram.
   void RecordEncodeSeconds(double seconds);
 

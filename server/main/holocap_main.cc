@@ -38,6 +38,9 @@ int main(int argc, char** argv) {
   commands.push_back(server::AddExportCommand(app));
   commands.push_back(server::AddServeCommand(app));
   commands.push_back(server::AddTrainCommand(app));
+  commands.push_back(server::AddSuperviseCommand(app));
+  commands.push_back(server::AddGatewayCommand(app));
+  commands.push_back(server::AddReconstructWorkerCommand(app));
 
   try {
     app.parse(argc, argv);

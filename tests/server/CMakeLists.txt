@@ -2,10 +2,13 @@
 # client in the test.
 set(SERVER_GATEWAY_TEST_SOURCES stream_header_test.cc draco_mesh_codec_test.cc stream_server_test.cc
   serve_command_test.cc)
+# Processes (issue #8): the shared-memory ring, the supervisor (kill -9 trials, sd_notify).
+set(SERVER_PROCESS_TEST_SOURCES shm_ring_test.cc supervisor_test.cc)
 find_package(TinyGLTF REQUIRED)
-holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF
+holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} ${SERVER_PROCESS_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF
   SERIAL StreamServerTest.ConnectionLimit* StreamServerTest.IdleClient* StreamServerTest.StalledClient*
-         StreamServerTest.ClientThatStopsReading* StreamServerTest.StopCloses*)
+         StreamServerTest.ClientThatStopsReading* StreamServerTest.StopCloses*
+         ShmRingTest.WaitForNewer* SupervisorTest.*)
 add_dependencies(server_test holocap)
 
 # The Node client test (ws + draco3d from web/node_modules, scripts/install-web-deps.sh): starts
@@ -33,3 +36,9 @@ else()
            COMMAND sh -c "echo 'node not found: run scripts/install-deps.sh (installs nodejs and npm)' >&2; exit 1")
 endif()
 set_tests_properties(gateway.browser_viewer PROPERTIES TIMEOUT 90)
+
+# The systemd unit (issue #8): systemd-analyze verify on a copy whose ExecStart is this build's holocap.
+add_test(NAME server.systemd_unit_verify
+         COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/systemd_unit_test.sh ${CMAKE_SOURCE_DIR}/configs/systemd/holocap.service
+                 $<TARGET_FILE:holocap> ${CMAKE_CURRENT_BINARY_DIR}/systemd_unit)
+set_tests_properties(server.systemd_unit_verify PROPERTIES TIMEOUT 60)

@@ -1,0 +1,471 @@
+#include "server/process/supervisor.h"
+
+#include <arpa/inet.h>
+#include <fmt/format.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <spdlog/spdlog.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <systemd/sd-daemon.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <random>
+
+#include "core/mesh_manifest.h"
+#include "server/ipc/shm_ring.h"
+#include "server/process/child_process.h"
+
+namespace holocap::server {
+namespace {
+
+using ipc::MonotonicNowNs;
+constexpr uint64_t kMs = 1'000'000;
+
+std::string RandomToken() {
+  std::random_device rd;
+  std::string t;
+  for (int i = 0; i < 4; ++i) t += fmt::format("{:08x}", rd());
+  return t;
+}
+
+// A free TCP port on `bind` (bound once and released), so a restarted gateway gets the same one.
+Result<uint16_t> PickFreePort(const std::string& bind) {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  if (fd < 0) return UnavailableError(fmt::format("socket: {}", std::strerror(errno)));
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = 0;
+  if (inet_pton(AF_INET, bind.c_str(), &addr.sin_addr) != 1) {
+    close(fd);
+    return InvalidArgumentError(fmt::format("gateway.bind '{}': not an IPv4 address", bind));
+  }
+  socklen_t len = sizeof(addr);
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0 ||
+      getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len) != 0) {
+    const std::string err = std::strerror(errno);
+    close(fd);
+    return UnavailableError(fmt::format("gateway.bind {}: cannot bind a free port: {}", bind, err));
+  }
+  close(fd);
+  return ntohs(addr.sin_port);
+}
+
+enum class ChildState { kBackoff, kStarting, kRunning, kKilled, kStopped };
+
+const char* StateName(ChildState s) {
+  switch (s) {
+    case ChildState::kBackoff: return "restarting";
+    case ChildState::kStarting: return "starting";
+    case ChildState::kRunning: return "running";
+    case ChildState::kKilled: return "killed";
+    case ChildState::kStopped: return "stopped";
+  }
+  return "?";
+}
+
+struct Child {
+  std::string name;  // "reconstruct" or "gateway"
+  std::vector<std::string> args;
+  std::vector<std::string> env;
+  RestartPolicy policy;
+  ChildState state = ChildState::kBackoff;
+  pid_t pid = 0;
+  uint64_t spawned_ns = 0, ready_ns = 0, restart_at_ns = 0;
+  uint64_t failed_ns = 0;  // when the last failure was seen (exit reaped, or hang detected)
+  int restarts = 0;
+  std::string last_exit;   // "signal 9 (Killed)", "exit 1", "hung: no heartbeat for 1000 ms"
+  std::string kill_reason;
+  double last_restart_ms = -1;  // failure seen → first heartbeat of the replacement
+  std::deque<uint64_t> recent_failures_ns;  // for degraded: >= 5 in 60 s
+};
+
+class SupervisorLoop {
+ public:
+  SupervisorLoop(const SupervisorConfig& config, std::string log_level)
+      : config_(config), log_level_(std::move(log_level)) {}
+
+  Status Run();
+
+ private:
+  Status Prepare();
+  void Spawn(Child* c, uint64_t now);
+  uint64_t Heartbeat(const Child& c, const ipc::ShmRingSnapshot& snap) const;
+  void Reap(uint64_t now);
+  void Check(uint64_t now);
+  std::string HealthState(uint64_t now) const;
+  nlohmann::json HealthJson(uint64_t now) const;
+  void WriteStatus(uint64_t now, bool force);
+  void Shutdown();
+
+  SupervisorConfig config_;
+  std::string log_level_;
+  std::string exe_, ring_name_, token_;
+  bool printed_token_ = false;
+  std::optional<ipc::ShmRing> ring_;
+  std::vector<Child> children_;
+  uint64_t started_ns_ = 0, last_status_ns_ = 0, last_watchdog_ns_ = 0, watchdog_usec_ = 0;
+  bool ready_sent_ = false;
+  std::string last_health_;
+};
+
+Status SupervisorLoop::Prepare() {
+  HOLOCAP_ASSIGN_OR_RETURN(exe_, SelfExecutable());
+  ring_name_ = config_.ring_name.empty() ? fmt::format("holocap-{}-meshes", getpid()) : config_.ring_name;
+  if (!config_.token.empty()) {
+    token_ = config_.token;
+  } else if (const char* env = std::getenv("HOLOCAP_TOKEN"); env != nullptr && env[0] != '\0') {
+    token_ = env;
+  } else {
+    token_ = RandomToken();
+    printed_token_ = true;
+  }
+  if (config_.port == 0) {
+    HOLOCAP_ASSIGN_OR_RETURN(config_.port, PickFreePort(config_.bind));
+  }
+  double fps = config_.fps;
+  if (fps <= 0 && !config_.meshes.empty()) {
+    std::filesystem::path manifest = config_.meshes;
+    if (std::filesystem::is_directory(manifest)) manifest /= "manifest.json";
+    Result<MeshManifest> m = ReadMeshManifest(manifest.string());
+    if (!m.ok()) return m.status().WithContext(config_.file + ": reconstruct.meshes");
+    fps = m->fps;
+  }
+  if (fps <= 0) fps = 30;
+
+  Result<ipc::ShmRing> ring =
+      ipc::ShmRing::Create(ring_name_, {.slot_bytes = config_.ring_slot_bytes, .slot_count = config_.ring_slots});
+  if (!ring.ok()) return ring.status().WithContext(config_.file + ": ring");
+  ring_ = std::move(ring).value();
+
+  const std::vector<std::string> global = {"--log-level", log_level_};
+  Child rec{.name = "reconstruct", .policy = RestartPolicy(config_.restart)};
+  rec.args = global;
+  for (const std::string& a :
+       {std::string("reconstruct-worker"), std::string("--ring"), ring_name_, std::string("--heartbeat-ms"),
+        std::to_string(config_.heartbeat_ms), std::string("--position-bits"), std::to_string(config_.position_bits),
+        std::string("--fps"), fmt::format("{}", fps)})
+    rec.args.push_back(a);
+  if (!config_.meshes.empty()) {
+    rec.args.push_back("--meshes");
+    rec.args.push_back(config_.meshes);
+  }
+  if (config_.loop) rec.args.push_back("--loop");
+
+  Child gw{.name = "gateway", .policy = RestartPolicy(config_.restart)};
+  gw.args = global;
+  for (const std::string& a :
+       {std::string("gateway"), std::string("--ring"), ring_name_, std::string("--reader-slot"), std::string("0"),
+        std::string("--port"), std::to_string(config_.port), std::string("--bind"), config_.bind,
+        std::string("--heartbeat-ms"), std::to_string(config_.heartbeat_ms), std::string("--fps"),
+        fmt::format("{}", fps), std::string("--max-clients"), std::to_string(config_.max_clients)})
+    gw.args.push_back(a);
+  if (!config_.web.empty()) {
+    gw.args.push_back("--web");
+    gw.args.push_back(config_.web);
+  }
+  for (const std::string& o : config_.allow_origins) {
+    gw.args.push_back("--allow-origin");
+    gw.args.push_back(o);
+  }
+  gw.env.push_back("HOLOCAP_TOKEN=" + token_);  // not on the command line, where ps shows it
+  children_.push_back(std::move(rec));
+  children_.push_back(std::move(gw));
+
+  const std::string host = config_.bind == "0.0.0.0" ? "127.0.0.1" : config_.bind;
+  std::printf("holocap supervise: ring %s (%u slots x %llu bytes); children reconstruct, gateway\n",
+              ring_name_.c_str(), config_.ring_slots, static_cast<unsigned long long>(config_.ring_slot_bytes));
+  std::printf("holocap supervise: viewer http://%s:%u/%s  stream ws://%s:%u/stream  status /status  metrics /metrics\n",
+              host.c_str(), config_.port, printed_token_ ? ("#token=" + token_).c_str() : "", host.c_str(),
+              config_.port);
+  std::fflush(stdout);
+  return OkStatus();
+}
+
+void SupervisorLoop::Spawn(Child* c, uint64_t now) {
+  Result<pid_t> pid = SpawnChild(exe_, c->args, c->env);
+  if (!pid.ok()) {
+    spdlog::error("supervise: {}: {}; retrying", c->name, pid.status().ToString());
+    c->state = ChildState::kBackoff;
+    c->restart_at_ns = now + static_cast<uint64_t>(c->policy.OnFailure(std::chrono::milliseconds(0)).count()) * kMs +
+                       100 * kMs;
+    return;
+  }
+  c->pid = *pid;
+  c->state = ChildState::kStarting;
+  c->spawned_ns = now;
+  c->kill_reason.clear();
+  spdlog::info("supervise: started {} (pid {})", c->name, c->pid);
+}
+
+uint64_t SupervisorLoop::Heartbeat(const Child& c, const ipc::ShmRingSnapshot& snap) const {
+  if (c.name == "reconstruct") return snap.producer_pid == c.pid ? snap.producer_heartbeat_ns : 0;
+  return snap.readers[0].pid == c.pid ? snap.readers[0].heartbeat_ns : 0;
+}
+
+void SupervisorLoop::Reap(uint64_t now) {
+  for (;;) {
+    int status = 0;
+    const pid_t pid = waitpid(-1, &status, WNOHANG);
+    if (pid <= 0) return;
+    for (Child& c : children_) {
+      if (c.pid != pid) continue;
+      const std::string how = DescribeWaitStatus(status);
+      c.last_exit = c.kill_reason.empty() ? how : c.kill_reason + "; " + how;
+      const bool was_killed = c.state == ChildState::kKilled;
+      if (!was_killed) c.failed_ns = now;
+      const uint64_t healthy_for_ns = c.ready_ns && c.failed_ns > c.ready_ns ? c.failed_ns - c.ready_ns : 0;
+      const auto delay = c.policy.OnFailure(std::chrono::milliseconds(healthy_for_ns / kMs));
+      c.pid = 0;
+      c.ready_ns = 0;
+      c.state = ChildState::kBackoff;
+      c.restart_at_ns = now + static_cast<uint64_t>(delay.count()) * kMs;
+      c.recent_failures_ns.push_back(now);
+      ++c.restarts;
+      spdlog::warn("supervise: {} (pid {}) ended: {}; restart #{} in {} ms", c.name, pid, c.last_exit, c.restarts,
+                   delay.count());
+    }
+  }
+}
+
+void SupervisorLoop::Check(uint64_t now) {
+  const ipc::ShmRingSnapshot snap = ring_->Snapshot();
+  for (Child& c : children_) {
+    switch (c.state) {
+      case ChildState::kBackoff:
+        if (now >= c.restart_at_ns) Spawn(&c, now);
+        break;
+      case ChildState::kStarting: {
+        const uint64_t hb = Heartbeat(c, snap);
+        if (hb >= c.spawned_ns && hb != 0) {
+          c.state = ChildState::kRunning;
+          c.ready_ns = hb;
+          if (c.failed_ns) {
+            c.last_restart_ms = static_cast<double>(hb - c.failed_ns) / 1e6;
+            spdlog::info("supervise: {} (pid {}) up again, first heartbeat {:.1f} ms after the failure", c.name,
+                         c.pid, c.last_restart_ms);
+          } else {
+            spdlog::info("supervise: {} (pid {}) up", c.name, c.pid);
+          }
+        } else if (now - c.spawned_ns > static_cast<uint64_t>(config_.start_timeout_ms) * kMs) {
+          c.kill_reason = fmt::format("no first heartbeat within {} ms", config_.start_timeout_ms);
+          spdlog::warn("supervise: {} (pid {}): {}; SIGKILL", c.name, c.pid, c.kill_reason);
+          kill(c.pid, SIGKILL);
+          c.state = ChildState::kKilled;
+          c.failed_ns = now;
+        }
+        break;
+      }
+      case ChildState::kRunning: {
+        const uint64_t hb = Heartbeat(c, snap);
+        if (hb < now && now - hb > static_cast<uint64_t>(config_.heartbeat_timeout_ms) * kMs) {
+          c.kill_reason = fmt::format("hung: no heartbeat for {} ms", (now - hb) / kMs);
+          spdlog::warn("supervise: {} (pid {}) {}; SIGKILL", c.name, c.pid, c.kill_reason);
+          kill(c.pid, SIGKILL);
+          c.state = ChildState::kKilled;
+          c.failed_ns = now;
+        }
+        break;
+      }
+      case ChildState::kKilled:
+      case ChildState::kStopped:
+        break;
+    }
+    while (!c.recent_failures_ns.empty() && now - c.recent_failures_ns.front() > 60'000 * kMs)
+      c.recent_failures_ns.pop_front();
+  }
+}
+
+std::string SupervisorLoop::HealthState(uint64_t) const {
+  bool all_running = true, flapping = false;
+  for (const Child& c : children_) {
+    all_running &= c.state == ChildState::kRunning;
+    flapping |= c.recent_failures_ns.size() >= 5;
+  }
+  if (!ready_sent_) return "starting";
+  if (!all_running || flapping) return "degraded";
+  return "ok";
+}
+
+nlohmann::json SupervisorLoop::HealthJson(uint64_t now) const {
+  const ipc::ShmRingSnapshot snap = ring_->Snapshot();
+  nlohmann::json children = nlohmann::json::array();
+  for (const Child& c : children_) {
+    const uint64_t hb = Heartbeat(c, snap);
+    children.push_back({{"name", c.name},
+                        {"state", StateName(c.state)},
+                        {"pid", c.pid},
+                        {"restarts", c.restarts},
+                        {"failures_last_60s", c.recent_failures_ns.size()},
+                        {"last_exit", c.last_exit.empty() ? nlohmann::json(nullptr) : nlohmann::json(c.last_exit)},
+                        {"last_restart_ms", c.last_restart_ms < 0 ? nlohmann::json(nullptr) : nlohmann::json(c.last_restart_ms)},
+                        {"heartbeat_age_ms", hb && hb <= now ? nlohmann::json((now - hb) / kMs) : nlohmann::json(nullptr)}});
+  }
+  nlohmann::json readers = nlohmann::json::array();
+  for (int i = 0; i < ipc::kMaxRingReaders; ++i) {
+    if (snap.readers[i].pid == 0) continue;
+    readers.push_back({{"slot", i},
+                       {"pid", snap.readers[i].pid},
+                       {"reads", snap.readers[i].reads},
+                       {"skipped", snap.readers[i].skipped},
+                       {"torn_retries", snap.readers[i].torn_retries}});
+  }
+  return {{"format", "holocap-supervisor-status"},
+          {"version", 1},
+          {"state", HealthState(now)},
+          {"pid", getpid()},
+          {"uptime_s", static_cast<double>(now - started_ns_) / 1e9},
+          {"port", config_.port},
+          {"children", children},
+          {"rings",
+           nlohmann::json::array({{{"name", ring_name_},
+                                   {"slots", config_.ring_slots},
+                                   {"slot_bytes", config_.ring_slot_bytes},
+                                   {"written", snap.write_index},
+                                   {"producer_generation", snap.producer_generation},
+                                   {"abandoned_writes", snap.abandoned_writes},
+                                   {"readers", readers}}})}};
+}
+
+void SupervisorLoop::WriteStatus(uint64_t now, bool force) {
+  const std::string state = HealthState(now);
+  if (state != last_health_) {
+    spdlog::info("supervise: health {}", state);
+    std::printf("holocap supervise: health %s\n", HealthJson(now).dump().c_str());
+    std::fflush(stdout);
+    last_health_ = state;
+    sd_notifyf(0, "STATUS=%s", state.c_str());
+    force = true;
+  }
+  if (config_.status_file.empty()) return;
+  if (!force && now - last_status_ns_ < static_cast<uint64_t>(config_.status_interval_ms) * kMs) return;
+  last_status_ns_ = now;
+  const std::string tmp = config_.status_file + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    out << HealthJson(now).dump() << "\n";
+    if (!out) {
+      spdlog::warn("supervise: cannot write {} (check supervisor.status_file)", tmp);
+      return;
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, config_.status_file, ec);
+  if (ec) spdlog::warn("supervise: cannot rename {} → {}: {}", tmp, config_.status_file, ec.message());
+}
+
+void SupervisorLoop::Shutdown() {
+  sd_notify(0, "STOPPING=1");
+  spdlog::info("supervise: stopping the children");
+  // The gateway first, so clients see 1001 before the meshes stop.
+  for (auto it = children_.rbegin(); it != children_.rend(); ++it)
+    if (it->pid > 0) kill(it->pid, SIGTERM);
+  const uint64_t deadline = MonotonicNowNs() + static_cast<uint64_t>(config_.stop_timeout_ms) * kMs;
+  for (;;) {
+    bool any = false;
+    for (Child& c : children_) {
+      if (c.pid <= 0) continue;
+      int status = 0;
+      const pid_t r = waitpid(c.pid, &status, WNOHANG);
+      if (r == c.pid || (r < 0 && errno == ECHILD)) {
+        spdlog::info("supervise: {} (pid {}) stopped: {}", c.name, c.pid, r == c.pid ? DescribeWaitStatus(status) : "gone");
+        c.pid = 0;
+        c.state = ChildState::kStopped;
+        continue;
+      }
+      any = true;
+      if (MonotonicNowNs() > deadline) {
+        spdlog::warn("supervise: {} (pid {}) ignored SIGTERM for {} ms; SIGKILL", c.name, c.pid, config_.stop_timeout_ms);
+        kill(c.pid, SIGKILL);
+        waitpid(c.pid, &status, 0);
+        c.pid = 0;
+        c.state = ChildState::kStopped;
+      }
+    }
+    if (!any) break;
+    usleep(10'000);
+  }
+}
+
+Status SupervisorLoop::Run() {
+  // Block the signals we wait for; the children get them unblocked (SpawnChild).
+  sigset_t set, old;
+  sigemptyset(&set);
+  for (int sig : {SIGTERM, SIGINT, SIGCHLD}) sigaddset(&set, sig);
+  sigprocmask(SIG_BLOCK, &set, &old);
+  Status prepared = Prepare();
+  if (!prepared.ok()) {
+    sigprocmask(SIG_SETMASK, &old, nullptr);
+    if (ring_) ipc::ShmRing::Remove(ring_name_);
+    return prepared;
+  }
+  started_ns_ = MonotonicNowNs();
+  if (sd_watchdog_enabled(0, &watchdog_usec_) <= 0) watchdog_usec_ = 0;
+  bool stop = false;
+  while (!stop) {
+    const uint64_t now = MonotonicNowNs();
+    Reap(now);
+    Check(now);
+    if (!ready_sent_ && std::all_of(children_.begin(), children_.end(),
+                                    [](const Child& c) { return c.state == ChildState::kRunning; })) {
+      ready_sent_ = true;
+      sd_notify(0, "READY=1");
+      spdlog::info("supervise: all children up ({:.0f} ms); READY=1", static_cast<double>(now - started_ns_) / 1e6);
+    }
+    if (watchdog_usec_ && (now - last_watchdog_ns_) / 1000 >= watchdog_usec_ / 2) {
+      sd_notify(0, "WATCHDOG=1");
+      last_watchdog_ns_ = now;
+    }
+    WriteStatus(now, false);
+    timespec tick{0, 20 * 1'000'000};  // SIGCHLD wakes us at once
+    siginfo_t info;
+    const int sig = sigtimedwait(&set, &info, &tick);
+    if (sig == SIGTERM || sig == SIGINT) {
+      spdlog::info("supervise: {} received", sig == SIGTERM ? "SIGTERM" : "SIGINT");
+      stop = true;
+    }
+  }
+  Shutdown();
+  const uint64_t now = MonotonicNowNs();
+  last_health_ = "stopped";
+  if (!config_.status_file.empty()) {
+    nlohmann::json j = HealthJson(now);
+    j["state"] = "stopped";
+    std::ofstream(config_.status_file + ".tmp", std::ios::trunc) << j.dump() << "\n";
+    std::error_code ec;
+    std::filesystem::rename(config_.status_file + ".tmp", config_.status_file, ec);
+  }
+  ring_.reset();
+  ipc::ShmRing::Remove(ring_name_);
+  // A second SIGTERM/SIGINT during the shutdown is pending: consume it before unblocking, or it
+  // would kill us now with the default action instead of the exit 0 below.
+  timespec zero{0, 0};
+  while (sigtimedwait(&set, nullptr, &zero) > 0) {
+  }
+  sigprocmask(SIG_SETMASK, &old, nullptr);
+  int total = 0;
+  for (const Child& c : children_) total += c.restarts;
+  std::printf("holocap supervise: stopped; %d restarts\n", total);
+  std::fflush(stdout);
+  return OkStatus();
+}
+
+}  // namespace
+
+Status RunSupervisor(const SupervisorConfig& config, const std::string& log_level) {
+  HOLOCAP_RETURN_IF_ERROR(config.Validate());
+  SupervisorLoop loop(config, log_level);
+  return loop.Run();
+}
+
+}  // namespace holocap::server

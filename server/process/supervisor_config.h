@@ -1,0 +1,55 @@
+// The one config of `holocap supervise` / `holocap serve --config` (configs/serve/demo.yaml):
+// the mesh ring, the reconstruct worker, the gateway and the supervision timings. Every error
+// names the file, line and key (core/config.h) and suggests a fix; unknown keys are errors.
+//
+// Example usage:
+//   HOLOCAP_ASSIGN_OR_RETURN(SupervisorConfig config, LoadSupervisorConfig("configs/serve/demo.yaml"));
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/status.h"
+#include "server/process/restart_policy.h"
+
+namespace holocap::server {
+
+struct SupervisorConfig {
+  std::string file;  // where it was read from, for messages
+
+  // ring: the mesh ring reconstruct → gateway.
+  std::string ring_name;               // "": holocap-<supervisor pid>-meshes
+  uint64_t ring_slot_bytes = 4 << 20;  // one encoded mesh (+ texture) must fit
+  uint32_t ring_slots = 8;
+
+  // reconstruct: the producer (for now a replay of a mesh folder or the built-in sample).
+  std::string meshes;      // "": the built-in sample
+  double fps = 0;          // 0: the manifest's (30 for the sample)
+  bool loop = true;
+  int position_bits = 12;
+
+  // gateway
+  uint16_t port = 8080;    // 0: a free port chosen once by the supervisor (kept across restarts)
+  std::string bind = "127.0.0.1";
+  std::string token;       // "": $HOLOCAP_TOKEN, else a random one (printed in the viewer URL)
+  std::string web;         // "": web/ of the source tree
+  std::vector<std::string> allow_origins;
+  int max_clients = 32;
+
+  // supervisor
+  int heartbeat_ms = 100;           // how often each child stamps its heartbeat
+  int heartbeat_timeout_ms = 1000;  // a running child silent this long is hung: SIGKILL, restart
+  int start_timeout_ms = 10000;     // a new child's first heartbeat must come within this
+  RestartPolicyOptions restart;     // restart_backoff_ms, restart_backoff_max_ms, min_uptime_ms
+  int stop_timeout_ms = 3000;       // SIGTERM → SIGKILL on shutdown
+  std::string status_file;          // "": none; else the health JSON, rewritten atomically
+  int status_interval_ms = 1000;
+
+  Status Validate() const;
+};
+
+// kNotFound when the file is missing; kInvalidArgument "<file>:<line>:<col>: key '<k>': …".
+Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path);
+
+}  // namespace holocap::server

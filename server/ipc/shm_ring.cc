@@ -10,6 +10,7 @@
 #include <boost/interprocess/mapped_region.hpp>
 #include <boost/interprocess/shared_memory_object.hpp>
 #include <climits>
+#include <cstddef>
 #include <cstring>
 #include <ctime>
 #include <new>
@@ -57,6 +58,12 @@ struct ShmRingLayout {
   alignas(64) std::atomic<uint32_t> futex_word;  // bumped on each commit; readers FUTEX_WAIT on it
   alignas(64) ReaderRecord readers[kMaxRingReaders];
 };
+
+// The layout docs/ipc.md documents.
+static_assert(offsetof(ShmRingLayout, slot_bytes) == 16 && offsetof(ShmRingLayout, total_bytes) == 32);
+static_assert(offsetof(ShmRingLayout, write_index) == 64 && offsetof(ShmRingLayout, abandoned_writes) == 96);
+static_assert(offsetof(ShmRingLayout, futex_word) == 128 && offsetof(ShmRingLayout, readers) == 192);
+static_assert(sizeof(ReaderRecord) == 64 && sizeof(ShmRingLayout) <= 4096);
 
 namespace {
 

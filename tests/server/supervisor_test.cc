@@ -23,6 +23,7 @@
 #include <boost/beast/websocket.hpp>
 #include <chrono>
 #include <optional>
+#include <regex>
 #include <thread>
 
 #include "server/gateway/stream_header.h"
@@ -120,10 +121,12 @@ class StreamClient {
 class SupervisorProcess {
  public:
   SupervisorProcess(const std::filesystem::path& config, const std::filesystem::path& dir,
-                    std::vector<std::string> extra_env = {})
+                    std::vector<std::string> extra_env = {}, std::vector<std::string> extra_args = {},
+                    const std::string& subcommand = "supervise")
       : out_(dir / "supervisor.out"), err_(dir / "supervisor.err") {
     const std::string bin = (holocap::testing::BinaryDir() / "bin/holocap").string();
-    std::vector<std::string> args = {bin, "supervise", "--config", config.string()};
+    std::vector<std::string> args = {bin, subcommand, "--config", config.string()};
+    args.insert(args.end(), extra_args.begin(), extra_args.end());
     std::vector<std::string> env;
     for (char** e = environ; *e; ++e) env.emplace_back(*e);
     for (std::string& x : extra_env) env.push_back(std::move(x));
@@ -314,6 +317,37 @@ TEST(SupervisorTest, SendsReadyWatchdogAndStoppingToNotifySocket) {
   const nlohmann::json health = nlohmann::json::parse(holocap::testing::ReadFile(dir / "status.json"));
   EXPECT_EQ(health["state"], "stopped");
   close(fd);
+}
+
+// `holocap serve --config` runs the supervisor, with --port and --token overriding the config;
+// a broken config fails with exit 1 and names the file and line.
+TEST(SupervisorTest, ServeWithConfigRunsTheSupervisedProcesses) {
+  holocap::testing::ScratchDir dir("holocap-supervisor-serve");
+  holocap::testing::WriteFile(dir / "broken.yaml", "format: holocap-serve\nring: {slots: 1}\n");
+  const std::string bin = (holocap::testing::BinaryDir() / "bin/holocap").string();
+  const std::string cmd = "timeout 30 " + bin + " serve --config " + (dir / "broken.yaml").string() + " 2>" +
+                          (dir / "err").string();
+  const int rc = std::system(cmd.c_str());
+  EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 1) << rc;
+  EXPECT_THAT(holocap::testing::ReadFile(dir / "err"), HasSubstr("broken.yaml:2:"));
+  EXPECT_THAT(holocap::testing::ReadFile(dir / "err"), HasSubstr("ring.slots"));
+
+  const std::string ring_name = RingName("serve");
+  const uint16_t port = FreePort();
+  // The config names another port and token; the command line wins.
+  std::string config = TestConfig(ring_name, 1, dir / "status.json");
+  config = std::regex_replace(config, std::regex(kToken), "not-the-token");
+  holocap::testing::WriteFile(dir / "serve.yaml", config);
+  SupervisorProcess serve(dir / "serve.yaml", dir.path(), {},
+                          {"--port", std::to_string(port), "--token", kToken}, "serve");
+  ASSERT_TRUE(WaitForChildren(ring_name, 20000ms).has_value()) << serve.Logs();
+  StreamClient client(port);
+  ASSERT_TRUE(client.Join()) << serve.Logs();
+  EXPECT_TRUE(client.NextFrameId().has_value());
+  EXPECT_THAT(serve.Logs(), HasSubstr(fmt::format("ws://127.0.0.1:{}/stream", port)));
+  const std::optional<int> status = serve.Stop();
+  ASSERT_TRUE(status.has_value());
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << serve.Logs();
 }
 
 TEST(SupervisorTest, KillNineGatewayAndReconstruct20TimesEach) {

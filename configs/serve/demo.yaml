@@ -11,8 +11,11 @@ ring:                     # the shared-memory mesh ring reconstruct -> gateway (
   slot_bytes: 4194304     # one encoded mesh + texture must fit (a 50k-triangle .drc is ~0.4 MB)
   slots: 8                # the producer overwrites the oldest slot; readers count what they skip
 
-reconstruct:              # the producer; for now a replay of meshes (the Pipeline comes later)
+reconstruct:              # the producer: a replay of meshes, or the non-rigid Pipeline on a sequence
   meshes: ""              # holocap reconstruct --out folder (manifest.json); "": built-in sample
+  sequence: ""            # a recorded sequence: reconstruct it live (raise start_timeout_ms: kernels
+                          #   compile and warm up before the first heartbeat); excludes meshes
+  pipeline_config: ""     # with sequence: configs/pipeline/reconstruct.yaml ("": defaults)
   fps: 0                  # 0: the manifest's fps (30 for the sample)
   loop: true
   position_bits: 12       # Draco quantisation

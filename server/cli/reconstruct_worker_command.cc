@@ -1,19 +1,32 @@
-// `holocap reconstruct-worker --ring NAME [--meshes DIR] [--fps F] [--loop]` (started by the
-// supervisor; hidden from --help): the reconstruct process as the producer of a mesh ring. For
-// now it replays a `holocap reconstruct` output folder (manifest.json) or the built-in sample
-// (server/process/mesh_playlist.h), each mesh Draco-encoded once at start, one ring message per
-// frame at the given fps; the live Pipeline will take the playlist's place. A restarted worker
-// resumes at the frame after the newest one in the ring, so frame ids keep increasing. It
-// stamps the ring's producer heartbeat at least every --heartbeat-ms. SIGINT/SIGTERM: exit 0.
+// `holocap reconstruct-worker --ring NAME [--meshes DIR | --sequence SEQ] [--fps F] [--loop]`
+// (started by the supervisor; hidden from --help): the reconstruct process as the producer of a
+// mesh ring, one ring message (server/ipc/mesh_message.h) per frame, at most --fps.
+// - Replay (default): a `holocap reconstruct` output folder (manifest.json) or the built-in sample
+//   (server/process/mesh_playlist.h), each mesh Draco-encoded once at start.
+// - --sequence SEQ: the real non-rigid Pipeline (server/pipeline.h) on each frame set of a
+//   recorded sequence, its output mesh Draco-encoded per frame (vertex colour; no atlas yet). A
+//   heartbeat thread keeps stamping while frames make progress, and stops once one frame takes
+//   longer than --stall-ms, so the supervisor sees a wedged device as a hang.
+// A restarted worker resumes at the frame after the newest one in the ring, so frame ids keep
+// increasing. It stamps the ring's producer heartbeat at least every --heartbeat-ms.
+// SIGINT/SIGTERM: exit 0.
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <atomic>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
 #include <thread>
 
+#include "atlas/atlas_kernels.h"
+#include "capture/sequence.h"
+#include "core/config.h"
+#include "core_cl/core_cl_kernels.h"
+#include "fusion/fusion_kernels.h"
+#include "server/pipeline.h"
+#include "solver/solver_kernels.h"
 #include "server/cli/command.h"
 #include "server/gateway/stream_server.h"
 #include "server/ipc/mesh_message.h"
@@ -44,27 +57,28 @@ class ReconstructWorkerCommand final : public Command {
     subcommand_->add_option("--heartbeat-ms", heartbeat_ms_, "Heartbeat period")
         ->check(CLI::Range(1, 60000))
         ->capture_default_str();
+    subcommand_->add_option("--sequence", sequence_, "Reconstruct this recorded sequence live with the Pipeline")
+        ->excludes("--meshes");
+    subcommand_->add_option("--pipeline-config", pipeline_config_,
+                            "With --sequence: reconstruct config (configs/pipeline/reconstruct.yaml)");
+    subcommand_->add_option("--stall-ms", stall_ms_,
+                            "With --sequence: stop heartbeats when one frame takes longer than this")
+        ->check(CLI::Range(1, 3600000))
+        ->capture_default_str();
   }
 
-  Status Run(const GlobalOptions&) override {
+  Status Run(const GlobalOptions& global) override {
     HOLOCAP_RETURN_IF_ERROR(WatchSupervisor());
     g_stop = 0;
     std::signal(SIGINT, OnWorkerStopSignal);
     std::signal(SIGTERM, OnWorkerStopSignal);
+    if (!sequence_.empty()) return RunPipeline(global);
     HOLOCAP_ASSIGN_OR_RETURN(const MeshPlaylist list,
                              LoadMeshPlaylist(meshes_, DracoOptions{.position_bits = position_bits_}));
     const double fps = fps_ > 0 ? fps_ : list.fps;
     const bool loop = loop_ || list.sample;
 
-    // Resume after the newest frame in the ring (a restart keeps the ids increasing).
-    uint64_t frame_id = 0;
-    {
-      Result<ipc::ShmRingReader> peek = ipc::ShmRingReader::Attach(ring_, -1);
-      if (!peek.ok()) return peek.status().WithContext("reconstruct-worker --ring");
-      std::string payload;
-      if (peek->ReadLatest(&payload))
-        if (Result<ipc::MeshMessage> m = ipc::DecodeMeshMessage(payload); m.ok()) frame_id = m->frame_id + 1;
-    }
+    HOLOCAP_ASSIGN_OR_RETURN(uint64_t frame_id, ResumeFrameId());
     Result<ipc::ShmRingProducer> attached = ipc::ShmRingProducer::Attach(ring_);
     if (!attached.ok()) return attached.status().WithContext("reconstruct-worker --ring");
     ipc::ShmRingProducer producer = std::move(attached).value();
@@ -101,6 +115,112 @@ class ReconstructWorkerCommand final : public Command {
   }
 
  private:
+  // The frame after the newest one in the ring (a restart keeps the ids increasing), or 0.
+  Result<uint64_t> ResumeFrameId() const {
+    Result<ipc::ShmRingReader> peek = ipc::ShmRingReader::Attach(ring_, -1);
+    if (!peek.ok()) return peek.status().WithContext("reconstruct-worker --ring");
+    std::string payload;
+    if (peek->ReadLatest(&payload))
+      if (Result<ipc::MeshMessage> m = ipc::DecodeMeshMessage(payload); m.ok()) return m->frame_id + 1;
+    return uint64_t{0};
+  }
+
+  Status RunPipeline(const GlobalOptions& global) {
+    HOLOCAP_ASSIGN_OR_RETURN(auto reader, capture::SequenceReader::Open(sequence_));
+    const int64_t count = static_cast<int64_t>(reader->rows().size());
+    if (count == 0) return InvalidArgumentError(fmt::format("--sequence {}: the sequence has no frames", sequence_));
+    Result<Config> config =
+        pipeline_config_.empty() ? Config::Parse("{}", "(defaults)") : Config::Load(pipeline_config_);
+    if (!config.ok()) return config.status().WithContext("--pipeline-config");
+    // Vertex colour only: the gateway does not forward atlas bytes yet.
+    HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride("output.texture=false"));
+    HOLOCAP_ASSIGN_OR_RETURN(ReconstructOptions options, ParseReconstructOptions(config->root()));
+    HOLOCAP_ASSIGN_OR_RETURN(cl::Context ctx, cl::Context::Create({.device_index = global.device}));
+    HOLOCAP_ASSIGN_OR_RETURN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(),
+                                                                               fusion::EmbeddedKernels(),
+                                                                               solver::EmbeddedKernels(),
+                                                                               atlas::EmbeddedKernels()}));
+    HOLOCAP_RETURN_IF_ERROR(registry->WarmUp());
+    HOLOCAP_ASSIGN_OR_RETURN(auto pipeline, Pipeline::CreateReconstruct(*registry, reader->rig(), options));
+    const double fps = fps_ > 0 ? fps_ : (reader->info().fps > 0 ? reader->info().fps : 30.0);
+    const DracoOptions draco{.position_bits = position_bits_};
+
+    HOLOCAP_ASSIGN_OR_RETURN(uint64_t frame_id, ResumeFrameId());
+    Result<ipc::ShmRingProducer> attached = ipc::ShmRingProducer::Attach(ring_);  // ready: first heartbeat
+    if (!attached.ok()) return attached.status().WithContext("reconstruct-worker --ring");
+    ipc::ShmRingProducer producer = std::move(attached).value();
+    spdlog::info("reconstruct-worker: Pipeline on '{}' ({} frames, {} sensors, {}) into ring {} (generation {}), "
+                 "from frame {}",
+                 reader->info().name, count, reader->rig().sensors.size(), ctx.info().name, ring_,
+                 producer.generation(), frame_id);
+
+    // Heartbeats while frames make progress; a frame stuck past --stall-ms silences them.
+    std::atomic<uint64_t> progress_ns{ipc::MonotonicNowNs()};
+    std::atomic<bool> done{false};
+    std::thread beater([&] {
+      while (!done.load()) {
+        if (ipc::MonotonicNowNs() - progress_ns.load() < static_cast<uint64_t>(stall_ms_) * 1'000'000ull)
+          producer.Heartbeat();
+        std::this_thread::sleep_for(std::chrono::milliseconds(heartbeat_ms_));
+      }
+    });
+    const auto period = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(1.0 / fps));
+    auto next = std::chrono::steady_clock::now();
+    uint64_t written = 0, skipped = 0;
+    Status result = OkStatus();
+    ipc::MeshMessage message;
+    while (!g_stop) {
+      if (!loop_ && frame_id >= static_cast<uint64_t>(count)) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(heartbeat_ms_));
+        progress_ns = ipc::MonotonicNowNs();
+        continue;
+      }
+      const int64_t f = static_cast<int64_t>(frame_id % static_cast<uint64_t>(count));
+      const double t = reader->rows()[f].time_ns * 1e-9;
+      Result<capture::FrameSet> set = reader->ReadFrameSet(f);
+      TriangleMesh mesh;
+      Result<FrameReport> r = set.ok() ? pipeline->ProcessFrame(*set, t, &mesh) : Result<FrameReport>(set.status());
+      progress_ns = ipc::MonotonicNowNs();
+      if (!r.ok() && r.status().code() != StatusCode::kInvalidArgument && r.status().code() != StatusCode::kDataLoss &&
+          r.status().code() != StatusCode::kNotFound) {
+        result = r.status().WithContext(fmt::format("--sequence frame {}", f));  // a device error: restart us
+        break;
+      }
+      if (r.ok() && !mesh.vertices.empty()) {
+        Result<DracoMesh> drc = EncodeDracoMesh(mesh, draco);
+        if (!drc.ok()) {
+          result = drc.status().WithContext(fmt::format("--sequence frame {}", f));
+          break;
+        }
+        message.frame_id = frame_id;
+        message.capture_time_ns = RealtimeNowNs();
+        message.mesh = std::move(drc).value();
+        result = producer.Write(ipc::EncodeMeshMessage(message));
+        if (!result.ok()) break;
+        ++written;
+      } else {
+        ++skipped;  // a damaged frame or no surface: reported, no mesh
+        spdlog::warn("reconstruct-worker: frame {}: no mesh ({})", f, r.ok() ? "no surface" : r.status().ToString());
+      }
+      ++frame_id;
+      next += period;
+      const auto now = std::chrono::steady_clock::now();
+      if (now < next) std::this_thread::sleep_for(next - now);
+      else next = now;  // slower than --fps: run as fast as the Pipeline allows
+    }
+    done = true;
+    beater.join();
+    std::printf("holocap reconstruct-worker: stopped; %llu meshes written, %llu frames without a mesh, next frame "
+                "%llu\n",
+                static_cast<unsigned long long>(written), static_cast<unsigned long long>(skipped),
+                static_cast<unsigned long long>(frame_id));
+    std::fflush(stdout);
+    return result;
+  }
+
+  std::string sequence_, pipeline_config_;
+  int stall_ms_ = 30000;
   std::string ring_;
   std::string meshes_;
   double fps_ = 0;

@@ -160,6 +160,18 @@ Status SupervisorLoop::Prepare() {
     rec.args.push_back("--meshes");
     rec.args.push_back(config_.meshes);
   }
+  if (!config_.sequence.empty()) {
+    rec.args.push_back("--sequence");
+    rec.args.push_back(config_.sequence);
+    // A frame may take longer than a heartbeat on PoCL; the worker's own stall limit is then the
+    // hang detector (its heartbeat thread stops), set to the start timeout.
+    rec.args.push_back("--stall-ms");
+    rec.args.push_back(std::to_string(config_.start_timeout_ms));
+    if (!config_.pipeline_config.empty()) {
+      rec.args.push_back("--pipeline-config");
+      rec.args.push_back(config_.pipeline_config);
+    }
+  }
   if (config_.loop) rec.args.push_back("--loop");
 
   Child gw{.name = "gateway", .policy = RestartPolicy(config_.restart)};

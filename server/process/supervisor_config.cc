@@ -83,9 +83,16 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
     }
   }
   HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode rec,
-                           Section(root, "reconstruct", {"meshes", "fps", "loop", "position_bits"}));
+                           Section(root, "reconstruct", {"meshes", "sequence", "pipeline_config", "fps", "loop",
+                                                         "position_bits"}));
   if (rec.IsMap()) {
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "meshes", &c.meshes));
+    HOLOCAP_RETURN_IF_ERROR(Read(rec, "sequence", &c.sequence));
+    HOLOCAP_RETURN_IF_ERROR(Read(rec, "pipeline_config", &c.pipeline_config));
+    if (!c.meshes.empty() && !c.sequence.empty()) {
+      HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode n, rec.Child("sequence"));
+      return n.Error("set either reconstruct.meshes (replay) or reconstruct.sequence (the Pipeline), not both");
+    }
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "fps", &c.fps));
     if (!(c.fps >= 0 && c.fps <= 1000)) {
       HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode n, rec.Child("fps"));

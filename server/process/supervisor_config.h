@@ -23,8 +23,11 @@ struct SupervisorConfig {
   uint64_t ring_slot_bytes = 4 << 20;  // one encoded mesh (+ texture) must fit
   uint32_t ring_slots = 8;
 
-  // reconstruct: the producer (for now a replay of a mesh folder or the built-in sample).
-  std::string meshes;      // "": the built-in sample
+  // reconstruct: the producer: a replay of a mesh folder or the built-in sample, or the Pipeline
+  // on a recorded sequence.
+  std::string meshes;      // "": the built-in sample (unless sequence is set)
+  std::string sequence;    // a sequence folder: run the non-rigid Pipeline on it (excludes meshes)
+  std::string pipeline_config;  // with sequence: configs/pipeline/reconstruct.yaml ("": defaults)
   double fps = 0;          // 0: the manifest's (30 for the sample)
   bool loop = true;
   int position_bits = 12;

@@ -241,8 +241,7 @@ std::string StressPayload(uint64_t index, std::mt19937* rng) {
   const uint32_t seed = (*rng)();
   std::memcpy(s.data() + 8, &seed, 4);
   std::memcpy(s.data() + 12, &len, 4);
-  std::mt19937 fill(seed);
-  for (uint32_t i = 0; i < len; ++i) s[16 + i] = static_cast<char>(fill() & 0xff);
+  for (uint32_t i = 0; i < len; ++i) s[16 + i] = static_cast<char>((seed >> (8 * (i % 4))) + i * 131u);
   uint64_t sum = 1469598103934665603ull;  // FNV-1a
   for (size_t i = 0; i < 16 + len; ++i) sum = (sum ^ static_cast<uint8_t>(s[i])) * 1099511628211ull;
   std::memcpy(s.data() + 16 + len, &sum, 8);

@@ -26,6 +26,7 @@
 #include <regex>
 #include <thread>
 
+#include "server/gateway/draco_mesh_codec.h"
 #include "server/gateway/stream_header.h"
 #include "server/ipc/shm_ring.h"
 #include "server/process/restart_policy.h"
@@ -97,8 +98,8 @@ class StreamClient {
     return true;
   }
 
-  // The next mesh frame's id, or nullopt on error/timeout.
-  std::optional<uint64_t> NextFrameId() {
+  // The next mesh frame's id, or nullopt on error/timeout; `message` receives the whole message.
+  std::optional<uint64_t> NextFrameId(std::string* message = nullptr) {
     for (int i = 0; i < 20; ++i) {
       std::string m;
       bool text = true;
@@ -106,6 +107,7 @@ class StreamClient {
       if (text) continue;
       Result<StreamHeader> h = DecodeStreamHeader(m);
       if (!h.ok()) return std::nullopt;
+      if (message) *message = std::move(m);
       return h->frame_id;
     }
     return std::nullopt;
@@ -348,6 +350,61 @@ TEST(SupervisorTest, ServeWithConfigRunsTheSupervisedProcesses) {
   const std::optional<int> status = serve.Stop();
   ASSERT_TRUE(status.has_value());
   EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << serve.Logs();
+}
+
+// The reconstruct worker on the real Pipeline (reconstruct.sequence): a 2-frame simulated take
+// of the small studio is reconstructed in the worker process, and the client decodes the
+// subject (CesiumMan, about 1.5 m tall) from the stream.
+TEST(SupervisorTest, ReconstructWorkerStreamsPipelineMeshesOfASequence) {
+  holocap::testing::ScratchDir dir("holocap-supervisor-pipeline");
+  const std::string bin = (holocap::testing::BinaryDir() / "bin/holocap").string();
+  const std::string seq = (dir / "seq").string();
+  const std::string simulate = bin + " -q simulate --rig " +
+                               (holocap::testing::SourceDir() / "configs/rig/studio8-small.yaml").string() +
+                               " --subject cesiumman --frames 2 --out " + seq;
+  ASSERT_EQ(std::system(simulate.c_str()), 0);
+  const std::string ring_name = RingName("pipeline");
+  const uint16_t port = FreePort();
+  std::string config = TestConfig(ring_name, port, dir / "status.json");
+  config = std::regex_replace(config, std::regex("reconstruct: \\{fps: 30\\}"),
+                              "reconstruct: {sequence: " + seq + ", loop: false}");
+  config = std::regex_replace(config, std::regex("start_timeout_ms: 15000"), "start_timeout_ms: 300000");
+  ASSERT_THAT(config, HasSubstr("sequence: "));
+  holocap::testing::WriteFile(dir / "serve.yaml", config);
+  SupervisorProcess sup(dir / "serve.yaml", dir.path());
+  std::optional<ipc::ShmRing> ring;
+  const auto deadline = std::chrono::steady_clock::now() + 280s;
+  while (std::chrono::steady_clock::now() < deadline && sup.Alive()) {
+    if (!ring) {
+      Result<ipc::ShmRing> opened = ipc::ShmRing::Open(ring_name);
+      if (opened.ok()) ring = std::move(opened).value();
+    }
+    if (ring && ring->Snapshot().write_index >= 2) break;
+    std::this_thread::sleep_for(50ms);
+  }
+  ASSERT_TRUE(ring && ring->Snapshot().write_index >= 2) << sup.Logs();
+  StreamClient client(port);
+  ASSERT_TRUE(client.Join()) << sup.Logs();
+  std::string message;
+  const std::optional<uint64_t> id = client.NextFrameId(&message);
+  ASSERT_TRUE(id.has_value());
+  EXPECT_EQ(*id, 1u);  // the newest of the two frames, offered on join
+  ASSERT_OK_AND_ASSIGN(const StreamHeader h, DecodeStreamHeader(message));
+  ASSERT_OK_AND_ASSIGN(const TriangleMesh mesh,
+                       DecodeDracoMesh(std::string_view(message).substr(kStreamHeaderBytes, h.geometry_bytes)));
+  EXPECT_GT(mesh.vertices.size(), 500u);
+  EXPECT_EQ(mesh.colors.size(), mesh.vertices.size());
+  float lo = 1e9f, hi = -1e9f;
+  for (const Eigen::Vector3f& v : mesh.vertices) {
+    lo = std::min(lo, v.y());
+    hi = std::max(hi, v.y());
+  }
+  EXPECT_GT(hi - lo, 1.0f) << "the subject's height (+Y up)";
+  EXPECT_LT(hi - lo, 2.5f);
+  EXPECT_EQ(ring->Snapshot().producer_generation, 1u) << "the worker restarted:\n" << sup.Logs();
+  const std::optional<int> status = sup.Stop();
+  ASSERT_TRUE(status.has_value());
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << sup.Logs();
 }
 
 TEST(SupervisorTest, KillNineGatewayAndReconstruct20TimesEach) {

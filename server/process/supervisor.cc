@@ -39,13 +39,16 @@ std::string RandomToken() {
   return t;
 }
 
-// A free TCP port on `bind` (bound once and released), so a restarted gateway gets the same one.
-Result<uint16_t> PickFreePort(const std::string& bind) {
+// Binds `bind`:`port` once and releases it (port 0: any free one, so a restarted gateway gets the
+// same); returns the port. kUnavailable when it is taken, before any child starts.
+Result<uint16_t> ReservePort(const std::string& bind, uint16_t port) {
   const int fd = socket(AF_INET, SOCK_STREAM, 0);
   if (fd < 0) return UnavailableError(fmt::format("socket: {}", std::strerror(errno)));
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
-  addr.sin_port = 0;
+  addr.sin_port = htons(port);
+  const int one = 1;
+  setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one));  // as the gateway binds
   if (inet_pton(AF_INET, bind.c_str(), &addr.sin_addr) != 1) {
     close(fd);
     return InvalidArgumentError(fmt::format("gateway.bind '{}': not an IPv4 address", bind));
@@ -55,7 +58,9 @@ Result<uint16_t> PickFreePort(const std::string& bind) {
       getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len) != 0) {
     const std::string err = std::strerror(errno);
     close(fd);
-    return UnavailableError(fmt::format("gateway.bind {}: cannot bind a free port: {}", bind, err));
+    return UnavailableError(fmt::format("gateway {}:{}: cannot listen: {} (port in use? set gateway.port or --port "
+                                        "to another, or 0 for any)",
+                                        bind, port, err));
   }
   close(fd);
   return ntohs(addr.sin_port);
@@ -130,9 +135,7 @@ Status SupervisorLoop::Prepare() {
     token_ = RandomToken();
     printed_token_ = true;
   }
-  if (config_.port == 0) {
-    HOLOCAP_ASSIGN_OR_RETURN(config_.port, PickFreePort(config_.bind));
-  }
+  HOLOCAP_ASSIGN_OR_RETURN(config_.port, ReservePort(config_.bind, config_.port));
   double fps = config_.fps;
   if (fps <= 0 && !config_.meshes.empty()) {
     std::filesystem::path manifest = config_.meshes;

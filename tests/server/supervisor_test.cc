@@ -334,6 +334,19 @@ TEST(SupervisorTest, ServeWithConfigRunsTheSupervisedProcesses) {
   EXPECT_THAT(holocap::testing::ReadFile(dir / "err"), HasSubstr("broken.yaml:2:"));
   EXPECT_THAT(holocap::testing::ReadFile(dir / "err"), HasSubstr("ring.slots"));
 
+  // A taken port fails at once, before any child starts, with a hint.
+  {
+    net::io_context ioc;
+    tcp::acceptor taken(ioc, tcp::endpoint(net::ip::make_address("127.0.0.1"), 0));
+    holocap::testing::WriteFile(dir / "taken.yaml", TestConfig(RingName("taken"), taken.local_endpoint().port(),
+                                                               dir / "taken.json"));
+    const std::string taken_cmd = "timeout 30 " + bin + " serve --config " + (dir / "taken.yaml").string() + " 2>" +
+                                  (dir / "taken.err").string() + " >/dev/null";
+    const int taken_rc = std::system(taken_cmd.c_str());
+    EXPECT_TRUE(WIFEXITED(taken_rc) && WEXITSTATUS(taken_rc) == 1) << taken_rc;
+    EXPECT_THAT(holocap::testing::ReadFile(dir / "taken.err"), HasSubstr("port in use"));
+  }
+
   const std::string ring_name = RingName("serve");
   const uint16_t port = FreePort();
   // The config names another port and token; the command line wins.

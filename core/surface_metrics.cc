@@ -1,5 +1,8 @@
 #include "core/surface_metrics.h"
 
+#include <Eigen/Geometry>
+#include <tuple>
+
 #include <algorithm>
 #include <cmath>
 #include <thread>
@@ -10,9 +13,12 @@
 namespace holocap {
 namespace {
 
-// Distances from every point to `surface`, split over threads.
-std::vector<double> DistancesTo(const MeshDistance& surface, const std::vector<Eigen::Vector3d>& points) {
+// Distances from every point to `surface`, split over threads; the closest triangles too when
+// `triangles` is given.
+std::vector<double> DistancesTo(const MeshDistance& surface, const std::vector<Eigen::Vector3d>& points,
+                                std::vector<int>* triangles = nullptr) {
   std::vector<double> out(points.size());
+  if (triangles) triangles->assign(points.size(), -1);
   const size_t threads = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 16);
   const size_t chunk = (points.size() + threads - 1) / threads;
   std::vector<std::thread> pool;
@@ -20,7 +26,11 @@ std::vector<double> DistancesTo(const MeshDistance& surface, const std::vector<E
     const size_t begin = t * chunk, end = std::min(points.size(), begin + chunk);
     if (begin >= end) break;
     pool.emplace_back([&, begin, end] {
-      for (size_t i = begin; i < end; ++i) out[i] = surface.Distance(points[i]);
+      for (size_t i = begin; i < end; ++i) {
+        const MeshDistance::Closest c = surface.Query(points[i]);
+        out[i] = c.distance;
+        if (triangles) (*triangles)[i] = c.triangle;
+      }
     });
   }
   for (std::thread& th : pool) th.join();
@@ -41,9 +51,63 @@ Result<SurfaceDistances> ComputeSurfaceDistances(const TriangleMesh& output, con
   Result<MeshDistance> gt_surface = MeshDistance::Build(ground_truth);
   if (!gt_surface.ok()) return gt_surface.status().WithContext("ground-truth mesh");
   SurfaceDistances d;
-  d.accuracy_m = DistancesTo(*gt_surface, output_samples->points);
+  d.accuracy_m = DistancesTo(*gt_surface, output_samples->points, &d.accuracy_gt_triangle);
   d.completeness_m = DistancesTo(*output_surface, gt_samples->points);
   return d;
+}
+
+std::vector<double> TriangleCurvature(const TriangleMesh& mesh) {
+  const size_t nf = mesh.triangles.size();
+  std::vector<Eigen::Vector3d> normal(nf), centre(nf);
+  for (size_t f = 0; f < nf; ++f) {
+    const Eigen::Vector3i& t = mesh.triangles[f];
+    const Eigen::Vector3d a = mesh.vertices[t[0]].cast<double>(), b = mesh.vertices[t[1]].cast<double>(),
+                          c = mesh.vertices[t[2]].cast<double>();
+    normal[f] = (b - a).cross(c - a);
+    const double len = normal[f].norm();
+    normal[f] = len > 0 ? Eigen::Vector3d(normal[f] / len) : Eigen::Vector3d::Zero();
+    centre[f] = (a + b + c) / 3.0;
+  }
+  // Edges by (min, max) vertex: sort the 3·#F half-edges so the two faces of an edge are adjacent.
+  std::vector<std::tuple<int, int, int>> edges;
+  edges.reserve(3 * nf);
+  for (size_t f = 0; f < nf; ++f)
+    for (int k = 0; k < 3; ++k) {
+      const int u = mesh.triangles[f][k], v = mesh.triangles[f][(k + 1) % 3];
+      edges.emplace_back(std::min(u, v), std::max(u, v), static_cast<int>(f));
+    }
+  std::sort(edges.begin(), edges.end());
+  std::vector<double> out(nf, 0.0);
+  for (size_t i = 0; i < edges.size();) {
+    size_t j = i;
+    while (j < edges.size() && std::get<0>(edges[j]) == std::get<0>(edges[i]) &&
+           std::get<1>(edges[j]) == std::get<1>(edges[i]))
+      ++j;
+    for (size_t a = i; a < j; ++a)
+      for (size_t b = a + 1; b < j; ++b) {
+        const int fa = std::get<2>(edges[a]), fb = std::get<2>(edges[b]);
+        if (normal[fa].isZero() || normal[fb].isZero()) continue;
+        const double dist = (centre[fa] - centre[fb]).norm();
+        if (!(dist > 0)) continue;
+        const double angle = std::acos(std::clamp(normal[fa].dot(normal[fb]), -1.0, 1.0));
+        out[fa] = std::max(out[fa], angle / dist);
+        out[fb] = std::max(out[fb], angle / dist);
+      }
+    i = j;
+  }
+  return out;
+}
+
+SurfaceDistances SelectAccuracy(const SurfaceDistances& distances, const std::vector<bool>& region) {
+  SurfaceDistances out;
+  for (size_t i = 0; i < distances.accuracy_m.size() && i < distances.accuracy_gt_triangle.size(); ++i) {
+    const int t = distances.accuracy_gt_triangle[i];
+    if (t >= 0 && static_cast<size_t>(t) < region.size() && region[t]) {
+      out.accuracy_m.push_back(distances.accuracy_m[i]);
+      out.accuracy_gt_triangle.push_back(t);
+    }
+  }
+  return out;
 }
 
 double Quantile(std::vector<double> values, double q) {
@@ -72,6 +136,7 @@ SurfaceMetrics SummarizeSurfaceDistances(const SurfaceDistances& d) {
     m.accuracy_max_mm = 1e3 * max;
     m.accuracy_median_mm = 1e3 * Quantile(d.accuracy_m, 0.5);
     m.accuracy_p95_mm = 1e3 * Quantile(d.accuracy_m, 0.95);
+    m.accuracy_p999_mm = 1e3 * Quantile(d.accuracy_m, 0.999);
   }
   if (!d.completeness_m.empty()) {
     int64_t within5 = 0, within10 = 0;

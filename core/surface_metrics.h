@@ -26,6 +26,7 @@ struct SurfaceDistanceOptions {
 struct SurfaceDistances {
   std::vector<double> accuracy_m;      // output samples → GT surface, #num_samples
   std::vector<double> completeness_m;  // GT samples → output surface, #num_samples
+  std::vector<int> accuracy_gt_triangle;  // per accuracy sample: the GT triangle it is closest to
 };
 
 // Summary statistics of SurfaceDistances, in millimetres and fractions.
@@ -35,6 +36,7 @@ struct SurfaceMetrics {
   double accuracy_rms_mm = 0;
   double accuracy_median_mm = 0;
   double accuracy_p95_mm = 0;
+  double accuracy_p999_mm = 0;   // 99.9th percentile: spikes
   double accuracy_max_mm = 0;
   int64_t completeness_samples = 0;
   double completeness_5mm = 0;   // fraction in [0, 1] of GT samples within 5 mm of the output
@@ -51,6 +53,15 @@ Result<SurfaceDistances> ComputeSurfaceDistances(const TriangleMesh& output, con
 // the accuracy distances; completeness fractions at 5 and 10 mm. Pass several frames' distances
 // concatenated to get pooled overall numbers. Empty inputs give zero counts and zero values.
 SurfaceMetrics SummarizeSurfaceDistances(const SurfaceDistances& distances);
+
+// Per triangle, a discrete curvature in 1/m: the largest angle (radians) between its face normal
+// and that of a triangle sharing an edge, divided by the distance between their centroids
+// (0 for a triangle without edge neighbours or a degenerate one). `holocap eval` marks the GT
+// triangles at or above a quantile of it as the high-curvature region.
+std::vector<double> TriangleCurvature(const TriangleMesh& mesh);
+
+// The accuracy distances of the samples whose GT triangle is in `region` (#GT triangles).
+SurfaceDistances SelectAccuracy(const SurfaceDistances& distances, const std::vector<bool>& region);
 
 // The q-quantile (q in [0, 1]) of `values` with linear interpolation (numpy's default); 0 if empty.
 double Quantile(std::vector<double> values, double q);

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 
 #include "capture/simulator/subject.h"
 #include "core/cl/cl_status.h"
@@ -44,6 +45,8 @@ Status DetailLayerOptions::Validate() const {
   HOLOCAP_RETURN_IF_ERROR(InRange(min_normal_dot, "min_normal_dot", 0.0f, 1.0f));
   HOLOCAP_RETURN_IF_ERROR(InRange(visibility_m, "visibility_m", 0.0f, 1.0f));
   HOLOCAP_RETURN_IF_ERROR(InRange(max_offset_m, "max_offset_m", 0.0f, 0.1f));
+  if (splat_px < 0 || splat_px > 4)
+    return InvalidArgumentError(fmt::format("detail.splat_px = {}: must be in [0, 4]", splat_px));
   if (edge_radius_px < 0 || edge_radius_px > 8)
     return InvalidArgumentError(fmt::format("detail.edge_radius_px = {}: must be in [0, 8]", edge_radius_px));
   return InRange(edge_step_m, "edge_step_m", 0.0f, 1.0f);
@@ -58,6 +61,7 @@ Result<DetailLayer> DetailLayer::Create(cl::ProgramRegistry& registry, const Det
     HOLOCAP_ASSIGN_OR_RETURN(*k, registry.GetKernel("detail_layer", name, {}));
     return OkStatus();
   };
+  HOLOCAP_RETURN_IF_ERROR(get("detail_zbuffer", &d.zbuffer_));
   HOLOCAP_RETURN_IF_ERROR(get("detail_allocate", &d.allocate_));
   HOLOCAP_RETURN_IF_ERROR(get("detail_update", &d.update_));
   HOLOCAP_RETURN_IF_ERROR(get("detail_extract", &d.extract_));
@@ -69,8 +73,8 @@ void DetailLayer::Reset() {
   for (auto& [sensor, layer] : layers_) layer.previous_rays = -1;
 }
 
-Status DetailLayer::Update(cl::ProgramRegistry& registry, const DeviceViews& views, const TsdfVolume& volume,
-                           const DetailMotion* motion, DetailReport* report) {
+Status DetailLayer::Update(const DeviceViews& views, const TriangleMesh& mesh, const DetailMotion* motion,
+                           DetailReport* report) {
   DetailReport scratch;
   DetailReport& rep = report ? *report : scratch;
   rep.rays = rep.rays_dropped = rep.resampled_rays = 0;
@@ -103,7 +107,26 @@ Status DetailLayer::Update(cl::ProgramRegistry& registry, const DeviceViews& vie
   const auto gi = TransformRows(motion ? motion->current->global.inverse() : Transform::Identity());
   const auto gp = TransformRows(motion ? motion->previous->global : Transform::Identity());
 
-  last_views_.clear();
+  // The coarse mesh, uploaded once for the z-buffers and for Apply.
+  const size_t nv = mesh.vertices.size();
+  if (mesh.normals.size() != nv)
+    return InvalidArgumentError(
+        fmt::format("DetailLayer::Update: the mesh has {} vertices but {} normals", nv, mesh.normals.size()));
+  if (vertices_.count() < std::max<size_t>(nv, 1)) {
+    HOLOCAP_ASSIGN_OR_RETURN(vertices_, cl::Buffer<cl::Float4>::Create(context_, std::max<size_t>(nv, 1)));
+    HOLOCAP_ASSIGN_OR_RETURN(normals_, cl::Buffer<cl::Float4>::Create(context_, std::max<size_t>(nv, 1)));
+  }
+  if (nv > 0) {
+    std::vector<cl::Float4> v4(nv), n4(nv);
+    for (size_t i = 0; i < nv; ++i) {
+      v4[i] = {mesh.vertices[i].x(), mesh.vertices[i].y(), mesh.vertices[i].z(), 1.0f};
+      n4[i] = {mesh.normals[i].x(), mesh.normals[i].y(), mesh.normals[i].z(), 0.0f};
+    }
+    HOLOCAP_RETURN_IF_ERROR(vertices_.Write(context_, std::span<const cl::Float4>(v4)));
+    HOLOCAP_RETURN_IF_ERROR(normals_.Write(context_, std::span<const cl::Float4>(n4)));
+  }
+  mesh_vertices_ = nv;
+
   if (counters_.count() < std::max<size_t>(views.views.size(), 1)) {
     HOLOCAP_ASSIGN_OR_RETURN(counters_, cl::Buffer<cl_int>::Create(context_, std::max<size_t>(views.views.size(), 1)));
   }
@@ -112,7 +135,6 @@ Status DetailLayer::Update(cl::ProgramRegistry& registry, const DeviceViews& vie
   for (size_t vi = 0; vi < views.views.size(); ++vi) {
     const DeviceView& view = views.views[vi];
     const ViewLevel& l = view.levels[0];
-    last_views_.push_back(view.sensor_index);
     ViewLayer& layer = layers_[view.sensor_index];
     const size_t n = static_cast<size_t>(l.width) * l.height;
     if (layer.width != l.width || layer.height != l.height) {
@@ -127,21 +149,28 @@ Status DetailLayer::Update(cl::ProgramRegistry& registry, const DeviceViews& vie
                                  cl::Buffer<cl_float>::Create(context_, static_cast<size_t>(o.max_rays) * o.samples * 2));
       }
       HOLOCAP_ASSIGN_OR_RETURN(layer.detail_depth, cl::Buffer<cl_float>::Create(context_, n));
+      HOLOCAP_ASSIGN_OR_RETURN(layer.zbuf, cl::Buffer<cl_uint>::Create(context_, n));
     }
+    const auto wd = TransformRows(view.world_T_depth);
+    const auto dw = TransformRows(view.world_T_depth.inverse());
     // The coarse surface in this view: d̄.
-    HOLOCAP_RETURN_IF_ERROR(Raycast(registry, volume, l.camera, view.world_T_depth, {}, &layer.coarse));
+    HOLOCAP_RETURN_IF_ERROR(layer.zbuf.Fill(context_, 0xFFFFFFFFu));
+    if (nv > 0) {
+      HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(zbuffer_, vertices_.get(), normals_.get(), static_cast<cl_int>(nv),
+                                                l.camera_buffer.get(), dw[0], dw[1], dw[2],
+                                                static_cast<cl_int>(o.splat_px), layer.zbuf.get()));
+      HOLOCAP_RETURN_IF_ERROR(Launch(context_, zbuffer_, nv));
+    }
     const bool have_previous = motion != nullptr && layer.previous_rays >= 0 &&
                                layer.world_T_depth.isApprox(view.world_T_depth, 1e-6);
     const int prev = layer.current, cur = 1 - layer.current;
     const cl_int slot = static_cast<cl_int>(vi);
-    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(allocate_, layer.coarse.vertex.get(), static_cast<cl_int>(n),
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(allocate_, layer.zbuf.get(), static_cast<cl_int>(n),
                                               static_cast<cl_int>(o.max_rays), counters_.get(), slot,
                                               layer.ray_of_pixel[cur].get(), layer.ray_depth[cur].get(),
                                               layer.ray_pixel[cur].get()));
     HOLOCAP_RETURN_IF_ERROR(Launch(context_, allocate_, n));
     resampled.push_back(have_previous);
-    const auto wd = TransformRows(view.world_T_depth);
-    const auto dw = TransformRows(view.world_T_depth.inverse());
     const cl::Buffer<cl_int4>* pixel_nodes = motion ? motion->pixel_nodes[vi] : nullptr;
     const cl::Buffer<cl::Float4>* pixel_weights = motion ? motion->pixel_weights[vi] : nullptr;
     if (motion && (pixel_nodes == nullptr || pixel_weights == nullptr || pixel_nodes->count() != n ||
@@ -156,7 +185,7 @@ Status DetailLayer::Update(cl::ProgramRegistry& registry, const DeviceViews& vie
           l.camera_buffer.get(), wd[0], wd[1], wd[2], dw[0], dw[1], dw[2], l.depth_m.get(), l.normal.get(),
           static_cast<cl_int>(have_previous ? 1 : 0), layer.ray_of_pixel[prev].get(), layer.ray_depth[prev].get(),
           layer.samples[prev].get(), pixel_nodes ? pixel_nodes->get() : layer.ray_of_pixel[cur].get(),
-          pixel_weights ? pixel_weights->get() : layer.coarse.vertex.get(), nodes_current_.get(),
+          pixel_weights ? pixel_weights->get() : layer.ray_of_pixel[cur].get(), nodes_current_.get(),
           nodes_previous_.get(), gi[0], gi[1], gi[2], gp[0], gp[1], gp[2], static_cast<cl_int>(o.samples),
           o.spacing_m, o.truncation_m, o.max_weight, o.min_incidence, static_cast<cl_int>(motion ? 1 : 0),
           layer.samples[cur].get()));
@@ -197,17 +226,11 @@ Status DetailLayer::Apply(const DeviceViews& views, TriangleMesh* mesh, DetailRe
   if (mesh->normals.size() != nv)
     return InvalidArgumentError(fmt::format("DetailLayer::Apply: the mesh has {} vertices but {} normals", nv,
                                             mesh->normals.size()));
+  if (nv != mesh_vertices_)
+    return InvalidArgumentError(fmt::format(
+        "DetailLayer::Apply: the mesh has {} vertices but Update was given {}; pass the same mesh", nv, mesh_vertices_));
   const DetailLayerOptions& o = options_;
-  std::vector<cl::Float4> v4(nv), n4(nv);
-  for (size_t i = 0; i < nv; ++i) {
-    v4[i] = {mesh->vertices[i].x(), mesh->vertices[i].y(), mesh->vertices[i].z(), 1.0f};
-    n4[i] = {mesh->normals[i].x(), mesh->normals[i].y(), mesh->normals[i].z(), 0.0f};
-  }
-  HOLOCAP_ASSIGN_OR_RETURN(auto vbuf, cl::Buffer<cl::Float4>::Create(context_, nv));
-  HOLOCAP_ASSIGN_OR_RETURN(auto nbuf, cl::Buffer<cl::Float4>::Create(context_, nv));
   HOLOCAP_ASSIGN_OR_RETURN(auto acc, cl::Buffer<cl_float2>::Create(context_, nv));
-  HOLOCAP_RETURN_IF_ERROR(vbuf.Write(context_, std::span<const cl::Float4>(v4)));
-  HOLOCAP_RETURN_IF_ERROR(nbuf.Write(context_, std::span<const cl::Float4>(n4)));
   HOLOCAP_RETURN_IF_ERROR(acc.Fill(context_, cl_float2{{0.0f, 0.0f}}));
   for (const DeviceView& view : views.views) {
     auto it = layers_.find(view.sensor_index);
@@ -215,8 +238,8 @@ Status DetailLayer::Apply(const DeviceViews& views, TriangleMesh* mesh, DetailRe
     const ViewLayer& layer = it->second;
     const auto dw = TransformRows(view.world_T_depth.inverse());
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
-        offsets_, vbuf.get(), nbuf.get(), static_cast<cl_int>(nv), view.levels[0].camera_buffer.get(), dw[0], dw[1],
-        dw[2], layer.coarse.vertex.get(), layer.detail_depth.get(), o.normal_exponent, o.min_normal_dot,
+        offsets_, vertices_.get(), normals_.get(), static_cast<cl_int>(nv), view.levels[0].camera_buffer.get(), dw[0],
+        dw[1], dw[2], layer.zbuf.get(), layer.detail_depth.get(), o.normal_exponent, o.min_normal_dot,
         o.visibility_m, o.max_offset_m, static_cast<cl_int>(o.edge_radius_px), o.edge_step_m, acc.get()));
     HOLOCAP_RETURN_IF_ERROR(Launch(context_, offsets_, nv));
   }
@@ -245,9 +268,13 @@ Result<DetailLayer::ViewImages> DetailLayer::Download(int sensor_index) const {
   const size_t n = static_cast<size_t>(layer.width) * layer.height;
   const int S = options_.samples;
   ViewImages out;
-  HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl::Float4> coarse, layer.coarse.vertex.Download(context_));
+  HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_uint> zbuf, layer.zbuf.Download(context_));
   out.reference_depth.resize(n);
-  for (size_t i = 0; i < n; ++i) out.reference_depth[i] = coarse[i].w == 1.0f ? coarse[i].z : 0.0f;
+  for (size_t i = 0; i < n; ++i) {
+    float z = 0.0f;
+    if (zbuf[i] != 0xFFFFFFFFu) std::memcpy(&z, &zbuf[i], sizeof z);
+    out.reference_depth[i] = z;
+  }
   HOLOCAP_ASSIGN_OR_RETURN(out.detail_depth, layer.detail_depth.Download(context_));
   HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_int> ray_of_pixel, layer.ray_of_pixel[cur].Download(context_));
   HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_float> samples, layer.samples[cur].Download(context_));

@@ -1,8 +1,12 @@
 // DetailLayer: the 2.5D detail layer (algorithm.md §13; Motion2Fusion Sec. 3.4, Fig. 9). One fine
 // grid per depth view: each pixel that sees the coarse (5 mm) surface carries S samples along its
-// viewing ray, `spacing_m` (2 mm) apart and centred on the coarse depth d̄ of that pixel (the data
-// volume raycast into the view). Each sample holds a TSDF value and a weight. Per frame
+// viewing ray, `spacing_m` (2 mm) apart and centred on the coarse depth d̄ of that pixel (the
+// coarse mesh rendered into the view). Each sample holds a TSDF value and a weight. Per frame
 // (fusion/kernels/detail_layer.cl):
+//   - detail_zbuffer    d̄: the coarse mesh's front-facing vertices z-buffered into the view with a
+//                       (2·splat_px + 1)² footprint (32-bit atomic min on the depth's bits; a
+//                       vertex splat rather than a raycast of the volume: 8 raycasts cost about
+//                       0.8 s per frame on PoCL, and d̄ only centres the samples);
 //   - detail_allocate   the rays of this frame: one pool slot per pixel with a coarse hit, from an
 //                       atomic counter; the pool is bounded (max_rays per view) and rays that do not
 //                       fit are counted and reported, never silently dropped;
@@ -29,7 +33,7 @@
 //
 // Example usage (per frame, after the data volume is meshed):
 //   HOLOCAP_ASSIGN_OR_RETURN(auto detail, fusion::DetailLayer::Create(registry, {}));
-//   HOLOCAP_RETURN_IF_ERROR(detail.Update(views, data_volume, motion, &report));
+//   HOLOCAP_RETURN_IF_ERROR(detail.Update(views, mesh, motion, &report));
 //   HOLOCAP_RETURN_IF_ERROR(detail.Apply(views, &mesh, &report));
 #pragma once
 
@@ -43,8 +47,6 @@
 #include "core/mesh.h"
 #include "fusion/deformation_graph.h"
 #include "fusion/device_views.h"
-#include "fusion/raycast.h"
-#include "fusion/tsdf_volume.h"
 #include "fusion/warp_field.h"
 
 namespace holocap::fusion {
@@ -57,6 +59,7 @@ struct DetailLayerOptions {
   float min_weight = 2.0f;         // a zero crossing needs both samples observed this much
   float min_incidence = 0.3f;      // fuse only where the measured normal faces the camera this much
   int max_rays = 60000;            // pool per view; overflow counted in DetailReport
+  int splat_px = 1;                // z-buffer footprint radius of a coarse vertex (3×3)
   // Superimposing (§13 proposal): frontal views only, bounded offsets, away from edges.
   float normal_exponent = 8.0f;    // the atlas' frontal weight (n·v)^k (§14)
   float min_normal_dot = 0.5f;     // views more oblique than 60° give nothing
@@ -99,14 +102,14 @@ class DetailLayer {
   // Forget every view's layer (the next Update starts from the measurement alone).
   void Reset();
 
-  // Raycasts `volume` (the coarse surface this frame is meshed from) into every view, allocates
-  // the rays, resamples the previous layer of the same sensor through `motion` (none when `motion`
-  // is null: after a reset, or on the frame that builds a key), and fuses the views' depth.
-  Status Update(cl::ProgramRegistry& registry, const DeviceViews& views, const TsdfVolume& volume,
-                const DetailMotion* motion, DetailReport* report);
+  // Renders `mesh` (this frame's coarse surface, world frame, with normals) into every view,
+  // allocates the rays, resamples the previous layer of the same sensor through `motion` (none
+  // when `motion` is null: after a reset, or on the frame that builds a key), and fuses the views'
+  // depth. The mesh stays uploaded for Apply.
+  Status Update(const DeviceViews& views, const TriangleMesh& mesh, const DetailMotion* motion, DetailReport* report);
 
-  // Superimposes the detail of the last Update on `mesh` (world frame; needs its normals): moves
-  // vertices along their normals and recomputes area-weighted normals.
+  // Superimposes the detail of the last Update on `mesh`, the mesh that Update was given (same
+  // vertices): moves vertices along their normals and recomputes area-weighted normals.
   Status Apply(const DeviceViews& views, TriangleMesh* mesh, DetailReport* report);
 
   // For tests: per view of the last Update, level-0 images (row-major).
@@ -120,7 +123,7 @@ class DetailLayer {
  private:
   struct ViewLayer {
     int width = 0, height = 0;
-    RaycastMaps coarse;                                   // d̄ = coarse.vertex.z
+    cl::Buffer<cl_uint> zbuf;                             // d̄ as float bits; 0xFFFFFFFF: none
     cl::Buffer<cl_int> ray_of_pixel[2];                   // −1: no ray
     cl::Buffer<cl_float> ray_depth[2];                    // d̄ per ray
     cl::Buffer<cl_int> ray_pixel[2];                      // pixel per ray
@@ -133,11 +136,12 @@ class DetailLayer {
 
   cl::Context context_;
   DetailLayerOptions options_;
-  ::cl::Kernel allocate_, update_, extract_, offsets_, displace_;
+  ::cl::Kernel zbuffer_, allocate_, update_, extract_, offsets_;
   std::map<int, ViewLayer> layers_;  // by sensor index
   cl::Buffer<cl_int> counters_;  // rays allocated, per view of the last Update
   cl::Buffer<cl::Float4> nodes_current_, nodes_previous_;
-  std::vector<int> last_views_;      // sensor indices of the last Update, in views' order
+  cl::Buffer<cl::Float4> vertices_, normals_;  // the mesh of the last Update
+  size_t mesh_vertices_ = 0;
 };
 
 }  // namespace holocap::fusion

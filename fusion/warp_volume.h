@@ -112,6 +112,10 @@ class WarpFusion {
   // For tests: pixel skinning of view v (level 0, row-major), and the per-voxel state of the key
   // slots [0, key_bricks()) × 512 (skinning from SetKey, warp and normals from FuseKey).
   Result<std::vector<cl_int4>> DownloadPixelNodes(int view) const;
+  // The pixel skinning of view v of the last SkinPixels (level 0, row-major), on the device.
+  const cl::Buffer<cl_int4>& pixel_nodes(int view) const { return pixels_.at(view).nodes; }
+  const cl::Buffer<cl::Float4>& pixel_weights(int view) const { return pixels_.at(view).weights; }
+  int skinned_views() const { return static_cast<int>(pixels_.size()); }
   Result<std::vector<cl::Float4>> DownloadPixelWeights(int view) const;
   int key_bricks() const { return key_bricks_; }
   const cl::Buffer<cl::Float4>& voxel_warped() const { return voxel_warped_; }

@@ -38,6 +38,7 @@
 #include "core/config.h"
 #include "core/mesh.h"
 #include "core/trajectory.h"
+#include "fusion/detail_layer.h"
 #include "fusion/device_views.h"
 #include "fusion/extract_mesh.h"
 #include "fusion/integrate_volume.h"
@@ -105,6 +106,11 @@ struct ReconstructOptions {
   // Output stage (output_stage.h), after the mesh: the key mesh is never simplified.
   // `holocap reconstruct` sets output.texture for --format glb|obj.
   OutputOptions output;
+  // The 2.5D detail layer (§13, fusion/detail_layer.h) superimposed on the output mesh; the key
+  // mesh stays the volume's. `holocap reconstruct --detail on|off`. Off by default: on the
+  // simulated takes it does not yet meet issue #12's targets (docs/benchmarks.md).
+  bool detail = false;
+  fusion::DetailLayerOptions detail_layer;
   Status Validate() const;
 };
 
@@ -130,6 +136,7 @@ struct FrameReport {
   int nodes = 0;
   fusion::WarpFusionReport warp;
   fusion::IntegrateReport integrate;  // the current depth into the data (or new key) volume
+  fusion::DetailReport detail;        // when the detail layer is on
 };
 
 class Pipeline {
@@ -170,6 +177,9 @@ class Pipeline {
   Result<FrameReport> TrackAndFuse(const capture::FrameSet& frame_set, double timestamp_s, TriangleMesh* mesh);
   Status InitKey(const capture::FrameSet& frame_set, FrameReport* report, TriangleMesh* mesh);
   Status SetKeyFromMesh(TriangleMesh key_mesh, FrameReport* report);
+  // The detail layer's update on this frame's coarse mesh, with the frame's motion when tracked
+  // (null on a key (re-)initialisation).
+  Status UpdateDetail(const TriangleMesh& mesh, const fusion::WarpField* warp, FrameReport* report);
 
   Pipeline(cl::ProgramRegistry& registry, const calib::Rig& rig, const ScanOptions& options,
            fusion::TsdfVolume volume, fusion::VolumeIntegrator integrator);

@@ -52,6 +52,8 @@ struct Pipeline::NonRigidState {
   cl::Buffer<cl::Float4> key_vertices, key_normals, warped_vertices, warped_normals;
   fusion::WarpField warp;
   std::optional<OutputStage> output;
+  std::optional<fusion::DetailLayer> detail;
+  fusion::WarpField detail_previous;  // the previous frame's warp in the current graph
 };
 
 Pipeline::Pipeline(cl::ProgramRegistry& registry, const calib::Rig& rig, const ScanOptions& options,
@@ -85,13 +87,15 @@ Status ReconstructOptions::Validate() const {
         "reconstruct: key_frame.rekey_error = {} and lost_error = {}: must be fractions in (0, 1]", rekey_error,
         lost_error));
   if (min_key_vertices < 1) return InvalidArgumentError("reconstruct: min_key_vertices must be >= 1");
+  HOLOCAP_RETURN_IF_ERROR(detail_layer.Validate());
   return output.Validate();
 }
 
 Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
   ReconstructOptions o;
   HOLOCAP_RETURN_IF_ERROR(
-      root.CheckKnownKeys({"fusion", "views", "graph", "tracking", "warp_fusion", "key_frame", "output", "atlas"}));
+      root.CheckKnownKeys({"fusion", "views", "graph", "tracking", "warp_fusion", "key_frame", "output", "atlas",
+                           "detail"}));
   if (root.Has("fusion")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode f, root.Child("fusion"));
     HOLOCAP_RETURN_IF_ERROR(f.CheckKnownKeys({"voxel_m", "truncation_m", "max_weight", "max_bricks"}));
@@ -174,6 +178,29 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
                              a.GetOr<float>("discontinuity_tolerance_m", t.discontinuity_tolerance_m));
     HOLOCAP_ASSIGN_OR_RETURN(t.min_relative_weight, a.GetOr<float>("min_relative_weight", t.min_relative_weight));
   }
+  if (root.Has("detail")) {
+    HOLOCAP_ASSIGN_OR_RETURN(ConfigNode d, root.Child("detail"));
+    HOLOCAP_RETURN_IF_ERROR(d.CheckKnownKeys({"enabled", "samples", "spacing_m", "truncation_m", "max_weight",
+                                              "min_weight", "min_incidence", "max_rays", "splat_px", "normal_exponent",
+                                              "min_normal_dot", "visibility_m", "max_offset_m", "edge_radius_px",
+                                              "edge_step_m"}));
+    fusion::DetailLayerOptions& t = o.detail_layer;
+    HOLOCAP_ASSIGN_OR_RETURN(o.detail, d.GetOr<bool>("enabled", o.detail));
+    HOLOCAP_ASSIGN_OR_RETURN(t.samples, d.GetOr<int>("samples", t.samples));
+    HOLOCAP_ASSIGN_OR_RETURN(t.spacing_m, d.GetOr<float>("spacing_m", t.spacing_m));
+    HOLOCAP_ASSIGN_OR_RETURN(t.truncation_m, d.GetOr<float>("truncation_m", t.truncation_m));
+    HOLOCAP_ASSIGN_OR_RETURN(t.max_weight, d.GetOr<float>("max_weight", t.max_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(t.min_weight, d.GetOr<float>("min_weight", t.min_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(t.min_incidence, d.GetOr<float>("min_incidence", t.min_incidence));
+    HOLOCAP_ASSIGN_OR_RETURN(t.max_rays, d.GetOr<int>("max_rays", t.max_rays));
+    HOLOCAP_ASSIGN_OR_RETURN(t.splat_px, d.GetOr<int>("splat_px", t.splat_px));
+    HOLOCAP_ASSIGN_OR_RETURN(t.normal_exponent, d.GetOr<float>("normal_exponent", t.normal_exponent));
+    HOLOCAP_ASSIGN_OR_RETURN(t.min_normal_dot, d.GetOr<float>("min_normal_dot", t.min_normal_dot));
+    HOLOCAP_ASSIGN_OR_RETURN(t.visibility_m, d.GetOr<float>("visibility_m", t.visibility_m));
+    HOLOCAP_ASSIGN_OR_RETURN(t.max_offset_m, d.GetOr<float>("max_offset_m", t.max_offset_m));
+    HOLOCAP_ASSIGN_OR_RETURN(t.edge_radius_px, d.GetOr<int>("edge_radius_px", t.edge_radius_px));
+    HOLOCAP_ASSIGN_OR_RETURN(t.edge_step_m, d.GetOr<float>("edge_step_m", t.edge_step_m));
+  }
   if (Status s = o.Validate(); !s.ok()) return root.Error(s.message(), s.code());
   return o;
 }
@@ -197,7 +224,31 @@ Result<std::unique_ptr<Pipeline>> Pipeline::CreateReconstruct(cl::ProgramRegistr
       NonRigidState{.options = options, .data = std::move(data), .fusion = std::move(wf), .source = std::move(source)});
   HOLOCAP_ASSIGN_OR_RETURN(OutputStage output, OutputStage::Create(registry, options.output));
   p->nonrigid_->output = std::move(output);
+  if (options.detail) {
+    HOLOCAP_ASSIGN_OR_RETURN(fusion::DetailLayer detail, fusion::DetailLayer::Create(registry, options.detail_layer));
+    p->nonrigid_->detail = std::move(detail);
+  }
   return p;
+}
+
+Status Pipeline::UpdateDetail(const TriangleMesh& mesh, const fusion::WarpField* warp, FrameReport* report) {
+  NonRigidState& st = *nonrigid_;
+  if (!st.detail) return OkStatus();
+  if (warp == nullptr) {
+    // A key (re-)initialisation: the layer starts again from this frame's depth.
+    st.detail->Reset();
+    HOLOCAP_RETURN_IF_ERROR(st.detail->Update(views_, mesh, nullptr, &report->detail));
+    st.detail_previous = fusion::WarpField::Identity(st.graph.num_nodes());
+    return OkStatus();
+  }
+  if (st.fusion.skinned_views() != static_cast<int>(views_.views.size()))
+    return InternalError("Pipeline::UpdateDetail: the views were not skinned this frame");
+  fusion::DetailMotion motion{.graph = &st.graph, .current = warp, .previous = &st.detail_previous};
+  for (size_t v = 0; v < views_.views.size(); ++v) {
+    motion.pixel_nodes.push_back(&st.fusion.pixel_nodes(static_cast<int>(v)));
+    motion.pixel_weights.push_back(&st.fusion.pixel_weights(static_cast<int>(v)));
+  }
+  return st.detail->Update(views_, mesh, &motion, &report->detail);
 }
 
 Status Pipeline::SetKeyFromMesh(TriangleMesh key_mesh, FrameReport* report) {
@@ -261,6 +312,11 @@ Result<FrameReport> Pipeline::ProcessFrame(const capture::FrameSet& frame_set, d
   if (!nonrigid_) return InvalidArgumentError("Pipeline::ProcessFrame: create the pipeline with CreateReconstruct");
   if (mesh == nullptr) return InvalidArgumentError("Pipeline::ProcessFrame: null mesh");
   HOLOCAP_ASSIGN_OR_RETURN(FrameReport r, TrackAndFuse(frame_set, timestamp_s, mesh));
+  if (nonrigid_->detail && r.detail.rays > 0 && !mesh->empty()) {
+    // After the key-frame step, so the key mesh stays the volume's surface.
+    HOLOCAP_RETURN_IF_ERROR(nonrigid_->detail->Apply(views_, mesh, &r.detail));
+    r.stage_ms["detail"] += r.detail.apply_ms;
+  }
   HOLOCAP_RETURN_IF_ERROR(nonrigid_->output->Run(views_, rig_, mesh, &r.stage_ms));
   return r;
 }
@@ -287,9 +343,12 @@ Result<FrameReport> Pipeline::TrackAndFuse(const capture::FrameSet& frame_set, d
       mesh->vertices.clear();
       mesh->triangles.clear();
       st.after_reinit = true;
+      if (st.detail) st.detail->Reset();
       return r;
     }
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("key"));
+    HOLOCAP_RETURN_IF_ERROR(UpdateDetail(*mesh, nullptr, &r));
+    HOLOCAP_RETURN_IF_ERROR(timer.Mark("detail"));
     r.key_event = st.after_reinit ? "reinit" : "init";
     r.tracking = st.after_reinit ? TrackingState::kReinit : TrackingState::kOk;
     st.after_reinit = false;
@@ -353,8 +412,13 @@ Result<FrameReport> Pipeline::TrackAndFuse(const capture::FrameSet& frame_set, d
       if (s.code() != StatusCode::kUnavailable) return s;
       r.message += "; re-initialisation failed: " + s.message();
       st.has_key = false;
+      if (st.detail) st.detail->Reset();
     }
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("key"));
+    if (st.has_key) {
+      HOLOCAP_RETURN_IF_ERROR(UpdateDetail(*mesh, nullptr, &r));
+      HOLOCAP_RETURN_IF_ERROR(timer.Mark("detail"));
+    }
     st.after_reinit = true;
     return r;
   }
@@ -378,6 +442,9 @@ Result<FrameReport> Pipeline::TrackAndFuse(const capture::FrameSet& frame_set, d
   HOLOCAP_RETURN_IF_ERROR(timer.Mark("blend"));
   HOLOCAP_ASSIGN_OR_RETURN(*mesh, fusion::ExtractMesh(registry_, st.data, o.mesh));
   HOLOCAP_RETURN_IF_ERROR(timer.Mark("mesh"));
+  HOLOCAP_RETURN_IF_ERROR(UpdateDetail(*mesh, &warp, &r));
+  HOLOCAP_RETURN_IF_ERROR(timer.Mark("detail"));
+  st.detail_previous = warp;
 
   if (r.alignment_error >= o.rekey_error) {
     // Key frame: the data volume becomes the key volume, its mesh the key mesh.
@@ -388,6 +455,8 @@ Result<FrameReport> Pipeline::TrackAndFuse(const capture::FrameSet& frame_set, d
       st.has_key = false;
     }
     r.key_event = "rekey";
+    // The new key is this frame's surface: the next frame's motion starts from the identity.
+    if (st.has_key) st.detail_previous = fusion::WarpField::Identity(st.graph.num_nodes());
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("key"));
   }
   return r;

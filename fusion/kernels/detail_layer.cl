@@ -1,4 +1,5 @@
 // The 2.5D detail layer (algorithm.md §13; host side fusion/detail_layer.h):
+//   detail_zbuffer    the coarse mesh's vertices z-buffered into the view: d̄ per pixel
 //   detail_allocate   one ray per pixel with a coarse hit, slots from an atomic counter
 //   detail_update     resample the previous layer through the pixel's motion, fuse the depth
 //   detail_extract    the first +→− zero crossing per ray: the detail depth map
@@ -50,21 +51,47 @@ static inline float3 dl_forward_blend(__global const float4* nodes, int4 ids, fl
   return total > 0.0f ? acc / total : v;
 }
 
-// Pixel pix gets a ray when the coarse surface is hit there (vertex.w == 1). A slot at or past
+#define ZBUF_EMPTY 0xFFFFFFFFu
+
+// The nearest front-facing coarse vertex per pixel, splatted over (2·splat_px + 1)² pixels: 32-bit
+// atomic_min on the float bits of z (positive floats order like their bits). zbuf starts at
+// ZBUF_EMPTY.
+__kernel void detail_zbuffer(__global const float4* vertices, __global const float4* normals, const int num_vertices,
+                             __constant const CameraParams* cam, const float4 dw0, const float4 dw1, const float4 dw2,
+                             const int splat_px, __global uint* zbuf) {
+  const int i = get_global_id(0);
+  if (i >= num_vertices) return;
+  const float3 pc = dl_apply(dw0, dw1, dw2, vertices[i].xyz);
+  if (!(pc.z > 0.0f)) return;
+  if (!(dot(dl_rotate(dw0, dw1, dw2, normals[i].xyz), pc) < 0.0f)) return;
+  const float2 uv = camera_project(cam, pc);
+  const int u = (int)floor(uv.x + 0.5f), w = (int)floor(uv.y + 0.5f);
+  const uint z = as_uint(pc.z);
+  for (int dy = -splat_px; dy <= splat_px; ++dy)
+    for (int dx = -splat_px; dx <= splat_px; ++dx) {
+      const int x = u + dx, y = w + dy;
+      if (x < 0 || y < 0 || x >= cam->width || y >= cam->height) continue;
+      atomic_min(&zbuf[y * cam->width + x], z);
+    }
+}
+
+static inline float dl_zbuf_depth(uint zb) { return zb == ZBUF_EMPTY ? 0.0f : as_float(zb); }
+
+// Pixel pix gets a ray when the coarse mesh covers it (d̄ from the z-buffer). A slot at or past
 // `capacity` is not written (the counter's excess is the overflow the host reports).
-__kernel void detail_allocate(__global const float4* coarse_vertex, const int num_pixels, const int capacity,
+__kernel void detail_allocate(__global const uint* zbuf, const int num_pixels, const int capacity,
                               __global int* counters, const int counter_slot, __global int* ray_of_pixel,
                               __global float* ray_depth, __global int* ray_pixel) {
   const int pix = get_global_id(0);
   if (pix >= num_pixels) return;
-  const float4 v = coarse_vertex[pix];
+  const float dbar = dl_zbuf_depth(zbuf[pix]);
   int slot = -1;
-  if (v.w == 1.0f && v.z > 0.0f) {
+  if (dbar > 0.0f) {
     slot = atomic_inc(&counters[counter_slot]);
     if (slot >= capacity) {
       slot = -1;
     } else {
-      ray_depth[slot] = v.z;
+      ray_depth[slot] = dbar;
       ray_pixel[slot] = pix;
     }
   }
@@ -222,7 +249,7 @@ __kernel void detail_extract(__global const int* ray_of_pixel, __global const fl
 // edges, with a detail surface on its ray within max_offset of it along the normal.
 __kernel void detail_offsets(__global const float4* vertices, __global const float4* normals, const int num_vertices,
                              __constant const CameraParams* cam, const float4 dw0, const float4 dw1, const float4 dw2,
-                             __global const float4* coarse_vertex, __global const float* detail_depth,
+                             __global const uint* zbuf, __global const float* detail_depth,
                              const float normal_exponent, const float min_normal_dot, const float visibility_m,
                              const float max_offset_m, const int edge_radius_px, const float edge_step_m,
                              __global float2* acc) {
@@ -238,12 +265,12 @@ __kernel void detail_offsets(__global const float4* vertices, __global const flo
   if (ui - edge_radius_px < 0 || vi - edge_radius_px < 0 || ui + edge_radius_px >= cam->width ||
       vi + edge_radius_px >= cam->height)
     return;
-  const float4 centre = coarse_vertex[vi * cam->width + ui];
-  if (centre.w != 1.0f || !(fabs(centre.z - pc.z) <= visibility_m)) return;  // occluded or no coarse hit
+  const float centre = dl_zbuf_depth(zbuf[vi * cam->width + ui]);
+  if (!(centre > 0.0f) || !(fabs(centre - pc.z) <= visibility_m)) return;  // occluded or not covered
   for (int dy = -edge_radius_px; dy <= edge_radius_px; ++dy)
     for (int dx = -edge_radius_px; dx <= edge_radius_px; ++dx) {
-      const float4 nb = coarse_vertex[(vi + dy) * cam->width + ui + dx];
-      if (nb.w != 1.0f || !(fabs(nb.z - centre.z) <= edge_step_m)) return;  // silhouette or occlusion edge
+      const float nb = dl_zbuf_depth(zbuf[(vi + dy) * cam->width + ui + dx]);
+      if (!(nb > 0.0f) || !(fabs(nb - centre) <= edge_step_m)) return;  // silhouette or occlusion edge
     }
   const float x0f = floor(uv.x), y0f = floor(uv.y);
   const int x0 = (int)x0f, y0 = (int)y0f;

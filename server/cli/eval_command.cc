@@ -36,6 +36,7 @@ json MetricsJson(const SurfaceMetrics& m) {
             {"rms", m.accuracy_rms_mm},
             {"median", m.accuracy_median_mm},
             {"p95", m.accuracy_p95_mm},
+            {"p99_9", m.accuracy_p999_mm},
             {"max", m.accuracy_max_mm},
             {"samples", m.accuracy_samples}}},
           {"completeness",
@@ -159,6 +160,11 @@ class EvalCommand final : public Command {
         ->check(CLI::PositiveNumber)
         ->capture_default_str();
     subcommand_->add_option("--seed", seed_, "Sampling seed")->capture_default_str();
+    subcommand_->add_option("--curvature-quantile", curvature_quantile_,
+                            "GT triangles at or above this quantile of curvature form the high-curvature region "
+                            "(reported separately)")
+        ->capture_default_str()
+        ->check(CLI::Range(0.0, 1.0));
     subcommand_->add_flag("--color", color_,
                           "Also score colour: PSNR of the output (atlas and vertex colour) on the held-out views in "
                           "SEQ/groundtruth/heldout (holocap simulate --heldout-views N)");
@@ -186,7 +192,7 @@ class EvalCommand final : public Command {
       for (const capture::FrameRow& row : reader->rows()) sequence_frames.insert(row.frame);
 
       json frames_json = json::array();
-      SurfaceDistances pooled;
+      SurfaceDistances pooled, pooled_curved;
       table = fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "frame", "acc mean", "acc rms",
                                       "acc med", "acc p95", "<=5mm", "<=10mm");
       table += fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "", "mm", "mm", "mm", "mm", "compl",
@@ -208,6 +214,14 @@ class EvalCommand final : public Command {
           return d.status().WithContext(fmt::format("frame {} ({} vs groundtruth)", entry.frame, mesh_path.string()));
         const SurfaceMetrics m = SummarizeSurfaceDistances(*d);
         json fj = MetricsJson(m);
+        // The high-curvature region of this frame's GT surface.
+        const std::vector<double> curvature = TriangleCurvature(*gt);
+        const double threshold = Quantile(curvature, curvature_quantile_);
+        std::vector<bool> curved(curvature.size());
+        for (size_t t = 0; t < curvature.size(); ++t) curved[t] = curvature[t] >= threshold && curvature[t] > 0;
+        const SurfaceDistances dc = SelectAccuracy(*d, curved);
+        fj["high_curvature"] = MetricsJson(SummarizeSurfaceDistances(dc))["accuracy_mm"];
+        pooled_curved.accuracy_m.insert(pooled_curved.accuracy_m.end(), dc.accuracy_m.begin(), dc.accuracy_m.end());
         fj["frame"] = entry.frame;
         fj["file"] = entry.file;
         if (heldout)
@@ -228,6 +242,13 @@ class EvalCommand final : public Command {
       out["frames"] = frames_json;
       json overall_json = MetricsJson(overall);
       overall_json["frames"] = manifest.frames.size();
+      const SurfaceMetrics curved = SummarizeSurfaceDistances(pooled_curved);
+      overall_json["high_curvature"] = MetricsJson(curved)["accuracy_mm"];
+      overall_json["high_curvature"]["curvature_quantile"] = curvature_quantile_;
+      table += fmt::format("p99.9 {:.3f} mm; high-curvature region (GT triangles >= the {:.2f} curvature quantile): "
+                           "mean {:.3f}, median {:.3f}, p95 {:.3f} mm over {} samples\n",
+                           overall.accuracy_p999_mm, curvature_quantile_, curved.accuracy_mean_mm,
+                           curved.accuracy_median_mm, curved.accuracy_p95_mm, curved.accuracy_samples);
       out["overall"] = overall_json;
       out["color"] = nullptr;
       if (heldout) {
@@ -301,6 +322,7 @@ class EvalCommand final : public Command {
   std::string trajectory_;
   int samples_ = 20000;
   uint64_t seed_ = 1;
+  double curvature_quantile_ = 0.9;
   bool color_ = false;
 };
 

@@ -123,6 +123,15 @@ json FrameJson(const FrameReport& r) {
                  {"warped_cubes", r.warp.warped_cubes},
                  {"bricks_in_use", r.integrate.bricks_in_use},
                  {"bricks_dropped", r.integrate.dropped_bricks}};
+  if (r.detail.rays > 0)
+    j["detail"] = {{"rays", r.detail.rays},
+                   {"rays_dropped", r.detail.rays_dropped},
+                   {"resampled_rays", r.detail.resampled_rays},
+                   {"moved_vertices", r.detail.moved_vertices},
+                   {"mean_offset_mm", 1e3 * r.detail.mean_offset_m},
+                   {"max_offset_mm", 1e3 * r.detail.max_offset_m},
+                   {"update_ms", r.detail.update_ms},
+                   {"apply_ms", r.detail.apply_ms}};
   return j;
 }
 
@@ -145,6 +154,9 @@ class ReconstructCommand final : public Command {
         ->check(CLI::IsMember({"on", "off"}));
     subcommand_->add_option("--max-triangles", max_triangles_,
                             "Simplify each output mesh to at most this many triangles (0: keep all)");
+    subcommand_->add_option("--detail", detail_,
+                            "The 2.5D detail layer on the output mesh (config detail.enabled; default off)")
+        ->check(CLI::IsMember({"on", "off"}));
   }
 
   Status Run(const GlobalOptions& global) override {
@@ -164,6 +176,7 @@ class ReconstructCommand final : public Command {
     if (max_triangles_ >= 0)
       HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(fmt::format("output.max_triangles={}", max_triangles_)));
     if (!correspondences_.empty()) overrides_.push_back("tracking.correspondences=" + correspondences_);
+    if (!detail_.empty()) overrides_.insert(overrides_.begin(), std::string("detail.enabled=") + (detail_ == "on" ? "true" : "false"));
     for (const std::string& o : overrides_) HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(o));
     HOLOCAP_ASSIGN_OR_RETURN(ReconstructOptions options, ParseReconstructOptions(config->root()));
     const int64_t count = static_cast<int64_t>(reader->rows().size());
@@ -277,7 +290,7 @@ class ReconstructCommand final : public Command {
   }
 
  private:
-  std::string sequence_, out_, format_ = "ply", frames_, config_, correspondences_, texture_ = "on";
+  std::string sequence_, out_, format_ = "ply", frames_, config_, correspondences_, texture_ = "on", detail_;
   int64_t max_triangles_ = -1;
   std::vector<std::string> overrides_;
 };

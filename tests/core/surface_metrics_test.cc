@@ -74,6 +74,37 @@ TEST(SurfaceMetricsTest, CompletenessCountsMissingParts) {
   EXPECT_LT(m.completeness_5mm, m.completeness_10mm);
 }
 
+TEST(SurfaceMetricsTest, TriangleCurvatureIsTheInverseRadiusOfASphere) {
+  // Neighbouring face normals of a sphere turn by the arc between the centroids, and centroids lie
+  // inside the sphere, so the curvature is a little above 1/r (1.10/r measured) and scales as 1/r.
+  for (double r : {0.05, 0.2}) {
+    const std::vector<double> k = TriangleCurvature(testing::MakeIcosphere(r, 4));
+    ASSERT_EQ(k.size(), 20u * 256u);
+    EXPECT_GT(Quantile(k, 0.5), 1.0 / r) << r;
+    EXPECT_LT(Quantile(k, 0.5), 1.2 / r) << r;
+    EXPECT_GT(Quantile(k, 0.0), 0.8 / r) << r;
+  }
+  // Two coplanar triangles: 0; folded by 90°: the angle over the centroid distance.
+  TriangleMesh quad;
+  quad.vertices = {{0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0}};
+  quad.triangles = {{0, 1, 2}, {0, 2, 3}};
+  EXPECT_EQ(TriangleCurvature(quad), (std::vector<double>{0.0, 0.0}));
+  quad.vertices[3] = {0, 0, 1};  // triangle 1 folds up about the diagonal
+  const std::vector<double> folded = TriangleCurvature(quad);
+  EXPECT_GT(folded[0], 0.5);
+  EXPECT_EQ(folded[0], folded[1]);
+  // The split keeps only samples on marked triangles, and p99.9 lies between p95 and max.
+  SurfaceDistances d;
+  for (int i = 0; i < 2000; ++i) {
+    d.accuracy_m.push_back(1e-6 * i);
+    d.accuracy_gt_triangle.push_back(i % 2);
+  }
+  const SurfaceDistances odd = SelectAccuracy(d, {false, true});
+  EXPECT_EQ(odd.accuracy_m.size(), 1000u);
+  const SurfaceMetrics m = SummarizeSurfaceDistances(d);
+  EXPECT_NEAR(m.accuracy_p999_mm, 1e-3 * 1997.001, 1e-9);  // position 0.999 · 1999
+}
+
 TEST(SurfaceMetricsTest, QuantileInterpolatesLikeNumpy) {
   EXPECT_DOUBLE_EQ(Quantile({4, 1, 3, 2}, 0.5), 2.5);
   EXPECT_DOUBLE_EQ(Quantile({1, 2, 3, 4, 5}, 0.95), 4.8);

@@ -132,8 +132,9 @@ class DetailLayerTest : public ::testing::Test {
   }
   const cl::Context& ctx() const { return registry_->context(); }
 
-  // The coarse volume: the smooth plane z = kZ0 of the patch, moved with it, at 5 mm.
-  TsdfVolume CoarseVolume(const Scene& s) {
+  // The coarse surface: the smooth plane z = kZ0 of the patch, moved with it, meshed from a 5 mm
+  // volume.
+  TriangleMesh CoarseMesh(const Scene& s) {
     TsdfVolumeOptions vo;
     vo.max_bricks = 4096;
     auto volume = TsdfVolume::Create(*registry_, vo);
@@ -146,7 +147,9 @@ class DetailLayerTest : public ::testing::Test {
         sdf, [](const Eigen::Vector3d&) { return Eigen::Vector3d(128, 128, 128); }, c - half, c + half, vo.voxel_m,
         vo.truncation_m);
     EXPECT_OK(volume->Upload(bricks));
-    return std::move(volume).value();
+    auto mesh = ExtractMesh(*registry_, *volume, {});
+    EXPECT_TRUE(mesh.ok()) << mesh.status().ToString();
+    return std::move(mesh).value();
   }
 
   DeviceViews Upload(const RefView& v) {
@@ -164,12 +167,12 @@ TEST_F(DetailLayerTest, FreshLayerMatchesReferenceAndTheMeshFollowsTheReliefTheV
   const Scene scene;
   const RefView view = RenderRelief(scene);
   const DeviceViews views = Upload(view);
-  TsdfVolume coarse = CoarseVolume(scene);
+  const TriangleMesh coarse = CoarseMesh(scene);
   DetailLayerOptions o;
   o.min_weight = 0.25f;  // one frame
   ASSERT_OK_AND_ASSIGN(DetailLayer layer, DetailLayer::Create(*registry_, o));
   DetailReport report;
-  ASSERT_OK(layer.Update(*registry_, views, coarse, nullptr, &report));
+  ASSERT_OK(layer.Update(views, coarse, nullptr, &report));
   ASSERT_OK_AND_ASSIGN(DetailLayer::ViewImages img, layer.Download(0));
   EXPECT_GT(report.rays, 7000);  // the patch covers about 92 × 92 pixels
   EXPECT_EQ(report.rays_dropped, 0);
@@ -205,7 +208,7 @@ TEST_F(DetailLayerTest, FreshLayerMatchesReferenceAndTheMeshFollowsTheReliefTheV
 
   // detail_offsets against the reference, then the surface error of the coarse mesh before and
   // after, in the patch's interior.
-  ASSERT_OK_AND_ASSIGN(TriangleMesh mesh, ExtractMesh(*registry_, coarse, {}));
+  const TriangleMesh& mesh = coarse;
   ASSERT_GT(mesh.vertices.size(), 1000u);
   std::vector<Eigen::Vector3d> v0, n0;
   for (size_t i = 0; i < mesh.vertices.size(); ++i) {
@@ -266,12 +269,12 @@ TEST_F(DetailLayerTest, ResamplingThroughTheWarpMatchesReferenceAndKeepsTheRelie
   b.motion.translation() = g + t - r * g;
   const RefView va = RenderRelief(a), vb = RenderRelief(b);
   const DeviceViews views_a = Upload(va), views_b = Upload(vb);
-  TsdfVolume coarse_a = CoarseVolume(a), coarse_b = CoarseVolume(b);
+  const TriangleMesh coarse_a = CoarseMesh(a), coarse_b = CoarseMesh(b);
 
   DetailLayerOptions o;
   o.min_weight = 0.25f;
   ASSERT_OK_AND_ASSIGN(DetailLayer layer, DetailLayer::Create(*registry_, o));
-  ASSERT_OK(layer.Update(*registry_, views_a, coarse_a, nullptr, nullptr));
+  ASSERT_OK(layer.Update(views_a, coarse_a, nullptr, nullptr));
   ASSERT_OK_AND_ASSIGN(DetailLayer::ViewImages img_a, layer.Download(0));
 
   // Pixel skinning of frame b: every measured pixel on node 0.
@@ -292,7 +295,7 @@ TEST_F(DetailLayerTest, ResamplingThroughTheWarpMatchesReferenceAndKeepsTheRelie
   ASSERT_OK(weight_buf.Write(ctx(), std::span<const cl::Float4>(weights)));
   const DetailMotion motion{&graph, &current, &previous, {&node_buf}, {&weight_buf}};
   DetailReport report;
-  ASSERT_OK(layer.Update(*registry_, views_b, coarse_b, &motion, &report));
+  ASSERT_OK(layer.Update(views_b, coarse_b, &motion, &report));
   EXPECT_EQ(report.resampled_rays, report.rays);
   ASSERT_OK_AND_ASSIGN(DetailLayer::ViewImages img_b, layer.Download(0));
 
@@ -342,21 +345,21 @@ TEST_F(DetailLayerTest, FullPoolCountsTheRaysItDrops) {
   const Scene scene;
   const RefView view = RenderRelief(scene);
   const DeviceViews views = Upload(view);
-  TsdfVolume coarse = CoarseVolume(scene);
+  const TriangleMesh coarse = CoarseMesh(scene);
   DetailLayerOptions o;
   o.min_weight = 0.25f;
   ASSERT_OK_AND_ASSIGN(DetailLayer roomy, DetailLayer::Create(*registry_, o));
   DetailReport all;
-  ASSERT_OK(roomy.Update(*registry_, views, coarse, nullptr, &all));
+  ASSERT_OK(roomy.Update(views, coarse, nullptr, &all));
   o.max_rays = 2000;
   ASSERT_OK_AND_ASSIGN(DetailLayer small, DetailLayer::Create(*registry_, o));
   DetailReport some;
-  ASSERT_OK(small.Update(*registry_, views, coarse, nullptr, &some));
+  ASSERT_OK(small.Update(views, coarse, nullptr, &some));
   EXPECT_EQ(some.rays, 2000);
   EXPECT_EQ(some.rays + some.rays_dropped, all.rays);
   ASSERT_OK_AND_ASSIGN(DetailLayer::ViewImages img, small.Download(0));
   const auto with_detail = std::count_if(img.detail_depth.begin(), img.detail_depth.end(), [](float z) { return z > 0; });
-  EXPECT_GT(with_detail, 1500);
+  EXPECT_GT(with_detail, 1000);  // some rays lie on the splat border, beyond the measured depth
   EXPECT_LE(with_detail, 2000);
 }
 

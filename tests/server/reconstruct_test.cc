@@ -89,6 +89,33 @@ TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {
     EXPECT_LT(m.accuracy_p95_mm, 9.0) << "frame " << f;
     EXPECT_GT(m.completeness_5mm, 0.8) << "frame " << f;
   }
+
+  // The same take with the detail layer (issue #12): by frame 2 every ray carries the earlier
+  // frames through the warp and the superimposed mesh is as accurate as the volume's (the relief
+  // gain itself is measured on a synthetic relief in tests/fusion/detail_layer_test.cc).
+  const std::string out_detail = (dir / "out-detail").string();
+  ASSERT_EQ(Holocap("-q reconstruct --detail on --sequence " + seq + " --out " + out_detail, &err), 0) << err;
+  const nlohmann::json rd = ReadJson(fs::path(out_detail) / "report.json");
+  ASSERT_EQ(rd["frames"].size(), 3u);
+  const nlohmann::json& d2 = rd["frames"][2]["detail"];
+  EXPECT_GT(d2["rays"].get<int>(), 10000);
+  EXPECT_EQ(d2["rays_dropped"].get<int>(), 0);
+  EXPECT_EQ(d2["resampled_rays"], d2["rays"]);
+  EXPECT_GT(d2["moved_vertices"].get<int>(), 1000);
+  EXPECT_LT(d2["mean_offset_mm"].get<double>(), 3.0);
+  EXPECT_TRUE(rd["frames"][2]["ms"].contains("detail"));
+  ASSERT_OK_AND_ASSIGN(TriangleMesh plain, ReadPly(fmt::format("{}/mesh/{:06d}.ply", out, 2)));
+  ASSERT_OK_AND_ASSIGN(TriangleMesh detailed, ReadPly(fmt::format("{}/mesh/{:06d}.ply", out_detail, 2)));
+  ASSERT_OK_AND_ASSIGN(TriangleMesh gt2, reader->ReadGroundTruthMesh(2));
+  ASSERT_OK_AND_ASSIGN(SurfaceDistances dp, ComputeSurfaceDistances(plain, gt2, {.num_samples = 20000, .seed = 1}));
+  ASSERT_OK_AND_ASSIGN(SurfaceDistances dd, ComputeSurfaceDistances(detailed, gt2, {.num_samples = 20000, .seed = 1}));
+  const SurfaceMetrics mp = SummarizeSurfaceDistances(dp), md = SummarizeSurfaceDistances(dd);
+  std::printf("frame 2, detail off / on: mean %.3f / %.3f mm, p95 %.3f / %.3f mm, within 5 mm %.4f / %.4f\n",
+              mp.accuracy_mean_mm, md.accuracy_mean_mm, mp.accuracy_p95_mm, md.accuracy_p95_mm, mp.completeness_5mm,
+              md.completeness_5mm);
+  EXPECT_LT(md.accuracy_mean_mm, 1.05 * mp.accuracy_mean_mm);
+  EXPECT_LT(md.accuracy_p95_mm, 1.05 * mp.accuracy_p95_mm);
+  EXPECT_GT(md.completeness_5mm, mp.completeness_5mm - 0.005);
 }
 
 // Issue #7's quality target on the pipeline's own output: the per-triangle atlas, rendered from

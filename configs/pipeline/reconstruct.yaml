@@ -52,3 +52,19 @@ atlas:
   discontinuity_tolerance_m: 0.02
   min_relative_weight: 0.05      # a triangle skips views below this fraction of its best view's
                                  #   weight (0 for coarse meshes: see atlas/atlas_baker.h)
+detail:                          # the 2.5D detail layer (§13, fusion/detail_layer.h; --detail on|off)
+  enabled: false                 # off until issue #12's targets hold (docs/benchmarks.md)
+  samples: 13                    # S samples per depth pixel along its ray (§13: 11–15) …
+  spacing_m: 0.002               # … 2 mm apart, centred on the coarse mesh's depth d̄
+  truncation_m: 0.006            # μ of the detail TSDF
+  max_weight: 32                 # running-average cap (frames of memory)
+  min_weight: 2                  # a zero crossing needs both samples observed this much
+  min_incidence: 0.3             # fuse only pixels whose normal faces the camera this much
+  max_rays: 60000                # rays per view; more are counted in report.json detail.rays_dropped
+  splat_px: 1                    # z-buffer footprint of a coarse vertex for d̄ (3×3)
+  normal_exponent: 8             # superimposing: the atlas' frontal weight (n·v)^k
+  min_normal_dot: 0.5            # views more oblique than 60° give nothing
+  visibility_m: 0.010            # |z_vertex − d̄| within this: the view sees the vertex
+  max_offset_m: 0.010            # larger offsets are ignored (§13: < ~1 cm)
+  edge_radius_px: 2              # a coarse depth step within this radius …
+  edge_step_m: 0.02              # … larger than this marks a silhouette or occlusion edge

@@ -35,6 +35,8 @@ supervisor:
   restart_backoff_ms: 100       # restart at once after a healthy run; after quick failures in a
   restart_backoff_max_ms: 5000  #   row wait 100, 200, 400 ... ms, up to this
   min_uptime_ms: 1000           # healthy this long counts as a healthy run
+  standby: true                 # keep one prepared, waiting instance of each child: a restart
+                                #   activates it (no process start-up, no re-encoding)
   stop_timeout_ms: 3000         # on SIGTERM: children get SIGTERM, then SIGKILL after this
   status_file: ""               # health JSON rewritten atomically ("": log and stdout only)
   status_interval_ms: 1000

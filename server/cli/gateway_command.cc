@@ -49,6 +49,7 @@ class GatewayCommand final : public Command {
     subcommand_->add_option("--heartbeat-ms", heartbeat_ms_, "Heartbeat period")
         ->check(CLI::Range(1, 60000))
         ->capture_default_str();
+    subcommand_->add_option("--standby-fd", standby_fd_, "Start as a standby: wait for one byte on this fd first");
   }
 
   Status Run(const GlobalOptions&) override {
@@ -56,6 +57,8 @@ class GatewayCommand final : public Command {
     g_stop = 0;
     std::signal(SIGINT, OnGatewayStopSignal);
     std::signal(SIGTERM, OnGatewayStopSignal);
+    // A standby (started ahead, so a restart skips process start-up) binds nothing until activated.
+    if (!WaitForActivation(standby_fd_, &g_stop)) return OkStatus();
     StreamServerOptions options;
     options.bind_address = bind_;
     options.port = port_;
@@ -124,6 +127,7 @@ class GatewayCommand final : public Command {
   std::vector<std::string> origins_;
   int max_clients_ = 32;
   int heartbeat_ms_ = 100;
+  int standby_fd_ = -1;
 };
 
 }  // namespace

@@ -7,6 +7,8 @@
 //   recorded sequence, its output mesh Draco-encoded per frame (vertex colour; no atlas yet). A
 //   heartbeat thread keeps stamping while frames make progress, and stops once one frame takes
 //   longer than --stall-ms, so the supervisor sees a wedged device as a hang.
+// With --standby-fd it prepares (loads and encodes, or warms up the Pipeline) and then waits to be
+// activated by the supervisor, so a restart costs no process start-up.
 // A restarted worker resumes at the frame after the newest one in the ring, so frame ids keep
 // increasing. It stamps the ring's producer heartbeat at least every --heartbeat-ms.
 // SIGINT/SIGTERM: exit 0.
@@ -65,6 +67,9 @@ class ReconstructWorkerCommand final : public Command {
                             "With --sequence: stop heartbeats when one frame takes longer than this")
         ->check(CLI::Range(1, 3600000))
         ->capture_default_str();
+    subcommand_->add_option("--standby-fd", standby_fd_,
+                            "Start as a standby: load and encode (or warm up the Pipeline), then wait for one byte "
+                            "on this fd before attaching to the ring");
   }
 
   Status Run(const GlobalOptions& global) override {
@@ -77,6 +82,7 @@ class ReconstructWorkerCommand final : public Command {
                              LoadMeshPlaylist(meshes_, DracoOptions{.position_bits = position_bits_}));
     const double fps = fps_ > 0 ? fps_ : list.fps;
     const bool loop = loop_ || list.sample;
+    if (!WaitForActivation(standby_fd_, &g_stop)) return OkStatus();
 
     HOLOCAP_ASSIGN_OR_RETURN(uint64_t frame_id, ResumeFrameId());
     Result<ipc::ShmRingProducer> attached = ipc::ShmRingProducer::Attach(ring_);
@@ -144,6 +150,7 @@ class ReconstructWorkerCommand final : public Command {
     HOLOCAP_ASSIGN_OR_RETURN(auto pipeline, Pipeline::CreateReconstruct(*registry, reader->rig(), options));
     const double fps = fps_ > 0 ? fps_ : (reader->info().fps > 0 ? reader->info().fps : 30.0);
     const DracoOptions draco{.position_bits = position_bits_};
+    if (!WaitForActivation(standby_fd_, &g_stop)) return OkStatus();
 
     HOLOCAP_ASSIGN_OR_RETURN(uint64_t frame_id, ResumeFrameId());
     Result<ipc::ShmRingProducer> attached = ipc::ShmRingProducer::Attach(ring_);  // ready: first heartbeat
@@ -221,6 +228,7 @@ class ReconstructWorkerCommand final : public Command {
 
   std::string sequence_, pipeline_config_;
   int stall_ms_ = 30000;
+  int standby_fd_ = -1;
   std::string ring_;
   std::string meshes_;
   double fps_ = 0;

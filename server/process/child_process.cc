@@ -1,6 +1,7 @@
 #include "server/process/child_process.h"
 
 #include <fmt/format.h>
+#include <poll.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/prctl.h>
@@ -24,7 +25,7 @@ Result<std::string> SelfExecutable() {
 }
 
 Result<pid_t> SpawnChild(const std::string& exe, const std::vector<std::string>& args,
-                         const std::vector<std::string>& extra_env) {
+                         const std::vector<std::string>& extra_env, int activation_fd) {
   std::vector<std::string> env_strings;
   const std::string own = std::string(kSupervisorPidEnv) + "=";
   for (char** e = environ; e && *e; ++e) {
@@ -54,8 +55,12 @@ Result<pid_t> SpawnChild(const std::string& exe, const std::vector<std::string>&
   posix_spawnattr_setsigmask(&attr, &empty);        // the supervisor blocks its signals for sigtimedwait
   posix_spawnattr_setsigdefault(&attr, &defaults);
   posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  if (activation_fd >= 0) posix_spawn_file_actions_adddup2(&actions, activation_fd, kActivationFd);
   pid_t pid = 0;
-  const int rc = posix_spawn(&pid, exe.c_str(), nullptr, &attr, argv.data(), envp.data());
+  const int rc = posix_spawn(&pid, exe.c_str(), &actions, &attr, argv.data(), envp.data());
+  posix_spawn_file_actions_destroy(&actions);
   posix_spawnattr_destroy(&attr);
   if (rc != 0) return InternalError(fmt::format("posix_spawn {}: {}", exe, std::strerror(rc)));
   return pid;
@@ -70,6 +75,22 @@ Status WatchSupervisor() {
   if (getppid() != supervisor)  // it died before prctl took effect
     return UnavailableError(fmt::format("the supervisor (pid {}) is gone", supervisor));
   return OkStatus();
+}
+
+bool WaitForActivation(int fd, const volatile int* stop) {
+  if (fd < 0) return true;
+  while (!*stop) {
+    pollfd p{.fd = fd, .events = POLLIN, .revents = 0};
+    const int r = poll(&p, 1, 100);
+    if (r < 0 && errno == EINTR) continue;
+    if (r < 0) return false;
+    if (r == 0) continue;
+    char c = 0;
+    const ssize_t n = read(fd, &c, 1);
+    close(fd);
+    return n == 1;
+  }
+  return false;
 }
 
 std::string DescribeWaitStatus(int status) {

@@ -20,9 +20,20 @@ inline constexpr char kSupervisorPidEnv[] = "HOLOCAP_SUPERVISOR_PID";
 Result<std::string> SelfExecutable();
 
 // Starts `exe args...` with the current environment plus `extra_env` ("NAME=value"), and
-// HOLOCAP_SUPERVISOR_PID set to this process. Returns the child's pid. kInternal when posix_spawn fails.
+// HOLOCAP_SUPERVISOR_PID set to this process. `activation_fd` >= 0 becomes the child's fd 3 (a
+// standby child waits on it, see WaitForActivation). Returns the child's pid. kInternal when
+// posix_spawn fails.
 Result<pid_t> SpawnChild(const std::string& exe, const std::vector<std::string>& args,
-                         const std::vector<std::string>& extra_env);
+                         const std::vector<std::string>& extra_env, int activation_fd = -1);
+
+// The fd a standby child is activated through.
+inline constexpr int kActivationFd = 3;
+
+// A standby child (started ahead by the supervisor, already exec'd and prepared, so a restart
+// skips process start-up) blocks here until the supervisor writes one byte to `fd`. True when
+// activated; false when the pipe closed (the supervisor stopped or replaced the standby) or
+// `*stop` became set (SIGTERM), after which the child exits 0. fd < 0: true at once.
+bool WaitForActivation(int fd, const volatile int* stop);
 
 // In a child started by SpawnChild: SIGTERM when the supervisor dies. kUnavailable when it is
 // already gone. A no-op without HOLOCAP_SUPERVISOR_PID (a role started by hand).

@@ -1,6 +1,7 @@
 #include "server/process/supervisor.h"
 
 #include <arpa/inet.h>
+#include <fcntl.h>
 #include <fmt/format.h>
 #include <netinet/in.h>
 #include <signal.h>
@@ -93,6 +94,11 @@ struct Child {
   std::string kill_reason;
   double last_restart_ms = -1;  // failure seen → first heartbeat of the replacement
   std::deque<uint64_t> recent_failures_ns;  // for degraded: >= 5 in 60 s
+  // The standby: a second instance started ahead and prepared, waiting on a pipe; a restart
+  // activates it instead of starting a process (supervisor.standby).
+  pid_t standby_pid = 0;
+  int standby_fd = -1;          // write end of its activation pipe
+  uint64_t standby_at_ns = 0;   // when to (re)start the standby
 };
 
 class SupervisorLoop {
@@ -105,6 +111,8 @@ class SupervisorLoop {
  private:
   Status Prepare();
   void Spawn(Child* c, uint64_t now);
+  void SpawnStandby(Child* c, uint64_t now);
+  bool Activate(Child* c, uint64_t now);
   uint64_t Heartbeat(const Child& c, const ipc::ShmRingSnapshot& snap) const;
   void Reap(uint64_t now);
   void Check(uint64_t now);
@@ -207,7 +215,56 @@ Status SupervisorLoop::Prepare() {
   return OkStatus();
 }
 
+void SupervisorLoop::SpawnStandby(Child* c, uint64_t now) {
+  int fds[2];
+  if (pipe2(fds, O_CLOEXEC) != 0) {
+    spdlog::warn("supervise: {} standby: pipe: {}", c->name, std::strerror(errno));
+    c->standby_at_ns = now + 1000 * kMs;
+    return;
+  }
+  if (fds[0] == kActivationFd) {  // dup2(3, 3) would keep close-on-exec
+    const int moved = fcntl(fds[0], F_DUPFD_CLOEXEC, kActivationFd + 1);
+    close(fds[0]);
+    fds[0] = moved;
+  }
+  std::vector<std::string> args = c->args;
+  args.push_back("--standby-fd");
+  args.push_back(std::to_string(kActivationFd));
+  Result<pid_t> pid = SpawnChild(exe_, args, c->env, fds[0]);
+  close(fds[0]);
+  if (!pid.ok()) {
+    close(fds[1]);
+    spdlog::warn("supervise: {} standby: {}", c->name, pid.status().ToString());
+    c->standby_at_ns = now + 1000 * kMs;
+    return;
+  }
+  c->standby_pid = *pid;
+  c->standby_fd = fds[1];
+  spdlog::debug("supervise: {} standby started (pid {})", c->name, c->standby_pid);
+}
+
+bool SupervisorLoop::Activate(Child* c, uint64_t now) {
+  if (c->standby_pid <= 0) return false;
+  const char go = 'g';
+  const bool ok = write(c->standby_fd, &go, 1) == 1;
+  close(c->standby_fd);
+  c->standby_fd = -1;
+  if (!ok) {  // it died meanwhile; Reap will see it
+    c->standby_pid = 0;
+    return false;
+  }
+  c->pid = c->standby_pid;
+  c->standby_pid = 0;
+  c->state = ChildState::kStarting;
+  c->spawned_ns = now;
+  c->kill_reason.clear();
+  c->standby_at_ns = now;  // a new standby once this one runs (Check)
+  spdlog::info("supervise: activated the {} standby (pid {})", c->name, c->pid);
+  return true;
+}
+
 void SupervisorLoop::Spawn(Child* c, uint64_t now) {
+  if (Activate(c, now)) return;
   Result<pid_t> pid = SpawnChild(exe_, c->args, c->env);
   if (!pid.ok()) {
     spdlog::error("supervise: {}: {}; retrying", c->name, pid.status().ToString());
@@ -234,6 +291,15 @@ void SupervisorLoop::Reap(uint64_t now) {
     const pid_t pid = waitpid(-1, &status, WNOHANG);
     if (pid <= 0) return;
     for (Child& c : children_) {
+      if (pid == c.standby_pid) {
+        spdlog::warn("supervise: {} standby (pid {}) ended: {}; another in 1 s", c.name, pid,
+                     DescribeWaitStatus(status));
+        if (c.standby_fd >= 0) close(c.standby_fd);
+        c.standby_fd = -1;
+        c.standby_pid = 0;
+        c.standby_at_ns = now + 1000 * kMs;
+        continue;
+      }
       if (c.pid != pid) continue;
       const std::string how = DescribeWaitStatus(status);
       c.last_exit = c.kill_reason.empty() ? how : c.kill_reason + "; " + how;
@@ -296,6 +362,9 @@ void SupervisorLoop::Check(uint64_t now) {
       case ChildState::kStopped:
         break;
     }
+    // The standby starts once the active child runs, so it never competes with its start-up.
+    if (config_.standby && c.state == ChildState::kRunning && c.standby_pid == 0 && now >= c.standby_at_ns)
+      SpawnStandby(&c, now);
     while (!c.recent_failures_ns.empty() && now - c.recent_failures_ns.front() > 60'000 * kMs)
       c.recent_failures_ns.pop_front();
   }
@@ -320,6 +389,7 @@ nlohmann::json SupervisorLoop::HealthJson(uint64_t now) const {
     children.push_back({{"name", c.name},
                         {"state", StateName(c.state)},
                         {"pid", c.pid},
+                        {"standby_pid", c.standby_pid > 0 ? nlohmann::json(c.standby_pid) : nlohmann::json(nullptr)},
                         {"restarts", c.restarts},
                         {"failures_last_60s", c.recent_failures_ns.size()},
                         {"last_exit", c.last_exit.empty() ? nlohmann::json(nullptr) : nlohmann::json(c.last_exit)},
@@ -383,8 +453,20 @@ void SupervisorLoop::Shutdown() {
   sd_notify(0, "STOPPING=1");
   spdlog::info("supervise: stopping the children");
   // The gateway first, so clients see 1001 before the meshes stop.
-  for (auto it = children_.rbegin(); it != children_.rend(); ++it)
+  for (auto it = children_.rbegin(); it != children_.rend(); ++it) {
     if (it->pid > 0) kill(it->pid, SIGTERM);
+    if (it->standby_fd >= 0) close(it->standby_fd);  // EOF: the standby exits 0
+    it->standby_fd = -1;
+  }
+  // Standbys are waited for like the rest, by their pid.
+  std::vector<Child> standbys;
+  for (Child& c : children_) {
+    if (c.standby_pid <= 0) continue;
+    kill(c.standby_pid, SIGTERM);
+    standbys.push_back(Child{.name = c.name + " standby", .pid = c.standby_pid});
+    c.standby_pid = 0;
+  }
+  for (Child& c : standbys) children_.push_back(std::move(c));
   const uint64_t deadline = MonotonicNowNs() + static_cast<uint64_t>(config_.stop_timeout_ms) * kMs;
   for (;;) {
     bool any = false;

@@ -116,7 +116,7 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
   HOLOCAP_ASSIGN_OR_RETURN(
       const ConfigNode sup,
       Section(root, "supervisor", {"heartbeat_ms", "heartbeat_timeout_ms", "start_timeout_ms", "restart_backoff_ms",
-                                   "restart_backoff_max_ms", "min_uptime_ms", "stop_timeout_ms", "status_file",
+                                   "restart_backoff_max_ms", "min_uptime_ms", "standby", "stop_timeout_ms", "status_file",
                                    "status_interval_ms"}));
   if (sup.IsMap()) {
     constexpr int kHour = 3'600'000;
@@ -130,6 +130,7 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
         ReadInt(sup, "restart_backoff_max_ms", 0, kHour, &c.restart.backoff_max_ms, "5000 is usual"));
     HOLOCAP_RETURN_IF_ERROR(ReadInt(sup, "min_uptime_ms", 0, kHour, &c.restart.min_uptime_ms, "1000 is usual"));
     HOLOCAP_RETURN_IF_ERROR(ReadInt(sup, "stop_timeout_ms", 0, kHour, &c.stop_timeout_ms, "3000 is usual"));
+    HOLOCAP_RETURN_IF_ERROR(Read(sup, "standby", &c.standby));
     HOLOCAP_RETURN_IF_ERROR(Read(sup, "status_file", &c.status_file));
     HOLOCAP_RETURN_IF_ERROR(ReadInt(sup, "status_interval_ms", 10, kHour, &c.status_interval_ms, "1000 is usual"));
   }

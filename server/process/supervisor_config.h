@@ -45,6 +45,9 @@ struct SupervisorConfig {
   int heartbeat_timeout_ms = 1000;  // a running child silent this long is hung: SIGKILL, restart
   int start_timeout_ms = 10000;     // a new child's first heartbeat must come within this
   RestartPolicyOptions restart;     // restart_backoff_ms, restart_backoff_max_ms, min_uptime_ms
+  // Keep a standby instance of each child started and prepared (exec'd, meshes encoded or the
+  // Pipeline warmed up), waiting on a pipe: a restart activates it instead of starting a process.
+  bool standby = true;
   int stop_timeout_ms = 3000;       // SIGTERM → SIGKILL on shutdown
   std::string status_file;          // "": none; else the health JSON, rewritten atomically
   int status_interval_ms = 1000;

@@ -544,19 +544,22 @@ TEST(SupervisorTest, HungChildIsKilledAfterTheHeartbeatTimeoutAndReplaced) {
   for (bool gateway : {false, true}) {
     const ipc::ShmRingSnapshot before = ring->Snapshot();
     const int64_t pid = gateway ? before.readers[0].pid : before.producer_pid;
-    const uint64_t t_stop = ipc::MonotonicNowNs();
     ASSERT_EQ(kill(static_cast<pid_t>(pid), SIGSTOP), 0);
+    const uint64_t t_stop = ipc::MonotonicNowNs();
+    // Its last heartbeat: the timeout counts from there.
+    const ipc::ShmRingSnapshot stopped = ring->Snapshot();
+    const uint64_t last_beat = gateway ? stopped.readers[0].heartbeat_ns : stopped.producer_heartbeat_ns;
     std::optional<double> replaced_ms;
     const auto deadline = std::chrono::steady_clock::now() + 10s;
     while (!replaced_ms && std::chrono::steady_clock::now() < deadline) {
       const ipc::ShmRingSnapshot s = ring->Snapshot();
       const int64_t now_pid = gateway ? s.readers[0].pid : s.producer_pid;
       const uint64_t hb = gateway ? s.readers[0].heartbeat_ns : s.producer_heartbeat_ns;
-      if (now_pid != pid && hb > t_stop) replaced_ms = static_cast<double>(hb - t_stop) / 1e6;
+      if (now_pid != pid && hb > t_stop) replaced_ms = static_cast<double>(hb - last_beat) / 1e6;
       std::this_thread::sleep_for(5ms);
     }
     ASSERT_TRUE(replaced_ms.has_value()) << sup.Logs();
-    std::printf("SIGSTOP %s: replaced %.1f ms later (heartbeat_timeout_ms 1000)\n",
+    std::printf("SIGSTOP %s: replaced %.1f ms after its last heartbeat (heartbeat_timeout_ms 1000)\n",
                 gateway ? "gateway" : "reconstruct", *replaced_ms);
     EXPECT_GE(*replaced_ms, 1000.0);  // not before the timeout
     EXPECT_LE(*replaced_ms, 1000.0 + 2000.0);

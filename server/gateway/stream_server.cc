@@ -470,7 +470,13 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
 void StreamServer::Impl::DoAccept() {
   acceptor.async_accept([this](beast::error_code ec, tcp::socket socket) {
     if (ec == net::error::operation_aborted || stopped) return;
-    if (!ec) std::make_shared<HttpSession>(std::move(socket), this)->Run();
+    if (!ec) {
+      // Each mesh is one large write: without TCP_NODELAY its last segment waits for the client's
+      // delayed ACK (Nagle), which measured as a p99 of 100 ms on loopback at load 1.
+      beast::error_code opt_ec;
+      socket.set_option(tcp::no_delay(true), opt_ec);
+      std::make_shared<HttpSession>(std::move(socket), this)->Run();
+    }
     DoAccept();
   });
 }

@@ -79,6 +79,14 @@ Status WatchSupervisor() {
 
 bool WaitForActivation(int fd, const volatile int* stop) {
   if (fd < 0) return true;
+  // Prepared: say so where ps and /proc/PID/comm show it; the name goes back on activation.
+  char name[16] = {};
+  prctl(PR_GET_NAME, name);
+  prctl(PR_SET_NAME, kStandbyReadyName);
+  struct Restore {
+    const char* name;
+    ~Restore() { prctl(PR_SET_NAME, name); }
+  } restore{name};
   while (!*stop) {
     pollfd p{.fd = fd, .events = POLLIN, .revents = 0};
     const int r = poll(&p, 1, 100);

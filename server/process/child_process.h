@@ -29,6 +29,9 @@ Result<pid_t> SpawnChild(const std::string& exe, const std::vector<std::string>&
 // The fd a standby child is activated through.
 inline constexpr int kActivationFd = 3;
 
+// The process name (/proc/PID/comm) of a standby that is prepared and waiting.
+inline constexpr char kStandbyReadyName[] = "holocap-standby";
+
 // A standby child (started ahead by the supervisor, already exec'd and prepared, so a restart
 // skips process start-up) blocks here until the supervisor writes one byte to `fd`. True when
 // activated; false when the pipe closed (the supervisor stopped or replaced the standby) or

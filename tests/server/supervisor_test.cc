@@ -447,12 +447,30 @@ TEST(SupervisorTest, KillNineGatewayAndReconstruct20TimesEach) {
     }
     return std::nullopt;
   };
-  // The restart policy restarts at once after a healthy run of min_uptime_ms (200 in TestConfig).
-  auto let_it_run = [](uint64_t first_heartbeat_ns) {
+  // The restart policy restarts at once after a healthy run of min_uptime_ms (200 in TestConfig);
+  // and the next kill waits until the supervisor's standby for `child` is prepared (its process
+  // name says so), as it would be in a studio, where kills are not seconds apart.
+  auto let_it_run = [&](uint64_t first_heartbeat_ns, const std::string& child) {
     while (ipc::MonotonicNowNs() < first_heartbeat_ns + 250'000'000ull) std::this_thread::sleep_for(10ms);
+    const auto deadline = std::chrono::steady_clock::now() + 20s;
+    while (std::chrono::steady_clock::now() < deadline) {
+      const nlohmann::json health =
+          nlohmann::json::parse(holocap::testing::ReadFile(dir / "status.json"), nullptr, false);
+      if (health.is_object())
+        for (const nlohmann::json& c : health["children"])
+          if (c["name"] == child && c["standby_pid"].is_number()) {
+            const std::string comm =
+                holocap::testing::ReadFile(fmt::format("/proc/{}/comm", c["standby_pid"].get<int>()));
+            if (comm.rfind("holocap-standby", 0) == 0) return;
+          }
+      std::this_thread::sleep_for(20ms);
+    }
+    ADD_FAILURE() << "no prepared " << child << " standby within 20 s\n" << sup.Logs();
   };
 
   std::vector<double> gateway_ms, reconstruct_ms;
+  let_it_run(0, "gateway");
+  let_it_run(0, "reconstruct");
   for (int trial = 0; trial < kTrials; ++trial) {
     const ipc::ShmRingSnapshot before = ring->Snapshot();
     const int64_t gateway = before.readers[0].pid;
@@ -485,7 +503,7 @@ TEST(SupervisorTest, KillNineGatewayAndReconstruct20TimesEach) {
     ASSERT_TRUE(sup.Alive()) << sup.Logs();
     EXPECT_EQ(after->producer_pid, before.producer_pid) << "the reconstruct worker died too";
     EXPECT_EQ(after->producer_generation, before.producer_generation);
-    let_it_run(after->readers[0].heartbeat_ns);
+    let_it_run(after->readers[0].heartbeat_ns, "gateway");
   }
 
   for (int trial = 0; trial < kTrials; ++trial) {
@@ -514,7 +532,7 @@ TEST(SupervisorTest, KillNineGatewayAndReconstruct20TimesEach) {
     last_id = *id;
     ASSERT_TRUE(sup.Alive()) << sup.Logs();
     EXPECT_EQ(ring->Snapshot().readers[0].pid, before.readers[0].pid) << "the gateway died too";
-    let_it_run(after->producer_heartbeat_ns);
+    let_it_run(after->producer_heartbeat_ns, "reconstruct");
   }
 
   std::printf("kill -9 x %d: gateway restart (kill → first heartbeat) median %.1f ms, max %.1f ms\n", kTrials,

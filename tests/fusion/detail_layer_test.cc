@@ -45,15 +45,10 @@ Eigen::Isometry3d CameraPose() {
   return pose;
 }
 
-// Signed function of a world point: < 0 in front of the relief (camera side), nan outside the patch.
-double ReliefFunction(const Scene& s, const Eigen::Vector3d& world) {
-  const Eigen::Vector3d p = s.motion.inverse() * world;
-  if (std::abs(p.x()) > kHalfPatch || std::abs(p.y()) > kHalfPatch) return std::nan("");
-  return p.z() - Relief(p.x(), p.y());
-}
-
-// Exact render of the relief: per pixel centre, the first sign change along the ray (1 mm steps),
-// refined by bisection; the normal from the function's gradient, facing the camera.
+// Exact render of the relief. Per pixel centre the ray is solved in the patch's frame: bracketed
+// from its intersection with the mean plane (the relief is within ±2.5 mm of it and its slope is
+// below 0.6), 0.5 mm steps over ±8 mm, then bisection; the normal is the heightfield's analytic
+// one, facing the camera. (Cheap enough for the sanitizer build: about 60 evaluations per pixel.)
 RefView RenderRelief(const Scene& s) {
   RefView v;
   v.world_T_depth = CameraPose();
@@ -65,38 +60,46 @@ RefView RenderRelief(const Scene& s) {
   v.depth.assign(kWidth * kHeight, 0.0f);
   v.normal.assign(kWidth * kHeight, Eigen::Vector3f::Zero());
   v.color.assign(kWidth * kHeight, 0u);
-  const Eigen::Isometry3d& pose = v.world_T_depth;
+  // Camera → patch frame, once.
+  const Eigen::Isometry3d patch_T_camera = s.motion.inverse() * v.world_T_depth;
+  const Eigen::Matrix3d rot = patch_T_camera.linear();
+  const Eigen::Vector3d origin = patch_T_camera.translation();
+  const double k = 2 * M_PI / kPeriod;
   for (int y = 0; y < kHeight; ++y)
     for (int x = 0; x < kWidth; ++x) {
-      const Eigen::Vector3d dir((x - v.cx) / kF, (y - v.cy) / kF, 1.0);  // z = 1 per unit t
-      auto f = [&](double z) { return ReliefFunction(s, pose * Eigen::Vector3d(dir * z)); };
-      double z0 = 1.0, f0 = f(z0);
-      for (double z1 = 1.001; z1 < 1.45; z1 += 0.001) {
-        const double f1 = f(z1);
-        if (std::isfinite(f0) && std::isfinite(f1) && f0 < 0 && f1 >= 0) {
-          double lo = z0, hi = z1;
-          for (int it = 0; it < 40; ++it) {
-            const double mid = 0.5 * (lo + hi);
-            (f(mid) < 0 ? lo : hi) = mid;
-          }
-          const double z = 0.5 * (lo + hi);
-          const Eigen::Vector3d pw = pose * Eigen::Vector3d(dir * z);
-          constexpr double e = 1e-5;
-          Eigen::Vector3d g;
-          for (int k = 0; k < 3; ++k) {
-            Eigen::Vector3d d = Eigen::Vector3d::Zero();
-            d[k] = e;
-            g[k] = (ReliefFunction(s, pw + d) - ReliefFunction(s, pw - d)) / (2 * e);
-          }
-          Eigen::Vector3d n = pose.linear().transpose() * (-g.normalized());  // towards free space
-          if (!n.allFinite()) break;
-          v.depth[y * kWidth + x] = static_cast<float>(z);
-          v.normal[y * kWidth + x] = n.cast<float>();
+      const Eigen::Vector3d dir = rot * Eigen::Vector3d((x - v.cx) / kF, (y - v.cy) / kF, 1.0);  // per unit depth
+      if (!(dir.z() > 1e-6)) continue;
+      auto f = [&](double z) {
+        const Eigen::Vector3d p = origin + z * dir;
+        return p.z() - Relief(p.x(), p.y());
+      };
+      const double z_plane = (kZ0 - origin.z()) / dir.z();
+      double lo = z_plane - 0.008, f_lo = f(lo);
+      if (!(f_lo < 0)) continue;
+      bool found = false;
+      double hi = lo;
+      for (int step = 1; step <= 32; ++step) {
+        hi = z_plane - 0.008 + 0.0005 * step;
+        if (f(hi) >= 0) {
+          found = true;
           break;
         }
-        z0 = z1;
-        f0 = f1;
+        lo = hi;
       }
+      if (!found) continue;
+      for (int it = 0; it < 30; ++it) {
+        const double mid = 0.5 * (lo + hi);
+        (f(mid) < 0 ? lo : hi) = mid;
+      }
+      const double z = 0.5 * (lo + hi);
+      const Eigen::Vector3d p = origin + z * dir;
+      if (std::abs(p.x()) > kHalfPatch || std::abs(p.y()) > kHalfPatch) continue;
+      // Gradient of p.z − h(p.x, p.y) in the patch frame; −gradient faces the camera.
+      const double gx = -kAmplitude * k * std::cos(k * p.x()) * std::sin(k * p.y());
+      const double gy = -kAmplitude * k * std::sin(k * p.x()) * std::cos(k * p.y());
+      const Eigen::Vector3d n = rot.transpose() * (-Eigen::Vector3d(gx, gy, 1.0).normalized());
+      v.depth[y * kWidth + x] = static_cast<float>(z);
+      v.normal[y * kWidth + x] = n.cast<float>();
     }
   return v;
 }

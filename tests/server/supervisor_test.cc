@@ -398,10 +398,15 @@ TEST(SupervisorTest, ReconstructWorkerStreamsPipelineMeshesOfASequence) {
   ASSERT_TRUE(ring && ring->Snapshot().write_index >= 2) << sup.Logs();
   StreamClient client(port);
   ASSERT_TRUE(client.Join()) << sup.Logs();
+  // The ring holds both frames, but the gateway may not have read frame 1 yet when the client
+  // joins: it offers its newest (frame 0 or 1), and frame 1 follows within the read timeout.
   std::string message;
-  const std::optional<uint64_t> id = client.NextFrameId(&message);
-  ASSERT_TRUE(id.has_value());
-  EXPECT_EQ(*id, 1u);  // the newest of the two frames, offered on join
+  std::optional<uint64_t> id;
+  for (int i = 0; i < 3 && (!id || *id < 1); ++i) {
+    id = client.NextFrameId(&message);
+    ASSERT_TRUE(id.has_value()) << sup.Logs();
+  }
+  EXPECT_EQ(*id, 1u);  // the last frame of the take reaches the client
   ASSERT_OK_AND_ASSIGN(const StreamHeader h, DecodeStreamHeader(message));
   ASSERT_OK_AND_ASSIGN(const TriangleMesh mesh,
                        DecodeDracoMesh(std::string_view(message).substr(kStreamHeaderBytes, h.geometry_bytes)));

@@ -43,7 +43,8 @@ if(ARAVIS_FOUND)
   target_link_libraries(holocap_capture PRIVATE PkgConfig::ARAVIS)
 endif()
 pkg_check_modules(LIBUSB IMPORTED_TARGET libusb-1.0)
-target_sources(holocap_capture PRIVATE source/usb_source.cc)  # the protocol; tested with scripted transports
+target_sources(holocap_capture PRIVATE source/usb_source.cc  # the protocol; tested with scripted transports
+  source/uvc_stream.cc source/uvc_payload_assembler.cc source/uvc_format.cc)
 if(LIBUSB_FOUND)
   target_sources(holocap_capture PRIVATE source/libusb_transport.cc)
   target_link_libraries(holocap_capture PRIVATE PkgConfig::LIBUSB)

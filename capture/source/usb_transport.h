@@ -1,7 +1,12 @@
 // The USB side of usb: sources, behind an interface so the protocol can be tested with scripted
-// transfers: enumeration, open/close, device reset, a streaming endpoint (bulk or isochronous,
-// the transport's business), and hotplug arrival/removal events. LibusbTransport (libusb 1.0)
-// is the real one; tests script their own.
+// transfers: enumeration, open/close, device reset, the streaming endpoint's descriptor, a stream
+// of bulk or isochronous transfers, and hotplug arrival/removal events. LibusbTransport
+// (libusb 1.0) is the real one; tests script their own.
+//
+// A bulk transfer carries one UVC payload in `data`. An isochronous transfer carries `packets`:
+// each has its own status and actual length, and each non-empty packet is one UVC payload
+// (header + data). Zero-length packets are normal in isochronous streams (nothing to send in
+// that (micro)frame).
 #pragma once
 
 #include <chrono>
@@ -23,10 +28,46 @@ struct UsbDeviceInfo {
   int address = 0;
 };
 
+enum class UsbTransferType { kBulk, kIsochronous };
+
+// What the device's descriptors say about a streaming endpoint.
+struct UsbEndpointInfo {
+  UsbTransferType type = UsbTransferType::kBulk;
+  int interface_number = 0;
+  // Isochronous: the largest bytes per service interval of each alternate setting that has the
+  // endpoint, as {bAlternateSetting, bytes}; bulk: empty.
+  std::vector<std::pair<int, int>> iso_alt_bytes;
+  int max_packet_bytes = 0;  // bulk: wMaxPacketSize
+  int intervals_per_second = 8000;  // 1000 at full speed, 8000 (micro)frames at high/super speed
+};
+
+struct UsbStreamConfig {
+  uint8_t endpoint = 0x81;  // bit 7 set: IN
+  UsbTransferType type = UsbTransferType::kBulk;
+  int interface_number = 0;
+  size_t max_payload = 16384;  // bulk: bytes per read
+  // Isochronous: the alternate setting to select, its endpoint's bytes per service interval
+  // (the packet length; 0: libusb_get_max_iso_packet_size's), `transfers` in flight, each of
+  // `packets` packets.
+  int alt_setting = 0;
+  int packet_bytes = 0;
+  int transfers = 4;
+  int packets = 32;
+};
+
+struct UsbIsoPacket {
+  enum class Status { kCompleted, kError };
+  Status status = Status::kCompleted;
+  std::vector<uint8_t> data;  // actual_length bytes; empty: a zero-length packet
+};
+
 struct UsbTransfer {
-  enum class Result { kCompleted, kTimedOut, kNoDevice, kError };
+  // kOverrun: transfers were lost between the device and Next() (the consumer fell behind);
+  // whatever frame was being assembled lost data.
+  enum class Result { kCompleted, kTimedOut, kNoDevice, kError, kOverrun };
   Result result = Result::kCompleted;
-  std::vector<uint8_t> data;  // one payload (a bulk transfer, or one isochronous packet)
+  std::vector<uint8_t> data;         // bulk: one payload
+  std::vector<UsbIsoPacket> packets;  // isochronous: the transfer's packets in order
 };
 
 struct UsbHotplugEvent {
@@ -40,18 +81,25 @@ class UsbTransport {
   virtual std::vector<UsbDeviceInfo> Enumerate() = 0;
   // kNotFound when the device is gone, kUnavailable when it cannot be claimed.
   virtual Status Open(const UsbDeviceInfo& device) = 0;
+  // Stops the stream (cancels and drains every transfer in flight), releases and closes.
   virtual void Close() = 0;
-  // USB port reset of the open device; kNotFound when it re-enumerated away (treat as removal).
+  // USB port reset of the open device (the stream is stopped first); kNotFound when it
+  // re-enumerated away (treat as removal).
   virtual Status Reset() = 0;
-  // Starts streaming from `endpoint` (bit 7 set: IN) in payloads of up to `max_payload` bytes.
-  virtual Status StartStream(uint8_t endpoint, size_t max_payload) = 0;
-  // The next payload, or kTimedOut after `timeout`; kNoDevice once the device is gone.
+  // The open device's descriptor of `endpoint`; kNotFound when no interface has it.
+  virtual Result<UsbEndpointInfo> DescribeEndpoint(uint8_t endpoint) = 0;
+  // Claims the config's interface (and for isochronous selects its alternate setting) and
+  // starts streaming.
+  virtual Status StartStream(const UsbStreamConfig& config) = 0;
+  // The next transfer, or kTimedOut after `timeout`; kNoDevice once the device is gone.
   virtual UsbTransfer Next(std::chrono::milliseconds timeout) = 0;
   virtual std::vector<UsbHotplugEvent> TakeHotplugEvents() = 0;
 };
 
-// libusb 1.0: synchronous bulk reads on the stream endpoint, hotplug callbacks where the platform
-// has them (else enumeration on demand). kUnavailable when libusb cannot be initialised.
+// libusb 1.0: synchronous bulk reads, or asynchronous isochronous transfers (N in flight of K
+// packets, resubmitted on completion, events handled in Next()); hotplug callbacks where the
+// platform has them (else enumeration on demand). kUnavailable when libusb cannot be
+// initialised.
 Result<std::unique_ptr<UsbTransport>> MakeLibusbTransport();
 
 }  // namespace holocap::capture

@@ -9,3 +9,6 @@ add_dependencies(capture_test holocap)
 if(ARAVIS_FOUND)
   target_sources(capture_test PRIVATE aravis_source_test.cc)
 endif()
+# USB colour (YUYV, MJPEG) through scripted transports (scripted_usb_transport.h).
+target_sources(capture_test PRIVATE uvc_color_test.cc)
+target_link_libraries(capture_test PRIVATE opencv_imgproc)

@@ -2,8 +2,8 @@
 // and from isochronous packets (across packets and transfers), every way a frame breaks dropped
 // whole and counted under its cause, removal during streaming, hotplug arrival and removal,
 // transfer errors and device reset, bulk/iso and alternate-setting choice; and the real libusb
-// transport as far as this machine allows (enumeration, a device that is not there). The CI's
-// asan-ubsan stage runs these under ASan+LSan.
+// transport as far as this machine allows (enumeration, a device that is not there). Built twice:
+// in capture_test, and in usb_asan_test with the USB objects under -fsanitize=address (LSan on).
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 

@@ -1,7 +1,8 @@
 // Colour over USB: a usb: depth source with a usb: colour stream (its own scripted transport),
 // YUYV 4:2:2 checked pixel by pixel against an independent BT.601 computation, MJPEG encoded here
 // by cv::imencode and checked by PSNR after the source decodes it, broken colour frames dropped
-// and counted, colour paired with depth by stamp.
+// and counted, colour paired with depth by stamp, a colour stream removed and back while depth
+// goes on.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -225,6 +226,42 @@ TEST(UvcColorTest, ColourPairsWithTheNearestDepthFrameAndBrokenColourIsCounted) 
   EXPECT_EQ(h.counters.at("color_uvc_dropped_short"), 1);
   EXPECT_EQ(h.counters.at("color_dropped"), 1);
   EXPECT_EQ(h.counters.count("color_decode_errors"), 0u);
+}
+
+TEST(UvcColorTest, ColourRemovalLeavesDepthStreamingAndReconnects) {
+  constexpr int kCw = 16, kCh = 12;
+  ColorRig rig = MakeRig(kCw, kCh, "usb:2bc5:0401:AY42?endpoint=131");
+  ASSERT_NE(rig.src, nullptr);
+  const std::vector<uint8_t> grey(kCw * kCh * 2, 128);
+  for (int n = 0; n < 4; ++n) PushBulkFrame(rig.depth.get(), n % 2, Pts(n), DepthBytes(n));
+  PushIsoColor(rig.color.get(), 0, Pts(0), grey);
+  rig.color->transfers.push_back({UsbTransfer::Result::kNoDevice, {}, {}});  // then the colour stream is gone
+  ASSERT_OK(rig.src->Start());
+  EXPECT_EQ(ReadFrame(rig.src.get()).color.width(), kCw);
+  rig.color->present = false;
+  for (int n = 1; n <= 2; ++n) {
+    const Frame f = ReadFrame(rig.src.get());
+    EXPECT_EQ(f.stamp_ns, int64_t{Pts(n)} * 1000);  // depth goes on
+    EXPECT_EQ(f.color.width(), 0);
+  }
+  EXPECT_EQ(rig.src->health().counters.at("color_connected"), 0);
+  // Back (a hotplug arrival): colour again.
+  rig.color->present = true;
+  rig.color->hotplug.push_back({true, {0x2bc5, 0x0401, "", 1, 9}});
+  PushIsoColor(rig.color.get(), 1, Pts(3), grey);
+  const Frame f = ReadFrame(rig.src.get());
+  EXPECT_EQ(f.stamp_ns, int64_t{Pts(3)} * 1000);
+  EXPECT_EQ(f.color.width(), kCw);
+  const SourceHealth h = rig.src->health();
+  EXPECT_EQ(h.frames, 4);
+  EXPECT_EQ(h.disconnects, 0);
+  EXPECT_TRUE(h.connected);
+  EXPECT_EQ(h.counters.at("color_disconnects"), 1);
+  EXPECT_EQ(h.counters.at("color_reconnects"), 1);
+  EXPECT_EQ(h.counters.at("color_connected"), 1);
+  EXPECT_EQ(h.counters.at("color_paired"), 2);
+  EXPECT_EQ(rig.color->opens, 2);
+  EXPECT_EQ(rig.color->closes, 1);
 }
 
 TEST(UvcColorTest, ColourUriErrors) {

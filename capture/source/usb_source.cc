@@ -4,6 +4,7 @@
 
 #include <cstdlib>
 #include <cstring>
+#include <thread>
 
 namespace holocap::capture {
 
@@ -125,7 +126,10 @@ Result<SourceRead> UsbSource::Read(std::chrono::milliseconds timeout) {
     const auto slice = color_ ? std::min(left, std::chrono::milliseconds(2)) : left;
     const UvcStream::Outcome o = depth_->Next(std::max(slice, std::chrono::milliseconds(0)), &df);
     if (o == UvcStream::Outcome::kFrame) break;
-    if (o == UvcStream::Outcome::kDisconnected) return SourceRead{ReadOutcome::kDisconnected, {}};
+    if (o == UvcStream::Outcome::kDisconnected) {
+      if (color_) std::this_thread::sleep_until(deadline);  // the slice was short: no busy loop
+      return SourceRead{ReadOutcome::kDisconnected, {}};
+    }
     if (std::chrono::steady_clock::now() >= deadline) return SourceRead{ReadOutcome::kTimeout, {}};
   }
   SourceRead out;

@@ -71,5 +71,15 @@ set_source_files_properties(cli/gateway_command.cc PROPERTIES COMPILE_DEFINITION
 target_sources(holocap_server PRIVATE ${SERVER_PROCESS_SOURCES})
 target_link_libraries(holocap_server PRIVATE PkgConfig::HOLOCAP_LIBSYSTEMD)
 
+# Live capture under the supervisor (issues #8 and #9): the capture-worker role, the frame ring's
+# frame set message, the capture stats message and their Prometheus metrics in the gateway.
+set(SERVER_LIVE_CAPTURE_SOURCES
+  ipc/frame_set_message.cc
+  ipc/capture_stats_message.cc
+  gateway/capture_metrics.cc
+  cli/capture_worker_command.cc)
+set_source_files_properties(cli/capture_worker_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
+target_sources(holocap_server PRIVATE ${SERVER_LIVE_CAPTURE_SOURCES})
+
 add_executable(holocap main/holocap_main.cc)
 target_link_libraries(holocap PRIVATE holocap::server)

@@ -52,6 +52,7 @@ std::unique_ptr<Command> AddTrainCommand(CLI::App& app);
 std::unique_ptr<Command> AddSuperviseCommand(CLI::App& app);
 std::unique_ptr<Command> AddGatewayCommand(CLI::App& app);
 std::unique_ptr<Command> AddReconstructWorkerCommand(CLI::App& app);
+std::unique_ptr<Command> AddCaptureWorkerCommand(CLI::App& app);  // the capture role (issue #9)
 
 // Command-line values that override the serve config (supervise, serve --config).
 struct SupervisorOverrides {

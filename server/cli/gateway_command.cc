@@ -4,6 +4,8 @@
 // Draco bytes), never decoded or re-encoded. Reads the newest message only (a gateway that falls
 // behind skips, counted in the ring's reader record) and stamps its heartbeat in that record at
 // least every --heartbeat-ms. Token from HOLOCAP_TOKEN (the supervisor sets it) or --token.
+// With --capture-stats-ring it also reads the capture worker's newest counters (server/ipc/
+// capture_stats_message.h) on every pass and serves them on GET /metrics (CaptureMetrics).
 // SIGINT/SIGTERM close every client with 1001 and exit 0.
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
@@ -13,8 +15,12 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <optional>
 
 #include "server/cli/command.h"
+#include "server/gateway/capture_metrics.h"
+#include "server/gateway/gateway_metrics.h"
+#include "server/ipc/capture_stats_message.h"
 #include "server/gateway/stream_server.h"
 #include "server/ipc/mesh_message.h"
 #include "server/ipc/shm_ring.h"
@@ -50,6 +56,8 @@ class GatewayCommand final : public Command {
         ->check(CLI::Range(1, 60000))
         ->capture_default_str();
     subcommand_->add_option("--standby-fd", standby_fd_, "Start as a standby: wait for one byte on this fd first");
+    subcommand_->add_option("--capture-stats-ring", capture_stats_ring_,
+                            "Capture stats ring (created by the supervisor): serve its counters on /metrics");
   }
 
   Status Run(const GlobalOptions&) override {
@@ -70,6 +78,16 @@ class GatewayCommand final : public Command {
     options.web_root = WebRoot();
     options.fps = fps_;
     options.max_clients = max_clients_;
+    // The capture counters, before the server can answer a /metrics request.
+    std::shared_ptr<CaptureMetrics> capture_metrics;
+    std::optional<ipc::ShmRingReader> capture_stats;
+    if (!capture_stats_ring_.empty()) {
+      Result<ipc::ShmRingReader> r = ipc::ShmRingReader::Attach(capture_stats_ring_, 0);
+      if (!r.ok()) return r.status().WithContext("gateway --capture-stats-ring");
+      capture_stats = std::move(r).value();
+      capture_metrics = std::make_shared<CaptureMetrics>();
+      GatewayMetrics::AddProcessCollectable(capture_metrics->registry());
+    }
     Result<std::unique_ptr<StreamServer>> started = StreamServer::Start(options);
     if (!started.ok()) return started.status().WithContext("gateway");
     std::unique_ptr<StreamServer> server = std::move(started).value();
@@ -80,10 +98,22 @@ class GatewayCommand final : public Command {
     spdlog::info("gateway: listening on {}:{}, reading ring {} (reader slot {})", bind_, server->port(), ring_,
                  reader_slot_);
 
-    std::string payload;
-    uint64_t bad = 0;
+    std::string payload, stats_payload;
+    uint64_t bad = 0, bad_stats = 0;
+    // The stats ring holds only the newest counters that matter: read the latest one, never wait.
+    auto read_capture_stats = [&] {
+      if (!capture_stats || !capture_stats->ReadLatest(&stats_payload)) return;
+      Result<ipc::CaptureStatsMessage> m = ipc::DecodeCaptureStatsMessage(stats_payload);
+      if (m.ok()) {
+        capture_metrics->Update(*m, ipc::MonotonicNowNs());
+      } else if (++bad_stats <= 5) {
+        spdlog::warn("gateway: ring {}: {} (message skipped)", capture_stats_ring_, m.status().ToString());
+      }
+    };
+    read_capture_stats();
     while (!g_stop) {
       reader.WaitForNewer(std::chrono::milliseconds(heartbeat_ms_));
+      read_capture_stats();
       if (reader.ReadLatest(&payload)) {
         Result<ipc::MeshMessage> m = ipc::DecodeMeshMessage(payload);
         if (m.ok()) {
@@ -128,6 +158,7 @@ class GatewayCommand final : public Command {
   int max_clients_ = 32;
   int heartbeat_ms_ = 100;
   int standby_fd_ = -1;
+  std::string capture_stats_ring_;
 };
 
 }  // namespace

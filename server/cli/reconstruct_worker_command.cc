@@ -7,6 +7,10 @@
 //   recorded sequence, its output mesh Draco-encoded per frame (vertex colour; no atlas yet). A
 //   heartbeat thread keeps stamping while frames make progress, and stops once one frame takes
 //   longer than --stall-ms, so the supervisor sees a wedged device as a hang.
+// - --capture-ring FRAMES --rig RIG: the same Pipeline on live frame sets, the newest one in the
+//   frame ring of a capture worker (server/ipc/frame_set_message.h) each time it is ready for one;
+//   the sets it had no time for are skipped and counted in its reader record (slot 0). RIG is the
+//   capture rig (its calibration; the source: maps are the capture worker's business).
 // With --standby-fd it prepares (loads and encodes, or warms up the Pipeline) and then waits to be
 // activated by the supervisor, so a restart costs no process start-up.
 // A restarted worker resumes at the frame after the newest one in the ring, so frame ids keep
@@ -20,10 +24,12 @@
 #include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <optional>
 #include <thread>
 
 #include "atlas/atlas_kernels.h"
 #include "capture/sequence.h"
+#include "capture/source/capture_rig.h"
 #include "core/config.h"
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/fusion_kernels.h"
@@ -31,6 +37,7 @@
 #include "solver/solver_kernels.h"
 #include "server/cli/command.h"
 #include "server/gateway/stream_server.h"
+#include "server/ipc/frame_set_message.h"
 #include "server/ipc/mesh_message.h"
 #include "server/ipc/shm_ring.h"
 #include "server/process/child_process.h"
@@ -59,8 +66,14 @@ class ReconstructWorkerCommand final : public Command {
     subcommand_->add_option("--heartbeat-ms", heartbeat_ms_, "Heartbeat period")
         ->check(CLI::Range(1, 60000))
         ->capture_default_str();
-    subcommand_->add_option("--sequence", sequence_, "Reconstruct this recorded sequence live with the Pipeline")
-        ->excludes("--meshes");
+    auto* sequence =
+        subcommand_->add_option("--sequence", sequence_, "Reconstruct this recorded sequence live with the Pipeline")
+            ->excludes("--meshes");
+    auto* capture_ring = subcommand_->add_option("--capture-ring", capture_ring_,
+                                                 "Reconstruct the newest frame set of this frame ring (a capture worker's)")
+                             ->excludes("--meshes")
+                             ->excludes(sequence);
+    subcommand_->add_option("--rig", rig_, "With --capture-ring: the capture rig (its calibration)")->needs(capture_ring);
     subcommand_->add_option("--pipeline-config", pipeline_config_,
                             "With --sequence: reconstruct config (configs/pipeline/reconstruct.yaml)");
     subcommand_->add_option("--stall-ms", stall_ms_,
@@ -77,7 +90,7 @@ class ReconstructWorkerCommand final : public Command {
     g_stop = 0;
     std::signal(SIGINT, OnWorkerStopSignal);
     std::signal(SIGTERM, OnWorkerStopSignal);
-    if (!sequence_.empty()) return RunPipeline(global);
+    if (!sequence_.empty() || !capture_ring_.empty()) return RunPipeline(global);
     HOLOCAP_ASSIGN_OR_RETURN(const MeshPlaylist list,
                              LoadMeshPlaylist(meshes_, DracoOptions{.position_bits = position_bits_}));
     const double fps = fps_ > 0 ? fps_ : list.fps;
@@ -132,9 +145,21 @@ class ReconstructWorkerCommand final : public Command {
   }
 
   Status RunPipeline(const GlobalOptions& global) {
-    HOLOCAP_ASSIGN_OR_RETURN(auto reader, capture::SequenceReader::Open(sequence_));
-    const int64_t count = static_cast<int64_t>(reader->rows().size());
-    if (count == 0) return InvalidArgumentError(fmt::format("--sequence {}: the sequence has no frames", sequence_));
+    const bool live = !capture_ring_.empty();
+    std::unique_ptr<capture::SequenceReader> reader;
+    calib::Rig rig;
+    int64_t count = 0;
+    if (live) {
+      if (rig_.empty()) return InvalidArgumentError("--capture-ring needs --rig (the capture rig)");
+      Result<capture::CaptureRig> crig = capture::LoadCaptureRig(rig_);
+      if (!crig.ok()) return crig.status().WithContext("reconstruct-worker --rig");
+      rig = crig->rig;
+    } else {
+      HOLOCAP_ASSIGN_OR_RETURN(reader, capture::SequenceReader::Open(sequence_));
+      count = static_cast<int64_t>(reader->rows().size());
+      if (count == 0) return InvalidArgumentError(fmt::format("--sequence {}: the sequence has no frames", sequence_));
+      rig = reader->rig();
+    }
     Result<Config> config =
         pipeline_config_.empty() ? Config::Parse("{}", "(defaults)") : Config::Load(pipeline_config_);
     if (!config.ok()) return config.status().WithContext("--pipeline-config");
@@ -147,8 +172,8 @@ class ReconstructWorkerCommand final : public Command {
                                                                                solver::EmbeddedKernels(),
                                                                                atlas::EmbeddedKernels()}));
     HOLOCAP_RETURN_IF_ERROR(registry->WarmUp());
-    HOLOCAP_ASSIGN_OR_RETURN(auto pipeline, Pipeline::CreateReconstruct(*registry, reader->rig(), options));
-    const double fps = fps_ > 0 ? fps_ : (reader->info().fps > 0 ? reader->info().fps : 30.0);
+    HOLOCAP_ASSIGN_OR_RETURN(auto pipeline, Pipeline::CreateReconstruct(*registry, rig, options));
+    const double fps = fps_ > 0 ? fps_ : (reader && reader->info().fps > 0 ? reader->info().fps : 30.0);
     const DracoOptions draco{.position_bits = position_bits_};
     if (!WaitForActivation(standby_fd_, &g_stop)) return OkStatus();
 
@@ -156,10 +181,17 @@ class ReconstructWorkerCommand final : public Command {
     Result<ipc::ShmRingProducer> attached = ipc::ShmRingProducer::Attach(ring_);  // ready: first heartbeat
     if (!attached.ok()) return attached.status().WithContext("reconstruct-worker --ring");
     ipc::ShmRingProducer producer = std::move(attached).value();
+    std::optional<ipc::ShmRingReader> frames;
+    if (live) {
+      Result<ipc::ShmRingReader> r = ipc::ShmRingReader::Attach(capture_ring_, 0);
+      if (!r.ok()) return r.status().WithContext("reconstruct-worker --capture-ring");
+      frames = std::move(r).value();
+    }
     spdlog::info("reconstruct-worker: Pipeline on '{}' ({} frames, {} sensors, {}) into ring {} (generation {}), "
                  "from frame {}",
-                 reader->info().name, count, reader->rig().sensors.size(), ctx.info().name, ring_,
-                 producer.generation(), frame_id);
+                 live ? "frame ring " + capture_ring_ : reader->info().name, live ? std::string("live")
+                                                                                  : std::to_string(count),
+                 rig.sensors.size(), ctx.info().name, ring_, producer.generation(), frame_id);
 
     // Heartbeats while frames make progress; a frame stuck past --stall-ms silences them.
     std::atomic<uint64_t> progress_ns{ipc::MonotonicNowNs()};
@@ -177,27 +209,50 @@ class ReconstructWorkerCommand final : public Command {
     uint64_t written = 0, skipped = 0;
     Status result = OkStatus();
     ipc::MeshMessage message;
+    std::string payload;
+    uint64_t bad_sets = 0;
     while (!g_stop) {
-      if (!loop_ && frame_id >= static_cast<uint64_t>(count)) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(heartbeat_ms_));
-        progress_ns = ipc::MonotonicNowNs();
-        continue;
+      int64_t f = 0;  // the sequence frame, or the capture frame id
+      double t = 0;
+      Result<capture::FrameSet> set = capture::FrameSet{};
+      if (live) {
+        // The newest frame set (older ones are skipped and counted in the reader record).
+        if (!frames->ReadLatest(&payload)) {
+          frames->WaitForNewer(std::chrono::milliseconds(heartbeat_ms_));
+          frames->Heartbeat();
+          progress_ns = ipc::MonotonicNowNs();
+          continue;
+        }
+        Result<ipc::FrameSetMessage> m = ipc::DecodeFrameSetMessage(payload);
+        if (!m.ok()) {
+          if (++bad_sets <= 5) spdlog::warn("reconstruct-worker: {}: {} (skipped)", capture_ring_, m.status().ToString());
+          continue;
+        }
+        f = static_cast<int64_t>(m->frame_id);
+        t = m->set.rig_time_ns * 1e-9;
+        set = std::move(m->set);
+      } else {
+        if (!loop_ && frame_id >= static_cast<uint64_t>(count)) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(heartbeat_ms_));
+          progress_ns = ipc::MonotonicNowNs();
+          continue;
+        }
+        f = static_cast<int64_t>(frame_id % static_cast<uint64_t>(count));
+        t = reader->rows()[f].time_ns * 1e-9;
+        set = reader->ReadFrameSet(f);
       }
-      const int64_t f = static_cast<int64_t>(frame_id % static_cast<uint64_t>(count));
-      const double t = reader->rows()[f].time_ns * 1e-9;
-      Result<capture::FrameSet> set = reader->ReadFrameSet(f);
       TriangleMesh mesh;
       Result<FrameReport> r = set.ok() ? pipeline->ProcessFrame(*set, t, &mesh) : Result<FrameReport>(set.status());
       progress_ns = ipc::MonotonicNowNs();
       if (!r.ok() && r.status().code() != StatusCode::kInvalidArgument && r.status().code() != StatusCode::kDataLoss &&
           r.status().code() != StatusCode::kNotFound) {
-        result = r.status().WithContext(fmt::format("--sequence frame {}", f));  // a device error: restart us
+        result = r.status().WithContext(fmt::format("{} frame {}", live ? "--capture-ring" : "--sequence", f));  // a device error: restart us
         break;
       }
       if (r.ok() && !mesh.vertices.empty()) {
         Result<DracoMesh> drc = EncodeDracoMesh(mesh, draco);
         if (!drc.ok()) {
-          result = drc.status().WithContext(fmt::format("--sequence frame {}", f));
+          result = drc.status().WithContext(fmt::format("{} frame {}", live ? "--capture-ring" : "--sequence", f));
           break;
         }
         message.frame_id = frame_id;
@@ -211,6 +266,7 @@ class ReconstructWorkerCommand final : public Command {
         spdlog::warn("reconstruct-worker: frame {}: no mesh ({})", f, r.ok() ? "no surface" : r.status().ToString());
       }
       ++frame_id;
+      if (live) continue;  // paced by the capture: the next set when it is there
       next += period;
       const auto now = std::chrono::steady_clock::now();
       if (now < next) std::this_thread::sleep_for(next - now);
@@ -219,14 +275,17 @@ class ReconstructWorkerCommand final : public Command {
     done = true;
     beater.join();
     std::printf("holocap reconstruct-worker: stopped; %llu meshes written, %llu frames without a mesh, next frame "
-                "%llu\n",
+                "%llu%s\n",
                 static_cast<unsigned long long>(written), static_cast<unsigned long long>(skipped),
-                static_cast<unsigned long long>(frame_id));
+                static_cast<unsigned long long>(frame_id),
+                frames ? fmt::format("; frame ring: {} read, {} skipped", frames->reads(), frames->skipped()).c_str()
+                       : "");
     std::fflush(stdout);
     return result;
   }
 
   std::string sequence_, pipeline_config_;
+  std::string capture_ring_, rig_;
   int stall_ms_ = 30000;
   int standby_fd_ = -1;
   std::string ring_;

@@ -9,6 +9,7 @@
 
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace holocap::server {
 
@@ -16,8 +17,12 @@ class GatewayMetrics {
  public:
   GatewayMetrics();
 
-  // Prometheus text exposition format 0.0.4.
+  // Prometheus text exposition format 0.0.4: these metrics, then every process collectable.
   std::string Serialize() const;
+
+  // Adds metrics that every GatewayMetrics of this process serves after its own (the gateway
+  // process adds the capture counters, CaptureMetrics). Held weakly; thread-safe.
+  static void AddProcessCollectable(std::weak_ptr<prometheus::Collectable> collectable);
 
   prometheus::Counter* frames_in = nullptr;              // holocap_stream_frames_in_total
   prometheus::Counter* frames_out = nullptr;             // holocap_stream_frames_out_total (per client send)

@@ -41,6 +41,7 @@ int main(int argc, char** argv) {
   commands.push_back(server::AddSuperviseCommand(app));
   commands.push_back(server::AddGatewayCommand(app));
   commands.push_back(server::AddReconstructWorkerCommand(app));
+  commands.push_back(server::AddCaptureWorkerCommand(app));
 
   try {
     app.parse(argc, argv);

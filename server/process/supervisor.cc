@@ -23,7 +23,9 @@
 #include <optional>
 #include <random>
 
+#include "capture/source/capture_rig.h"
 #include "core/mesh_manifest.h"
+#include "server/ipc/frame_set_message.h"
 #include "server/ipc/shm_ring.h"
 #include "server/process/child_process.h"
 
@@ -81,7 +83,7 @@ const char* StateName(ChildState s) {
 }
 
 struct Child {
-  std::string name;  // "reconstruct" or "gateway"
+  std::string name;  // "reconstruct", "gateway" or "capture"
   std::vector<std::string> args;
   std::vector<std::string> env;
   RestartPolicy policy;
@@ -113,7 +115,11 @@ class SupervisorLoop {
   void Spawn(Child* c, uint64_t now);
   void SpawnStandby(Child* c, uint64_t now);
   bool Activate(Child* c, uint64_t now);
-  uint64_t Heartbeat(const Child& c, const ipc::ShmRingSnapshot& snap) const;
+  // The child's last heartbeat: the mesh ring's producer (reconstruct) or reader 0 (gateway), the
+  // frame ring's producer (capture); 0 unless stamped by the child's pid.
+  uint64_t Heartbeat(const Child& c, const ipc::ShmRingSnapshot& snap, const ipc::ShmRingSnapshot& frames) const;
+  ipc::ShmRingSnapshot FrameSnapshot() const { return frame_ring_ ? frame_ring_->Snapshot() : ipc::ShmRingSnapshot{}; }
+  void RemoveRings();
   void Reap(uint64_t now);
   void Check(uint64_t now);
   std::string HealthState(uint64_t now) const;
@@ -126,6 +132,11 @@ class SupervisorLoop {
   std::string exe_, ring_name_, token_;
   bool printed_token_ = false;
   std::optional<ipc::ShmRing> ring_;
+  // capture (config_.capture_enabled()): the frame ring capture → reconstruct and the capture stats
+  // ring capture → gateway.
+  std::string frame_ring_name_, stats_ring_name_;
+  uint64_t frame_slot_bytes_ = 0;
+  std::optional<ipc::ShmRing> frame_ring_, stats_ring_;
   std::vector<Child> children_;
   uint64_t started_ns_ = 0, last_status_ns_ = 0, last_watchdog_ns_ = 0, watchdog_usec_ = 0;
   bool ready_sent_ = false;
@@ -152,12 +163,29 @@ Status SupervisorLoop::Prepare() {
     if (!m.ok()) return m.status().WithContext(config_.file + ": reconstruct.meshes");
     fps = m->fps;
   }
+  if (fps <= 0 && config_.reconstruct_from_capture()) fps = config_.capture_fps;
   if (fps <= 0) fps = 30;
 
   Result<ipc::ShmRing> ring =
       ipc::ShmRing::Create(ring_name_, {.slot_bytes = config_.ring_slot_bytes, .slot_count = config_.ring_slots});
   if (!ring.ok()) return ring.status().WithContext(config_.file + ": ring");
   ring_ = std::move(ring).value();
+  if (config_.capture_enabled()) {
+    // Read here once so a broken rig fails at start (naming file:line) instead of in a restart loop.
+    Result<capture::CaptureRig> rig = capture::LoadCaptureRig(config_.capture_rig);
+    if (!rig.ok()) return rig.status().WithContext(config_.file + ": capture.rig");
+    const std::string stem = config_.ring_name.empty() ? fmt::format("holocap-{}", getpid()) : config_.ring_name;
+    frame_ring_name_ = stem + "-frames";
+    stats_ring_name_ = stem + "-capture-stats";
+    frame_slot_bytes_ = config_.frame_slot_bytes ? config_.frame_slot_bytes : ipc::MaxFrameSetMessageBytes(rig->rig);
+    Result<ipc::ShmRing> frames =
+        ipc::ShmRing::Create(frame_ring_name_, {.slot_bytes = frame_slot_bytes_, .slot_count = config_.frame_slots});
+    if (!frames.ok()) return frames.status().WithContext(config_.file + ": capture (frame ring)");
+    frame_ring_ = std::move(frames).value();
+    Result<ipc::ShmRing> stats = ipc::ShmRing::Create(stats_ring_name_, {.slot_bytes = 64 << 10, .slot_count = 4});
+    if (!stats.ok()) return stats.status().WithContext(config_.file + ": capture (stats ring)");
+    stats_ring_ = std::move(stats).value();
+  }
 
   const std::vector<std::string> global = {"--log-level", log_level_};
   Child rec{.name = "reconstruct", .policy = RestartPolicy(config_.restart)};
@@ -183,6 +211,18 @@ Status SupervisorLoop::Prepare() {
       rec.args.push_back(config_.pipeline_config);
     }
   }
+  if (config_.reconstruct_from_capture()) {
+    rec.args.push_back("--capture-ring");
+    rec.args.push_back(frame_ring_name_);
+    rec.args.push_back("--rig");
+    rec.args.push_back(config_.capture_rig);
+    rec.args.push_back("--stall-ms");  // as for sequence: a frame may take longer than a heartbeat
+    rec.args.push_back(std::to_string(config_.start_timeout_ms));
+    if (!config_.pipeline_config.empty()) {
+      rec.args.push_back("--pipeline-config");
+      rec.args.push_back(config_.pipeline_config);
+    }
+  }
   if (config_.loop) rec.args.push_back("--loop");
 
   Child gw{.name = "gateway", .policy = RestartPolicy(config_.restart)};
@@ -201,13 +241,37 @@ Status SupervisorLoop::Prepare() {
     gw.args.push_back("--allow-origin");
     gw.args.push_back(o);
   }
+  if (config_.capture_enabled()) {
+    gw.args.push_back("--capture-stats-ring");
+    gw.args.push_back(stats_ring_name_);
+  }
   gw.env.push_back("HOLOCAP_TOKEN=" + token_);  // not on the command line, where ps shows it
   children_.push_back(std::move(rec));
   children_.push_back(std::move(gw));
+  if (config_.capture_enabled()) {
+    Child cap{.name = "capture", .policy = RestartPolicy(config_.restart)};
+    cap.args = global;
+    for (const std::string& a :
+         {std::string("capture-worker"), std::string("--rig"), config_.capture_rig, std::string("--frame-ring"),
+          frame_ring_name_, std::string("--stats-ring"), stats_ring_name_, std::string("--fps"),
+          fmt::format("{}", config_.capture_fps), std::string("--stats-interval-ms"),
+          std::to_string(config_.capture_stats_interval_ms), std::string("--heartbeat-ms"),
+          std::to_string(config_.heartbeat_ms), std::string("--stall-ms"),
+          // The capture loop reports progress at least every stats interval; sources may take a
+          // moment to start (an Aravis connect).
+          std::to_string(std::max({config_.heartbeat_timeout_ms, 3 * config_.capture_stats_interval_ms, 2000}))})
+      cap.args.push_back(a);
+    children_.push_back(std::move(cap));
+  }
 
   const std::string host = config_.bind == "0.0.0.0" ? "127.0.0.1" : config_.bind;
-  std::printf("holocap supervise: ring %s (%u slots x %llu bytes); children reconstruct, gateway\n",
-              ring_name_.c_str(), config_.ring_slots, static_cast<unsigned long long>(config_.ring_slot_bytes));
+  std::printf("holocap supervise: ring %s (%u slots x %llu bytes); children reconstruct, gateway%s\n",
+              ring_name_.c_str(), config_.ring_slots, static_cast<unsigned long long>(config_.ring_slot_bytes),
+              config_.capture_enabled() ? ", capture" : "");
+  if (config_.capture_enabled())
+    std::printf("holocap supervise: capture from %s: frame ring %s (%u slots x %llu bytes), stats ring %s\n",
+                config_.capture_rig.c_str(), frame_ring_name_.c_str(), config_.frame_slots,
+                static_cast<unsigned long long>(frame_slot_bytes_), stats_ring_name_.c_str());
   std::printf("holocap supervise: viewer http://%s:%u/%s  stream ws://%s:%u/stream  status /status  metrics /metrics\n",
               host.c_str(), config_.port, printed_token_ ? ("#token=" + token_).c_str() : "", host.c_str(),
               config_.port);
@@ -280,7 +344,9 @@ void SupervisorLoop::Spawn(Child* c, uint64_t now) {
   spdlog::info("supervise: started {} (pid {})", c->name, c->pid);
 }
 
-uint64_t SupervisorLoop::Heartbeat(const Child& c, const ipc::ShmRingSnapshot& snap) const {
+uint64_t SupervisorLoop::Heartbeat(const Child& c, const ipc::ShmRingSnapshot& snap,
+                                   const ipc::ShmRingSnapshot& frames) const {
+  if (c.name == "capture") return frames.producer_pid == c.pid ? frames.producer_heartbeat_ns : 0;
   if (c.name == "reconstruct") return snap.producer_pid == c.pid ? snap.producer_heartbeat_ns : 0;
   return snap.readers[0].pid == c.pid ? snap.readers[0].heartbeat_ns : 0;
 }
@@ -321,13 +387,14 @@ void SupervisorLoop::Reap(uint64_t now) {
 
 void SupervisorLoop::Check(uint64_t now) {
   const ipc::ShmRingSnapshot snap = ring_->Snapshot();
+  const ipc::ShmRingSnapshot frames = FrameSnapshot();
   for (Child& c : children_) {
     switch (c.state) {
       case ChildState::kBackoff:
         if (now >= c.restart_at_ns) Spawn(&c, now);
         break;
       case ChildState::kStarting: {
-        const uint64_t hb = Heartbeat(c, snap);
+        const uint64_t hb = Heartbeat(c, snap, frames);
         if (hb >= c.spawned_ns && hb != 0) {
           c.state = ChildState::kRunning;
           c.ready_ns = hb;
@@ -348,7 +415,7 @@ void SupervisorLoop::Check(uint64_t now) {
         break;
       }
       case ChildState::kRunning: {
-        const uint64_t hb = Heartbeat(c, snap);
+        const uint64_t hb = Heartbeat(c, snap, frames);
         if (hb < now && now - hb > static_cast<uint64_t>(config_.heartbeat_timeout_ms) * kMs) {
           c.kill_reason = fmt::format("hung: no heartbeat for {} ms", (now - hb) / kMs);
           spdlog::warn("supervise: {} (pid {}) {}; SIGKILL", c.name, c.pid, c.kill_reason);
@@ -383,9 +450,10 @@ std::string SupervisorLoop::HealthState(uint64_t) const {
 
 nlohmann::json SupervisorLoop::HealthJson(uint64_t now) const {
   const ipc::ShmRingSnapshot snap = ring_->Snapshot();
+  const ipc::ShmRingSnapshot frames = FrameSnapshot();
   nlohmann::json children = nlohmann::json::array();
   for (const Child& c : children_) {
-    const uint64_t hb = Heartbeat(c, snap);
+    const uint64_t hb = Heartbeat(c, snap, frames);
     children.push_back({{"name", c.name},
                         {"state", StateName(c.state)},
                         {"pid", c.pid},
@@ -396,15 +464,27 @@ nlohmann::json SupervisorLoop::HealthJson(uint64_t now) const {
                         {"last_restart_ms", c.last_restart_ms < 0 ? nlohmann::json(nullptr) : nlohmann::json(c.last_restart_ms)},
                         {"heartbeat_age_ms", hb && hb <= now ? nlohmann::json((now - hb) / kMs) : nlohmann::json(nullptr)}});
   }
-  nlohmann::json readers = nlohmann::json::array();
-  for (int i = 0; i < ipc::kMaxRingReaders; ++i) {
-    if (snap.readers[i].pid == 0) continue;
-    readers.push_back({{"slot", i},
-                       {"pid", snap.readers[i].pid},
-                       {"reads", snap.readers[i].reads},
-                       {"skipped", snap.readers[i].skipped},
-                       {"torn_retries", snap.readers[i].torn_retries}});
-  }
+  auto ring_json = [](const std::string& name, uint32_t slots, uint64_t slot_bytes, const ipc::ShmRingSnapshot& s) {
+    nlohmann::json readers = nlohmann::json::array();
+    for (int i = 0; i < ipc::kMaxRingReaders; ++i) {
+      if (s.readers[i].pid == 0) continue;
+      readers.push_back({{"slot", i},
+                         {"pid", s.readers[i].pid},
+                         {"reads", s.readers[i].reads},
+                         {"skipped", s.readers[i].skipped},
+                         {"torn_retries", s.readers[i].torn_retries}});
+    }
+    return nlohmann::json{{"name", name},
+                          {"slots", slots},
+                          {"slot_bytes", slot_bytes},
+                          {"written", s.write_index},
+                          {"producer_generation", s.producer_generation},
+                          {"abandoned_writes", s.abandoned_writes},
+                          {"readers", readers}};
+  };
+  nlohmann::json rings = nlohmann::json::array({ring_json(ring_name_, config_.ring_slots, config_.ring_slot_bytes, snap)});
+  if (frame_ring_) rings.push_back(ring_json(frame_ring_name_, config_.frame_slots, frame_slot_bytes_, frames));
+  if (stats_ring_) rings.push_back(ring_json(stats_ring_name_, 4, 64 << 10, stats_ring_->Snapshot()));
   return {{"format", "holocap-supervisor-status"},
           {"version", 1},
           {"state", HealthState(now)},
@@ -412,14 +492,7 @@ nlohmann::json SupervisorLoop::HealthJson(uint64_t now) const {
           {"uptime_s", static_cast<double>(now - started_ns_) / 1e9},
           {"port", config_.port},
           {"children", children},
-          {"rings",
-           nlohmann::json::array({{{"name", ring_name_},
-                                   {"slots", config_.ring_slots},
-                                   {"slot_bytes", config_.ring_slot_bytes},
-                                   {"written", snap.write_index},
-                                   {"producer_generation", snap.producer_generation},
-                                   {"abandoned_writes", snap.abandoned_writes},
-                                   {"readers", readers}}})}};
+          {"rings", rings}};
 }
 
 void SupervisorLoop::WriteStatus(uint64_t now, bool force) {
@@ -494,6 +567,15 @@ void SupervisorLoop::Shutdown() {
   }
 }
 
+void SupervisorLoop::RemoveRings() {
+  if (ring_) ipc::ShmRing::Remove(ring_name_);
+  if (frame_ring_) ipc::ShmRing::Remove(frame_ring_name_);
+  if (stats_ring_) ipc::ShmRing::Remove(stats_ring_name_);
+  ring_.reset();
+  frame_ring_.reset();
+  stats_ring_.reset();
+}
+
 Status SupervisorLoop::Run() {
   // Block the signals we wait for; the children get them unblocked (SpawnChild).
   sigset_t set, old;
@@ -503,7 +585,7 @@ Status SupervisorLoop::Run() {
   Status prepared = Prepare();
   if (!prepared.ok()) {
     sigprocmask(SIG_SETMASK, &old, nullptr);
-    if (ring_) ipc::ShmRing::Remove(ring_name_);
+    RemoveRings();
     return prepared;
   }
   started_ns_ = MonotonicNowNs();
@@ -542,8 +624,7 @@ Status SupervisorLoop::Run() {
     std::error_code ec;
     std::filesystem::rename(config_.status_file + ".tmp", config_.status_file, ec);
   }
-  ring_.reset();
-  ipc::ShmRing::Remove(ring_name_);
+  RemoveRings();
   // A second SIGTERM/SIGINT during the shutdown is pending: consume it before unblocking, or it
   // would kill us now with the default action instead of the exit 0 below.
   timespec zero{0, 0};

@@ -56,7 +56,8 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
   const ConfigNode root = config.root();
   SupervisorConfig c;
   c.file = path;
-  HOLOCAP_RETURN_IF_ERROR(root.CheckKnownKeys({"format", "version", "ring", "reconstruct", "gateway", "supervisor"}));
+  HOLOCAP_RETURN_IF_ERROR(
+      root.CheckKnownKeys({"format", "version", "ring", "reconstruct", "capture", "gateway", "supervisor"}));
   HOLOCAP_ASSIGN_OR_RETURN(const std::string format, root.GetOr<std::string>("format", "holocap-serve"));
   if (format != "holocap-serve") {
     HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode f, root.Child("format"));
@@ -83,8 +84,8 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
     }
   }
   HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode rec,
-                           Section(root, "reconstruct", {"meshes", "sequence", "pipeline_config", "fps", "loop",
-                                                         "position_bits"}));
+                           Section(root, "reconstruct", {"meshes", "sequence", "source", "pipeline_config", "fps",
+                                                         "loop", "position_bits"}));
   if (rec.IsMap()) {
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "meshes", &c.meshes));
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "sequence", &c.sequence));
@@ -93,6 +94,16 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
       HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode n, rec.Child("sequence"));
       return n.Error("set either reconstruct.meshes (replay) or reconstruct.sequence (the Pipeline), not both");
     }
+    HOLOCAP_RETURN_IF_ERROR(Read(rec, "source", &c.reconstruct_source));
+    if (!c.reconstruct_source.empty()) {
+      HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode n, rec.Child("source"));
+      if (c.reconstruct_source != "capture")
+        return n.Error(fmt::format("'{}' is not a source; use capture (the capture worker's frame ring), or leave it "
+                                   "out for meshes, sequence or the sample",
+                                   c.reconstruct_source));
+      if (!c.meshes.empty() || !c.sequence.empty())
+        return n.Error("source: capture reconstructs live frames; remove reconstruct.meshes and reconstruct.sequence");
+    }
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "fps", &c.fps));
     if (!(c.fps >= 0 && c.fps <= 1000)) {
       HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode n, rec.Child("fps"));
@@ -100,6 +111,29 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
     }
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "loop", &c.loop));
     HOLOCAP_RETURN_IF_ERROR(ReadInt(rec, "position_bits", 8, 20, &c.position_bits, "Draco quantisation; 12 is usual"));
+  }
+  HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode cap, Section(root, "capture", {"rig", "fps", "frame_slot_bytes",
+                                                                            "frame_slots", "stats_interval_ms"}));
+  if (cap.IsMap()) {
+    HOLOCAP_RETURN_IF_ERROR(Read(cap, "rig", &c.capture_rig));
+    HOLOCAP_RETURN_IF_ERROR(Read(cap, "fps", &c.capture_fps));
+    if (!(c.capture_fps >= 0.1 && c.capture_fps <= 1000)) {
+      HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode n, cap.Child("fps"));
+      return n.Error(fmt::format("{} is outside 0.1…1000 (the rig's nominal frame rate, e.g. 30)", c.capture_fps));
+    }
+    HOLOCAP_RETURN_IF_ERROR(Read(cap, "frame_slot_bytes", &c.frame_slot_bytes));
+    if (c.frame_slot_bytes != 0 && (c.frame_slot_bytes < 1024 || c.frame_slot_bytes > (4ull << 30))) {
+      HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode n, cap.Child("frame_slot_bytes"));
+      return n.Error(fmt::format("{} is outside 1 KiB…4 GiB (0 sizes the slot from the rig: every view's depth, "
+                                 "colour and mask)",
+                                 c.frame_slot_bytes));
+    }
+    int slots = static_cast<int>(c.frame_slots);
+    HOLOCAP_RETURN_IF_ERROR(ReadInt(cap, "frame_slots", 2, 4096, &slots,
+                                    "use 2 to 4096 slots; 4 hold ~0.13 s at 30 fps"));
+    c.frame_slots = static_cast<uint32_t>(slots);
+    HOLOCAP_RETURN_IF_ERROR(ReadInt(cap, "stats_interval_ms", 10, 60'000, &c.capture_stats_interval_ms,
+                                    "500 is usual; /metrics is at most this stale"));
   }
   HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode gw, Section(root, "gateway", {"port", "bind", "token", "web",
                                                                           "allow_origins", "max_clients"}));
@@ -133,6 +167,10 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
     HOLOCAP_RETURN_IF_ERROR(Read(sup, "standby", &c.standby));
     HOLOCAP_RETURN_IF_ERROR(Read(sup, "status_file", &c.status_file));
     HOLOCAP_RETURN_IF_ERROR(ReadInt(sup, "status_interval_ms", 10, kHour, &c.status_interval_ms, "1000 is usual"));
+  }
+  if (c.reconstruct_from_capture() && !c.capture_enabled()) {
+    HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode n, rec.Child("source"));
+    return n.Error("source: capture needs a capture: section with a rig (configs/serve/capture.yaml)");
   }
   HOLOCAP_RETURN_IF_ERROR(c.Validate());
   return c;

@@ -28,9 +28,23 @@ struct SupervisorConfig {
   std::string meshes;      // "": the built-in sample (unless sequence is set)
   std::string sequence;    // a sequence folder: run the non-rigid Pipeline on it (excludes meshes)
   std::string pipeline_config;  // with sequence: configs/pipeline/reconstruct.yaml ("": defaults)
+  // "capture": the Pipeline on the newest frame set of the capture worker's frame ring (needs
+  // capture.rig; excludes meshes and sequence). "": meshes, sequence or the sample as above.
+  std::string reconstruct_source;
+  bool reconstruct_from_capture() const { return reconstruct_source == "capture"; }
   double fps = 0;          // 0: the manifest's (30 for the sample)
   bool loop = true;
   int position_bits = 12;
+
+  // capture: the capture worker (issue #9), on when `capture_rig` is set: a CaptureSession over the
+  // rig's source: maps, publishing each frame set into the frame ring and its counters into the
+  // capture stats ring (docs/ipc.md), which the gateway serves on /metrics.
+  std::string capture_rig;               // "": no capture process
+  double capture_fps = 30;               // the rig's nominal frame rate (the synchroniser's period)
+  uint64_t frame_slot_bytes = 0;         // 0: sized from the rig (every view with depth, colour, mask)
+  uint32_t frame_slots = 4;
+  int capture_stats_interval_ms = 500;   // the counters are published at least this often
+  bool capture_enabled() const { return !capture_rig.empty(); }
 
   // gateway
   uint16_t port = 8080;    // 0: a free port chosen once by the supervisor (kept across restarts)

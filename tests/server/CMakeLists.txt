@@ -4,11 +4,14 @@ set(SERVER_GATEWAY_TEST_SOURCES stream_header_test.cc draco_mesh_codec_test.cc s
   serve_command_test.cc)
 # Processes (issue #8): the shared-memory ring, the supervisor (kill -9 trials, sd_notify).
 set(SERVER_PROCESS_TEST_SOURCES shm_ring_test.cc supervisor_test.cc)
+# Live capture under the supervisor (issues #8, #9): frame set and capture stats messages, the
+# capture metrics, the capture-worker child (wall-clock: replay pacing, kill -9, so SERIAL).
+set(SERVER_LIVE_CAPTURE_TEST_SOURCES capture_worker_test.cc)
 find_package(TinyGLTF REQUIRED)
-holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} ${SERVER_PROCESS_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF
+holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} ${SERVER_PROCESS_TEST_SOURCES} ${SERVER_LIVE_CAPTURE_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF
   SERIAL StreamServerTest.ConnectionLimit* StreamServerTest.IdleClient* StreamServerTest.StalledClient*
          StreamServerTest.ClientThatStopsReading* StreamServerTest.StopCloses*
-         ShmRingTest.WaitForNewer* SupervisorTest.*)
+         ShmRingTest.WaitForNewer* SupervisorTest.* CaptureWorkerTest.*)
 add_dependencies(server_test holocap)
 
 # The Node client test (ws + draco3d from web/node_modules, scripts/install-web-deps.sh): starts

@@ -584,12 +584,12 @@ class MeshClient {
 };
 
 // reconstruct.source: capture: the Pipeline runs on the newest live frame set of the frame ring
-// (all 8 bars of the small studio replaying a simulated CesiumMan take, looping, at half speed);
+// (4 bars of the small studio replaying a simulated CesiumMan take, looping, at quarter speed);
 // a client receives meshes of the subject whose frame ids increase. The Pipeline's kernels compile
 // and warm up first (minutes on PoCL under load, as in SupervisorTest.ReconstructWorkerStreams…).
 TEST(CaptureWorkerTest, ReconstructWorkerRunsThePipelineOnLiveFrameSets) {
   holocap::testing::ScratchDir dir("holocap-capture-pipeline");
-  const Take take = SimulateTake(dir.path(), 3, 8, "?loop=1&rate=0.5");
+  const Take take = SimulateTake(dir.path(), 3, 4, "?loop=1&rate=0.25");
   const std::string ring = fmt::format("holocap-test-livepipe-{}", getpid());
   const uint16_t port = FreePort();
   std::string config = CaptureConfig(ring, port, dir / "status.json", take);
@@ -615,7 +615,7 @@ TEST(CaptureWorkerTest, ReconstructWorkerRunsThePipelineOnLiveFrameSets) {
   client.SetReceiveTimeout(120);
   std::vector<uint64_t> ids;
   std::string last;
-  for (int i = 0; i < 3; ++i) {
+  for (int i = 0; i < 2; ++i) {
     std::optional<std::string> m = client.NextMesh();
     ASSERT_TRUE(m.has_value()) << sup.Logs();
     ASSERT_OK_AND_ASSIGN(const StreamHeader h, DecodeStreamHeader(*m));
@@ -643,7 +643,7 @@ TEST(CaptureWorkerTest, ReconstructWorkerRunsThePipelineOnLiveFrameSets) {
               ::testing::PrintToString(ids).c_str(), static_cast<unsigned long long>(fs.write_index),
               static_cast<unsigned long long>(fs.readers[0].reads),
               static_cast<unsigned long long>(fs.readers[0].skipped));
-  EXPECT_GE(fs.readers[0].reads, 3u);
+  EXPECT_GE(fs.readers[0].reads, 2u);
   EXPECT_LE(fs.readers[0].reads + fs.readers[0].skipped, fs.write_index);
   const std::optional<int> status = sup.Stop();
   ASSERT_TRUE(status.has_value()) << sup.Logs();

@@ -79,6 +79,7 @@ Result<AtlasBaker> AtlasBaker::Create(cl::ProgramRegistry& registry, const Atlas
   b.options_ = options;
   HOLOCAP_ASSIGN_OR_RETURN(b.weights_, registry.GetKernel("bake_atlas", "vertex_view_weights", {}));
   HOLOCAP_ASSIGN_OR_RETURN(b.texels_, registry.GetKernel("bake_atlas", "bake_squares", {}));
+  HOLOCAP_ASSIGN_OR_RETURN(b.pack_, registry.GetKernel("bake_atlas", "pack_rgba", {}));
   return b;
 }
 
@@ -122,7 +123,7 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
 
   // Views: parameters and the packed depth / colour.
   std::vector<AtlasView> av(views.views.size());
-  size_t depth_floats = 0, rgb_bytes = 0;
+  size_t depth_floats = 0, rgba_pixels = 0;
   for (size_t v = 0; v < views.views.size(); ++v) {
     const fusion::DeviceView& dv = views.views[v];
     if (dv.sensor_index < 0 || static_cast<size_t>(dv.sensor_index) >= rig.sensors.size())
@@ -145,8 +146,8 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
     depth_floats += static_cast<size_t>(a.depth_cam.width) * a.depth_cam.height;
     if (dv.has_color && dv.staging.rgb.count() > 0) {
       a.color_cam = dv.staging.color_params;
-      a.color_offset = static_cast<cl_int>(rgb_bytes);
-      rgb_bytes += 3 * static_cast<size_t>(a.color_cam.width) * a.color_cam.height;
+      a.color_offset = static_cast<cl_int>(rgba_pixels);
+      rgba_pixels += static_cast<size_t>(a.color_cam.width) * a.color_cam.height;
     } else {
       a.color_offset = -1;
     }
@@ -159,7 +160,7 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
   HOLOCAP_RETURN_IF_ERROR(Ensure(context_, nv, &colors_));
   HOLOCAP_RETURN_IF_ERROR(Ensure(context_, nv * std::max(num_views, 1), &weights_buffer_));
   HOLOCAP_RETURN_IF_ERROR(Ensure(context_, depth_floats, &depth_));
-  HOLOCAP_RETURN_IF_ERROR(Ensure(context_, rgb_bytes, &rgb_));
+  HOLOCAP_RETURN_IF_ERROR(Ensure(context_, rgba_pixels, &rgba_));
   HOLOCAP_RETURN_IF_ERROR(Ensure(context_, atlas_bytes, &atlas_));
   HOLOCAP_RETURN_IF_ERROR(Ensure(context_, sizeof(AtlasView) * std::max(num_views, 1), &views_buffer_));
   HOLOCAP_RETURN_IF_ERROR(vertices_.Write(context_, v4));
@@ -175,10 +176,11 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
     const size_t dbytes = sizeof(cl_float) * static_cast<size_t>(av[v].depth_cam.width) * av[v].depth_cam.height;
     HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(
         q.enqueueCopyBuffer(dv.levels[0].depth_m.get(), depth_.get(), 0, sizeof(cl_float) * av[v].depth_offset, dbytes)));
-    if (av[v].color_offset >= 0) {
-      const size_t cbytes = 3 * static_cast<size_t>(av[v].color_cam.width) * av[v].color_cam.height;
+    if (av[v].color_offset >= 0) {  // RGB bytes → RGBA words
+      const cl_int pixels = av[v].color_cam.width * av[v].color_cam.height;
+      HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(pack_, dv.staging.rgb.get(), pixels, rgba_.get(), av[v].color_offset));
       HOLOCAP_RETURN_IF_ERROR(
-          HOLOCAP_CL(q.enqueueCopyBuffer(dv.staging.rgb.get(), rgb_.get(), 0, av[v].color_offset, cbytes)));
+          HOLOCAP_CL(q.enqueueNDRangeKernel(pack_, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(pixels)))));
     }
   }
   const auto t1 = Clock::now();
@@ -191,7 +193,7 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
   const int64_t num_squares = static_cast<int64_t>(layout.rows_used()) * layout.squares_per_row;
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
       texels_, vertices_.get(), triangles_.get(), colors_.get(), static_cast<cl_int>(nf), weights_buffer_.get(),
-      views_buffer_.get(), static_cast<cl_int>(num_views), depth_.get(), rgb_.get(), static_cast<cl_int>(layout.square),
+      views_buffer_.get(), static_cast<cl_int>(num_views), depth_.get(), rgba_.get(), static_cast<cl_int>(layout.square),
       static_cast<cl_int>(layout.squares_per_row), static_cast<cl_int>(layout.width), options_.visibility_tolerance_m,
       options_.min_weight, options_.min_relative_weight, static_cast<cl_int>(num_squares), atlas_.get()));
   // Work-groups of 64 squares: PoCL's own choice ran the 50k-triangle bake in 100 ms instead of
@@ -204,7 +206,6 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
   const cl_uchar zero = 0;
   if (used_bytes < atlas_bytes)
     HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueFillBuffer(atlas_.get(), zero, used_bytes, atlas_bytes - used_bytes)));
-  const auto t2 = Clock::now();
 
   mesh->texture = ColorImage(layout.width, layout.height);
   HOLOCAP_RETURN_IF_ERROR(atlas_.Read(

@@ -76,12 +76,13 @@ class AtlasBaker {
  private:
   cl::Context context_;
   AtlasOptions options_;
-  ::cl::Kernel weights_, texels_;
+  ::cl::Kernel weights_, texels_, pack_;
   cl::Buffer<cl_float4> vertices_, normals_;
   cl::Buffer<cl_int> triangles_;
   cl::Buffer<cl_uint> colors_;
   cl::Buffer<cl_float> weights_buffer_, depth_;
-  cl::Buffer<cl_uchar> rgb_, atlas_;
+  cl::Buffer<cl_uchar4> rgba_;  // every view's colour as RGBA words (pack_rgba)
+  cl::Buffer<cl_uchar> atlas_;
   cl::Buffer<cl_uchar> views_buffer_;  // AtlasView[], as bytes
 };
 

@@ -9,7 +9,7 @@ typedef struct {
   float4 color_center;     // colour camera centre, world (xyz)
   CameraParams color_cam;  // pinhole: BuildViews undistorted the colour image
   CameraParams depth_cam;
-  int color_offset;        // first byte of this view's RGB in the packed colour; −1 = no colour
+  int color_offset;        // first pixel of this view's RGBA words in the packed colour; −1 = no colour
   int depth_offset;        // first float of this view's depth (metres, 0 invalid) in the packed depth
   int pad0, pad1;
 } AtlasView;
@@ -73,12 +73,19 @@ __kernel void vertex_view_weights(__global const float4* vertices, __global cons
           }
         }
         const float disc = 1.0f - clamp((float)count / (0.4f * (float)total), 0.0f, 1.0f);
-        const float wn = pow(d, exponent);
-        w = disc * wn * wn;
+        w = disc * powr(d, 2.0f * exponent);  // w_n² (d ≥ min_dot ≥ 0: powr, not pow's sign cases)
       }
     }
     weights[i * num_views + v] = w;
   }
+}
+
+// One view's RGB bytes (num_pixels · 3 from `src`) as RGBA words at dst + dst_offset (alpha 255),
+// so that a bilinear lookup in bake_squares is four 4-byte loads and one vector conversion each.
+__kernel void pack_rgba(__global const uchar* src, const int num_pixels, __global uchar4* dst, const int dst_offset) {
+  const int i = get_global_id(0);
+  if (i >= num_pixels) return;
+  dst[dst_offset + i] = (uchar4)(src[3 * i], src[3 * i + 1], src[3 * i + 2], 255);
 }
 
 // One work-item per pair square (rows_used · per_row of them; triangles 2p and 2p+1): per triangle,
@@ -91,9 +98,12 @@ __kernel void vertex_view_weights(__global const float4* vertices, __global cons
 // image: bilinear RGB there. Σ w_v c_v / Σ w_v, or, when Σ w_v ≤ min_weight, the barycentric blend
 // of the fused vertex colours (0xAABBGGRR; alpha 0 = none → grey 128). Squares past the last
 // triangle, and B of an odd last pair, are black. atlas: W·H RGB bytes. At most 32 views.
+// x is never formed: the camera maps are affine, so x's depth- and colour-camera coordinates are
+// the same barycentric blend of the corners' (p = P0 + b1 (P1 − P0) + b2 (P2 − P0)), projected once
+// per triangle and view. rgba: pack_rgba's words, at the views' colour_offset (in pixels here).
 __kernel void bake_squares(__global const float4* vertices, __global const int* triangles, __global const uint* colors,
                            const int num_triangles, __global const float* weights, __constant const AtlasView* views,
-                           const int num_views, __global const float* depth, __global const uchar* rgb,
+                           const int num_views, __global const float* depth, __global const uchar4* rgba,
                            const int square, const int per_row, const int atlas_width, const float vis_tol_m,
                            const float min_weight, const float min_relative, const int num_squares,
                            __global uchar* atlas) {
@@ -120,26 +130,38 @@ __kernel void bake_squares(__global const float4* vertices, __global const int* 
     const int i0 = triangles[3 * t], i1 = triangles[3 * t + 1], i2 = triangles[3 * t + 2];
     const float3 v0 = vertices[i0].xyz, v1 = vertices[i1].xyz, v2 = vertices[i2].xyz;
     // The triangle's views: those whose largest corner weight reaches min_relative × the best
-    // view's (with w ∝ (n̂·v̂)^8 the rest add a few percent at most), corner weights hoisted.
+    // view's (with w ∝ (n̂·v̂)^8 the rest add a few percent at most), corner weights hoisted, and
+    // the corners in each active view's depth and colour camera.
     float best = 0.0f;
     for (int v = 0; v < num_views; ++v)
       best = fmax(best, fmax(weights[i0 * num_views + v], fmax(weights[i1 * num_views + v], weights[i2 * num_views + v])));
     int active[ATLAS_MAX_VIEWS];
     float3 aw[ATLAS_MAX_VIEWS];
+    float3 d0[ATLAS_MAX_VIEWS], d1[ATLAS_MAX_VIEWS], d2[ATLAS_MAX_VIEWS];  // depth camera: P0, P1 − P0, P2 − P0
+    float3 k0c[ATLAS_MAX_VIEWS], k1c[ATLAS_MAX_VIEWS], k2c[ATLAS_MAX_VIEWS];  // colour camera
     int num_active = 0;
     for (int v = 0; v < num_views && best > 0.0f; ++v) {
       const float3 w = (float3)(weights[i0 * num_views + v], weights[i1 * num_views + v], weights[i2 * num_views + v]);
       if (fmax(w.x, fmax(w.y, w.z)) >= min_relative * best) {
+        __constant const AtlasView* view = &views[v];
+        const float3 pd0 = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], v0);
+        const float3 pc0 = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], v0);
         active[num_active] = v;
         aw[num_active] = w;
+        d0[num_active] = pd0;
+        d1[num_active] = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], v1) - pd0;
+        d2[num_active] = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], v2) - pd0;
+        k0c[num_active] = pc0;
+        k1c[num_active] = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], v1) - pc0;
+        k2c[num_active] = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], v2) - pc0;
         ++num_active;
       }
     }
-    const uint k0 = colors[i0], k1 = colors[i1], k2 = colors[i2];
+    const uint q0 = colors[i0], q1 = colors[i1], q2 = colors[i2];
     const float3 g = (float3)(128.0f);
-    const float3 f0 = (k0 >> 24) ? (float3)(k0 & 255u, (k0 >> 8) & 255u, (k0 >> 16) & 255u) : g;
-    const float3 f1 = (k1 >> 24) ? (float3)(k1 & 255u, (k1 >> 8) & 255u, (k1 >> 16) & 255u) : g;
-    const float3 f2 = (k2 >> 24) ? (float3)(k2 & 255u, (k2 >> 8) & 255u, (k2 >> 16) & 255u) : g;
+    const float3 f0 = (q0 >> 24) ? (float3)(q0 & 255u, (q0 >> 8) & 255u, (q0 >> 16) & 255u) : g;
+    const float3 f1 = (q1 >> 24) ? (float3)(q1 & 255u, (q1 >> 8) & 255u, (q1 >> 16) & 255u) : g;
+    const float3 f2 = (q2 >> 24) ? (float3)(q2 & 255u, (q2 >> 8) & 255u, (q2 >> 16) & 255u) : g;
     for (int j = 0; j < square; ++j) {
       for (int i = 0; i < square; ++i) {
         if ((i >= j) != (side == 0)) continue;
@@ -156,14 +178,13 @@ __kernel void bake_squares(__global const float4* vertices, __global const int* 
           b1 *= inv;
           b2 *= inv;
         }
-        const float3 pw = b0 * v0 + b1 * v1 + b2 * v2;
-        float3 acc = (float3)(0.0f);
+        float4 acc = (float4)(0.0f);
         float wsum = 0.0f;
         for (int a = 0; a < num_active; ++a) {
           const float wv = b0 * aw[a].x + b1 * aw[a].y + b2 * aw[a].z;
           if (!(wv > 0.0f)) continue;
           __constant const AtlasView* view = &views[active[a]];
-          const float3 pd = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], pw);
+          const float3 pd = d0[a] + b1 * d1[a] + b2 * d2[a];
           if (!(pd.z > 0.0f)) continue;
           const float izd = 1.0f / pd.z;
           const int du = (int)floor(view->depth_cam.fx * pd.x * izd + view->depth_cam.cx + 0.5f);
@@ -171,7 +192,7 @@ __kernel void bake_squares(__global const float4* vertices, __global const int* 
           if (du < 0 || dv < 0 || du >= view->depth_cam.width || dv >= view->depth_cam.height) continue;
           const float dz = depth[view->depth_offset + dv * view->depth_cam.width + du];
           if (!(dz > 0.0f) || fabs(dz - pd.z) > vis_tol_m) continue;
-          const float3 pc = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], pw);
+          const float3 pc = k0c[a] + b1 * k1c[a] + b2 * k2c[a];
           if (!(pc.z > 0.0f)) continue;
           const float izc = 1.0f / pc.z;
           const float fu = view->color_cam.fx * pc.x * izc + view->color_cam.cx;
@@ -180,16 +201,13 @@ __kernel void bake_squares(__global const float4* vertices, __global const int* 
           if (!(fu >= 0.0f && fv >= 0.0f && fu <= (float)(cw - 1) && fv <= (float)(ch - 1))) continue;
           const int u0 = min((int)fu, cw - 2), r0 = min((int)fv, ch - 2);
           const float au = fu - (float)u0, av = fv - (float)r0;
-          __global const uchar* px = rgb + view->color_offset + 3 * (r0 * cw + u0);
-          const float3 p00 = (float3)(px[0], px[1], px[2]);
-          const float3 p10 = (float3)(px[3], px[4], px[5]);
-          const float3 p01 = (float3)(px[3 * cw], px[3 * cw + 1], px[3 * cw + 2]);
-          const float3 p11 = (float3)(px[3 * cw + 3], px[3 * cw + 4], px[3 * cw + 5]);
-          const float3 c = (1.0f - av) * ((1.0f - au) * p00 + au * p10) + av * ((1.0f - au) * p01 + au * p11);
-          acc += wv * c;
+          __global const uchar4* px = rgba + view->color_offset + r0 * cw + u0;
+          const float4 top = mix(convert_float4(px[0]), convert_float4(px[1]), au);
+          const float4 bottom = mix(convert_float4(px[cw]), convert_float4(px[cw + 1]), au);
+          acc += wv * mix(top, bottom, av);
           wsum += wv;
         }
-        const float3 col = wsum > min_weight ? acc / wsum : b0 * f0 + b1 * f1 + b2 * f2;
+        const float3 col = wsum > min_weight ? acc.xyz / wsum : b0 * f0 + b1 * f1 + b2 * f2;
         __global uchar* out = atlas + 3 * ((long)(oy + j) * atlas_width + ox + i);
         out[0] = (uchar)clamp(col.x + 0.5f, 0.0f, 255.0f);
         out[1] = (uchar)clamp(col.y + 0.5f, 0.0f, 255.0f);

@@ -7,6 +7,8 @@
 #include <chrono>
 #include <cmath>
 
+#include "core/elapsed.h"
+
 namespace holocap::fusion {
 namespace {
 
@@ -184,7 +186,7 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volu
   r.host_bricks = host_bricks();
   last_pass_sensor_ = sensor_world;
   passed_ = true;
-  r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  r.ms = MillisecondsSince(t0);
   return OkStatus();
 }
 

@@ -9,47 +9,31 @@
 
 #include "capture/simulator/subject.h"
 #include "core/cl/cl_status.h"
+#include "core/cl/enqueue.h"
 #include "core/cl/kernel_args.h"
+#include "core/elapsed.h"
+#include "core/option_check.h"
 #include "fusion/warp_volume.h"
 
 namespace holocap::fusion {
-namespace {
-
-double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
-Status Launch(const cl::Context& ctx, ::cl::Kernel& k, size_t n) {
-  if (n == 0) return OkStatus();
-  return HOLOCAP_CL(ctx.queue().enqueueNDRangeKernel(k, ::cl::NullRange, ::cl::NDRange(n)));
-}
-
-Status InRange(float v, const char* name, float lo, float hi) {
-  if (!std::isfinite(v) || v < lo || v > hi)
-    return InvalidArgumentError(fmt::format("detail.{} = {}: must be in [{}, {}]", name, v, lo, hi));
-  return OkStatus();
-}
-
-}  // namespace
-
 Status DetailLayerOptions::Validate() const {
   if (samples < 3 || samples > 64)
     return InvalidArgumentError(fmt::format("detail.samples = {}: must be in [3, 64] (algorithm.md §13: 11–15)", samples));
-  HOLOCAP_RETURN_IF_ERROR(InRange(spacing_m, "spacing_m", 1e-4f, 0.05f));
-  HOLOCAP_RETURN_IF_ERROR(InRange(truncation_m, "truncation_m", 1e-4f, 0.1f));
-  HOLOCAP_RETURN_IF_ERROR(InRange(max_weight, "max_weight", 1.0f, 1e4f));
-  HOLOCAP_RETURN_IF_ERROR(InRange(min_weight, "min_weight", 0.0f, max_weight));
-  HOLOCAP_RETURN_IF_ERROR(InRange(min_incidence, "min_incidence", 0.0f, 1.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(spacing_m, "detail.spacing_m", 1e-4f, 0.05f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(truncation_m, "detail.truncation_m", 1e-4f, 0.1f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(max_weight, "detail.max_weight", 1.0f, 1e4f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(min_weight, "detail.min_weight", 0.0f, max_weight));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(min_incidence, "detail.min_incidence", 0.0f, 1.0f));
   if (max_rays < 1) return InvalidArgumentError(fmt::format("detail.max_rays = {}: must be >= 1", max_rays));
-  HOLOCAP_RETURN_IF_ERROR(InRange(normal_exponent, "normal_exponent", 0.0f, 64.0f));
-  HOLOCAP_RETURN_IF_ERROR(InRange(min_normal_dot, "min_normal_dot", 0.0f, 1.0f));
-  HOLOCAP_RETURN_IF_ERROR(InRange(visibility_m, "visibility_m", 0.0f, 1.0f));
-  HOLOCAP_RETURN_IF_ERROR(InRange(max_offset_m, "max_offset_m", 0.0f, 0.1f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(normal_exponent, "detail.normal_exponent", 0.0f, 64.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(min_normal_dot, "detail.min_normal_dot", 0.0f, 1.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(visibility_m, "detail.visibility_m", 0.0f, 1.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(max_offset_m, "detail.max_offset_m", 0.0f, 0.1f));
   if (splat_px < 0 || splat_px > 4)
     return InvalidArgumentError(fmt::format("detail.splat_px = {}: must be in [0, 4]", splat_px));
   if (edge_radius_px < 0 || edge_radius_px > 8)
     return InvalidArgumentError(fmt::format("detail.edge_radius_px = {}: must be in [0, 8]", edge_radius_px));
-  return InRange(edge_step_m, "edge_step_m", 0.0f, 1.0f);
+  return CheckInRange(edge_step_m, "detail.edge_step_m", 0.0f, 1.0f);
 }
 
 Result<DetailLayer> DetailLayer::Create(cl::ProgramRegistry& registry, const DetailLayerOptions& options) {
@@ -159,7 +143,7 @@ Status DetailLayer::Update(const DeviceViews& views, const TriangleMesh& mesh, c
       HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(zbuffer_, vertices_.get(), normals_.get(), static_cast<cl_int>(nv),
                                                 l.camera_buffer.get(), dw[0], dw[1], dw[2],
                                                 static_cast<cl_int>(o.splat_px), layer.zbuf.get()));
-      HOLOCAP_RETURN_IF_ERROR(Launch(context_, zbuffer_, nv));
+      HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, zbuffer_, nv));
     }
     const bool have_previous = motion != nullptr && layer.previous_rays >= 0 &&
                                layer.world_T_depth.isApprox(view.world_T_depth, 1e-6);
@@ -169,7 +153,7 @@ Status DetailLayer::Update(const DeviceViews& views, const TriangleMesh& mesh, c
                                               static_cast<cl_int>(o.max_rays), counters_.get(), slot,
                                               layer.ray_of_pixel[cur].get(), layer.ray_depth[cur].get(),
                                               layer.ray_pixel[cur].get()));
-    HOLOCAP_RETURN_IF_ERROR(Launch(context_, allocate_, n));
+    HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, allocate_, n));
     resampled.push_back(have_previous);
     const cl::Buffer<cl_int4>* pixel_nodes = motion ? motion->pixel_nodes[vi] : nullptr;
     const cl::Buffer<cl::Float4>* pixel_weights = motion ? motion->pixel_weights[vi] : nullptr;
@@ -189,13 +173,13 @@ Status DetailLayer::Update(const DeviceViews& views, const TriangleMesh& mesh, c
           nodes_previous_.get(), gi[0], gi[1], gi[2], gp[0], gp[1], gp[2], static_cast<cl_int>(o.samples),
           o.spacing_m, o.truncation_m, o.max_weight, o.min_incidence, static_cast<cl_int>(motion ? 1 : 0),
           layer.samples[cur].get()));
-      HOLOCAP_RETURN_IF_ERROR(Launch(context_, update_, static_cast<size_t>(o.max_rays)));
+      HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, update_, static_cast<size_t>(o.max_rays)));
     }
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(extract_, layer.ray_of_pixel[cur].get(), layer.ray_depth[cur].get(),
                                               layer.samples[cur].get(), static_cast<cl_int>(n),
                                               static_cast<cl_int>(o.samples), o.spacing_m, o.min_weight,
                                               layer.detail_depth.get()));
-    HOLOCAP_RETURN_IF_ERROR(Launch(context_, extract_, n));
+    HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, extract_, n));
     layer.current = cur;
     layer.previous_rays = 0;
     layer.world_T_depth = view.world_T_depth;
@@ -241,7 +225,7 @@ Status DetailLayer::Apply(const DeviceViews& views, TriangleMesh* mesh, DetailRe
         offsets_, vertices_.get(), normals_.get(), static_cast<cl_int>(nv), view.levels[0].camera_buffer.get(), dw[0],
         dw[1], dw[2], layer.zbuf.get(), layer.detail_depth.get(), o.normal_exponent, o.min_normal_dot,
         o.visibility_m, o.max_offset_m, static_cast<cl_int>(o.edge_radius_px), o.edge_step_m, acc.get()));
-    HOLOCAP_RETURN_IF_ERROR(Launch(context_, offsets_, nv));
+    HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, offsets_, nv));
   }
   HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_float2> sums, acc.Download(context_));
   double total = 0;

@@ -8,42 +8,26 @@
 #include <unordered_map>
 
 #include "core/cl/cl_status.h"
+#include "core/cl/enqueue.h"
 #include "core/cl/kernel_args.h"
+#include "core/elapsed.h"
+#include "core/option_check.h"
 
 namespace holocap::fusion {
-namespace {
-
-double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
-Status Launch(const cl::Context& ctx, ::cl::Kernel& k, size_t n) {
-  if (n == 0) return OkStatus();
-  return HOLOCAP_CL(ctx.queue().enqueueNDRangeKernel(k, ::cl::NullRange, ::cl::NDRange(n)));
-}
-
-Status Finite(float v, const char* name, float lo, float hi) {
-  if (!std::isfinite(v) || v < lo || v > hi)
-    return InvalidArgumentError(fmt::format("WarpFusionOptions.{} = {}: must be in [{}, {}]", name, v, lo, hi));
-  return OkStatus();
-}
-
-}  // namespace
-
 Status WarpFusionOptions::Validate() const {
-  HOLOCAP_RETURN_IF_ERROR(Finite(same_surface_min, "same_surface_min", 0.0f, 1.0f));
-  HOLOCAP_RETURN_IF_ERROR(Finite(association_m, "association_m", 0.0f, 1.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(same_surface_min, "WarpFusionOptions.same_surface_min", 0.0f, 1.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(association_m, "WarpFusionOptions.association_m", 0.0f, 1.0f));
   if (splat_px < 0 || splat_px > 4)
     return InvalidArgumentError(fmt::format("WarpFusionOptions.splat_px = {}: must be in [0, 4]", splat_px));
-  HOLOCAP_RETURN_IF_ERROR(Finite(free_space_weight, "free_space_weight", 0.0f, 1e3f));
-  HOLOCAP_RETURN_IF_ERROR(Finite(distance_ref_m, "distance_ref_m", 1e-3f, 100.0f));
-  HOLOCAP_RETURN_IF_ERROR(Finite(replace_residual, "replace_residual", 0.0f, 1.01f));
-  HOLOCAP_RETURN_IF_ERROR(Finite(residual_normal_min, "residual_normal_min", -1.0f, 1.0f));
-  HOLOCAP_RETURN_IF_ERROR(Finite(residual_mu_m, "residual_mu_m", 1e-4f, 1.0f));
-  HOLOCAP_RETURN_IF_ERROR(Finite(skin_extra_radius_m, "skin_extra_radius_m", 0.0f, 1.0f));
-  HOLOCAP_RETURN_IF_ERROR(Finite(edge_min, "edge_min", 0.0f, 1.0f));
-  HOLOCAP_RETURN_IF_ERROR(Finite(edge_max, "edge_max", 1.0f, 100.0f));
-  HOLOCAP_RETURN_IF_ERROR(Finite(warped_weight_scale, "warped_weight_scale", 0.0f, 1e3f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(free_space_weight, "WarpFusionOptions.free_space_weight", 0.0f, 1e3f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(distance_ref_m, "WarpFusionOptions.distance_ref_m", 1e-3f, 100.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(replace_residual, "WarpFusionOptions.replace_residual", 0.0f, 1.01f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(residual_normal_min, "WarpFusionOptions.residual_normal_min", -1.0f, 1.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(residual_mu_m, "WarpFusionOptions.residual_mu_m", 1e-4f, 1.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(skin_extra_radius_m, "WarpFusionOptions.skin_extra_radius_m", 0.0f, 1.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(edge_min, "WarpFusionOptions.edge_min", 0.0f, 1.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(edge_max, "WarpFusionOptions.edge_max", 1.0f, 100.0f));
+  HOLOCAP_RETURN_IF_ERROR(CheckInRange(warped_weight_scale, "WarpFusionOptions.warped_weight_scale", 0.0f, 1e3f));
   return OkStatus();
 }
 
@@ -165,7 +149,7 @@ Status WarpFusion::SetKey(const DeformationGraph& graph, const TsdfVolume& key) 
                                             cand_offsets_.get(), cand_nodes_.get(), nodes_.get(), radius * radius,
                                             1.0f / (2.0f * sigma_m_ * sigma_m_), static_cast<cl_int>(key_bricks_),
                                             voxel_nodes_.get(), voxel_weights_.get()));
-  return Launch(context_, skin_voxels_, static_cast<size_t>(key_bricks_) * kBrickVoxels);
+  return cl::EnqueueRange(context_, skin_voxels_, static_cast<size_t>(key_bricks_) * kBrickVoxels);
 }
 
 Status WarpFusion::SetWarp(const DeformationGraph& graph, const WarpField& warp, std::span<const float> node_residuals) {
@@ -182,7 +166,7 @@ Status WarpFusion::SetWarp(const DeformationGraph& graph, const WarpField& warp,
   global_ = TransformRows(warp.global);
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(warp_nodes_, nodes_.get(), global_[0], global_[1], global_[2],
                                             static_cast<cl_int>(num_nodes_), warped_nodes_.get()));
-  return Launch(context_, warp_nodes_, num_nodes_);
+  return cl::EnqueueRange(context_, warp_nodes_, num_nodes_);
 }
 
 Result<std::vector<float>> WarpFusion::VertexResiduals(const DeviceViews& views,
@@ -202,7 +186,7 @@ Result<std::vector<float>> WarpFusion::VertexResiduals(const DeviceViews& views,
                                               static_cast<cl_int>(num_vertices), l.depth_m.get(), l.normal.get(),
                                               l.camera_buffer.get(), dw[0], dw[1], dw[2], wd[0], wd[1], wd[2],
                                               options_.residual_mu_m, options_.residual_normal_min, residual.get()));
-    HOLOCAP_RETURN_IF_ERROR(Launch(context_, residuals_, num_vertices));
+    HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, residuals_, num_vertices));
   }
   std::vector<float> out(num_vertices);
   HOLOCAP_RETURN_IF_ERROR(residual.Read(context_, std::span<float>(out)));
@@ -233,12 +217,12 @@ Status WarpFusion::SkinPixels(const DeviceViews& views, const cl::Buffer<cl::Flo
       HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(zdepth_, warped_vertices.get(), warped_normals.get(),
                                                 static_cast<cl_int>(num_vertices), l.camera_buffer.get(), dw[0], dw[1],
                                                 dw[2], static_cast<cl_int>(options_.splat_px), p.zbuf.get()));
-      HOLOCAP_RETURN_IF_ERROR(Launch(context_, zdepth_, num_vertices));
+      HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, zdepth_, num_vertices));
       HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(zindex_, warped_vertices.get(), warped_normals.get(),
                                                 static_cast<cl_int>(num_vertices), l.camera_buffer.get(), dw[0], dw[1],
                                                 dw[2], static_cast<cl_int>(options_.splat_px), p.zbuf.get(),
                                                 p.zidx.get()));
-      HOLOCAP_RETURN_IF_ERROR(Launch(context_, zindex_, num_vertices));
+      HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, zindex_, num_vertices));
     }
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
         skin_pixels_, l.depth_m.get(), l.camera_buffer.get(), wd[0], wd[1], wd[2], p.zbuf.get(), p.zidx.get(),
@@ -265,9 +249,9 @@ Status WarpFusion::FuseKey(const DeviceViews& views, TsdfVolume* key, WarpFusion
       key->params_buffer().get(), nodes_.get(), node_residuals_.get(), global_[0], global_[1], global_[2],
       options_.replace_residual, static_cast<cl_int>(key_bricks_), voxel_nodes_.get(), voxel_weights_.get(),
       voxel_warped_.get(), voxel_normals_.get()));
-  HOLOCAP_RETURN_IF_ERROR(Launch(context_, warp_voxels_, num_voxels));
+  HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, warp_voxels_, num_voxels));
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(reset_replaced_, voxel_warped_.get(), num_voxels, key->voxels().get()));
-  HOLOCAP_RETURN_IF_ERROR(Launch(context_, reset_replaced_, num_voxels));
+  HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, reset_replaced_, num_voxels));
   for (size_t v = 0; v < views.views.size(); ++v) {
     const DeviceView& view = views.views[v];
     const ViewLevel& l = view.levels[0];
@@ -278,7 +262,7 @@ Status WarpFusion::FuseKey(const DeviceViews& views, TsdfVolume* key, WarpFusion
         voxel_nodes_.get(), voxel_weights_.get(), num_voxels, l.depth_m.get(), l.normal.get(), color,
         static_cast<cl_int>(view.has_color), pixels_[v].nodes.get(), pixels_[v].weights.get(), l.camera_buffer.get(),
         dw[0], dw[1], dw[2], options_.same_surface_min, options_.free_space_weight, options_.distance_ref_m));
-    HOLOCAP_RETURN_IF_ERROR(Launch(context_, fuse_, num_voxels));
+    HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, fuse_, num_voxels));
   }
   HOLOCAP_RETURN_IF_ERROR(context_.Finish());
   r.fuse_ms = MillisecondsSince(t0);
@@ -302,7 +286,7 @@ Status WarpFusion::WarpToData(const TsdfVolume& key, TsdfVolume* data, WarpFusio
           options_.edge_max, mode, data->hash_keys().get(), data->hash_values().get(), data->brick_coords().get(),
           data->counters().get(), data->voxels().get(), data->params_buffer().get(), votes_.get(),
           options_.warped_weight_scale, cubes_.get(), cube_count_.get()));
-      HOLOCAP_RETURN_IF_ERROR(Launch(context_, warp_cubes_, items));
+      HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, warp_cubes_, items));
       if (mode == 0) {
         // One int between the passes (not inside a solver iteration): sizes passes 1 and 2, and
         // the votes are reset only over the data bricks in use.

@@ -9,17 +9,13 @@
 #include <chrono>
 #include <cmath>
 
+#include "core/elapsed.h"
 #include "solver/non_rigid_device.h"
 #include "solver/non_rigid_solver.h"
 #include "solver/sparse_cholesky.h"
 
 namespace holocap::solver {
 namespace {
-
-double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
 // The CHOLMOD matrix H + μD: the upper triangle of the 6N × 6N matrix, with, per block entry, its
 // position in the value array (so refilling values costs no search).
 struct UpperMatrix {

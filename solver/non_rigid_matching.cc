@@ -9,17 +9,13 @@
 #include <chrono>
 #include <cmath>
 
+#include "core/elapsed.h"
 #include "core/se3.h"
 #include "solver/align_non_rigid.h"
 #include "solver/point_index.h"
 
 namespace holocap::solver {
 namespace {
-
-double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
 bool FiniteLength(float v) { return std::isfinite(v) && v > 0.0f; }
 bool Cosine(float v) { return v >= -1.0f && v <= 1.0f; }
 

@@ -7,15 +7,11 @@
 #include <chrono>
 #include <cmath>
 
+#include "core/elapsed.h"
 #include "solver/align_non_rigid.h"
 
 namespace holocap::solver {
 namespace {
-
-double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
 void NotRun(SolveReport* report, std::string why) {
   report->converged = false;
   report->termination = SolveTermination::kNotRun;

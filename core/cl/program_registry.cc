@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "core/cl/cl_status.h"
+#include "core/elapsed.h"
 
 namespace holocap::cl {
 
@@ -76,7 +77,7 @@ Result<::cl::Program> ProgramRegistry::Build(std::string_view program, const Bui
                                    "build log:\n{}",
                                    program, opts, context_.info().name, ClErrorName(err), err, log));
   }
-  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  const double ms = MillisecondsSince(start);
   spdlog::debug("built OpenCL program '{}' [{}] in {:.1f} ms", program, opts, ms);
   std::lock_guard<std::mutex> lock(mutex_);
   return built_.emplace(key, p).first->second;

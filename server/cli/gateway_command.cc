@@ -19,9 +19,8 @@
 
 #include "server/cli/command.h"
 #include "server/gateway/capture_metrics.h"
-#include "server/gateway/gateway_metrics.h"
-#include "server/ipc/capture_stats_message.h"
 #include "server/gateway/stream_server.h"
+#include "server/ipc/capture_stats_message.h"
 #include "server/ipc/mesh_message.h"
 #include "server/ipc/shm_ring.h"
 #include "server/process/child_process.h"
@@ -86,7 +85,7 @@ class GatewayCommand final : public Command {
       if (!r.ok()) return r.status().WithContext("gateway --capture-stats-ring");
       capture_stats = std::move(r).value();
       capture_metrics = std::make_shared<CaptureMetrics>();
-      GatewayMetrics::AddProcessCollectable(capture_metrics->registry());
+      options.extra_metrics.push_back(capture_metrics->registry());
     }
     Result<std::unique_ptr<StreamServer>> started = StreamServer::Start(options);
     if (!started.ok()) return started.status().WithContext("gateway");

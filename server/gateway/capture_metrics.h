@@ -14,7 +14,7 @@
 //
 // Example usage:
 //   auto metrics = std::make_shared<CaptureMetrics>();
-//   GatewayMetrics::AddProcessCollectable(metrics->registry());  // now on GET /metrics
+//   server_options.extra_metrics.push_back(metrics->registry());  // StreamServer: on GET /metrics
 //   metrics->Update(message, MonotonicNowNs());
 #pragma once
 

@@ -2,25 +2,11 @@
 
 #include <prometheus/text_serializer.h>
 
-#include <mutex>
-
 namespace holocap::server {
-namespace {
 
-std::mutex& ProcessCollectablesMutex() {
-  static std::mutex mu;
-  return mu;
-}
-std::vector<std::weak_ptr<prometheus::Collectable>>& ProcessCollectables() {
-  static std::vector<std::weak_ptr<prometheus::Collectable>> list;
-  return list;
-}
-
-}  // namespace
-
-void GatewayMetrics::AddProcessCollectable(std::weak_ptr<prometheus::Collectable> collectable) {
-  std::lock_guard<std::mutex> lock(ProcessCollectablesMutex());
-  ProcessCollectables().push_back(std::move(collectable));
+void GatewayMetrics::AddCollectable(std::weak_ptr<prometheus::Collectable> collectable) {
+  std::lock_guard<std::mutex> lock(extra_mutex_);
+  extra_.push_back(std::move(collectable));
 }
 
 GatewayMetrics::GatewayMetrics() : registry_(std::make_shared<prometheus::Registry>()) {
@@ -58,8 +44,8 @@ GatewayMetrics::GatewayMetrics() : registry_(std::make_shared<prometheus::Regist
 std::string GatewayMetrics::Serialize() const {
   std::vector<prometheus::MetricFamily> families = registry_->Collect();
   {
-    std::lock_guard<std::mutex> lock(ProcessCollectablesMutex());
-    for (const std::weak_ptr<prometheus::Collectable>& weak : ProcessCollectables()) {
+    std::lock_guard<std::mutex> lock(extra_mutex_);
+    for (const std::weak_ptr<prometheus::Collectable>& weak : extra_) {
       if (const std::shared_ptr<prometheus::Collectable> c = weak.lock()) {
         std::vector<prometheus::MetricFamily> more = c->Collect();
         families.insert(families.end(), std::make_move_iterator(more.begin()), std::make_move_iterator(more.end()));

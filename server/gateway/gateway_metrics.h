@@ -8,6 +8,7 @@
 #include <prometheus/registry.h>
 
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -17,12 +18,12 @@ class GatewayMetrics {
  public:
   GatewayMetrics();
 
-  // Prometheus text exposition format 0.0.4: these metrics, then every process collectable.
+  // Prometheus text exposition format 0.0.4: these metrics, then the added collectables'.
   std::string Serialize() const;
 
-  // Adds metrics that every GatewayMetrics of this process serves after its own (the gateway
-  // process adds the capture counters, CaptureMetrics). Held weakly; thread-safe.
-  static void AddProcessCollectable(std::weak_ptr<prometheus::Collectable> collectable);
+  // Metrics served after these (the gateway adds the capture counters, CaptureMetrics). Held
+  // weakly: one that is gone is skipped. Thread-safe.
+  void AddCollectable(std::weak_ptr<prometheus::Collectable> collectable);
 
   prometheus::Counter* frames_in = nullptr;              // holocap_stream_frames_in_total
   prometheus::Counter* frames_out = nullptr;             // holocap_stream_frames_out_total (per client send)
@@ -39,6 +40,8 @@ class GatewayMetrics {
 
  private:
   std::shared_ptr<prometheus::Registry> registry_;
+  mutable std::mutex extra_mutex_;
+  std::vector<std::weak_ptr<prometheus::Collectable>> extra_;  // guarded by extra_mutex_
 };
 
 }  // namespace holocap::server

@@ -576,6 +576,7 @@ Result<std::unique_ptr<StreamServer>> StreamServer::Start(const StreamServerOpti
   HOLOCAP_RETURN_IF_ERROR(options.Validate());
   auto impl = std::make_unique<Impl>();
   impl->options = options;
+  for (const std::weak_ptr<prometheus::Collectable>& extra : options.extra_metrics) impl->metrics.AddCollectable(extra);
   beast::error_code ec;
   const net::ip::address address = net::ip::make_address(options.bind_address, ec);
   if (ec)

@@ -24,6 +24,10 @@
 #include "core/status.h"
 #include "server/gateway/draco_mesh_codec.h"
 
+namespace prometheus {
+class Collectable;
+}  // namespace prometheus
+
 namespace holocap::server {
 
 // WebSocket close codes the gateway sends (RFC 6455 §7.4.1; docs/stream-protocol.md).
@@ -53,6 +57,9 @@ struct StreamServerOptions {
   // A client whose current mesh message has not been written for this long (it stopped reading)
   // is disconnected; its queue never exceeds 2 frames meanwhile.
   std::chrono::milliseconds slow_client_timeout{5000};
+  // More metrics for GET /metrics after the stream's own (the gateway's CaptureMetrics). Held
+  // weakly.
+  std::vector<std::weak_ptr<prometheus::Collectable>> extra_metrics;
 
   // kInvalidArgument naming the field.
   Status Validate() const;

@@ -265,7 +265,7 @@ TEST(CaptureMetricsTest, PerBarSeriesThroughGatewayMetricsAndCountersNeverGoDown
   // GatewayMetrics serves them after its own once registered, and stops when they are gone.
   GatewayMetrics gateway;
   EXPECT_FALSE(Sample(gateway.Serialize(), R"(holocap_capture_frames_total{bar="bar0"})"));
-  GatewayMetrics::AddProcessCollectable(metrics->registry());
+  gateway.AddCollectable(metrics->registry());
   const std::string served = gateway.Serialize();
   EXPECT_EQ(Sample(served, R"(holocap_capture_frames_total{bar="bar0"})"), 150);
   EXPECT_EQ(Sample(served, "holocap_stream_frames_in_total"), 0);

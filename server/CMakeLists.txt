@@ -81,5 +81,11 @@ set(SERVER_LIVE_CAPTURE_SOURCES
 set_source_files_properties(cli/capture_worker_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 target_sources(holocap_server PRIVATE ${SERVER_LIVE_CAPTURE_SOURCES})
 
+# Textured live stream (issue #8): the atlas JPEG beside the Draco geometry (OpenCV imgcodecs).
+set(SERVER_TEXTURE_STREAM_SOURCES
+  gateway/atlas_jpeg.cc)
+target_sources(holocap_server PRIVATE ${SERVER_TEXTURE_STREAM_SOURCES})
+target_link_libraries(holocap_server PRIVATE opencv_core opencv_imgcodecs)
+
 add_executable(holocap main/holocap_main.cc)
 target_link_libraries(holocap PRIVATE holocap::server)

@@ -1,9 +1,12 @@
 // holocap live viewer: connects to the gateway's /stream (docs/stream-protocol.md), decodes each
 // HCM1 message's Draco geometry with three.js' DRACOLoader (decoder files served from
-// node_modules, no CDN), and shows the newest mesh with orbit controls, fps and latency.
-// Decodes run in up to 2 workers and can finish out of order: a result older than the mesh on
-// screen is dropped, and a message that arrives while 2 decodes are busy is skipped (the server
-// sends only the latest frame anyway). The token comes from the URL fragment (#token=…, never
+// node_modules, no CDN), and shows the newest mesh with orbit controls, fps and latency. A message
+// with texture_bytes > 0 also carries the atlas JPEG: it is decoded (createImageBitmap) alongside
+// the geometry into an sRGB texture with flipY off (the Draco UVs are glTF's: v = 0 is the top
+// row) on an unlit material (the atlas is the captured colour); without one the vertex colours
+// show. Decodes run in up to 2 workers and can finish out of order: a result (geometry and atlas
+// both) older than the mesh on screen is dropped, and a message that arrives while 2 decodes are
+// busy is skipped (the server sends only the latest frame anyway). The token comes from the URL fragment (#token=…, never
 // sent to a server) or the login form.
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
@@ -16,6 +19,7 @@ const hud = document.getElementById('hud');
 const state = {
   connected: false, welcome: null, received: 0, decoded: 0, shown: 0, droppedStale: 0, skippedBusy: 0,
   lastFrameId: -1, lastShownId: -1, latencyMs: NaN, decodeMs: NaN, fps: 0, vertices: 0, error: '', closeCode: null,
+  textured: false, textureWidth: 0, textureHeight: 0, texturesShown: 0,
 };
 window.holocapViewer = state;  // for tests and the console
 
@@ -37,6 +41,7 @@ scene.add(sun);
 const grid = new THREE.GridHelper(4, 8, 0x555555, 0x333333);
 scene.add(grid);
 const material = new THREE.MeshStandardMaterial({ vertexColors: true, roughness: 1, metalness: 0 });
+const texturedMaterial = new THREE.MeshBasicMaterial({ color: 0xffffff });
 let meshObject = null;
 
 const loader = new DRACOLoader();
@@ -47,23 +52,60 @@ loader.preload();
 let inFlight = 0;
 const shownTimes = [];
 
-function showGeometry(frameId, captureMs, startMs, geometry) {
-  inFlight--;
+// The atlas JPEG as a texture (null when the message has none).
+async function decodeTexture(jpegBytes) {
+  if (!jpegBytes) return null;
+  const bitmap = await createImageBitmap(new Blob([jpegBytes], { type: 'image/jpeg' }));
+  const texture = new THREE.Texture(bitmap);
+  texture.flipY = false;  // glTF UVs: v down from the first row (ImageBitmaps are never flipped anyway)
+  texture.colorSpace = THREE.SRGBColorSpace;
+  texture.generateMipmaps = false;  // per-triangle charts: mipmaps would bleed across chart edges
+  texture.minFilter = THREE.LinearFilter;
+  texture.needsUpdate = true;
+  return texture;
+}
+
+function disposeTexture(texture) {
+  if (!texture) return;
+  if (texture.image && texture.image.close) texture.image.close();
+  texture.dispose();
+}
+
+function showFrame(frameId, captureMs, startMs, geometry, texture) {
   state.decoded++;
   if (frameId <= state.lastShownId) {  // finished after a newer one: drop it
     state.droppedStale++;
     geometry.dispose();
+    disposeTexture(texture);
     return;
   }
   if (!geometry.getAttribute('normal')) geometry.computeVertexNormals();
-  if (!geometry.getAttribute('color')) material.vertexColors = false;
+  const textured = texture !== null && !!geometry.getAttribute('uv');
+  if (texture && !textured) disposeTexture(texture);  // an atlas without UVs: show the vertex colours
+  const colors = !!geometry.getAttribute('color');
+  if (!textured && material.vertexColors !== colors) {
+    material.vertexColors = colors;
+    material.needsUpdate = true;
+  }
+  const old = texturedMaterial.map;
+  texturedMaterial.map = textured ? texture : null;
+  if (old && old !== texturedMaterial.map) disposeTexture(old);
+  const wanted = textured ? texturedMaterial : material;
   if (meshObject) {
     meshObject.geometry.dispose();
     meshObject.geometry = geometry;
+    meshObject.material = wanted;
   } else {
-    meshObject = new THREE.Mesh(geometry, material);
+    meshObject = new THREE.Mesh(geometry, wanted);
     scene.add(meshObject);
   }
+  if (textured) {
+    texturedMaterial.needsUpdate = true;
+    state.texturesShown++;
+    state.textureWidth = texture.image.width;
+    state.textureHeight = texture.image.height;
+  }
+  state.textured = textured;
   const now = performance.now();
   state.lastShownId = frameId;
   state.shown++;
@@ -73,6 +115,10 @@ function showGeometry(frameId, captureMs, startMs, geometry) {
   shownTimes.push(now);
   while (shownTimes.length && shownTimes[0] < now - 1000) shownTimes.shift();
   state.fps = shownTimes.length;
+}
+
+function decodeGeometry(drcBuffer) {
+  return new Promise((resolve, reject) => loader.parse(drcBuffer, resolve, reject));
 }
 
 function onBinary(buffer) {
@@ -85,14 +131,28 @@ function onBinary(buffer) {
   const frameId = Number(view.getBigUint64(8, true));
   const captureMs = Number(view.getBigUint64(16, true) / 1000000n);
   const geometryBytes = view.getUint32(24, true);
-  if (headerBytes + geometryBytes > buffer.byteLength) { state.error = 'truncated message'; return; }
+  const textureBytes = view.getUint32(28, true);
+  if (headerBytes + geometryBytes + textureBytes > buffer.byteLength) { state.error = 'truncated message'; return; }
   state.lastFrameId = frameId;
   if (inFlight >= MAX_DECODES) { state.skippedBusy++; return; }
   inFlight++;
   const startMs = performance.now();
-  loader.parse(buffer.slice(headerBytes, headerBytes + geometryBytes),
-               (geometry) => showGeometry(frameId, captureMs, startMs, geometry),
-               (err) => { inFlight--; state.error = `decode: ${err && err.message ? err.message : err}`; });
+  const drc = buffer.slice(headerBytes, headerBytes + geometryBytes);
+  const jpeg = textureBytes > 0
+      ? new Uint8Array(buffer, headerBytes + geometryBytes, textureBytes) : null;
+  // Both decodes in parallel; the frame shows when both are done (and only if still the newest).
+  const geometry = decodeGeometry(drc);
+  const texture = decodeTexture(jpeg);
+  Promise.allSettled([geometry, texture]).then(([g, t]) => {
+    inFlight--;
+    if (g.status !== 'fulfilled') {
+      if (t.status === 'fulfilled') disposeTexture(t.value);
+      state.error = `decode: ${g.reason && g.reason.message ? g.reason.message : g.reason}`;
+      return;
+    }
+    if (t.status !== 'fulfilled') state.error = `texture: ${t.reason && t.reason.message ? t.reason.message : t.reason}`;
+    showFrame(frameId, captureMs, startMs, g.value, t.status === 'fulfilled' ? t.value : null);
+  });
 }
 
 function connect(token) {
@@ -126,7 +186,8 @@ function updateHud() {
   const w = state.welcome;
   hud.textContent =
       `${state.connected ? 'live' : 'offline'}${w ? `  ${w.server}  ${w.fps} fps nominal  ${w.units}, up ${w.up}` : ''}\n` +
-      `frame ${state.lastShownId}  ${state.vertices} vertices\n` +
+      `frame ${state.lastShownId}  ${state.vertices} vertices` +
+      (state.textured ? `  atlas ${state.textureWidth}×${state.textureHeight}` : '  vertex colour') + '\n' +
       `fps ${state.fps}  latency ${fmt(state.latencyMs)} ms  decode ${fmt(state.decodeMs, 1)} ms\n` +
       `received ${state.received}  shown ${state.shown}  stale ${state.droppedStale}  skipped ${state.skippedBusy}` +
       (state.error ? `\n${state.error}` : '');

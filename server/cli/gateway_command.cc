@@ -116,7 +116,7 @@ class GatewayCommand final : public Command {
       if (reader.ReadLatest(&payload)) {
         Result<ipc::MeshMessage> m = ipc::DecodeMeshMessage(payload);
         if (m.ok()) {
-          server->Publish(m->mesh, m->capture_time_ns, m->frame_id);
+          server->Publish(m->mesh, m->texture, m->capture_time_ns, m->frame_id);  // the atlas JPEG, if any
         } else if (++bad <= 5) {
           spdlog::warn("gateway: ring {}: {} (message skipped)", ring_, m.status().ToString());
         }

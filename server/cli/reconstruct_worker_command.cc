@@ -4,7 +4,10 @@
 // - Replay (default): a `holocap reconstruct` output folder (manifest.json) or the built-in sample
 //   (server/process/mesh_playlist.h), each mesh Draco-encoded once at start.
 // - --sequence SEQ: the real non-rigid Pipeline (server/pipeline.h) on each frame set of a
-//   recorded sequence, its output mesh Draco-encoded per frame (vertex colour; no atlas yet). A
+//   recorded sequence, its output mesh Draco-encoded per frame. With --texture (the default) the
+//   Pipeline's OutputStage bakes the atlas, the .drc carries the corner UVs (TEX_COORD, no vertex
+//   colour) and the message the atlas as a JPEG of --texture-quality; --texture=false streams
+//   vertex colour only (cheaper: no bake, no JPEG). A
 //   heartbeat thread keeps stamping while frames make progress, and stops once one frame takes
 //   longer than --stall-ms, so the supervisor sees a wedged device as a hang.
 // - --capture-ring FRAMES --rig RIG: the same Pipeline on live frame sets, the newest one in the
@@ -36,6 +39,7 @@
 #include "server/pipeline.h"
 #include "solver/solver_kernels.h"
 #include "server/cli/command.h"
+#include "server/gateway/atlas_jpeg.h"
 #include "server/gateway/stream_server.h"
 #include "server/ipc/frame_set_message.h"
 #include "server/ipc/mesh_message.h"
@@ -76,6 +80,13 @@ class ReconstructWorkerCommand final : public Command {
     subcommand_->add_option("--rig", rig_, "With --capture-ring: the capture rig (its calibration)")->needs(capture_ring);
     subcommand_->add_option("--pipeline-config", pipeline_config_,
                             "With --sequence: reconstruct config (configs/pipeline/reconstruct.yaml)");
+    subcommand_->add_option("--texture", texture_,
+                            "With --sequence/--capture-ring: bake the atlas and stream it as a JPEG "
+                            "(false: vertex colour only)")
+        ->capture_default_str();
+    subcommand_->add_option("--texture-quality", texture_quality_, "JPEG quality of the streamed atlas")
+        ->check(CLI::Range(1, 100))
+        ->capture_default_str();
     subcommand_->add_option("--stall-ms", stall_ms_,
                             "With --sequence: stop heartbeats when one frame takes longer than this")
         ->check(CLI::Range(1, 3600000))
@@ -163,8 +174,8 @@ class ReconstructWorkerCommand final : public Command {
     Result<Config> config =
         pipeline_config_.empty() ? Config::Parse("{}", "(defaults)") : Config::Load(pipeline_config_);
     if (!config.ok()) return config.status().WithContext("--pipeline-config");
-    // Vertex colour only: the gateway does not forward atlas bytes yet.
-    HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride("output.texture=false"));
+    // --texture decides, whatever the pipeline config's output.texture says.
+    HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(texture_ ? "output.texture=true" : "output.texture=false"));
     HOLOCAP_ASSIGN_OR_RETURN(ReconstructOptions options, ParseReconstructOptions(config->root()));
     HOLOCAP_ASSIGN_OR_RETURN(cl::Context ctx, cl::Context::Create({.device_index = global.device}));
     HOLOCAP_ASSIGN_OR_RETURN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(),
@@ -258,6 +269,15 @@ class ReconstructWorkerCommand final : public Command {
         message.frame_id = frame_id;
         message.capture_time_ns = RealtimeNowNs();
         message.mesh = std::move(drc).value();
+        message.texture.clear();
+        if (texture_ && mesh.textured()) {
+          Result<std::string> jpeg = EncodeAtlasJpeg(mesh.texture, texture_quality_);
+          if (!jpeg.ok()) {
+            result = jpeg.status().WithContext(fmt::format("{} frame {}", live ? "--capture-ring" : "--sequence", f));
+            break;
+          }
+          message.texture = std::move(jpeg).value();
+        }
         result = producer.Write(ipc::EncodeMeshMessage(message));
         if (!result.ok()) break;
         ++written;
@@ -287,6 +307,8 @@ class ReconstructWorkerCommand final : public Command {
   std::string sequence_, pipeline_config_;
   std::string capture_ring_, rig_;
   int stall_ms_ = 30000;
+  bool texture_ = true;
+  int texture_quality_ = 85;
   int standby_fd_ = -1;
   std::string ring_;
   std::string meshes_;

@@ -5,10 +5,14 @@
 // built-in animated sample. Each mesh is Draco-encoded once at start. SIGINT and SIGTERM close
 // every client with 1001 and exit 0. With --config FILE it runs the multi-process server instead
 // (`holocap supervise`, server/process/supervisor.h), --port and --token overriding the config.
+// --texture-sample streams the built-in sample textured: corner UVs into a per-triangle atlas of
+// its vertex colours, sent as a JPEG beside the .drc (docs/stream-protocol.md "Texture"), so
+// clients can exercise the texture path without the Pipeline (which bakes real atlases).
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <csignal>
@@ -20,6 +24,7 @@
 #include <vector>
 
 #include "server/cli/command.h"
+#include "server/gateway/atlas_jpeg.h"
 #include "server/gateway/draco_mesh_codec.h"
 #include "server/gateway/stream_server.h"
 #include "server/process/mesh_playlist.h"
@@ -35,6 +40,40 @@ std::string RandomToken() {
   std::string t;
   for (int i = 0; i < 4; ++i) t += fmt::format("{:08x}", rd());
   return t;
+}
+
+// Gives `mesh` corner UVs into a per-triangle atlas of its vertex colours: triangle f gets a
+// kCell × kCell texel square (row-major), its corners at texel centres 1 and kCell - 2 of the
+// square's left, top and bottom; each texel is the barycentric blend of the vertex colours at its
+// centre, clamped to the triangle, so the square's rim repeats the triangle's edge (no bleeding).
+void AtlasFromVertexColours(TriangleMesh* mesh) {
+  constexpr int kCell = 8;
+  const int faces = static_cast<int>(mesh->triangles.size());
+  const int cols = static_cast<int>(std::ceil(std::sqrt(static_cast<double>(faces))));
+  const int rows = (faces + cols - 1) / cols;
+  mesh->texture = ColorImage(cols * kCell, rows * kCell);
+  mesh->corner_uvs.resize(3 * static_cast<size_t>(faces));
+  const float w = static_cast<float>(mesh->texture.width()), h = static_cast<float>(mesh->texture.height());
+  constexpr float kLeg = kCell - 3;  // texel centres 1 … kCell - 2
+  for (int f = 0; f < faces; ++f) {
+    const int ox = (f % cols) * kCell, oy = (f / cols) * kCell;
+    const Eigen::Vector2f a(ox + 1.5f, oy + 1.5f);
+    mesh->corner_uvs[3 * f] = {a.x() / w, a.y() / h};
+    mesh->corner_uvs[3 * f + 1] = {(a.x() + kLeg) / w, a.y() / h};
+    mesh->corner_uvs[3 * f + 2] = {a.x() / w, (a.y() + kLeg) / h};
+    const Eigen::Vector3i& t = mesh->triangles[f];
+    for (int y = 0; y < kCell; ++y)
+      for (int x = 0; x < kCell; ++x) {
+        const float u = std::max(0.0f, (x + 0.5f - 1.5f) / kLeg), v = std::max(0.0f, (y + 0.5f - 1.5f) / kLeg);
+        const float sum = std::max(1.0f, u + v);
+        const float wb = u / sum, wc = v / sum, wa = 1 - wb - wc;
+        const Rgb8 ca = mesh->colors[t[0]], cb = mesh->colors[t[1]], cc = mesh->colors[t[2]];
+        auto mix = [&](uint8_t p, uint8_t q, uint8_t r) {
+          return static_cast<uint8_t>(std::lround(std::clamp(wa * p + wb * q + wc * r, 0.0f, 255.0f)));
+        };
+        mesh->texture.at(ox + x, oy + y) = {mix(ca.r, cb.r, cc.r), mix(ca.g, cb.g, cc.g), mix(ca.b, cb.b, cc.b)};
+      }
+  }
 }
 
 class ServeCommand final : public Command {
@@ -66,6 +105,12 @@ class ServeCommand final : public Command {
     subcommand_->add_option("--position-bits", position_bits_, "Draco position quantisation bits")
         ->check(CLI::Range(8, 20))
         ->capture_default_str();
+    subcommand_->add_flag("--texture-sample", texture_sample_,
+                          "Stream the built-in sample with an atlas JPEG and corner UVs (a per-triangle atlas of "
+                          "its vertex colours) instead of vertex colour");
+    subcommand_->add_option("--texture-quality", texture_quality_, "JPEG quality of --texture-sample's atlas")
+        ->check(CLI::Range(1, 100))
+        ->capture_default_str();
     subcommand_->add_option("--frames", max_frames_, "Exit after publishing this many meshes, or after the last one without --loop (0: never)")
         ->check(CLI::NonNegativeNumber);
   }
@@ -77,10 +122,23 @@ class ServeCommand final : public Command {
       if (subcommand_->count("--token")) o.token = token_;
       return RunSupervisorFromFile(config_, o, global);
     }
+    if (texture_sample_ && !meshes_.empty())
+      return InvalidArgumentError("--texture-sample textures the built-in sample: leave out --meshes");
     Result<MeshPlaylist> list = LoadMeshPlaylist(meshes_, DracoOptions{.position_bits = position_bits_});
     if (!list.ok()) return list.status();
     std::vector<DracoMesh> encoded = std::move(list->meshes);
     encode_seconds_ = std::move(list->encode_seconds);
+    std::vector<std::string> textures(encoded.size());  // atlas JPEGs; empty: vertex colour
+    if (texture_sample_) {
+      for (size_t f = 0; f < encoded.size(); ++f) {
+        TriangleMesh mesh = SampleMesh(static_cast<int>(f), static_cast<int>(encoded.size()));
+        AtlasFromVertexColours(&mesh);
+        HOLOCAP_ASSIGN_OR_RETURN(encoded[f], EncodeDracoMesh(mesh, DracoOptions{.position_bits = position_bits_}));
+        Result<std::string> jpeg = EncodeAtlasJpeg(mesh.texture, texture_quality_);
+        if (!jpeg.ok()) return jpeg.status().WithContext("--texture-sample");
+        textures[f] = std::move(jpeg).value();
+      }
+    }
     double fps = list->fps;
     if (fps_ > 0) fps = fps_;
     const bool loop = loop_ || meshes_.empty();
@@ -130,7 +188,7 @@ class ServeCommand final : public Command {
             done ? std::chrono::milliseconds(50) : next - now, std::chrono::milliseconds(50)));
         continue;
       }
-      server->Publish(encoded[index], RealtimeNowNs());
+      server->Publish(encoded[index], textures[index], RealtimeNowNs(), static_cast<uint64_t>(published));
       ++published;
       next += period;
       if (now - next > 10 * period) next = now + period;  // fell far behind (suspended): do not burst
@@ -179,6 +237,8 @@ class ServeCommand final : public Command {
   int max_clients_ = 32;
   int position_bits_ = 12;
   int64_t max_frames_ = 0;
+  bool texture_sample_ = false;
+  int texture_quality_ = 85;
   std::vector<double> encode_seconds_;
 };
 

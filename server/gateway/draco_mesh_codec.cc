@@ -5,8 +5,12 @@
 #include <draco/mesh/mesh.h>
 #include <fmt/format.h>
 
+#include <bit>
 #include <cmath>
+#include <map>
 #include <memory>
+#include <tuple>
+#include <vector>
 
 namespace holocap::server {
 namespace {
@@ -25,58 +29,90 @@ Status DracoOptions::Validate() const {
     return InvalidArgumentError(fmt::format("position_bits {}: use 1…30 (11–14 is usual)", position_bits));
   if (normal_bits < 1 || normal_bits > 30)
     return InvalidArgumentError(fmt::format("normal_bits {}: use 1…30 (8 is usual)", normal_bits));
+  if (uv_bits < 1 || uv_bits > 30)
+    return InvalidArgumentError(fmt::format("uv_bits {}: use 1…30 (12 is usual)", uv_bits));
   if (speed < 0 || speed > 10) return InvalidArgumentError(fmt::format("speed {}: use 0…10 (5 for live)", speed));
   return OkStatus();
 }
 
 Result<DracoMesh> EncodeDracoMesh(const TriangleMesh& mesh, const DracoOptions& options) {
   HOLOCAP_RETURN_IF_ERROR(options.Validate());
-  const size_t nv = mesh.vertices.size();
-  if (nv == 0 || mesh.triangles.empty())
-    return InvalidArgumentError(fmt::format("Draco encode: empty mesh ({} vertices, {} triangles)", nv,
-                                            mesh.triangles.size()));
+  const size_t nv = mesh.vertices.size(), nf = mesh.triangles.size();
+  if (nv == 0 || nf == 0)
+    return InvalidArgumentError(fmt::format("Draco encode: empty mesh ({} vertices, {} triangles)", nv, nf));
+  const bool uvs = options.uvs && !mesh.corner_uvs.empty();
   const bool normals = options.normals && !mesh.normals.empty();
-  const bool colors = options.colors && !mesh.colors.empty();
+  const bool colors = options.colors && !mesh.colors.empty() && !uvs;  // the atlas replaces vertex colour
   if (normals && mesh.normals.size() != nv)
     return InvalidArgumentError(fmt::format("Draco encode: {} normals for {} vertices", mesh.normals.size(), nv));
   if (colors && mesh.colors.size() != nv)
     return InvalidArgumentError(fmt::format("Draco encode: {} colors for {} vertices", mesh.colors.size(), nv));
+  if (uvs && mesh.corner_uvs.size() != 3 * nf)
+    return InvalidArgumentError(fmt::format("Draco encode: {} corner_uvs for {} triangles (3 per triangle)",
+                                            mesh.corner_uvs.size(), nf));
+  for (size_t i = 0; i < nv; ++i) {
+    if (!mesh.vertices[i].allFinite()) return InvalidArgumentError(fmt::format("Draco encode: vertex {} is not finite", i));
+    if (normals && !mesh.normals[i].allFinite())
+      return InvalidArgumentError(fmt::format("Draco encode: normal {} is not finite", i));
+  }
+  for (size_t f = 0; f < nf; ++f)
+    for (int k = 0; k < 3; ++k) {
+      const int v = mesh.triangles[f][k];
+      if (v < 0 || static_cast<size_t>(v) >= nv)
+        return InvalidArgumentError(fmt::format("Draco encode: triangle {} index {} is outside 0…{}", f, v, nv - 1));
+      if (uvs && !mesh.corner_uvs[3 * f + k].allFinite())
+        return InvalidArgumentError(fmt::format("Draco encode: corner_uvs[{}] (triangle {}) is not finite", 3 * f + k, f));
+    }
+
+  // Points: the vertices, or with UVs one per distinct (vertex, uv) pair (a seam splits a vertex).
+  std::vector<uint32_t> point_vertex;      // point → input vertex
+  std::vector<Eigen::Vector2f> point_uv;   // point → uv (with UVs)
+  std::vector<uint32_t> corner_point(3 * nf);
+  if (uvs) {
+    std::map<std::tuple<int, uint32_t, uint32_t>, uint32_t> index;
+    for (size_t c = 0; c < 3 * nf; ++c) {
+      const int v = mesh.triangles[c / 3][static_cast<int>(c % 3)];
+      const Eigen::Vector2f& uv = mesh.corner_uvs[c];
+      const auto key = std::make_tuple(v, std::bit_cast<uint32_t>(uv.x() + 0.0f), std::bit_cast<uint32_t>(uv.y() + 0.0f));
+      const auto [it, added] = index.try_emplace(key, static_cast<uint32_t>(point_vertex.size()));
+      if (added) point_vertex.push_back(static_cast<uint32_t>(v)), point_uv.push_back(uv);
+      corner_point[c] = it->second;
+    }
+  } else {
+    point_vertex.resize(nv);
+    for (size_t i = 0; i < nv; ++i) point_vertex[i] = static_cast<uint32_t>(i);
+    for (size_t c = 0; c < 3 * nf; ++c) corner_point[c] = static_cast<uint32_t>(mesh.triangles[c / 3][static_cast<int>(c % 3)]);
+  }
+  const size_t np = point_vertex.size();
 
   draco::Mesh dm;
-  dm.set_num_points(static_cast<uint32_t>(nv));
-  const int pos_id = AddAttribute(draco::GeometryAttribute::POSITION, 3, draco::DT_FLOAT32, false, 12, nv, &dm);
+  dm.set_num_points(static_cast<uint32_t>(np));
+  const int pos_id = AddAttribute(draco::GeometryAttribute::POSITION, 3, draco::DT_FLOAT32, false, 12, np, &dm);
   const int nrm_id =
-      normals ? AddAttribute(draco::GeometryAttribute::NORMAL, 3, draco::DT_FLOAT32, false, 12, nv, &dm) : -1;
-  const int col_id = colors ? AddAttribute(draco::GeometryAttribute::COLOR, 3, draco::DT_UINT8, true, 3, nv, &dm) : -1;
-  for (size_t i = 0; i < nv; ++i) {
-    const Eigen::Vector3f& p = mesh.vertices[i];
-    if (!p.allFinite()) return InvalidArgumentError(fmt::format("Draco encode: vertex {} is not finite", i));
-    dm.attribute(pos_id)->SetAttributeValue(draco::AttributeValueIndex(static_cast<uint32_t>(i)), p.data());
-    if (normals) {
-      const Eigen::Vector3f& n = mesh.normals[i];
-      if (!n.allFinite()) return InvalidArgumentError(fmt::format("Draco encode: normal {} is not finite", i));
-      dm.attribute(nrm_id)->SetAttributeValue(draco::AttributeValueIndex(static_cast<uint32_t>(i)), n.data());
-    }
+      normals ? AddAttribute(draco::GeometryAttribute::NORMAL, 3, draco::DT_FLOAT32, false, 12, np, &dm) : -1;
+  const int col_id = colors ? AddAttribute(draco::GeometryAttribute::COLOR, 3, draco::DT_UINT8, true, 3, np, &dm) : -1;
+  const int uv_id = uvs ? AddAttribute(draco::GeometryAttribute::TEX_COORD, 2, draco::DT_FLOAT32, false, 8, np, &dm) : -1;
+  for (size_t p = 0; p < np; ++p) {
+    const draco::AttributeValueIndex a(static_cast<uint32_t>(p));
+    const uint32_t i = point_vertex[p];
+    dm.attribute(pos_id)->SetAttributeValue(a, mesh.vertices[i].data());
+    if (normals) dm.attribute(nrm_id)->SetAttributeValue(a, mesh.normals[i].data());
     if (colors) {
       const uint8_t c[3] = {mesh.colors[i].r, mesh.colors[i].g, mesh.colors[i].b};
-      dm.attribute(col_id)->SetAttributeValue(draco::AttributeValueIndex(static_cast<uint32_t>(i)), c);
+      dm.attribute(col_id)->SetAttributeValue(a, c);
     }
+    if (uvs) dm.attribute(uv_id)->SetAttributeValue(a, point_uv[p].data());
   }
-  for (size_t f = 0; f < mesh.triangles.size(); ++f) {
-    const Eigen::Vector3i& t = mesh.triangles[f];
+  for (size_t f = 0; f < nf; ++f) {
     draco::Mesh::Face face;
-    for (int k = 0; k < 3; ++k) {
-      if (t[k] < 0 || static_cast<size_t>(t[k]) >= nv)
-        return InvalidArgumentError(
-            fmt::format("Draco encode: triangle {} index {} is outside 0…{}", f, t[k], nv - 1));
-      face[k] = draco::PointIndex(static_cast<uint32_t>(t[k]));
-    }
+    for (int k = 0; k < 3; ++k) face[k] = draco::PointIndex(corner_point[3 * f + k]);
     dm.AddFace(face);
   }
 
   draco::Encoder encoder;
   encoder.SetAttributeQuantization(draco::GeometryAttribute::POSITION, options.position_bits);
   if (normals) encoder.SetAttributeQuantization(draco::GeometryAttribute::NORMAL, options.normal_bits);
+  if (uvs) encoder.SetAttributeQuantization(draco::GeometryAttribute::TEX_COORD, options.uv_bits);
   encoder.SetSpeedOptions(options.speed, options.speed);
   encoder.SetTrackEncodedProperties(true);
   draco::EncoderBuffer buffer;
@@ -88,6 +124,7 @@ Result<DracoMesh> EncodeDracoMesh(const TriangleMesh& mesh, const DracoOptions& 
   out.faces = static_cast<uint32_t>(encoder.num_encoded_faces());
   out.has_normals = normals;
   out.has_colors = colors;
+  out.has_uvs = uvs;
   return out;
 }
 
@@ -106,6 +143,7 @@ Result<TriangleMesh> DecodeDracoMesh(std::string_view bytes) {
   if (pos == nullptr) return InvalidArgumentError("Draco decode: the mesh has no POSITION attribute");
   const draco::PointAttribute* nrm = dm->GetNamedAttribute(draco::GeometryAttribute::NORMAL);
   const draco::PointAttribute* col = dm->GetNamedAttribute(draco::GeometryAttribute::COLOR);
+  const draco::PointAttribute* uv = dm->GetNamedAttribute(draco::GeometryAttribute::TEX_COORD);
 
   TriangleMesh mesh;
   const uint32_t n = dm->num_points();
@@ -132,6 +170,15 @@ Result<TriangleMesh> DecodeDracoMesh(std::string_view bytes) {
     const draco::Mesh::Face& face = dm->face(f);
     mesh.triangles[f.value()] = Eigen::Vector3i(static_cast<int>(face[0].value()), static_cast<int>(face[1].value()),
                                                 static_cast<int>(face[2].value()));
+  }
+  if (uv) {
+    mesh.corner_uvs.resize(3 * static_cast<size_t>(dm->num_faces()));
+    for (draco::FaceIndex f(0); f < dm->num_faces(); ++f)
+      for (int k = 0; k < 3; ++k) {
+        float t[2] = {0, 0};
+        uv->ConvertValue<float, 2>(uv->mapped_index(dm->face(f)[k]), t);
+        mesh.corner_uvs[3 * static_cast<size_t>(f.value()) + k] = Eigen::Vector2f(t[0], t[1]);
+      }
   }
   return mesh;
 }

@@ -36,10 +36,10 @@ using Clock = std::chrono::steady_clock;
 
 // One published mesh, shared by every client's queue (never copied per client).
 struct Frame {
-  std::string bytes;  // HCM1 header + .drc
+  std::string bytes;  // HCM1 header + .drc + atlas JPEG (if any)
   uint64_t frame_id = 0;
   uint64_t capture_time_ns = 0;
-  uint32_t points = 0, faces = 0, geometry_bytes = 0;
+  uint32_t points = 0, faces = 0, geometry_bytes = 0, texture_bytes = 0;
   Clock::time_point published;
 };
 using FramePtr = std::shared_ptr<const Frame>;
@@ -495,7 +495,7 @@ std::string StreamServer::Impl::WelcomeJson() const {
                       {"up", "+Y"},
                       {"handedness", "right"},
                       {"geometry", "draco"},
-                      {"texture", "none"},
+                      {"texture", "jpeg"},  // per message: texture_bytes > 0 carries an atlas JPEG
                       {"header_bytes", kStreamHeaderBytes},
                       {"max_message_bytes", options.max_inbound_message_bytes},
                       {"idle_timeout_ms", options.idle_timeout.count()}};
@@ -512,7 +512,8 @@ std::string StreamServer::Impl::StatusJson() const {
                              {"capture_time_ns", f->capture_time_ns},
                              {"vertices", f->points},
                              {"triangles", f->faces},
-                             {"geometry_bytes", f->geometry_bytes}});
+                             {"geometry_bytes", f->geometry_bytes},
+                             {"texture_bytes", f->texture_bytes}});
       latest_id = f->frame_id;
     }
   }
@@ -618,6 +619,11 @@ uint64_t StreamServer::Publish(const DracoMesh& mesh, uint64_t capture_time_ns) 
 }
 
 uint64_t StreamServer::Publish(const DracoMesh& mesh, uint64_t capture_time_ns, uint64_t frame_id) {
+  return Publish(mesh, std::string_view(), capture_time_ns, frame_id);
+}
+
+uint64_t StreamServer::Publish(const DracoMesh& mesh, std::string_view texture_jpeg, uint64_t capture_time_ns,
+                               uint64_t frame_id) {
   auto frame = std::make_shared<Frame>();
   frame->frame_id = frame_id;
   for (uint64_t next = impl_->next_frame_id.load(); next < frame_id + 1;)  // monotonic max
@@ -630,10 +636,13 @@ uint64_t StreamServer::Publish(const DracoMesh& mesh, uint64_t capture_time_ns, 
   h.frame_id = frame->frame_id;
   h.capture_time_ns = capture_time_ns;
   h.geometry_bytes = frame->geometry_bytes;
+  frame->texture_bytes = static_cast<uint32_t>(texture_jpeg.size());
+  h.texture_bytes = frame->texture_bytes;
   h.flags = kStreamFlagKeyframe | (mesh.has_colors ? kStreamFlagVertexColor : 0) |
             (mesh.has_normals ? kStreamFlagNormals : 0);
   frame->bytes = EncodeStreamHeader(h);
   frame->bytes += mesh.bytes;
+  frame->bytes += texture_jpeg;
   frame->published = Clock::now();
   ++impl_->frames_in;
   impl_->metrics.frames_in->Increment();

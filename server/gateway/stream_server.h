@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/status.h"
@@ -92,6 +93,9 @@ class StreamServer {
   // The same with the producer's frame_id (the gateway process forwards ids from the mesh ring, so
   // they keep increasing across a gateway restart); later Publish calls continue after it.
   uint64_t Publish(const DracoMesh& mesh, uint64_t capture_time_ns, uint64_t frame_id);
+  // The same with the atlas JPEG (server/gateway/atlas_jpeg.h) after the geometry: the header's
+  // texture_bytes is its length (0 when empty: per-vertex colour).
+  uint64_t Publish(const DracoMesh& mesh, std::string_view texture_jpeg, uint64_t capture_time_ns, uint64_t frame_id);
   // Records one Draco encode duration in the holocap_stream_encode_seconds histogram.
   void RecordEncodeSeconds(double seconds);
 

@@ -9,7 +9,7 @@ namespace {
 
 constexpr char kMagic[4] = {'H', 'C', 'M', 'S'};
 constexpr uint32_t kVersion = 1;
-constexpr uint32_t kFlagNormals = 1, kFlagColors = 2;
+constexpr uint32_t kFlagNormals = 1, kFlagColors = 2, kFlagUvs = 4;
 
 template <class T>
 void Put(std::string* out, size_t offset, T v) {
@@ -36,7 +36,8 @@ std::string EncodeMeshMessage(const MeshMessage& m) {
   Put<uint32_t>(&out, 28, m.mesh.faces);
   Put<uint32_t>(&out, 32, static_cast<uint32_t>(m.mesh.bytes.size()));
   Put<uint32_t>(&out, 36, static_cast<uint32_t>(m.texture.size()));
-  Put<uint32_t>(&out, 40, (m.mesh.has_normals ? kFlagNormals : 0) | (m.mesh.has_colors ? kFlagColors : 0));
+  Put<uint32_t>(&out, 40, (m.mesh.has_normals ? kFlagNormals : 0) | (m.mesh.has_colors ? kFlagColors : 0) |
+                                (m.mesh.has_uvs ? kFlagUvs : 0));
   out += m.mesh.bytes;
   out += m.texture;
   return out;
@@ -58,6 +59,7 @@ Result<MeshMessage> DecodeMeshMessage(std::string_view in) {
   const uint32_t flags = Get<uint32_t>(in, 40);
   m.mesh.has_normals = flags & kFlagNormals;
   m.mesh.has_colors = flags & kFlagColors;
+  m.mesh.has_uvs = flags & kFlagUvs;
   if (kMeshMessageHeaderBytes + geometry + texture != in.size())
     return DataLossError(fmt::format("mesh message: geometry_bytes {} + texture_bytes {} + header {} != {} bytes",
                                      geometry, texture, kMeshMessageHeaderBytes, in.size()));

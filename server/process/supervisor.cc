@@ -223,6 +223,12 @@ Status SupervisorLoop::Prepare() {
       rec.args.push_back(config_.pipeline_config);
     }
   }
+  if (!config_.sequence.empty() || config_.reconstruct_from_capture()) {  // the Pipeline: the atlas or not
+    rec.args.push_back("--texture");
+    rec.args.push_back(config_.texture ? "true" : "false");
+    rec.args.push_back("--texture-quality");
+    rec.args.push_back(std::to_string(config_.texture_quality));
+  }
   if (config_.loop) rec.args.push_back("--loop");
 
   Child gw{.name = "gateway", .policy = RestartPolicy(config_.restart)};

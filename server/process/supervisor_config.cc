@@ -85,7 +85,7 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
   }
   HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode rec,
                            Section(root, "reconstruct", {"meshes", "sequence", "source", "pipeline_config", "fps",
-                                                         "loop", "position_bits"}));
+                                                         "loop", "position_bits", "texture", "texture_quality"}));
   if (rec.IsMap()) {
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "meshes", &c.meshes));
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "sequence", &c.sequence));
@@ -111,6 +111,9 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
     }
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "loop", &c.loop));
     HOLOCAP_RETURN_IF_ERROR(ReadInt(rec, "position_bits", 8, 20, &c.position_bits, "Draco quantisation; 12 is usual"));
+    HOLOCAP_RETURN_IF_ERROR(Read(rec, "texture", &c.texture));
+    HOLOCAP_RETURN_IF_ERROR(
+        ReadInt(rec, "texture_quality", 1, 100, &c.texture_quality, "the atlas JPEG quality; 85 is usual"));
   }
   HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode cap, Section(root, "capture", {"rig", "fps", "frame_slot_bytes",
                                                                             "frame_slots", "stats_interval_ms"}));

@@ -35,6 +35,11 @@ struct SupervisorConfig {
   double fps = 0;          // 0: the manifest's (30 for the sample)
   bool loop = true;
   int position_bits = 12;
+  // With sequence or source: capture: bake the atlas and stream it as a JPEG of texture_quality
+  // beside UVs in the .drc (docs/stream-protocol.md "Texture"); false: vertex colour only. The
+  // replay of meshes/the sample streams what the files have (vertex colour).
+  bool texture = true;
+  int texture_quality = 85;
 
   // capture: the capture worker (issue #9), on when `capture_rig` is set: a CaptureSession over the
   // rig's source: maps, publishing each frame set into the frame ring and its counters into the

@@ -13,6 +13,8 @@ holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_S
          StreamServerTest.ClientThatStopsReading* StreamServerTest.StopCloses*
          ShmRingTest.WaitForNewer* SupervisorTest.* CaptureWorkerTest.*)
 add_dependencies(server_test holocap)
+# Textured live stream (issue #8): the tests decode the atlas JPEG with cv::imdecode.
+target_link_libraries(server_test PRIVATE opencv_core opencv_imgcodecs)
 
 # The Node client test (ws + draco3d from web/node_modules, scripts/install-web-deps.sh): starts
 # `holocap serve` on a manifest it writes, decodes every frame, checks ids and vertex counts.

@@ -1,5 +1,6 @@
 // Draco round trip of the stream's meshes: every vertex comes back within the quantisation
-// bound, colours exactly, normals within the octahedral quantisation, and the same triangles.
+// bound, colours exactly, normals within the octahedral quantisation, and the same triangles; a
+// textured mesh's corner UVs come back within the UV quantisation bound on every triangle.
 #include "server/gateway/draco_mesh_codec.h"
 
 #include <gtest/gtest.h>
@@ -7,6 +8,7 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <set>
 
 #include "server/gateway_test_meshes.h"
@@ -73,6 +75,90 @@ TEST(DracoMeshCodecTest, RoundTripWithinQuantisationError) {
       out.insert(Canonical(to_input[t[0]], to_input[t[1]], to_input[t[2]]));
     EXPECT_EQ(in, out) << "same triangles with the same winding";
   }
+}
+
+// WavyGrid with corner UVs: even triangles take a UV from their vertices' (x, z) in the left half
+// of the atlas (shared across edges), odd ones the same shifted into the right half, so every
+// interior vertex is on a seam between the two charts.
+TriangleMesh TexturedGrid(int n) {
+  TriangleMesh m = test_meshes::WavyGrid(n, 4);
+  for (size_t f = 0; f < m.triangles.size(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      const Eigen::Vector3f& p = m.vertices[m.triangles[f][k]];
+      m.corner_uvs.emplace_back(0.45f * (p.x() + 0.5f) + (f % 2 ? 0.5f : 0.02f), 0.1f + 0.8f * (p.z() + 0.5f));
+    }
+  m.texture = ColorImage(64, 32, Rgb8{10, 20, 30});
+  return m;
+}
+
+TEST(DracoMeshCodecTest, TexturedRoundTripKeepsCornerUvs) {
+  const TriangleMesh mesh = TexturedGrid(15);
+  for (int bits : {10, 12}) {
+    ASSERT_OK_AND_ASSIGN(const DracoMesh drc, EncodeDracoMesh(mesh, {.uv_bits = bits}));
+    EXPECT_TRUE(drc.has_uvs);
+    EXPECT_TRUE(drc.has_normals);
+    EXPECT_FALSE(drc.has_colors) << "the atlas replaces vertex colour";
+    ASSERT_OK_AND_ASSIGN(const TriangleMesh back, DecodeDracoMesh(drc.bytes));
+    EXPECT_EQ(back.vertices.size(), drc.points);
+    EXPECT_GT(back.vertices.size(), mesh.vertices.size()) << "seams split vertices";
+    EXPECT_TRUE(back.colors.empty());
+    EXPECT_EQ(back.normals.size(), back.vertices.size());
+    ASSERT_EQ(back.triangles.size(), mesh.triangles.size());
+    ASSERT_EQ(back.corner_uvs.size(), 3 * back.triangles.size());
+
+    // Draco quantises a generic attribute over the largest component range: half a step.
+    Eigen::Vector2f mn = mesh.corner_uvs[0], mx = mesh.corner_uvs[0];
+    for (const Eigen::Vector2f& uv : mesh.corner_uvs) mn = mn.cwiseMin(uv), mx = mx.cwiseMax(uv);
+    const float bound = 0.5f * (mx - mn).maxCoeff() / static_cast<float>((1 << bits) - 1) * 1.01f + 1e-6f;
+
+    // Input triangles by their vertex triple (rotated so the smallest index leads).
+    std::map<std::array<int, 3>, size_t> input_face;
+    for (size_t f = 0; f < mesh.triangles.size(); ++f) {
+      const Eigen::Vector3i& t = mesh.triangles[f];
+      input_face[Canonical(t[0], t[1], t[2])] = f;
+    }
+    float worst = 0;
+    std::set<size_t> matched;
+    for (size_t f = 0; f < back.triangles.size(); ++f) {
+      std::array<int, 3> v{};
+      for (int k = 0; k < 3; ++k) {
+        float d = 0;
+        v[k] = Nearest(mesh, back.vertices[back.triangles[f][k]], &d);
+      }
+      const auto it = input_face.find(Canonical(v[0], v[1], v[2]));
+      ASSERT_NE(it, input_face.end()) << "decoded triangle " << f << " is not an input triangle";
+      matched.insert(it->second);
+      for (int k = 0; k < 3; ++k) {  // the input corner with the same vertex
+        int c = 0;
+        while (mesh.triangles[it->second][c] != v[k]) ++c;
+        const Eigen::Vector2f& want = mesh.corner_uvs[3 * it->second + c];
+        const Eigen::Vector2f& got = back.corner_uvs[3 * f + k];
+        worst = std::max(worst, (want - got).cwiseAbs().maxCoeff());
+        EXPECT_LE((want - got).cwiseAbs().maxCoeff(), bound) << "triangle " << f << " corner " << k;
+      }
+    }
+    EXPECT_EQ(matched.size(), mesh.triangles.size()) << "every input triangle decodes once";
+    RecordProperty("uv_bits_" + std::to_string(bits) + "_worst_1e6", static_cast<int>(worst * 1e6f));
+    EXPECT_LE(worst, bound) << bits << " bits";
+  }
+
+  // Without uvs the same mesh streams vertex colour.
+  ASSERT_OK_AND_ASSIGN(const DracoMesh plain, EncodeDracoMesh(mesh, {.uvs = false}));
+  EXPECT_FALSE(plain.has_uvs);
+  EXPECT_TRUE(plain.has_colors);
+  ASSERT_OK_AND_ASSIGN(const TriangleMesh plain_back, DecodeDracoMesh(plain.bytes));
+  EXPECT_TRUE(plain_back.corner_uvs.empty());
+  EXPECT_EQ(plain_back.vertices.size(), mesh.vertices.size());
+}
+
+TEST(DracoMeshCodecTest, RejectsBadCornerUvs) {
+  TriangleMesh short_uvs = TexturedGrid(5);
+  short_uvs.corner_uvs.pop_back();
+  EXPECT_EQ(EncodeDracoMesh(short_uvs).status().code(), StatusCode::kInvalidArgument);
+  TriangleMesh nan = TexturedGrid(5);
+  nan.corner_uvs[4].x() = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_EQ(EncodeDracoMesh(nan).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(EncodeDracoMesh(TexturedGrid(5), {.uv_bits = 31}).status().code(), StatusCode::kInvalidArgument);
 }
 
 TEST(DracoMeshCodecTest, WithoutNormalsAndColours) {

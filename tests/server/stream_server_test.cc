@@ -11,9 +11,15 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <algorithm>
+#include <array>
 #include <optional>
+#include <random>
 #include <thread>
 
+#include "server/gateway/atlas_jpeg.h"
 #include "server/gateway/stream_header.h"
 #include "server/gateway_test_meshes.h"
 #include "support/test_env.h"
@@ -226,6 +232,103 @@ TEST_F(StreamServerTest, WelcomeThenFramesInOrder) {
   EXPECT_THAT(std::string(metrics[http::field::content_type]), HasSubstr("text/plain"));
   EXPECT_THAT(metrics.body(), HasSubstr("holocap_stream_frames_in_total 5"));
   EXPECT_THAT(metrics.body(), HasSubstr("holocap_stream_clients 1"));
+}
+
+// An atlas-like image in the baker's layout (atlas/atlas_layout.h): 8 × 8 texel squares, each
+// split on its diagonal between two triangles (A: i >= j, B: i < j). Triangle t's colour drifts
+// slowly with t (consecutive triangles are neighbours on the surface) plus a seeded per-triangle
+// offset of ±16 levels and a shading gradient inside the triangle, so the image has the hard
+// square and diagonal edges of a real atlas.
+ColorImage AtlasLikeImage(int width, int height) {
+  constexpr int kSquare = 8;
+  ColorImage img(width, height);
+  const int per_row = width / kSquare;
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> offset(-16, 16);
+  std::vector<std::array<int, 3>> jitter(2 * static_cast<size_t>(per_row) * (height / kSquare));
+  for (auto& j : jitter) j = {offset(rng), offset(rng), offset(rng)};
+  for (int y = 0; y < height; ++y)
+    for (int x = 0; x < width; ++x) {
+      const int i = x % kSquare, j = y % kSquare;
+      const int t = 2 * ((y / kSquare) * per_row + x / kSquare) + (i >= j ? 0 : 1);
+      const double r = 150 + 60 * std::sin(0.05 * t), g = 110 + 50 * std::sin(0.031 * t + 1),
+                   b = 90 + 40 * std::cos(0.023 * t);
+      const int shade = 2 * i - 2 * j;
+      auto level = [](double v) { return static_cast<uint8_t>(std::clamp(v, 0.0, 255.0)); };
+      img.at(x, y) = {level(r + jitter[t][0] + shade), level(g + jitter[t][1] + shade), level(b + jitter[t][2] + shade)};
+    }
+  return img;
+}
+
+TEST_F(StreamServerTest, TexturedFrameCarriesTheAtlasJpeg) {
+  StartServer();
+  TestClient client(server_->port());
+  client.Join();
+  // A textured mesh: UVs per corner into an atlas-like image.
+  TriangleMesh mesh = test_meshes::WavyGrid(10, 6);
+  for (size_t f = 0; f < mesh.triangles.size(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      const Eigen::Vector3f& p = mesh.vertices[mesh.triangles[f][k]];
+      mesh.corner_uvs.emplace_back(0.5f * (p.x() + 0.5f) + (f % 2 ? 0.5f : 0.0f), p.z() + 0.5f);
+    }
+  mesh.texture = AtlasLikeImage(256, 128);
+  ASSERT_OK_AND_ASSIGN(const DracoMesh drc, EncodeDracoMesh(mesh));
+  ASSERT_TRUE(drc.has_uvs);
+  ASSERT_OK_AND_ASSIGN(const std::string jpeg, EncodeAtlasJpeg(mesh.texture, 85));
+  const uint64_t id = server_->Publish(drc, jpeg, RealtimeNowNs(), 41);
+  const std::optional<StreamHeader> h = client.ReadFrameAtLeast(id);
+  ASSERT_TRUE(h.has_value());
+  EXPECT_EQ(h->frame_id, 41u);
+  EXPECT_EQ(h->texture_bytes, jpeg.size());
+  ASSERT_GT(h->texture_bytes, 0u);
+  EXPECT_FALSE(h->flags & kStreamFlagVertexColor);
+  const std::string_view message(client.last_message);
+  ASSERT_OK_AND_ASSIGN(const TriangleMesh back, DecodeDracoMesh(message.substr(h->header_bytes, h->geometry_bytes)));
+  EXPECT_EQ(back.corner_uvs.size(), 3 * mesh.triangles.size());
+  const std::string_view tex = message.substr(h->header_bytes + h->geometry_bytes, h->texture_bytes);
+  ASSERT_GE(tex.size(), 4u);
+  EXPECT_EQ(static_cast<uint8_t>(tex[0]), 0xFF);  // SOI
+  EXPECT_EQ(static_cast<uint8_t>(tex[1]), 0xD8);
+  EXPECT_EQ(static_cast<uint8_t>(tex[tex.size() - 2]), 0xFF);  // EOI
+  EXPECT_EQ(static_cast<uint8_t>(tex[tex.size() - 1]), 0xD9);
+
+  // Decoded independently of atlas_jpeg.cc: the atlas size, RGB order, within the JPEG error.
+  const std::vector<uint8_t> bytes(tex.begin(), tex.end());
+  const cv::Mat bgr = cv::imdecode(bytes, cv::IMREAD_COLOR);
+  ASSERT_EQ(bgr.cols, mesh.texture.width());
+  ASSERT_EQ(bgr.rows, mesh.texture.height());
+  double sum = 0;
+  for (int y = 0; y < bgr.rows; ++y)
+    for (int x = 0; x < bgr.cols; ++x) {
+      const cv::Vec3b& b = bgr.at<cv::Vec3b>(y, x);
+      const Rgb8 want = mesh.texture.at(x, y);
+      sum += std::abs(b[2] - want.r) + std::abs(b[1] - want.g) + std::abs(b[0] - want.b);
+    }
+  const double mad = sum / (3.0 * bgr.rows * bgr.cols);
+  RecordProperty("jpeg_q85_mean_abs_diff_x100", static_cast<int>(mad * 100));
+  EXPECT_LT(mad, 6.0) << "mean absolute difference in levels at quality 85";
+  ASSERT_OK_AND_ASSIGN(const ColorImage ours, DecodeAtlasJpeg(tex));
+  EXPECT_EQ(ours.width(), mesh.texture.width());
+  EXPECT_EQ(ours.at(3, 3), (Rgb8{bgr.at<cv::Vec3b>(3, 3)[2], bgr.at<cv::Vec3b>(3, 3)[1], bgr.at<cv::Vec3b>(3, 3)[0]}));
+
+  const nlohmann::json status = nlohmann::json::parse(Get(server_->port(), "/status").body());
+  EXPECT_EQ(status["recent_frames"].back()["texture_bytes"], jpeg.size());
+  EXPECT_EQ(status["recent_frames"].back()["vertices"], drc.points);
+}
+
+TEST(AtlasJpegTest, QualityTradesSizeForErrorAndBadInputsFail) {
+  const ColorImage atlas = AtlasLikeImage(128, 128);
+  size_t last_size = 0;
+  for (int q : {30, 85, 98}) {
+    ASSERT_OK_AND_ASSIGN(const std::string jpeg, EncodeAtlasJpeg(atlas, q));
+    EXPECT_GT(jpeg.size(), last_size) << "quality " << q;
+    last_size = jpeg.size();
+  }
+  EXPECT_EQ(EncodeAtlasJpeg(atlas, 0).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(EncodeAtlasJpeg(atlas, 101).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(EncodeAtlasJpeg(ColorImage{}, 85).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_FALSE(DecodeAtlasJpeg("not a jpeg").ok());
+  EXPECT_FALSE(DecodeAtlasJpeg("").ok());
 }
 
 TEST_F(StreamServerTest, WrongTokenClosesWithPolicyCodeAndOthersKeepStreaming) {

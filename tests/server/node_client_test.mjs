@@ -6,7 +6,10 @@
 // checks: HCM1 header fields, strictly increasing frame ids, decoded vertex and triangle counts
 // equal to the mesh the frame id stands for (frame_id mod 4) and to what GET /status reports,
 // colours present, positions inside the meshes' bounds; then a wrong token gets close code 1008,
-// and SIGTERM (sent by pid) stops the server with exit code 0.
+// and SIGTERM (sent by pid) stops the server with exit code 0. Then `holocap serve
+// --texture-sample` (the sample with an atlas): every frame has texture_bytes > 0, a baseline JPEG
+// (FFD8 … FFD9, SOF0 with the atlas size the layout implies), and a Draco TEX_COORD attribute of
+// 2 components on as many points as GET /status reports (and no COLOR attribute).
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import http from 'node:http';
@@ -94,19 +97,33 @@ fs.writeFileSync(path.join(dir, 'manifest.json'), JSON.stringify({
   frames: GRIDS.map((_, k) => ({ frame: k, file: `mesh/${String(k).padStart(6, '0')}.ply` })),
 }));
 
-const server = spawn(holocap, ['--quiet', 'serve', '--meshes', dir, '--port', '0', '--token', TOKEN, '--fps', '60',
-                               '--loop'], { stdio: ['ignore', 'pipe', 'inherit'] });
-let serverOut = '';
-const serverExit = new Promise((resolve) => server.on('exit', (code, signal) => resolve({ code, signal })));
-const port = await new Promise((resolve, reject) => {
-  const timer = setTimeout(() => reject(new Error('holocap serve printed no port within 20 s')), 20000);
-  server.stdout.on('data', (chunk) => {
-    serverOut += chunk;
-    const m = /listening on http:\/\/127\.0\.0\.1:(\d+)\//.exec(serverOut);
-    if (m) { clearTimeout(timer); resolve(Number(m[1])); }
+function startServer(args) {
+  const proc = spawn(holocap, ['--quiet', 'serve', ...args, '--port', '0', '--token', TOKEN, '--fps', '60', '--loop'],
+                     { stdio: ['ignore', 'pipe', 'inherit'] });
+  const srv = { proc, out: '' };
+  srv.exit = new Promise((resolve) => proc.on('exit', (code, signal) => resolve({ code, signal })));
+  srv.port = new Promise((resolve, reject) => {
+    const timer = setTimeout(() => reject(new Error('holocap serve printed no port within 20 s')), 20000);
+    proc.stdout.on('data', (chunk) => {
+      srv.out += chunk;
+      const m = /listening on http:\/\/127\.0\.0\.1:(\d+)\//.exec(srv.out);
+      if (m) { clearTimeout(timer); resolve(Number(m[1])); }
+    });
+    proc.on('exit', () => reject(new Error(`holocap serve exited early:\n${srv.out}`)));
   });
-  server.on('exit', () => reject(new Error(`holocap serve exited early:\n${serverOut}`)));
-});
+  return srv;
+}
+
+async function stopServer(srv, what) {
+  srv.proc.kill('SIGTERM');
+  const exit = await Promise.race([srv.exit, new Promise((r) => setTimeout(() => r({ code: 'timeout' }), 10000))]);
+  check(exit.code === 0, `${what} exited with ${exit.code} (signal ${exit.signal}) after SIGTERM`);
+  if (exit.code === 'timeout') srv.proc.kill('SIGKILL');
+  check(/stopped/.test(srv.out), `${what} reported a clean stop`);
+}
+
+const server = startServer(['--meshes', dir]);
+let port = await server.port;
 
 const decoderModule = await draco3d.createDecoderModule({});
 function decodeDraco(bytes) {
@@ -128,6 +145,20 @@ function decodeDraco(bytes) {
       out.maxAbsXZ = Math.max(out.maxAbsXZ, Math.abs(x), Math.abs(z));
     }
     out.hasColor = decoder.GetAttributeId(mesh, decoderModule.COLOR) >= 0;
+    const uvId = decoder.GetAttributeId(mesh, decoderModule.TEX_COORD);
+    out.hasUv = uvId >= 0;
+    if (out.hasUv) {
+      const uv = decoder.GetAttribute(mesh, uvId);
+      out.uvComponents = uv.num_components();
+      const uvs = new decoderModule.DracoFloat32Array();
+      decoder.GetAttributeFloatForAllPoints(mesh, uv, uvs);
+      out.uvValues = uvs.size();
+      out.uvMin = Infinity; out.uvMax = -Infinity;
+      for (let i = 0; i < out.uvValues; i++) {
+        out.uvMin = Math.min(out.uvMin, uvs.GetValue(i)); out.uvMax = Math.max(out.uvMax, uvs.GetValue(i));
+      }
+      decoderModule.destroy(uvs);
+    }
     decoderModule.destroy(values);
   }
   decoderModule.destroy(mesh);
@@ -207,14 +238,68 @@ const bad = await runClient('wrong-token', () => '');
 check(bad.closeCode === 1008, `wrong token closed with ${bad.closeCode}, expected 1008`);
 check(bad.frames === 0, 'no frame reaches a client with a wrong token');
 
-server.kill('SIGTERM');
-const exit = await Promise.race([serverExit, new Promise((r) => setTimeout(() => r({ code: 'timeout' }), 10000))]);
-check(exit.code === 0, `holocap serve exited with ${exit.code} (signal ${exit.signal}) after SIGTERM`);
-if (exit.code === 'timeout') server.kill('SIGKILL');
-check(/stopped/.test(serverOut), 'holocap serve reported a clean stop');
+await stopServer(server, 'holocap serve --meshes');
+
+// The textured sample: the atlas JPEG after the geometry, UVs in TEX_COORD.
+// The JPEG's frame size from its SOF marker (baseline: FFC0), or null.
+function jpegFrame(bytes) {
+  for (let o = 2; o + 9 < bytes.length;) {
+    if (bytes[o] !== 0xff) return null;
+    const marker = bytes[o + 1], length = bytes.readUInt16BE(o + 2);
+    if (marker >= 0xc0 && marker <= 0xcf && marker !== 0xc4 && marker !== 0xc8 && marker !== 0xcc)
+      return { marker, height: bytes.readUInt16BE(o + 5), width: bytes.readUInt16BE(o + 7) };
+    o += 2 + length;
+  }
+  return null;
+}
+const textured = startServer(['--texture-sample']);
+port = await textured.port;
+const texturedFrames = [];
+const tex = await runClient(TOKEN, (data) => {
+  const headerBytes = data.readUInt32LE(4), frameId = Number(data.readBigUInt64LE(8));
+  const geometryBytes = data.readUInt32LE(24), textureBytes = data.readUInt32LE(28), flags = data.readUInt32LE(32);
+  check(headerBytes + geometryBytes + textureBytes === data.length, `textured frame ${frameId}: sizes add up`);
+  check(textureBytes > 0, `textured frame ${frameId}: texture_bytes ${textureBytes} > 0`);
+  check((flags & 2) === 0, `textured frame ${frameId}: no per-vertex colour flag`);
+  const jpeg = data.subarray(headerBytes + geometryBytes, headerBytes + geometryBytes + textureBytes);
+  check(jpeg.length >= 4 && jpeg[0] === 0xff && jpeg[1] === 0xd8, `textured frame ${frameId}: JPEG starts with FFD8`);
+  check(jpeg.length >= 4 && jpeg.at(-2) === 0xff && jpeg.at(-1) === 0xd9, `textured frame ${frameId}: JPEG ends with FFD9`);
+  const mesh = decodeDraco(data.subarray(headerBytes, headerBytes + geometryBytes));
+  check(mesh.ok, `textured frame ${frameId}: draco3d decodes it (${mesh.error})`);
+  if (mesh.ok) {
+    check(mesh.hasUv && mesh.uvComponents === 2, `textured frame ${frameId}: TEX_COORD with 2 components`);
+    check(mesh.uvValues === 2 * mesh.points, `textured frame ${frameId}: ${mesh.uvValues} UV values for ${mesh.points} points`);
+    check(mesh.uvMin >= 0 && mesh.uvMax <= 1, `textured frame ${frameId}: UVs in [0, 1] (${mesh.uvMin}…${mesh.uvMax})`);
+    check(!mesh.hasColor, `textured frame ${frameId}: no COLOR attribute (the atlas replaces it)`);
+    // The per-triangle layout of --texture-sample: ceil(sqrt(F)) squares of 8 texels per row.
+    const cols = Math.ceil(Math.sqrt(mesh.faces)), rows = Math.ceil(mesh.faces / cols);
+    const sof = jpegFrame(jpeg);
+    check(sof && sof.marker === 0xc0, `textured frame ${frameId}: baseline JPEG (SOF0), got ${sof && sof.marker}`);
+    check(sof && sof.width === 8 * cols && sof.height === 8 * rows,
+          `textured frame ${frameId}: atlas ${sof && sof.width}x${sof && sof.height}, layout ${8 * cols}x${8 * rows}`);
+  }
+  texturedFrames.push({ frameId, points: mesh.points, textureBytes });
+  return texturedFrames.length >= 20 ? 'done' : '';
+});
+check(!tex.timedOut && texturedFrames.length >= 20, `the textured client got 20 frames (got ${tex.frames})`);
+const texStatus = await getJson(port, '/status');
+const texReported = new Map(texStatus.recent_frames.map((f) => [f.frame_id, f]));
+let texMatched = 0;
+for (const r of texturedFrames) {
+  const s = texReported.get(r.frameId);
+  if (!s) continue;
+  texMatched++;
+  check(s.vertices === r.points && s.texture_bytes === r.textureBytes,
+        `textured frame ${r.frameId}: /status reports ${s.vertices} points and ${s.texture_bytes} texture bytes, ` +
+        `decoded ${r.points} and received ${r.textureBytes}`);
+}
+check(texMatched >= 10, `${texMatched} textured frames are in /status's recent_frames`);
+await stopServer(textured, 'holocap serve --texture-sample');
 fs.rmSync(dir, { recursive: true, force: true });
 
 console.log(`node_client_test: ${received.length} frames decoded, ids ${received[0]?.frameId}…` +
             `${received.at(-1)?.frameId}, ${matched} matched /status`);
+console.log(`node_client_test: ${texturedFrames.length} textured frames, ${texMatched} matched /status, ` +
+            `atlas JPEG ${texturedFrames[0]?.textureBytes} bytes`);
 console.log(`${checks - failures} passed, ${failures} failed`);
 process.exit(failures ? 1 : 0);

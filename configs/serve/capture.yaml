@@ -15,7 +15,7 @@ version: 1
 
 ring:                     # the mesh ring reconstruct -> gateway; the capture rings are named after it
   name: ""                # "": holocap-<pid>-meshes, holocap-<pid>-frames, holocap-<pid>-capture-stats
-  slot_bytes: 4194304
+  slot_bytes: 8388608     # one .drc + atlas JPEG: a textured 270k-triangle studio8-small mesh is 3.3 MB + 1.0 MB
   slots: 8
 
 capture:                  # present with a rig: the capture process runs
@@ -37,6 +37,8 @@ reconstruct:              # the producer of meshes (see demo.yaml for every key)
   source: capture         # the Pipeline on the newest frame set of the frame ring (skipped sets are
                           #   counted in the health JSON); leave out to stream meshes/sequence/sample
   pipeline_config: ""     # configs/pipeline/reconstruct.yaml ("": defaults)
+  texture: true           # bake the atlas and stream it as a JPEG (false or left out: vertex colour)
+  texture_quality: 85     # the atlas JPEG's quality, 1-100
 
 gateway:
   port: 8080

@@ -19,6 +19,12 @@ reconstruct:              # the producer: a replay of meshes, or the non-rigid P
   fps: 0                  # 0: the manifest's fps (30 for the sample)
   loop: true
   position_bits: 12       # Draco quantisation
+  texture: true           # with sequence: bake the atlas and stream it as a JPEG beside UVs in the .drc
+                          #   (no vertex colour then; docs/stream-protocol.md "Texture"); false or left
+                          #   out: vertex colour only. Replays of meshes and the sample are vertex colour.
+                          #   A textured 270k-triangle mesh is 3.3 MB .drc + 1.0 MB JPEG: raise
+                          #   ring.slot_bytes (8388608), else such frames go out in vertex colour
+  texture_quality: 85     # the atlas JPEG's quality, 1-100
 
 gateway:                  # HTTP + WebSocket (docs/stream-protocol.md)
   port: 8080              # 0: a free port, chosen once and kept across gateway restarts

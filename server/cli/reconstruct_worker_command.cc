@@ -4,10 +4,10 @@
 // - Replay (default): a `holocap reconstruct` output folder (manifest.json) or the built-in sample
 //   (server/process/mesh_playlist.h), each mesh Draco-encoded once at start.
 // - --sequence SEQ: the real non-rigid Pipeline (server/pipeline.h) on each frame set of a
-//   recorded sequence, its output mesh Draco-encoded per frame. With --texture (the default) the
+//   recorded sequence, its output mesh Draco-encoded per frame. With --texture true the
 //   Pipeline's OutputStage bakes the atlas, the .drc carries the corner UVs (TEX_COORD, no vertex
-//   colour) and the message the atlas as a JPEG of --texture-quality; --texture=false streams
-//   vertex colour only (cheaper: no bake, no JPEG). A
+//   colour) and the message the atlas as a JPEG of --texture-quality; --texture false (the
+//   default, as reconstruct.texture) streams vertex colour only (no bake, no JPEG). A
 //   heartbeat thread keeps stamping while frames make progress, and stops once one frame takes
 //   longer than --stall-ms, so the supervisor sees a wedged device as a hang.
 // - --capture-ring FRAMES --rig RIG: the same Pipeline on live frame sets, the newest one in the
@@ -221,7 +221,7 @@ class ReconstructWorkerCommand final : public Command {
     Status result = OkStatus();
     ipc::MeshMessage message;
     std::string payload;
-    uint64_t bad_sets = 0;
+    uint64_t bad_sets = 0, oversized = 0;
     while (!g_stop) {
       int64_t f = 0;  // the sequence frame, or the capture frame id
       double t = 0;
@@ -278,7 +278,27 @@ class ReconstructWorkerCommand final : public Command {
           }
           message.texture = std::move(jpeg).value();
         }
-        result = producer.Write(ipc::EncodeMeshMessage(message));
+        std::string encoded = ipc::EncodeMeshMessage(message);
+        if (!message.texture.empty() && encoded.size() > producer.ring().slot_bytes() && !mesh.colors.empty()) {
+          // Too big for a ring slot with the atlas: this frame goes out in vertex colour instead.
+          if (++oversized <= 5)
+            spdlog::warn("reconstruct-worker: frame {}: the textured mesh is {} bytes ({} .drc + {} JPEG), over the "
+                         "ring's slot_bytes {}: sent with vertex colour; raise ring.slot_bytes or lower "
+                         "output.max_triangles",
+                         f, encoded.size(), message.mesh.bytes.size(), message.texture.size(),
+                         producer.ring().slot_bytes());
+          DracoOptions plain = draco;
+          plain.uvs = false;
+          Result<DracoMesh> vertex_colour = EncodeDracoMesh(mesh, plain);
+          if (!vertex_colour.ok()) {
+            result = vertex_colour.status().WithContext(fmt::format("{} frame {}", live ? "--capture-ring" : "--sequence", f));
+            break;
+          }
+          message.mesh = std::move(vertex_colour).value();
+          message.texture.clear();
+          encoded = ipc::EncodeMeshMessage(message);
+        }
+        result = producer.Write(encoded);
         if (!result.ok()) break;
         ++written;
       } else {
@@ -307,7 +327,7 @@ class ReconstructWorkerCommand final : public Command {
   std::string sequence_, pipeline_config_;
   std::string capture_ring_, rig_;
   int stall_ms_ = 30000;
-  bool texture_ = true;
+  bool texture_ = false;
   int texture_quality_ = 85;
   int standby_fd_ = -1;
   std::string ring_;

@@ -37,8 +37,10 @@ struct SupervisorConfig {
   int position_bits = 12;
   // With sequence or source: capture: bake the atlas and stream it as a JPEG of texture_quality
   // beside UVs in the .drc (docs/stream-protocol.md "Texture"); false: vertex colour only. The
-  // replay of meshes/the sample streams what the files have (vertex colour).
-  bool texture = true;
+  // replay of meshes/the sample streams what the files have (vertex colour). Off unless the
+  // config says so (configs/serve/*.yaml do): configs written before it keep their vertex colour,
+  // and a mesh too large for the atlas (kResourceExhausted) would fail the frame.
+  bool texture = false;
   int texture_quality = 85;
 
   // capture: the capture worker (issue #9), on when `capture_rig` is set: a CaptureSession over the

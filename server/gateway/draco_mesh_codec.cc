@@ -5,11 +5,8 @@
 #include <draco/mesh/mesh.h>
 #include <fmt/format.h>
 
-#include <bit>
 #include <cmath>
-#include <map>
 #include <memory>
-#include <tuple>
 #include <vector>
 
 namespace holocap::server {
@@ -69,14 +66,24 @@ Result<DracoMesh> EncodeDracoMesh(const TriangleMesh& mesh, const DracoOptions& 
   std::vector<Eigen::Vector2f> point_uv;   // point → uv (with UVs)
   std::vector<uint32_t> corner_point(3 * nf);
   if (uvs) {
-    std::map<std::tuple<int, uint32_t, uint32_t>, uint32_t> index;
+    // Each vertex chains its points (head → next); a corner reuses the point with the same uv.
+    std::vector<int64_t> head(nv, -1), next;
+    next.reserve(3 * nf);
+    point_vertex.reserve(3 * nf);
+    point_uv.reserve(3 * nf);
     for (size_t c = 0; c < 3 * nf; ++c) {
       const int v = mesh.triangles[c / 3][static_cast<int>(c % 3)];
       const Eigen::Vector2f& uv = mesh.corner_uvs[c];
-      const auto key = std::make_tuple(v, std::bit_cast<uint32_t>(uv.x() + 0.0f), std::bit_cast<uint32_t>(uv.y() + 0.0f));
-      const auto [it, added] = index.try_emplace(key, static_cast<uint32_t>(point_vertex.size()));
-      if (added) point_vertex.push_back(static_cast<uint32_t>(v)), point_uv.push_back(uv);
-      corner_point[c] = it->second;
+      int64_t p = head[v];
+      while (p >= 0 && (point_uv[p].x() != uv.x() || point_uv[p].y() != uv.y())) p = next[p];
+      if (p < 0) {
+        p = static_cast<int64_t>(point_vertex.size());
+        point_vertex.push_back(static_cast<uint32_t>(v));
+        point_uv.push_back(uv);
+        next.push_back(head[v]);
+        head[v] = p;
+      }
+      corner_point[c] = static_cast<uint32_t>(p);
     }
   } else {
     point_vertex.resize(nv);

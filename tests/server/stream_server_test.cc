@@ -3,6 +3,7 @@
 // G14), while a good client keeps streaming; a stalled client never holds more than 2 frames.
 #include "server/gateway/stream_server.h"
 
+#include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -19,6 +20,14 @@
 #include <random>
 #include <thread>
 
+#include "atlas/atlas_baker.h"
+#include "atlas/atlas_kernels.h"
+#include "capture/simulator/studio8_rig.h"
+#include "capture/simulator/studio_simulator.h"
+#include "capture/simulator/subject.h"
+#include "core_cl/core_cl_kernels.h"
+#include "fusion/device_views.h"
+#include "fusion/fusion_kernels.h"
 #include "server/gateway/atlas_jpeg.h"
 #include "server/gateway/stream_header.h"
 #include "server/gateway_test_meshes.h"
@@ -314,6 +323,70 @@ TEST_F(StreamServerTest, TexturedFrameCarriesTheAtlasJpeg) {
   const nlohmann::json status = nlohmann::json::parse(Get(server_->port(), "/status").body());
   EXPECT_EQ(status["recent_frames"].back()["texture_bytes"], jpeg.size());
   EXPECT_EQ(status["recent_frames"].back()["vertices"], drc.points);
+}
+
+// The real baker's atlas (CesiumMan's ground-truth mesh in one simulated frame of the small
+// studio, as OutputStage bakes it for the worker) through the stream: the JPEG decodes to the
+// atlas size within the JPEG error, and the UVs decode onto the same triangles.
+TEST_F(StreamServerTest, BakedAtlasArrivesAsJpegWithinTheJpegError) {
+  ASSERT_OK_AND_ASSIGN(cl::Context ctx, cl::Context::Create());
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<cl::ProgramRegistry> registry,
+                       cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(), fusion::EmbeddedKernels(),
+                                                         atlas::EmbeddedKernels()}));
+  capture::StudioSimulatorOptions o;
+  o.sensor.enabled = false;
+  o.render_floor = false;
+  ASSERT_OK_AND_ASSIGN(auto subject, capture::MakeSubject("cesiumman", testing::SourceDir()));
+  ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(capture::MakeStudio8Rig(capture::Studio8Size::kSmall),
+                                                                  std::move(subject), o));
+  ASSERT_OK_AND_ASSIGN(const capture::SimulatedFrame frame, sim->Render(0));
+  fusion::DeviceViews views;
+  ASSERT_OK(fusion::BuildViews(*registry, frame.frame_set, sim->rig(), {}, &views));
+  TriangleMesh mesh = frame.ground_truth;
+  ASSERT_OK_AND_ASSIGN(atlas::AtlasBaker baker, atlas::AtlasBaker::Create(*registry, {}));
+  ASSERT_OK(baker.Bake(views, sim->rig(), &mesh));
+  ASSERT_TRUE(mesh.textured());
+
+  StartServer();
+  TestClient client(server_->port());
+  client.Join();
+  ASSERT_OK_AND_ASSIGN(const DracoMesh drc, EncodeDracoMesh(mesh));
+  ASSERT_TRUE(drc.has_uvs);
+  ASSERT_OK_AND_ASSIGN(const std::string jpeg, EncodeAtlasJpeg(mesh.texture, 85));
+  const uint64_t id = server_->Publish(drc, jpeg, RealtimeNowNs(), 7);
+  const std::optional<StreamHeader> h = client.ReadFrameAtLeast(id);
+  ASSERT_TRUE(h.has_value());
+  ASSERT_GT(h->texture_bytes, 0u);
+  const std::string_view message(client.last_message);
+  const std::string_view tex = message.substr(h->header_bytes + h->geometry_bytes, h->texture_bytes);
+  const std::vector<uint8_t> bytes(tex.begin(), tex.end());
+  const cv::Mat bgr = cv::imdecode(bytes, cv::IMREAD_COLOR);
+  ASSERT_EQ(bgr.cols, mesh.texture.width());
+  ASSERT_EQ(bgr.rows, mesh.texture.height());
+  // Over the texels the triangles own (atlas/atlas_layout.h: pair p at square (p mod n, p div n)),
+  // not the empty rest of the power-of-two image.
+  const int square = baker.options().layout.square_texels, per_row = bgr.cols / square;
+  const int64_t pairs = (static_cast<int64_t>(mesh.num_triangles()) + 1) / 2;
+  double sum = 0;
+  int64_t owned = 0;
+  for (int y = 0; y < bgr.rows; ++y)
+    for (int x = 0; x < bgr.cols; ++x) {
+      if (static_cast<int64_t>(y / square) * per_row + x / square >= pairs) continue;
+      const cv::Vec3b& b = bgr.at<cv::Vec3b>(y, x);
+      const Rgb8 want = mesh.texture.at(x, y);
+      sum += std::abs(b[2] - want.r) + std::abs(b[1] - want.g) + std::abs(b[0] - want.b);
+      ++owned;
+    }
+  ASSERT_GE(owned, 64 * pairs - 64);
+  const double mad = sum / (3.0 * static_cast<double>(owned));
+  RecordProperty("baked_atlas_q85_mean_abs_diff_x100", static_cast<int>(mad * 100));
+  RecordProperty("baked_atlas_size", fmt::format("{}x{}", bgr.cols, bgr.rows));
+  RecordProperty("baked_atlas_triangles", static_cast<int>(mesh.num_triangles()));
+  RecordProperty("baked_atlas_jpeg_bytes", static_cast<int>(jpeg.size()));
+  EXPECT_LT(mad, 6.0) << "mean absolute difference in levels at quality 85, " << bgr.cols << "x" << bgr.rows;
+  ASSERT_OK_AND_ASSIGN(const TriangleMesh back, DecodeDracoMesh(message.substr(h->header_bytes, h->geometry_bytes)));
+  EXPECT_EQ(back.triangles.size(), mesh.triangles.size());
+  EXPECT_EQ(back.corner_uvs.size(), 3 * mesh.triangles.size());
 }
 
 TEST(AtlasJpegTest, QualityTradesSizeForErrorAndBadInputsFail) {

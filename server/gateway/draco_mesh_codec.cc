@@ -5,6 +5,7 @@
 #include <draco/mesh/mesh.h>
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <vector>
@@ -19,6 +20,14 @@ int AddAttribute(draco::GeometryAttribute::Type type, int components, draco::Dat
   return mesh->AddAttribute(a, /*identity_mapping=*/true, static_cast<uint32_t>(count));
 }
 
+// options.uv_bits, or from the texture size: 1/16 texel steps (under 1/32 texel error).
+int UvBits(const TriangleMesh& mesh, const DracoOptions& options) {
+  if (options.uv_bits > 0) return options.uv_bits;
+  const int side = std::max(mesh.texture.width(), mesh.texture.height());
+  if (side <= 0) return 12;
+  return std::min(30, static_cast<int>(std::ceil(std::log2(static_cast<double>(side)))) + 4);
+}
+
 }  // namespace
 
 Status DracoOptions::Validate() const {
@@ -26,8 +35,8 @@ Status DracoOptions::Validate() const {
     return InvalidArgumentError(fmt::format("position_bits {}: use 1…30 (11–14 is usual)", position_bits));
   if (normal_bits < 1 || normal_bits > 30)
     return InvalidArgumentError(fmt::format("normal_bits {}: use 1…30 (8 is usual)", normal_bits));
-  if (uv_bits < 1 || uv_bits > 30)
-    return InvalidArgumentError(fmt::format("uv_bits {}: use 1…30 (12 is usual)", uv_bits));
+  if (uv_bits < 0 || uv_bits > 30)
+    return InvalidArgumentError(fmt::format("uv_bits {}: use 0 (from the texture size) or 1…30", uv_bits));
   if (speed < 0 || speed > 10) return InvalidArgumentError(fmt::format("speed {}: use 0…10 (5 for live)", speed));
   return OkStatus();
 }
@@ -119,7 +128,7 @@ Result<DracoMesh> EncodeDracoMesh(const TriangleMesh& mesh, const DracoOptions& 
   draco::Encoder encoder;
   encoder.SetAttributeQuantization(draco::GeometryAttribute::POSITION, options.position_bits);
   if (normals) encoder.SetAttributeQuantization(draco::GeometryAttribute::NORMAL, options.normal_bits);
-  if (uvs) encoder.SetAttributeQuantization(draco::GeometryAttribute::TEX_COORD, options.uv_bits);
+  if (uvs) encoder.SetAttributeQuantization(draco::GeometryAttribute::TEX_COORD, UvBits(mesh, options));
   encoder.SetSpeedOptions(options.speed, options.speed);
   encoder.SetTrackEncodedProperties(true);
   draco::EncoderBuffer buffer;

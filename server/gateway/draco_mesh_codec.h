@@ -26,9 +26,12 @@ struct DracoOptions {
   bool normals = true;     // encode mesh.normals when present
   bool colors = true;      // encode mesh.colors when present (not for a textured mesh: the atlas replaces them)
   bool uvs = true;         // encode mesh.corner_uvs as TEX_COORD when present
-  int uv_bits = 12;        // the error per UV component is <= uv extent / (2^bits - 1) / 2
+  // TEX_COORD bits; the error per UV component is <= uv extent / (2^bits - 1) / 2. 0: from the
+  // texture, ⌈log2(max(W, H))⌉ + 4 (under 1/32 texel, well inside the baker's 1/8-texel inset,
+  // atlas/atlas_layout.h; as atlas/glb_writer.h), or 12 without one.
+  int uv_bits = 0;
 
-  // kInvalidArgument naming the field: bits outside 1…30, speed outside 0…10.
+  // kInvalidArgument naming the field: bits outside 1…30 (uv_bits: 0 or 1…30), speed outside 0…10.
   Status Validate() const;
 };
 

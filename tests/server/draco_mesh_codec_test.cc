@@ -142,6 +142,28 @@ TEST(DracoMeshCodecTest, TexturedRoundTripKeepsCornerUvs) {
     EXPECT_LE(worst, bound) << bits << " bits";
   }
 
+  // uv_bits 0: from the texture (64 × 32: 6 + 4 bits), under 1/32 texel of the 64-texel side.
+  {
+    ASSERT_OK_AND_ASSIGN(const DracoMesh drc, EncodeDracoMesh(mesh));
+    ASSERT_OK_AND_ASSIGN(const TriangleMesh back, DecodeDracoMesh(drc.bytes));
+    ASSERT_EQ(back.corner_uvs.size(), mesh.corner_uvs.size());
+    float worst_texels = 0;
+    for (size_t f = 0; f < back.triangles.size(); ++f) {
+      // Nearest input corner by position and uv chart: the decoded uv's nearest input corner uv.
+      for (int k = 0; k < 3; ++k) {
+        float d = 0;
+        const int v = Nearest(mesh, back.vertices[back.triangles[f][k]], &d);
+        float best = std::numeric_limits<float>::max();
+        for (size_t c = 0; c < mesh.corner_uvs.size(); ++c)
+          if (mesh.triangles[c / 3][static_cast<int>(c % 3)] == v)
+            best = std::min(best, (mesh.corner_uvs[c] - back.corner_uvs[3 * f + k]).cwiseAbs().maxCoeff());
+        worst_texels = std::max(worst_texels, best * 64);
+      }
+    }
+    EXPECT_LE(worst_texels, 1.0f / 32) << "auto uv_bits from the 64-texel texture";
+    EXPECT_GT(worst_texels, 0.0f) << "quantised";
+  }
+
   // Without uvs the same mesh streams vertex colour.
   ASSERT_OK_AND_ASSIGN(const DracoMesh plain, EncodeDracoMesh(mesh, {.uvs = false}));
   EXPECT_FALSE(plain.has_uvs);
@@ -159,6 +181,7 @@ TEST(DracoMeshCodecTest, RejectsBadCornerUvs) {
   nan.corner_uvs[4].x() = std::numeric_limits<float>::quiet_NaN();
   EXPECT_EQ(EncodeDracoMesh(nan).status().code(), StatusCode::kInvalidArgument);
   EXPECT_EQ(EncodeDracoMesh(TexturedGrid(5), {.uv_bits = 31}).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(EncodeDracoMesh(TexturedGrid(5), {.uv_bits = -1}).status().code(), StatusCode::kInvalidArgument);
 }
 
 TEST(DracoMeshCodecTest, WithoutNormalsAndColours) {

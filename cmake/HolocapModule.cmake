@@ -52,12 +52,16 @@ function(holocap_add_module name)
   target_link_libraries(holocap_${name} PUBLIC ${ARG_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
 endfunction()
 
-# holocap_add_test(<module> <sources ...> [DEPS <targets ...>] [SERIAL <gtest patterns ...>])
+# holocap_add_test(<module> <sources ...> [DEPS <targets ...>] [SERIAL <gtest patterns ...>]
+#                  [HEAVY <gtest patterns ...>])
 # One gtest binary per module, tests discovered individually. SERIAL names the tests that measure
 # the wall clock (real-time pacing, detection latencies): ctest runs them with RUN_SERIAL, so a
 # latency bound measures holocap and not the test that happens to run beside it on two cores.
+# HEAVY names the long end-to-end tests (minutes under AddressSanitizer) whose host code smaller
+# tests also cover: they get the ctest label `heavy`, which the asan-ubsan test preset leaves out
+# (CMakePresets.json). The release `make test` runs them all.
 function(holocap_add_test module)
-  cmake_parse_arguments(ARG "" "" "DEPS;SERIAL" ${ARGN})
+  cmake_parse_arguments(ARG "" "" "DEPS;SERIAL;HEAVY" ${ARGN})
   set(target ${module}_test)
   if(NOT ARG_UNPARSED_ARGUMENTS)
     return()  # a module whose tests are not written yet
@@ -66,20 +70,32 @@ function(holocap_add_test module)
   target_link_libraries(${target} PRIVATE holocap_test_support ${ARG_DEPS} GTest::gtest GTest::gmock
                         GTest::gtest_main)
   set_target_properties(${target} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-  if(ARG_SERIAL)
-    list(JOIN ARG_SERIAL ":" serial_filter)
+  list(JOIN ARG_SERIAL ":" serial_filter)
+  list(JOIN ARG_HEAVY ":" heavy_filter)
+  set(others ${ARG_SERIAL} ${ARG_HEAVY})
+  list(JOIN others ":" others_filter)
+  if(others_filter)
     gtest_discover_tests(${target}
       WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
       DISCOVERY_TIMEOUT 60
-      TEST_FILTER "-${serial_filter}")
+      TEST_FILTER "-${others_filter}")
+  else()
+    gtest_discover_tests(${target}
+      WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+      DISCOVERY_TIMEOUT 60)
+  endif()
+  if(serial_filter)
     gtest_discover_tests(${target}
       WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
       DISCOVERY_TIMEOUT 60
       TEST_FILTER "${serial_filter}"
       PROPERTIES RUN_SERIAL TRUE)
-  else()
+  endif()
+  if(heavy_filter)
     gtest_discover_tests(${target}
       WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
-      DISCOVERY_TIMEOUT 60)
+      DISCOVERY_TIMEOUT 60
+      TEST_FILTER "${heavy_filter}"
+      PROPERTIES LABELS heavy)
   endif()
 endfunction()

@@ -20,4 +20,4 @@ else()
   add_test(NAME atlas.glb_validity
            COMMAND sh -c "echo 'node not found: run scripts/install-deps.sh (installs nodejs and npm)' >&2; exit 1")
 endif()
-set_tests_properties(atlas.glb_validity PROPERTIES TIMEOUT 600)
+set_tests_properties(atlas.glb_validity PROPERTIES TIMEOUT 600 LABELS heavy)  # holocap_add_test HEAVY

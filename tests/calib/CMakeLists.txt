@@ -15,4 +15,8 @@ target_link_libraries(calib_cli_test PRIVATE holocap_test_support holocap::calib
                       nlohmann_json::nlohmann_json GTest::gtest GTest::gmock GTest::gtest_main)
 set_target_properties(calib_cli_test PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
 add_dependencies(calib_cli_test holocap)
-gtest_discover_tests(calib_cli_test WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} DISCOVERY_TIMEOUT 60)
+# The rig solve end to end is `heavy` (holocap_add_test): the asan-ubsan preset leaves it out.
+gtest_discover_tests(calib_cli_test WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} DISCOVERY_TIMEOUT 60
+  TEST_FILTER "-CalibrateCommandTest.RigRecoversSimulatedBarsAndDepthScale")
+gtest_discover_tests(calib_cli_test WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} DISCOVERY_TIMEOUT 60
+  TEST_FILTER "CalibrateCommandTest.RigRecoversSimulatedBarsAndDepthScale" PROPERTIES LABELS heavy)

@@ -11,7 +11,9 @@ find_package(TinyGLTF REQUIRED)
 holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} ${SERVER_PROCESS_TEST_SOURCES} ${SERVER_LIVE_CAPTURE_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF
   SERIAL StreamServerTest.ConnectionLimit* StreamServerTest.IdleClient* StreamServerTest.StalledClient*
          StreamServerTest.ClientThatStopsReading* StreamServerTest.StopCloses*
-         ShmRingTest.WaitForNewer* SupervisorTest.* CaptureWorkerTest.*)
+         ShmRingTest.WaitForNewer* SupervisorTest.* CaptureWorkerTest.*
+  HEAVY ReconstructTest.TexturedOutputBeatsVertexColourOnHeldOutViews ReconstructTest.ReconstructsASimulatedTakeAccurately
+        ScanTest.RecoversTrajectoryAndSurfaceOfARigidlyMovedSubject)
 add_dependencies(server_test holocap)
 
 # The Node client test (ws + draco3d from web/node_modules, scripts/install-web-deps.sh): starts

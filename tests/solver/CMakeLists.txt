@@ -12,4 +12,6 @@ set(SOLVER_NONRIGID_SOLVER_TESTS
 # Learned spectral-embedding correspondences (issue #11).
 set(SOLVER_LEARNED_TESTS
   spectral_embedding_test.cc learned_correspondence_test.cc)
-holocap_add_test(solver ${SOLVER_RIGID_TESTS} ${SOLVER_GRAPH_TESTS} ${SOLVER_NONRIGID_TESTS} ${SOLVER_NONRIGID_SOLVER_TESTS} ${SOLVER_MATCHING_TESTS} ${SOLVER_LEARNED_TESTS} DEPS holocap::solver)
+holocap_add_test(solver ${SOLVER_RIGID_TESTS} ${SOLVER_GRAPH_TESTS} ${SOLVER_NONRIGID_TESTS} ${SOLVER_NONRIGID_SOLVER_TESTS} ${SOLVER_MATCHING_TESTS} ${SOLVER_LEARNED_TESTS} DEPS holocap::solver
+  HEAVY LearnedDeviceTest.KernelsMatchTheHostDescriptorAndModel LearnedSourceTest.BeatsClosestPointAfterARigidMove
+        LearnedModelFileTest.RoundTripIsExact)

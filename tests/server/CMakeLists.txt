@@ -7,8 +7,10 @@ set(SERVER_PROCESS_TEST_SOURCES shm_ring_test.cc supervisor_test.cc)
 # Live capture under the supervisor (issues #8, #9): frame set and capture stats messages, the
 # capture metrics, the capture-worker child (wall-clock: replay pacing, kill -9, so SERIAL).
 set(SERVER_LIVE_CAPTURE_TEST_SOURCES capture_worker_test.cc)
+# Shared by the process tests: holocap as a child process, HTTP GET, a timed /stream client.
+set(SERVER_TEST_SUPPORT_SOURCES server_test_support.cc)
 find_package(TinyGLTF REQUIRED)
-holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} ${SERVER_PROCESS_TEST_SOURCES} ${SERVER_LIVE_CAPTURE_TEST_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF
+holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} ${SERVER_PROCESS_TEST_SOURCES} ${SERVER_LIVE_CAPTURE_TEST_SOURCES} ${SERVER_TEST_SUPPORT_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF
   SERIAL StreamServerTest.ConnectionLimit* StreamServerTest.IdleClient* StreamServerTest.StalledClient*
          StreamServerTest.ClientThatStopsReading* StreamServerTest.StopCloses*
          ShmRingTest.WaitForNewer* SupervisorTest.* CaptureWorkerTest.*

@@ -10,7 +10,6 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -34,9 +33,9 @@
 #include "server/ipc/frame_set_message.h"
 #include "server/ipc/shm_ring.h"
 #include "server/process/supervisor_config.h"
+#include "server/server_test_support.h"
 #include "support/test_env.h"
 
-extern char** environ;
 
 namespace holocap::server {
 namespace {
@@ -304,81 +303,9 @@ TEST(SupervisorConfigTest, CaptureSectionErrorsNameFileLineAndKey) {
 // ---------------------------------------------------------------------------------------------
 // The supervised capture worker
 
-uint16_t FreePort() {
-  net::io_context ioc;
-  tcp::acceptor a(ioc, tcp::endpoint(net::ip::make_address("127.0.0.1"), 0));
-  return a.local_endpoint().port();
-}
-
-// GET `target` on 127.0.0.1:port with a 2 s limit; the body, or "" on any error.
-std::string HttpGet(uint16_t port, const std::string& target) {
-  net::io_context ioc;
-  beast::tcp_stream stream(ioc);
-  beast::error_code ec;
-  stream.expires_after(2s);
-  stream.connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port), ec);
-  if (ec) return "";
-  http::request<http::empty_body> req(http::verb::get, target, 11);
-  req.set(http::field::host, "127.0.0.1");
-  http::write(stream, req, ec);
-  if (ec) return "";
-  beast::flat_buffer buffer;
-  http::response<http::string_body> res;
-  http::read(stream, buffer, res, ec);
-  if (ec || res.result() != http::status::ok) return "";
-  return res.body();
-}
-
-// `holocap supervise --config FILE` with stdout/stderr in files, stopped by its pid.
-class SupervisorProcess {
- public:
-  SupervisorProcess(const fs::path& config, const fs::path& dir)
-      : out_(dir / "supervisor.out"), err_(dir / "supervisor.err") {
-    const std::string bin = (holocap::testing::BinaryDir() / "bin/holocap").string();
-    std::vector<std::string> args = {bin, "supervise", "--config", config.string()};
-    std::vector<char*> argv;
-    for (std::string& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 1, out_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&fa, 2, err_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    if (posix_spawn(&pid_, bin.c_str(), &fa, nullptr, argv.data(), environ) != 0) pid_ = 0;
-    posix_spawn_file_actions_destroy(&fa);
-  }
-  ~SupervisorProcess() {
-    if (pid_ > 0 && !exit_status_) {
-      kill(pid_, SIGKILL);  // a failed test: its children get SIGTERM by PDEATHSIG
-      waitpid(pid_, nullptr, 0);
-    }
-  }
-  pid_t pid() const { return pid_; }
-  bool Alive() {
-    if (exit_status_) return false;
-    int status = 0;
-    if (waitpid(pid_, &status, WNOHANG) == pid_) {
-      exit_status_ = status;
-      return false;
-    }
-    return true;
-  }
-  std::optional<int> Stop(std::chrono::milliseconds limit = 10000ms) {
-    if (!Alive()) return exit_status_;
-    kill(pid_, SIGTERM);
-    const auto deadline = std::chrono::steady_clock::now() + limit;
-    while (std::chrono::steady_clock::now() < deadline) {
-      if (!Alive()) return exit_status_;
-      std::this_thread::sleep_for(10ms);
-    }
-    return std::nullopt;
-  }
-  std::string Logs() const { return holocap::testing::ReadFile(out_) + holocap::testing::ReadFile(err_); }
-
- private:
-  fs::path out_, err_;
-  pid_t pid_ = 0;
-  std::optional<int> exit_status_;
-};
+using test_support::FreePort;
+using test_support::HttpGet;
+using test_support::SupervisorProcess;
 
 // A simulated take of the small studio, and a capture rig of its first `bars` sensors, each
 // replaying its own sensor of the take in real time (`query` appended to each URI).
@@ -546,43 +473,6 @@ TEST(CaptureWorkerTest, MetricsCountTheCapturedFramesPerBarAndCarryOnAcrossKillN
   EXPECT_FALSE(ipc::ShmRing::Open(ring + "-capture-stats").ok());
 }
 
-// Reads mesh frames from /stream: hello with the token, then the HCM1 messages.
-class MeshClient {
- public:
-  explicit MeshClient(uint16_t port) : ws_(ioc_) {
-    beast::error_code ec;
-    beast::get_lowest_layer(ws_).connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port), ec);
-    if (ec) return;
-    ws_.read_message_max(64 << 20);
-    ws_.handshake("127.0.0.1", "/stream", ec);
-    if (ec) return;
-    ws_.text(true);
-    ws_.write(net::buffer(nlohmann::json{{"type", "hello"}, {"protocol", 1}, {"token", kToken}}.dump()), ec);
-    ok_ = !ec;
-  }
-  bool ok() const { return ok_; }
-  // The next binary message (skipping text), or nullopt; the socket has a receive timeout.
-  std::optional<std::string> NextMesh() {
-    for (int i = 0; i < 20; ++i) {
-      beast::flat_buffer buffer;
-      beast::error_code ec;
-      ws_.read(buffer, ec);
-      if (ec) return std::nullopt;
-      if (!ws_.got_text()) return beast::buffers_to_string(buffer.data());
-    }
-    return std::nullopt;
-  }
-  void SetReceiveTimeout(int seconds) {
-    timeval tv{seconds, 0};
-    setsockopt(beast::get_lowest_layer(ws_).native_handle(), SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
-  }
-
- private:
-  net::io_context ioc_;
-  websocket::stream<tcp::socket> ws_;
-  bool ok_ = false;
-};
-
 // reconstruct.source: capture: the Pipeline runs on the newest live frame set of the frame ring
 // (4 bars of the small studio replaying a simulated CesiumMan take, looping, at quarter speed);
 // a client receives meshes of the subject whose frame ids increase. The Pipeline's kernels compile
@@ -610,17 +500,15 @@ TEST(CaptureWorkerTest, ReconstructWorkerRunsThePipelineOnLiveFrameSets) {
     std::this_thread::sleep_for(50ms);
   }
   ASSERT_TRUE(meshes && meshes->Snapshot().write_index >= 1) << sup.Logs();
-  MeshClient client(port);
-  ASSERT_TRUE(client.ok()) << sup.Logs();
-  client.SetReceiveTimeout(120);
+  test_support::StreamClient client(port, kToken);
+  client.set_read_timeout(120s);
+  ASSERT_TRUE(client.Join()) << sup.Logs();
   std::vector<uint64_t> ids;
   std::string last;
   for (int i = 0; i < 2; ++i) {
-    std::optional<std::string> m = client.NextMesh();
-    ASSERT_TRUE(m.has_value()) << sup.Logs();
-    ASSERT_OK_AND_ASSIGN(const StreamHeader h, DecodeStreamHeader(*m));
-    ids.push_back(h.frame_id);
-    last = std::move(*m);
+    const std::optional<uint64_t> id = client.NextFrameId(&last);
+    ASSERT_TRUE(id.has_value()) << sup.Logs();
+    ids.push_back(*id);
   }
   EXPECT_TRUE(std::is_sorted(ids.begin(), ids.end()) && std::adjacent_find(ids.begin(), ids.end()) == ids.end())
       << ::testing::PrintToString(ids);

@@ -11,7 +11,6 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <sys/wait.h>
@@ -31,9 +30,9 @@
 #include "server/ipc/shm_ring.h"
 #include "server/process/restart_policy.h"
 #include "server/process/supervisor_config.h"
+#include "server/server_test_support.h"
 #include "support/test_env.h"
 
-extern char** environ;
 
 namespace holocap::server {
 namespace {
@@ -47,136 +46,13 @@ using ::testing::HasSubstr;
 
 constexpr char kToken[] = "supervisor-test-token";
 
-uint16_t FreePort() {
-  net::io_context ioc;
-  tcp::acceptor a(ioc, tcp::endpoint(net::ip::make_address("127.0.0.1"), 0));
-  return a.local_endpoint().port();
-}
+using test_support::FreePort;
+using test_support::SupervisorProcess;
 
-// A streaming client whose every operation has a time limit (as in stream_server_test.cc).
-class StreamClient {
+// A /stream client with this test's token.
+class StreamClient : public test_support::StreamClient {
  public:
-  explicit StreamClient(uint16_t port) : port_(port), ws_(ioc_) {}
-
-  template <class Start>
-  beast::error_code Run(Start start, std::chrono::milliseconds limit) {
-    std::optional<beast::error_code> result;
-    start([&result](beast::error_code ec, auto&&...) { result = ec; });
-    ioc_.restart();
-    ioc_.run_for(limit);
-    if (!result) {
-      beast::get_lowest_layer(ws_).close();
-      ioc_.restart();
-      ioc_.run_for(1000ms);
-      return net::error::timed_out;
-    }
-    return *result;
-  }
-
-  // Connect, upgrade, hello, welcome.
-  bool Join() {
-    tcp::socket& socket = beast::get_lowest_layer(ws_);
-    if (Run([&](auto h) { socket.async_connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port_), h); },
-            2000ms))
-      return false;
-    ws_.read_message_max(64 << 20);
-    if (Run([&](auto h) { ws_.async_handshake("127.0.0.1", "/stream", h); }, 3000ms)) return false;
-    const std::string hello = nlohmann::json{{"type", "hello"}, {"protocol", 1}, {"token", kToken}}.dump();
-    ws_.text(true);
-    if (Run([&](auto h) { ws_.async_write(net::buffer(hello), h); }, 3000ms)) return false;
-    std::string welcome;
-    bool text = false;
-    if (!Read(&welcome, &text) || !text) return false;
-    return nlohmann::json::parse(welcome, nullptr, false).value("type", "") == "welcome";
-  }
-
-  bool Read(std::string* message, bool* text) {
-    beast::flat_buffer buffer;
-    if (Run([&](auto h) { ws_.async_read(buffer, h); }, 5000ms)) return false;
-    *message = beast::buffers_to_string(buffer.data());
-    *text = ws_.got_text();
-    return true;
-  }
-
-  // The next mesh frame's id, or nullopt on error/timeout; `message` receives the whole message.
-  std::optional<uint64_t> NextFrameId(std::string* message = nullptr) {
-    for (int i = 0; i < 20; ++i) {
-      std::string m;
-      bool text = true;
-      if (!Read(&m, &text)) return std::nullopt;
-      if (text) continue;
-      Result<StreamHeader> h = DecodeStreamHeader(m);
-      if (!h.ok()) return std::nullopt;
-      if (message) *message = std::move(m);
-      return h->frame_id;
-    }
-    return std::nullopt;
-  }
-
- private:
-  uint16_t port_;
-  net::io_context ioc_;
-  websocket::stream<tcp::socket> ws_;
-};
-
-// `holocap supervise --config FILE` with stdout/stderr in files, stopped by its pid.
-class SupervisorProcess {
- public:
-  SupervisorProcess(const std::filesystem::path& config, const std::filesystem::path& dir,
-                    std::vector<std::string> extra_env = {}, std::vector<std::string> extra_args = {},
-                    const std::string& subcommand = "supervise")
-      : out_(dir / "supervisor.out"), err_(dir / "supervisor.err") {
-    const std::string bin = (holocap::testing::BinaryDir() / "bin/holocap").string();
-    std::vector<std::string> args = {bin, subcommand, "--config", config.string()};
-    args.insert(args.end(), extra_args.begin(), extra_args.end());
-    std::vector<std::string> env;
-    for (char** e = environ; *e; ++e) env.emplace_back(*e);
-    for (std::string& x : extra_env) env.push_back(std::move(x));
-    std::vector<char*> argv, envp;
-    for (std::string& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    for (std::string& e : env) envp.push_back(e.data());
-    envp.push_back(nullptr);
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 1, out_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&fa, 2, err_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    if (posix_spawn(&pid_, bin.c_str(), &fa, nullptr, argv.data(), envp.data()) != 0) pid_ = 0;
-    posix_spawn_file_actions_destroy(&fa);
-  }
-  ~SupervisorProcess() {
-    if (pid_ > 0 && !exit_status_) {
-      kill(pid_, SIGKILL);  // a failed test: do not leave it (its children get SIGTERM by PDEATHSIG)
-      waitpid(pid_, nullptr, 0);
-    }
-  }
-  pid_t pid() const { return pid_; }
-  bool Alive() {
-    if (exit_status_) return false;
-    int status = 0;
-    if (waitpid(pid_, &status, WNOHANG) == pid_) {
-      exit_status_ = status;
-      return false;
-    }
-    return true;
-  }
-  // SIGTERM, then the exit status (nullopt if it did not exit within `limit`).
-  std::optional<int> Stop(std::chrono::milliseconds limit = 10000ms) {
-    if (!Alive()) return exit_status_;
-    kill(pid_, SIGTERM);
-    const auto deadline = std::chrono::steady_clock::now() + limit;
-    while (std::chrono::steady_clock::now() < deadline) {
-      if (!Alive()) return exit_status_;
-      std::this_thread::sleep_for(10ms);
-    }
-    return std::nullopt;
-  }
-  std::string Logs() const { return holocap::testing::ReadFile(out_) + holocap::testing::ReadFile(err_); }
-
- private:
-  std::filesystem::path out_, err_;
-  pid_t pid_ = 0;
-  std::optional<int> exit_status_;
+  explicit StreamClient(uint16_t port) : test_support::StreamClient(port, kToken) {}
 };
 
 std::string TestConfig(const std::string& ring, uint16_t port, const std::filesystem::path& status_file) {

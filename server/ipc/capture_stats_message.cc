@@ -2,60 +2,14 @@
 
 #include <fmt/format.h>
 
-#include <bit>
-#include <cstring>
+#include "server/ipc/byte_codec.h"
 
 namespace holocap::server::ipc {
 namespace {
 
-static_assert(std::endian::native == std::endian::little, "capture stats messages are little-endian (docs/ipc.md)");
-
 constexpr char kMagic[4] = {'H', 'C', 'C', 'S'};
 constexpr uint32_t kVersion = 1;
 constexpr uint32_t kMaxBars = 1024, kMaxCounters = 1024, kMaxString = 4096;
-
-class Writer {
- public:
-  template <class T>
-  void Put(T v) {
-    char b[sizeof(T)];
-    std::memcpy(b, &v, sizeof(T));
-    out_.append(b, sizeof(T));
-  }
-  void PutString(const std::string& s) {
-    Put<uint32_t>(static_cast<uint32_t>(s.size()));
-    out_ += s;
-  }
-  std::string Take() { return std::move(out_); }
-
- private:
-  std::string out_;
-};
-
-class Reader {
- public:
-  explicit Reader(std::string_view in) : in_(in) {}
-  template <class T>
-  bool Get(T* v) {
-    if (in_.size() - pos_ < sizeof(T)) return false;
-    std::memcpy(v, in_.data() + pos_, sizeof(T));
-    pos_ += sizeof(T);
-    return true;
-  }
-  bool GetString(std::string* s) {
-    uint32_t n = 0;
-    if (!Get(&n) || n > kMaxString || in_.size() - pos_ < n) return false;
-    s->assign(in_.substr(pos_, n));
-    pos_ += n;
-    return true;
-  }
-  bool AtEnd() const { return pos_ == in_.size(); }
-  size_t pos() const { return pos_; }
-
- private:
-  std::string_view in_;
-  size_t pos_ = 0;
-};
 
 }  // namespace
 
@@ -65,7 +19,7 @@ class Reader {
 // health: frames i64, incomplete i64, disconnects i64, reconnects i64, connected u32, counters u32,
 // then per counter: name (u32 length + bytes), value i64.
 std::string EncodeCaptureStatsMessage(const CaptureStatsMessage& m) {
-  Writer w;
+  ByteWriter w;
   for (char c : kMagic) w.Put<char>(c);
   w.Put<uint32_t>(kVersion);
   w.Put<uint64_t>(m.sets);
@@ -96,7 +50,7 @@ std::string EncodeCaptureStatsMessage(const CaptureStatsMessage& m) {
 }
 
 Result<CaptureStatsMessage> DecodeCaptureStatsMessage(std::string_view in) {
-  Reader r(in);
+  ByteReader r(in);
   char magic[4];
   for (char& c : magic)
     if (!r.Get(&c)) return DataLossError(fmt::format("capture stats message: {} bytes, shorter than the header", in.size()));
@@ -112,7 +66,7 @@ Result<CaptureStatsMessage> DecodeCaptureStatsMessage(std::string_view in) {
   for (uint32_t i = 0; i < bars; ++i) {
     capture::BarLiveStats b;
     uint32_t state = 0, connected = 0, counters = 0;
-    if (!r.GetString(&b.id) || !r.Get(&b.fps) || !r.Get(&b.frames) || !r.Get(&b.missing) || !r.Get(&b.excluded) ||
+    if (!r.GetString(kMaxString, &b.id) || !r.Get(&b.fps) || !r.Get(&b.frames) || !r.Get(&b.missing) || !r.Get(&b.excluded) ||
         !r.Get(&b.offset_ns) || !r.Get(&state) || !r.Get(&b.health.frames) || !r.Get(&b.health.incomplete) ||
         !r.Get(&b.health.disconnects) || !r.Get(&b.health.reconnects) || !r.Get(&connected) || !r.Get(&counters))
       return DataLossError(fmt::format("capture stats message: bar {} is cut short at byte {}", i, r.pos()));
@@ -126,7 +80,7 @@ Result<CaptureStatsMessage> DecodeCaptureStatsMessage(std::string_view in) {
     for (uint32_t k = 0; k < counters; ++k) {
       std::string name;
       int64_t value = 0;
-      if (!r.GetString(&name) || !r.Get(&value))
+      if (!r.GetString(kMaxString, &name) || !r.Get(&value))
         return DataLossError(fmt::format("capture stats message: bar {} counter {} is cut short", i, k));
       b.health.counters[name] = value;
     }

@@ -3,28 +3,16 @@
 #include <fmt/format.h>
 
 #include <algorithm>
-#include <bit>
 #include <cstring>
+
+#include "server/ipc/byte_codec.h"
 
 namespace holocap::server::ipc {
 namespace {
 
-static_assert(std::endian::native == std::endian::little, "frame set messages are little-endian (docs/ipc.md)");
-
 constexpr char kMagic[4] = {'H', 'C', 'F', 'S'};
 constexpr uint32_t kVersion = 1;
 constexpr uint32_t kFlagPresent = 1, kFlagMissing = 2, kFlagExcluded = 4;
-
-template <class T>
-void Put(char* out, T v) {
-  std::memcpy(out, &v, sizeof(T));
-}
-template <class T>
-T Get(const char* in) {
-  T v;
-  std::memcpy(&v, in, sizeof(T));
-  return v;
-}
 
 // memcpy with a null pointer is undefined even for 0 bytes (an empty image's data()).
 void Copy(void* dst, const void* src, size_t n) {
@@ -66,25 +54,25 @@ void EncodeFrameSetMessage(const FrameSetMessage& m, std::string* out) {
   out->assign(FrameSetMessageBytes(m), '\0');
   char* p = out->data();
   std::memcpy(p, kMagic, 4);
-  Put<uint32_t>(p + 4, kVersion);
-  Put<uint64_t>(p + 8, m.frame_id);
-  Put<uint64_t>(p + 16, m.capture_time_ns);
-  Put<int64_t>(p + 24, m.set.rig_time_ns);
-  Put<int64_t>(p + 32, m.set.index);
-  Put<uint32_t>(p + 40, views);
+  StoreLe<uint32_t>(kVersion, p + 4);
+  StoreLe<uint64_t>(m.frame_id, p + 8);
+  StoreLe<uint64_t>(m.capture_time_ns, p + 16);
+  StoreLe<int64_t>(m.set.rig_time_ns, p + 24);
+  StoreLe<int64_t>(m.set.index, p + 32);
+  StoreLe<uint32_t>(views, p + 40);
   char* record = p + kFrameSetMessageHeaderBytes;
   char* pixels = record + static_cast<size_t>(views) * kFrameSetMessageViewBytes;
   for (const capture::Frame& f : m.set.frames) {
-    Put<uint32_t>(record, static_cast<uint32_t>(f.sensor_index));
-    Put<uint32_t>(record + 4, kFlagPresent);
-    Put<int64_t>(record + 8, f.stamp_ns);
-    Put<uint32_t>(record + 16, static_cast<uint32_t>(f.depth.width()));
-    Put<uint32_t>(record + 20, static_cast<uint32_t>(f.depth.height()));
-    Put<double>(record + 24, f.depth.unit_m);
-    Put<uint32_t>(record + 32, static_cast<uint32_t>(f.color.width()));
-    Put<uint32_t>(record + 36, static_cast<uint32_t>(f.color.height()));
-    Put<uint32_t>(record + 40, static_cast<uint32_t>(f.mask.width()));
-    Put<uint32_t>(record + 44, static_cast<uint32_t>(f.mask.height()));
+    StoreLe<uint32_t>(static_cast<uint32_t>(f.sensor_index), record);
+    StoreLe<uint32_t>(kFlagPresent, record + 4);
+    StoreLe<int64_t>(f.stamp_ns, record + 8);
+    StoreLe<uint32_t>(static_cast<uint32_t>(f.depth.width()), record + 16);
+    StoreLe<uint32_t>(static_cast<uint32_t>(f.depth.height()), record + 20);
+    StoreLe<double>(f.depth.unit_m, record + 24);
+    StoreLe<uint32_t>(static_cast<uint32_t>(f.color.width()), record + 32);
+    StoreLe<uint32_t>(static_cast<uint32_t>(f.color.height()), record + 36);
+    StoreLe<uint32_t>(static_cast<uint32_t>(f.mask.width()), record + 40);
+    StoreLe<uint32_t>(static_cast<uint32_t>(f.mask.height()), record + 44);
     record += kFrameSetMessageViewBytes;
     Copy(pixels, f.depth.counts.data(), f.depth.counts.size() * 2);
     pixels += f.depth.counts.size() * 2;
@@ -95,8 +83,8 @@ void EncodeFrameSetMessage(const FrameSetMessage& m, std::string* out) {
   }
   for (const auto& [list, flag] : {std::pair{&m.missing, kFlagMissing}, std::pair{&m.excluded, kFlagExcluded}}) {
     for (const int bar : *list) {
-      Put<uint32_t>(record, static_cast<uint32_t>(bar));
-      Put<uint32_t>(record + 4, flag);
+      StoreLe<uint32_t>(static_cast<uint32_t>(bar), record);
+      StoreLe<uint32_t>(flag, record + 4);
       record += kFrameSetMessageViewBytes;
     }
   }
@@ -114,14 +102,14 @@ Result<FrameSetMessage> DecodeFrameSetMessage(std::string_view in) {
                                      kFrameSetMessageHeaderBytes));
   const char* p = in.data();
   if (std::memcmp(p, kMagic, 4) != 0) return DataLossError("frame set message: magic is not 'HCFS'");
-  if (const uint32_t v = Get<uint32_t>(p + 4); v != kVersion)
+  if (const uint32_t v = LoadLe<uint32_t>(p + 4); v != kVersion)
     return DataLossError(fmt::format("frame set message: version {} (this build reads {})", v, kVersion));
   FrameSetMessage m;
-  m.frame_id = Get<uint64_t>(p + 8);
-  m.capture_time_ns = Get<uint64_t>(p + 16);
-  m.set.rig_time_ns = Get<int64_t>(p + 24);
-  m.set.index = Get<int64_t>(p + 32);
-  const uint64_t views = Get<uint32_t>(p + 40);
+  m.frame_id = LoadLe<uint64_t>(p + 8);
+  m.capture_time_ns = LoadLe<uint64_t>(p + 16);
+  m.set.rig_time_ns = LoadLe<int64_t>(p + 24);
+  m.set.index = LoadLe<int64_t>(p + 32);
+  const uint64_t views = LoadLe<uint32_t>(p + 40);
   const uint64_t records_end = kFrameSetMessageHeaderBytes + views * kFrameSetMessageViewBytes;
   if (records_end > in.size())
     return DataLossError(fmt::format("frame set message: {} view records need {} bytes, the message has {}", views,
@@ -129,8 +117,8 @@ Result<FrameSetMessage> DecodeFrameSetMessage(std::string_view in) {
   uint64_t offset = records_end;
   for (uint64_t i = 0; i < views; ++i) {
     const char* r = p + kFrameSetMessageHeaderBytes + i * kFrameSetMessageViewBytes;
-    const int sensor = static_cast<int>(Get<uint32_t>(r));
-    const uint32_t flags = Get<uint32_t>(r + 4);
+    const int sensor = static_cast<int>(LoadLe<uint32_t>(r));
+    const uint32_t flags = LoadLe<uint32_t>(r + 4);
     if (flags == kFlagMissing) {
       m.missing.push_back(sensor);
       continue;
@@ -141,9 +129,9 @@ Result<FrameSetMessage> DecodeFrameSetMessage(std::string_view in) {
     }
     if (flags != kFlagPresent)
       return DataLossError(fmt::format("frame set message: view {} has flags {} (expected 1, 2 or 4)", i, flags));
-    const uint64_t dw = Get<uint32_t>(r + 16), dh = Get<uint32_t>(r + 20);
-    const uint64_t cw = Get<uint32_t>(r + 32), ch = Get<uint32_t>(r + 36);
-    const uint64_t mw = Get<uint32_t>(r + 40), mh = Get<uint32_t>(r + 44);
+    const uint64_t dw = LoadLe<uint32_t>(r + 16), dh = LoadLe<uint32_t>(r + 20);
+    const uint64_t cw = LoadLe<uint32_t>(r + 32), ch = LoadLe<uint32_t>(r + 36);
+    const uint64_t mw = LoadLe<uint32_t>(r + 40), mh = LoadLe<uint32_t>(r + 44);
     // Each side below 2^16 keeps the products far from overflow.
     if (dw > 65535 || dh > 65535 || cw > 65535 || ch > 65535 || mw > 65535 || mh > 65535)
       return DataLossError(fmt::format("frame set message: view {} has an image side above 65535", i));
@@ -153,8 +141,8 @@ Result<FrameSetMessage> DecodeFrameSetMessage(std::string_view in) {
                                        i, need, offset, in.size()));
     capture::Frame f;
     f.sensor_index = sensor;
-    f.stamp_ns = Get<int64_t>(r + 8);
-    f.depth.unit_m = Get<double>(r + 24);
+    f.stamp_ns = LoadLe<int64_t>(r + 8);
+    f.depth.unit_m = LoadLe<double>(r + 24);
     f.depth.counts = Image<uint16_t>(static_cast<int>(dw), static_cast<int>(dh));
     Copy(f.depth.counts.data(), p + offset, dw * dh * 2);
     offset += dw * dh * 2;

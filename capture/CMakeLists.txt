@@ -16,7 +16,8 @@ set(CAPTURE_SIMULATOR_SOURCES
   simulator/simulate_sequence.cc
   simulator/studio8_rig.cc
   simulator/studio_simulator.cc
-  simulator/subject.cc)
+  simulator/subject.cc
+  simulator/surface_visibility.cc)
 # Live capture (issue #9): sensor sources by URI (replay:, sim:, aravis:, usb:), the frame
 # synchroniser and the crash-safe recorder.
 set(CAPTURE_LIVE_SOURCES

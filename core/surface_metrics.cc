@@ -53,6 +53,8 @@ Result<SurfaceDistances> ComputeSurfaceDistances(const TriangleMesh& output, con
   SurfaceDistances d;
   d.accuracy_m = DistancesTo(*gt_surface, output_samples->points, &d.accuracy_gt_triangle);
   d.completeness_m = DistancesTo(*output_surface, gt_samples->points);
+  d.completeness_points = std::move(gt_samples->points);
+  d.completeness_gt_triangle = std::move(gt_samples->triangles);
   return d;
 }
 

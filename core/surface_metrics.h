@@ -9,6 +9,7 @@
 //   const SurfaceMetrics m = SummarizeSurfaceDistances(d);
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <vector>
 
@@ -27,6 +28,8 @@ struct SurfaceDistances {
   std::vector<double> accuracy_m;      // output samples → GT surface, #num_samples
   std::vector<double> completeness_m;  // GT samples → output surface, #num_samples
   std::vector<int> accuracy_gt_triangle;  // per accuracy sample: the GT triangle it is closest to
+  std::vector<Eigen::Vector3d> completeness_points;  // the GT samples (the GT mesh's frame)
+  std::vector<int> completeness_gt_triangle;         // per GT sample: the GT triangle it lies on
 };
 
 // Summary statistics of SurfaceDistances, in millimetres and fractions.

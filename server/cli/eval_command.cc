@@ -2,6 +2,8 @@
 // scores a reconstruction output folder against a sequence's ground truth (docs/formats.md).
 //   accuracy:     N points sampled uniformly on each output mesh → distance to the GT surface;
 //   completeness: N points sampled on the GT surface → fraction within 5 mm and 10 mm of the output;
+//                 for a fixed rig, also split into the GT surface some depth camera observes
+//                 (capture/simulator/surface_visibility.h) and the part none does;
 //   trajectory:   with --trajectory and SEQ/groundtruth/trajectory.txt, ATE RMSE and RPE.
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
@@ -17,6 +19,7 @@
 #include "atlas/mesh_renderer.h"
 #include "atlas/obj_reader.h"
 #include "capture/sequence.h"
+#include "capture/simulator/surface_visibility.h"
 #include "core/mesh_manifest.h"
 #include "core/ply_io.h"
 #include "core/surface_metrics.h"
@@ -139,6 +142,25 @@ Status ScoreColor(const capture::SequenceReader& heldout, int64_t frame, const T
   return OkStatus();
 }
 
+// The completeness distances of the GT samples that `seen` marks observed (or not).
+SurfaceDistances SelectCompleteness(const SurfaceDistances& d, const std::vector<uint8_t>& seen, bool observed) {
+  SurfaceDistances out;
+  for (size_t i = 0; i < d.completeness_m.size(); ++i)
+    if ((seen[i] > 0) == observed) out.completeness_m.push_back(d.completeness_m[i]);
+  return out;
+}
+
+json ObservedJson(const SurfaceDistances& observed, const SurfaceDistances& unobserved) {
+  const SurfaceMetrics o = SummarizeSurfaceDistances(observed), u = SummarizeSurfaceDistances(unobserved);
+  const double total = static_cast<double>(o.completeness_samples + u.completeness_samples);
+  return {{"fraction_of_surface", total > 0 ? o.completeness_samples / total : 0.0},
+          {"within_5mm", o.completeness_5mm},
+          {"within_10mm", o.completeness_10mm},
+          {"samples", o.completeness_samples},
+          {"unobserved_within_5mm", u.completeness_5mm},
+          {"unobserved_samples", u.completeness_samples}};
+}
+
 Status WriteTextAtomically(const std::string& path, const std::string& text) {
   return WriteFileAtomically(path, text).WithContext("--json");
 }
@@ -192,7 +214,9 @@ class EvalCommand final : public Command {
       for (const capture::FrameRow& row : reader->rows()) sequence_frames.insert(row.frame);
 
       json frames_json = json::array();
-      SurfaceDistances pooled, pooled_curved;
+      SurfaceDistances pooled, pooled_curved, pooled_observed, pooled_unobserved;
+      // A fixed rig (no moving-sensor trajectory): completeness is also split by what it observes.
+      const bool fixed_rig = !reader->HasGroundTruthTrajectory();
       table = fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "frame", "acc mean", "acc rms",
                                       "acc med", "acc p95", "<=5mm", "<=10mm");
       table += fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "", "mm", "mm", "mm", "mm", "compl",
@@ -222,6 +246,17 @@ class EvalCommand final : public Command {
         const SurfaceDistances dc = SelectAccuracy(*d, curved);
         fj["high_curvature"] = MetricsJson(SummarizeSurfaceDistances(dc))["accuracy_mm"];
         pooled_curved.accuracy_m.insert(pooled_curved.accuracy_m.end(), dc.accuracy_m.begin(), dc.accuracy_m.end());
+        if (fixed_rig) {
+          Result<std::vector<uint8_t>> seen = capture::CountObservingCameras(
+              reader->rig(), *gt, d->completeness_points, d->completeness_gt_triangle);
+          if (!seen.ok()) return seen.status().WithContext(fmt::format("frame {}: observed surface", entry.frame));
+          const SurfaceDistances o = SelectCompleteness(*d, *seen, true), u = SelectCompleteness(*d, *seen, false);
+          fj["completeness"]["observed"] = ObservedJson(o, u);
+          pooled_observed.completeness_m.insert(pooled_observed.completeness_m.end(), o.completeness_m.begin(),
+                                                o.completeness_m.end());
+          pooled_unobserved.completeness_m.insert(pooled_unobserved.completeness_m.end(), u.completeness_m.begin(),
+                                                  u.completeness_m.end());
+        }
         fj["frame"] = entry.frame;
         fj["file"] = entry.file;
         if (heldout)
@@ -249,6 +284,17 @@ class EvalCommand final : public Command {
                            "mean {:.3f}, median {:.3f}, p95 {:.3f} mm over {} samples\n",
                            overall.accuracy_p999_mm, curvature_quantile_, curved.accuracy_mean_mm,
                            curved.accuracy_median_mm, curved.accuracy_p95_mm, curved.accuracy_samples);
+      if (fixed_rig) {
+        overall_json["completeness"]["observed"] = ObservedJson(pooled_observed, pooled_unobserved);
+        const SurfaceMetrics o = SummarizeSurfaceDistances(pooled_observed),
+                             u = SummarizeSurfaceDistances(pooled_unobserved);
+        const double total = static_cast<double>(o.completeness_samples + u.completeness_samples);
+        table += fmt::format("completeness of the GT surface the rig observes ({:.1f}% of it: a depth camera sees it "
+                             "within 75 deg incidence): {:.2f}% within 5 mm, {:.2f}% within 10 mm; of the unobserved "
+                             "rest: {:.2f}% within 5 mm\n",
+                             total > 0 ? 100 * o.completeness_samples / total : 0.0, 100 * o.completeness_5mm,
+                             100 * o.completeness_10mm, 100 * u.completeness_5mm);
+      }
       out["overall"] = overall_json;
       out["color"] = nullptr;
       if (heldout) {

@@ -183,5 +183,79 @@ TEST_F(EvalCommandTest, BadManifestAndMissingMeshExitOneNamingTheField) {
   EXPECT_EQ(Holocap(fmt::format("eval --sequence {} --meshes {} --samples 0", Path("seq"), Path("out"))).exit_code, 2);
 }
 
+// A fixed rig (no trajectory): one depth camera 2 m in front of the sphere, and an output that
+// keeps only the sphere's near half. The observed surface is the cap within 75° incidence, about
+// 64° around the pole facing the camera ((1 − cos 64°) / 2 ≈ 28 % of the sphere); all of it lies in
+// the kept half, so it is complete, while of the unobserved rest only the kept belt (64°–90°,
+// ≈ 0.22 / 0.72 of it) is within 5 mm.
+TEST(EvalObservedSurfaceTest, CompletenessIsSplitIntoTheSurfaceTheRigObservesAndTheRest) {
+  testing::ScratchDir dir("holocap-eval-observed");
+  calib::Sensor s;
+  s.id = "bar0";
+  s.serial = "SIM-0000";
+  s.depth = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  s.color = s.depth;
+  const Eigen::Vector3d camera(0.05, 1.0, 2.0);
+  s.world_T_depth.linear() = Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitY()).toRotationMatrix();  // looks along -z
+  s.world_T_depth.translation() = camera;
+  calib::Rig rig;
+  rig.sensors.push_back(s);
+  capture::SequenceInfo info;
+  info.name = "eval-observed";
+  info.fps = 30;
+  {
+    ASSERT_OK_AND_ASSIGN(std::unique_ptr<capture::SequenceWriter> writer,
+                         capture::SequenceWriter::Create(dir / "seq", info, rig));
+    for (int f = 0; f < kFrames; ++f) {
+      capture::FrameSet set;
+      set.index = f;
+      set.rig_time_ns = f * 33'333'333;
+      ASSERT_OK(writer->WriteFrameSet(set));
+      ASSERT_OK(writer->WriteGroundTruthMesh(f, GroundTruth(f)));
+    }
+    ASSERT_OK(writer->Finish());
+  }
+  fs::create_directories(dir / "out/mesh");
+  MeshManifest manifest;
+  manifest.fps = 30;
+  for (int f = 0; f < kFrames; ++f) {
+    const TriangleMesh gt = GroundTruth(f);
+    const Eigen::Vector3d centre(0.05 * f, 1.0, -0.02 * f);
+    TriangleMesh near = gt;
+    near.triangles.clear();
+    for (const Eigen::Vector3i& t : gt.triangles) {
+      const Eigen::Vector3d c =
+          (gt.vertices[t[0]] + gt.vertices[t[1]] + gt.vertices[t[2]]).cast<double>() / 3.0;
+      if ((c - centre).dot(camera - centre) > 0) near.triangles.push_back(t);
+    }
+    const std::string file = fmt::format("mesh/{:06d}.ply", f);
+    ASSERT_OK(WritePly(near, (dir / "out" / file).string()));
+    manifest.frames.push_back({f, file});
+  }
+  ASSERT_OK(WriteMeshManifest(manifest, (dir / "out/manifest.json").string()));
+
+  const CommandRun r = Holocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 6000",
+                                           (dir / "seq").string(), (dir / "out").string(),
+                                           (dir / "eval.json").string()));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json j = json::parse(testing::ReadFile(dir / "eval.json"));
+  for (const json& f : j["frames"]) {
+    const json& o = f["completeness"]["observed"];
+    ASSERT_TRUE(o.is_object()) << f.dump();
+    EXPECT_NEAR(o["fraction_of_surface"].get<double>(), 0.28, 0.03);
+    EXPECT_GE(o["within_5mm"].get<double>(), 0.999);
+    EXPECT_NEAR(o["unobserved_within_5mm"].get<double>(), 0.30, 0.05);
+    EXPECT_EQ(o["samples"].get<int>() + o["unobserved_samples"].get<int>(), 6000);
+  }
+  const json& overall = j["overall"]["completeness"]["observed"];
+  EXPECT_NEAR(overall["fraction_of_surface"].get<double>(), 0.28, 0.03);
+  EXPECT_GE(overall["within_5mm"].get<double>(), 0.999);
+  // The overall completeness is the mix of the two parts.
+  const double mixed = overall["fraction_of_surface"].get<double>() * overall["within_5mm"].get<double>() +
+                       (1 - overall["fraction_of_surface"].get<double>()) * overall["unobserved_within_5mm"].get<double>();
+  EXPECT_NEAR(j["overall"]["completeness"]["within_5mm"].get<double>(), mixed, 1e-9);
+  EXPECT_THAT(r.out, HasSubstr("completeness of the GT surface the rig observes"));
+}
+
 }  // namespace
 }  // namespace holocap

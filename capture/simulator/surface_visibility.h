@@ -1,7 +1,7 @@
 // Which points of a surface a rig's depth cameras can observe: the part of the ground truth a
 // reconstruction can be asked to recover. `holocap eval` splits completeness into the observed
-// surface and the rest with it, so a shortfall reads as the rig's coverage (never seen: under the
-// arms, between the legs, the soles) or as the pipeline's.
+// surface and the rest with it, so a shortfall reads as the rig's coverage (surface no camera
+// sees) or as the pipeline's.
 //
 // A point on triangle t is observed by a depth camera when, in that camera's pinhole model (the
 // simulator's render before lens distortion):

@@ -31,19 +31,8 @@ namespace {
 using ::testing::HasSubstr;
 using nlohmann::json;
 
-struct CommandRun {
-  int exit_code;
-  std::string out;
-  std::string err;
-};
-
-CommandRun Holocap(const std::string& args) {
-  testing::ScratchDir dir("holocap-calibrate-cli");
-  const std::string bin = (testing::BinaryDir() / "bin/holocap").string();
-  const std::string cmd = bin + " " + args + " >" + (dir / "out").string() + " 2>" + (dir / "err").string();
-  const int status = std::system(cmd.c_str());
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, testing::ReadFile(dir / "out"), testing::ReadFile(dir / "err")};
-}
+using testing::CommandRun;
+using testing::RunHolocap;
 
 std::string Dir() { return (testing::SharedDataDir() / "opencv-calib/stereo_chessboard").string(); }
 
@@ -56,7 +45,8 @@ std::string Images(const std::string& side) {
 TEST(CalibrateCommandTest, IntrinsicsJsonAndCamYamlMeetTheTargets) {
   testing::ScratchDir dir("holocap-calibrate-out");
   const std::string cam = (dir / "cam.yaml").string();
-  const CommandRun r = Holocap("-q calibrate intrinsics --board chessboard:9x6:0.025 --json --out " + cam + Images("left"));
+  const CommandRun r = RunHolocap(
+      "-q calibrate intrinsics --board chessboard:9x6:0.025 --json --out " + cam + Images("left"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json j = json::parse(r.out);
   EXPECT_EQ(j["format"], "holocap-calibrate-intrinsics");
@@ -82,8 +72,8 @@ TEST(CalibrateCommandTest, IntrinsicsJsonAndCamYamlMeetTheTargets) {
 }
 
 TEST(CalibrateCommandTest, StereoReportsTheBaseline) {
-  const CommandRun r = Holocap("-q calibrate stereo --board chessboard:9x6:0.025 --json --left" + Images("left") +
-                               " --right" + Images("right"));
+  const CommandRun r = RunHolocap("-q calibrate stereo --board chessboard:9x6:0.025 --json --left" + Images("left") +
+                                  " --right" + Images("right"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json j = json::parse(r.out);
   EXPECT_EQ(j["format"], "holocap-calibrate-stereo");
@@ -98,26 +88,27 @@ TEST(CalibrateCommandTest, StereoReportsTheBaseline) {
 TEST(CalibrateCommandTest, BadInputSaysWhatIsMissing) {
   const std::string left01 = Dir() + "/left01.jpg";
   // The same view four times: degenerate motion.
-  CommandRun r = Holocap("-q calibrate intrinsics --board chessboard:9x6:0.025 " + left01 + " " + left01 + " " + left01 +
+  CommandRun r = RunHolocap(
+      "-q calibrate intrinsics --board chessboard:9x6:0.025 " + left01 + " " + left01 + " " + left01 +
                          " " + left01);
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("degenerate motion"));
   // Two views.
-  r = Holocap("-q calibrate intrinsics --board chessboard:9x6:0.025 " + left01 + " " + Dir() + "/left02.jpg");
+  r = RunHolocap("-q calibrate intrinsics --board chessboard:9x6:0.025 " + left01 + " " + Dir() + "/left02.jpg");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("too few views"));
   // No board: the tutorial's ChArUco photo holds no chessboard.
   const std::string charuco = (testing::SharedDataDir() / "opencv-calib/charuco_aruco/choriginal.jpg").string();
-  r = Holocap("-q calibrate intrinsics --board chessboard:9x6:0.025 " + charuco + " " + charuco + " " + charuco);
+  r = RunHolocap("-q calibrate intrinsics --board chessboard:9x6:0.025 " + charuco + " " + charuco + " " + charuco);
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("found in 0 of 3 images"));
   EXPECT_THAT(r.err, HasSubstr("choriginal.jpg: no 9x6 chessboard found"));
   // A malformed board is a usage error.
-  r = Holocap("-q calibrate intrinsics --board chessboard:9x6 " + left01);
+  r = RunHolocap("-q calibrate intrinsics --board chessboard:9x6 " + left01);
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_THAT(r.err, HasSubstr("expected 3"));
   // A missing file.
-  r = Holocap("-q calibrate intrinsics --board chessboard:9x6:0.025 /nonexistent/left01.jpg");
+  r = RunHolocap("-q calibrate intrinsics --board chessboard:9x6:0.025 /nonexistent/left01.jpg");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("/nonexistent/left01.jpg: no such image file"));
 }
@@ -127,7 +118,7 @@ TEST(CalibrateCommandTest, ExportWritesKalibrAndOpenCv) {
   ASSERT_OK_AND_ASSIGN(const calib::Rig rig, calib::LoadRig(rig_path));
   testing::ScratchDir dir("holocap-calibrate-export");
   const std::string camchain = (dir / "camchain.yaml").string(), cam = (dir / "bar3.yaml").string();
-  CommandRun r = Holocap("-q calibrate export --rig " + rig_path + " --format kalibr --out " + camchain);
+  CommandRun r = RunHolocap("-q calibrate export --rig " + rig_path + " --format kalibr --out " + camchain);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   ASSERT_OK_AND_ASSIGN(const calib::Rig kalibr, calib::ImportKalibrCamchain(camchain));
   ASSERT_EQ(kalibr.sensors.size(), rig.sensors.size());
@@ -138,12 +129,13 @@ TEST(CalibrateCommandTest, ExportWritesKalibrAndOpenCv) {
                   .maxCoeff(),
               1e-9)
         << i;
-  r = Holocap("-q calibrate export --rig " + rig_path + " --format opencv --sensor bar3 --camera depth --out " + cam);
+  r = RunHolocap(
+      "-q calibrate export --rig " + rig_path + " --format opencv --sensor bar3 --camera depth --out " + cam);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   ASSERT_OK_AND_ASSIGN(const calib::Rig one, calib::ImportOpenCvCalibration(cam, {.sensor_id = "bar3"}));
   EXPECT_EQ(one.sensors[0].depth.fx, rig.sensors[3].depth.fx);
   EXPECT_LT((one.sensors[0].world_T_depth.matrix() - rig.sensors[3].world_T_depth.matrix()).cwiseAbs().maxCoeff(), 1e-9);
-  r = Holocap("-q calibrate export --rig " + rig_path + " --format opencv --sensor nope --out " + cam);
+  r = RunHolocap("-q calibrate export --rig " + rig_path + " --format opencv --sensor nope --out " + cam);
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("no sensor 'nope'"));
 }
@@ -227,8 +219,8 @@ TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
   ASSERT_OK(calib::SaveRig(start, seq + "/rig.yaml"));
 
   const std::string out = (dir / "rig.yaml").string();
-  const CommandRun r = Holocap("-q calibrate rig --sequence " + seq + " --board " + kBoard + " --out " + out +
-                               " --depth-scale --json");
+  const CommandRun r = RunHolocap("-q calibrate rig --sequence " + seq + " --board " + kBoard + " --out " + out +
+                                  " --depth-scale --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   std::printf("[ figures  ] simulate %.1f s, calibrate rig %.1f s\n", std::chrono::duration<double>(t1 - t0).count(),
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count());

@@ -16,22 +16,8 @@ namespace {
 using ::testing::HasSubstr;
 namespace fs = std::filesystem;
 
-struct CliRun {
-  int exit_code;
-  std::string out;
-  std::string err;
-};
-
-CliRun Holocap(const std::string& args) {
-  testing::ScratchDir dir("holocap-capture-cli");
-  const fs::path build = std::getenv("HOLOCAP_BINARY_DIR") != nullptr
-                             ? testing::BinaryDir()
-                             : fs::read_symlink("/proc/self/exe").parent_path().parent_path();
-  const std::string cmd = (build / "bin/holocap").string() + " " + args + " >" + (dir / "out").string() + " 2>" +
-                          (dir / "err").string();
-  const int status = std::system(cmd.c_str());
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, testing::ReadFile(dir / "out"), testing::ReadFile(dir / "err")};
-}
+using testing::CommandRun;
+using testing::RunHolocap;
 
 // rig.yaml of the small rig with each sensor replaying `seq` (extra URI query `query`).
 void WriteReplayRig(const fs::path& path, const fs::path& seq, const std::string& query) {
@@ -50,14 +36,15 @@ TEST(CaptureCliTest, RecordsReplayedBarsIntoAValidSequenceAndPrintsPerBarCounter
   testing::ScratchDir dir;
   ASSERT_OK(testing_support::WriteSmallSequence(dir / "take", 12));
   WriteReplayRig(dir / "rig.yaml", dir / "take", "");
-  const CliRun run = Holocap("capture --rig " + (dir / "rig.yaml").string() + " --record " + (dir / "rec").string() +
+  const CommandRun run = RunHolocap(
+      "capture --rig " + (dir / "rig.yaml").string() + " --record " + (dir / "rec").string() +
                              " --frames 10");
   ASSERT_EQ(run.exit_code, 0) << run.err;
   EXPECT_THAT(run.out, HasSubstr("capture: 10 frame sets"));
   EXPECT_THAT(run.out, HasSubstr("bar0"));
   EXPECT_THAT(run.out, HasSubstr("bar1"));
   EXPECT_THAT(run.out, HasSubstr("recorded 10 frame sets"));
-  const CliRun check = Holocap("sequence check --deep " + (dir / "rec").string());
+  const CommandRun check = RunHolocap("sequence check --deep " + (dir / "rec").string());
   EXPECT_EQ(check.exit_code, 0) << check.out << check.err;
   EXPECT_THAT(check.out, HasSubstr("10 frames"));
   // frames 1 of the take drops bar1 (test_sequences.h): the recording has that dropped cell too.
@@ -68,21 +55,21 @@ TEST(CaptureCliTest, BadRigAndRebuildIndex) {
   testing::ScratchDir dir;
   ASSERT_OK(testing_support::WriteSmallSequence(dir / "take", 4));
   WriteReplayRig(dir / "rig.yaml", dir / "take", "?speed=2");
-  const CliRun bad = Holocap("capture --rig " + (dir / "rig.yaml").string() + " --frames 3");
+  const CommandRun bad = RunHolocap("capture --rig " + (dir / "rig.yaml").string() + " --frames 3");
   EXPECT_EQ(bad.exit_code, 1);
   EXPECT_THAT(bad.err, HasSubstr("unknown key 'speed'"));
-  const CliRun usage = Holocap("capture --rig " + (dir / "rig.yaml").string() + " --frames 3 --seconds 2");
+  const CommandRun usage = RunHolocap("capture --rig " + (dir / "rig.yaml").string() + " --frames 3 --seconds 2");
   EXPECT_EQ(usage.exit_code, 2);
 
   // A crash left a partial row and a stray image: rebuild-index repairs it, check passes.
   { std::ofstream(dir / "take" / "frames.csv", std::ios::app) << "4,1133333332,11"; }
   fs::copy_file(dir / "take" / "bar0/depth/000000.png", dir / "take" / "bar0/depth/000004.png");
-  EXPECT_EQ(Holocap("sequence check " + (dir / "take").string()).exit_code, 1);
-  const CliRun rebuilt = Holocap("sequence rebuild-index " + (dir / "take").string());
+  EXPECT_EQ(RunHolocap("sequence check " + (dir / "take").string()).exit_code, 1);
+  const CommandRun rebuilt = RunHolocap("sequence rebuild-index " + (dir / "take").string());
   ASSERT_EQ(rebuilt.exit_code, 0) << rebuilt.err;
   EXPECT_THAT(rebuilt.out, HasSubstr("4 rows kept"));
   EXPECT_THAT(rebuilt.out, HasSubstr("1 stray"));
-  EXPECT_EQ(Holocap("sequence check --deep " + (dir / "take").string()).exit_code, 0);
+  EXPECT_EQ(RunHolocap("sequence check --deep " + (dir / "take").string()).exit_code, 0);
 }
 
 }  // namespace

@@ -18,19 +18,8 @@ namespace {
 using ::testing::HasSubstr;
 using nlohmann::json;
 
-struct CommandRun {
-  int exit_code;
-  std::string out;
-  std::string err;
-};
-
-CommandRun Holocap(const std::string& args) {
-  testing::ScratchDir dir("holocap-align-cli");
-  const std::string bin = (testing::BinaryDir() / "bin/holocap").string();
-  const std::string cmd = bin + " " + args + " >" + (dir / "out").string() + " 2>" + (dir / "err").string();
-  const int status = std::system(cmd.c_str());
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, testing::ReadFile(dir / "out"), testing::ReadFile(dir / "err")};
-}
+using testing::CommandRun;
+using testing::RunHolocap;
 
 class AlignCommandTest : public ::testing::Test {
  protected:
@@ -38,7 +27,7 @@ class AlignCommandTest : public ::testing::Test {
     scratch_ = new testing::ScratchDir("holocap-align-seq");
     sequence_ = (*scratch_ / "seq").string();
     const std::string rig = (testing::SourceDir() / "configs/rig/studio8-small.yaml").string();
-    const CommandRun r = Holocap("-q simulate --rig " + rig + " --subject cesiumman --frames 3 --out " + sequence_);
+    const CommandRun r = RunHolocap("-q simulate --rig " + rig + " --subject cesiumman --frames 3 --out " + sequence_);
     ASSERT_EQ(r.exit_code, 0) << r.err;
   }
   static void TearDownTestSuite() {
@@ -55,7 +44,8 @@ std::string AlignCommandTest::sequence_;
 TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
   for (const char* backend : {"device", "host"}) {
     SCOPED_TRACE(backend);
-    const CommandRun r = Holocap("-q align --sequence " + sequence_ + " --frame 0 --to 1 --json --samples 8000 --backend " +
+    const CommandRun r = RunHolocap(
+        "-q align --sequence " + sequence_ + " --frame 0 --to 1 --json --samples 8000 --backend " +
                                  backend);
     ASSERT_EQ(r.exit_code, 0) << r.err;
     const json j = json::parse(r.out);  // one object, nothing else on stdout
@@ -82,8 +72,8 @@ TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
 }
 
 TEST_F(AlignCommandTest, HumanSummaryByDefault) {
-  const CommandRun r = Holocap("-q align --sequence " + sequence_ + " --frame 1 --to 2 --correspondences prediction "
-                               "--schedule 2,1,1 --samples 4000");
+  const CommandRun r = RunHolocap("-q align --sequence " + sequence_ + " --frame 1 --to 2 --correspondences prediction "
+                                  "--schedule 2,1,1 --samples 4000");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_THAT(r.out, HasSubstr("align: after:"));
   EXPECT_THAT(r.out, HasSubstr("prediction correspondences"));
@@ -92,18 +82,19 @@ TEST_F(AlignCommandTest, HumanSummaryByDefault) {
 TEST_F(AlignCommandTest, BadArgumentsAreUsageOrRuntimeErrors) {
   // "learned" is accepted (issue #11); without its model file it is a runtime error naming the file.
   ASSERT_EQ(setenv("HOLOCAP_CORR_MODEL", "/nonexistent/corr.bin", 1), 0);
-  const CommandRun learned = Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --correspondences learned");
+  const CommandRun learned = RunHolocap(
+      "align --sequence " + sequence_ + " --frame 0 --to 1 --correspondences learned");
   unsetenv("HOLOCAP_CORR_MODEL");
   EXPECT_EQ(learned.exit_code, 1);
   EXPECT_THAT(learned.err, HasSubstr("/nonexistent/corr.bin"));
-  EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --correspondences magic").exit_code, 2);
-  EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0").exit_code, 2);  // --to missing
-  EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --backend gpu").exit_code, 2);
-  EXPECT_EQ(Holocap("align --sequence " + sequence_ + " --frame 0 --to 1 --schedule 3,2").exit_code, 2);
-  const CommandRun out_of_range = Holocap("align --sequence " + sequence_ + " --frame 0 --to 7");
+  EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --correspondences magic").exit_code, 2);
+  EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0").exit_code, 2);  // --to missing
+  EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --backend gpu").exit_code, 2);
+  EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --schedule 3,2").exit_code, 2);
+  const CommandRun out_of_range = RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 7");
   EXPECT_EQ(out_of_range.exit_code, 1);
   EXPECT_THAT(out_of_range.err, HasSubstr("--to 7"));
-  const CommandRun missing = Holocap("align --sequence /nonexistent/seq --frame 0 --to 1");
+  const CommandRun missing = RunHolocap("align --sequence /nonexistent/seq --frame 0 --to 1");
   EXPECT_EQ(missing.exit_code, 1);
   EXPECT_THAT(missing.err, HasSubstr("/nonexistent/seq"));
 }

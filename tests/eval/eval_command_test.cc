@@ -23,19 +23,8 @@ namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 using nlohmann::json;
 
-struct CommandRun {
-  int exit_code;
-  std::string out;
-  std::string err;
-};
-
-CommandRun Holocap(const std::string& args) {
-  testing::ScratchDir dir("holocap-eval-cli");
-  const std::string bin = HOLOCAP_EXECUTABLE;
-  const std::string cmd = bin + " " + args + " >" + (dir / "out").string() + " 2>" + (dir / "err").string();
-  const int status = std::system(cmd.c_str());
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, testing::ReadFile(dir / "out"), testing::ReadFile(dir / "err")};
-}
+using testing::CommandRun;
+using testing::RunHolocap;
 
 constexpr int kFrames = 3;
 
@@ -101,8 +90,8 @@ class EvalCommandTest : public ::testing::Test {
 
 TEST_F(EvalCommandTest, GroundTruthAgainstItselfScoresZeroAndFullCompleteness) {
   ASSERT_NO_FATAL_FAILURE(WriteOutput(scratch_ / "out", 0.0));
-  const CommandRun r = Holocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 4000", Path("seq"),
-                                           Path("out"), Path("eval.json")));
+  const CommandRun r = RunHolocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 4000", Path("seq"),
+                                              Path("out"), Path("eval.json")));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json j = json::parse(testing::ReadFile(Path("eval.json")));
   ASSERT_EQ(j["frames"].size(), static_cast<size_t>(kFrames));
@@ -117,8 +106,8 @@ TEST_F(EvalCommandTest, GroundTruthAgainstItselfScoresZeroAndFullCompleteness) {
 
 TEST_F(EvalCommandTest, TwoMillimetreOffsetScoresTwoMillimetres) {
   ASSERT_NO_FATAL_FAILURE(WriteOutput(scratch_ / "out", 0.002));
-  const CommandRun r = Holocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 4000", Path("seq"),
-                                           Path("out"), Path("eval.json")));
+  const CommandRun r = RunHolocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 4000", Path("seq"),
+                                              Path("out"), Path("eval.json")));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json j = json::parse(testing::ReadFile(Path("eval.json")));
   EXPECT_EQ(j["format"], "holocap-eval");
@@ -146,8 +135,8 @@ TEST_F(EvalCommandTest, RigidlyMovedTrajectoryHasZeroAteAndRpe) {
   std::vector<TimedPose> est;
   for (const TimedPose& p : GroundTruthPoses()) est.push_back({p.timestamp_s, offset * p.world_T_sensor});
   ASSERT_OK(WriteTumTrajectory(est, Path("est.txt")));
-  const CommandRun r = Holocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 500 --trajectory {}",
-                                           Path("seq"), Path("out"), Path("eval.json"), Path("est.txt")));
+  const CommandRun r = RunHolocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 500 --trajectory {}",
+                                              Path("seq"), Path("out"), Path("eval.json"), Path("est.txt")));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json j = json::parse(testing::ReadFile(Path("eval.json")));
   ASSERT_TRUE(j["trajectory"].is_object());
@@ -162,25 +151,27 @@ TEST_F(EvalCommandTest, BadManifestAndMissingMeshExitOneNamingTheField) {
   ASSERT_NO_FATAL_FAILURE(WriteOutput(scratch_ / "out", 0.0));
   testing::WriteFile(Path("out/manifest.json"),
                      R"({"format":"holocap-meshes","version":1,"fps":30,"frames":[{"frame":0,"file":7}]})");
-  CommandRun r = Holocap(fmt::format("eval --sequence {} --meshes {}", Path("seq"), Path("out")));
+  CommandRun r = RunHolocap(fmt::format("eval --sequence {} --meshes {}", Path("seq"), Path("out")));
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("manifest.json: frames[0].file: expected a string"));
 
   testing::WriteFile(Path("out/manifest.json"),
                      R"({"format":"holocap-meshes","version":1,"fps":30,"frames":[{"frame":0,"file":"mesh/gone.ply"}]})");
-  r = Holocap(fmt::format("eval --sequence {} --meshes {}", Path("seq"), Path("out")));
+  r = RunHolocap(fmt::format("eval --sequence {} --meshes {}", Path("seq"), Path("out")));
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("frames[0].file"));
   EXPECT_THAT(r.err, HasSubstr("gone.ply"));
 
   testing::WriteFile(Path("out/manifest.json"),
                      R"({"format":"holocap-meshes","version":1,"fps":30,"frames":[{"frame":9,"file":"mesh/000000.ply"}]})");
-  r = Holocap(fmt::format("eval --sequence {} --meshes {}", Path("seq"), Path("out")));
+  r = RunHolocap(fmt::format("eval --sequence {} --meshes {}", Path("seq"), Path("out")));
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("frames[0].frame: 9 is not a frame"));
 
-  EXPECT_EQ(Holocap(fmt::format("eval --sequence {}", Path("seq"))).exit_code, 2);  // neither --meshes nor --trajectory
-  EXPECT_EQ(Holocap(fmt::format("eval --sequence {} --meshes {} --samples 0", Path("seq"), Path("out"))).exit_code, 2);
+  EXPECT_EQ(RunHolocap(
+      fmt::format("eval --sequence {}", Path("seq"))).exit_code, 2);  // neither --meshes nor --trajectory
+  EXPECT_EQ(RunHolocap(
+      fmt::format("eval --sequence {} --meshes {} --samples 0", Path("seq"), Path("out"))).exit_code, 2);
 }
 
 // A fixed rig (no trajectory): one depth camera 2 m in front of the sphere, and an output that
@@ -234,8 +225,8 @@ TEST(EvalObservedSurfaceTest, CompletenessIsSplitIntoTheSurfaceTheRigObservesAnd
   }
   ASSERT_OK(WriteMeshManifest(manifest, (dir / "out/manifest.json").string()));
 
-  const CommandRun r = Holocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 6000",
-                                           (dir / "seq").string(), (dir / "out").string(),
+  const CommandRun r = RunHolocap(fmt::format("eval --sequence {} --meshes {} --json {} --samples 6000",
+                                              (dir / "seq").string(), (dir / "out").string(),
                                            (dir / "eval.json").string()));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json j = json::parse(testing::ReadFile(dir / "eval.json"));

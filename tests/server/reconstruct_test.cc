@@ -33,12 +33,9 @@ namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 
 int Holocap(const std::string& args, std::string* err = nullptr) {
-  testing::ScratchDir log("holocap-reconstruct-log");
-  const std::string cmd =
-      (testing::BinaryDir() / "bin/holocap").string() + " " + args + " >/dev/null 2>" + (log / "err").string();
-  const int status = std::system(cmd.c_str());
-  if (err) *err = testing::ReadFile(log / "err");
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  const testing::CommandRun r = testing::RunHolocap(args);
+  if (err) *err = r.err;
+  return r.exit_code;
 }
 
 std::string SmallRig() { return (testing::SourceDir() / "configs/rig/studio8-small.yaml").string(); }

@@ -26,12 +26,9 @@ namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 
 int Holocap(const std::string& args, std::string* err = nullptr) {
-  testing::ScratchDir log("holocap-scan-log");
-  const std::string cmd =
-      (testing::BinaryDir() / "bin/holocap").string() + " " + args + " >/dev/null 2>" + (log / "err").string();
-  const int status = std::system(cmd.c_str());
-  if (err) *err = testing::ReadFile(log / "err");
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  const testing::CommandRun r = testing::RunHolocap(args);
+  if (err) *err = r.err;
+  return r.exit_code;
 }
 
 // A one-sensor rig: bar 2 of the small studio (320×288 depth, 1.3 m high, 2 m from the centre).

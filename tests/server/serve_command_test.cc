@@ -18,19 +18,11 @@ namespace {
 using ::testing::HasSubstr;
 using ::testing::Not;
 
-struct ServeRun {
-  int exit_code;
-  std::string out, err;
-};
+using ServeRun = holocap::testing::CommandRun;
 
+// `timeout 30 holocap serve --port 0 ARGS` with `env` before it.
 ServeRun Serve(const std::string& args, const std::string& env = "env -u HOLOCAP_TOKEN") {
-  holocap::testing::ScratchDir dir("holocap-serve-cli");
-  const std::string bin = (holocap::testing::BinaryDir() / "bin/holocap").string();
-  const std::string cmd = env + " timeout 30 " + bin + " serve --port 0 " + args + " >" + (dir / "out").string() +
-                          " 2>" + (dir / "err").string();
-  const int status = std::system(cmd.c_str());
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, holocap::testing::ReadFile(dir / "out"),
-          holocap::testing::ReadFile(dir / "err")};
+  return holocap::testing::RunHolocap("serve --port 0 " + args, env + " timeout 30");
 }
 
 TEST(ServeCommandTest, SampleWithFramesLimitExitsZero) {

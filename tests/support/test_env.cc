@@ -1,5 +1,7 @@
 #include "support/test_env.h"
 
+#include <sys/wait.h>
+
 #include <cstdlib>
 #include <fstream>
 #include <random>
@@ -53,6 +55,14 @@ std::string ReadFile(const fs::path& path) {
   std::stringstream ss;
   ss << in.rdbuf();
   return ss.str();
+}
+
+CommandRun RunHolocap(const std::string& args, const std::string& prefix) {
+  ScratchDir dir("holocap-cli-run");
+  const std::string cmd = (prefix.empty() ? "" : prefix + " ") + (BinaryDir() / "bin/holocap").string() + " " + args +
+                          " >" + (dir / "out").string() + " 2>" + (dir / "err").string();
+  const int status = std::system(cmd.c_str());
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, ReadFile(dir / "out"), ReadFile(dir / "err")};
 }
 
 }  // namespace holocap::testing

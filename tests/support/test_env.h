@@ -55,4 +55,15 @@ class ScratchDir {
 void WriteFile(const std::filesystem::path& path, const std::string& text);
 std::string ReadFile(const std::filesystem::path& path);
 
+// One run of the holocap CLI: its exit code (-1 when a signal ended it) and what it printed.
+struct CommandRun {
+  int exit_code = -1;
+  std::string out;
+  std::string err;
+};
+
+// Runs BinaryDir()/bin/holocap with `args` through the shell, stdout and stderr captured.
+// `prefix` goes before the binary: environment assignments ("HOLOCAP_TOKEN=x"), `timeout 30`.
+CommandRun RunHolocap(const std::string& args, const std::string& prefix = "");
+
 }  // namespace holocap::testing

@@ -44,7 +44,8 @@ if(ARAVIS_FOUND)
 endif()
 pkg_check_modules(LIBUSB IMPORTED_TARGET libusb-1.0)
 target_sources(holocap_capture PRIVATE source/usb_source.cc  # the protocol; tested with scripted transports
-  source/uvc_stream.cc source/uvc_payload_assembler.cc source/uvc_format.cc)
+  source/uvc_stream.cc source/uvc_payload_assembler.cc source/uvc_format.cc
+  source/uvc_probe_commit.cc source/uvc_clock.cc source/device_listing.cc)
 if(LIBUSB_FOUND)
   target_sources(holocap_capture PRIVATE source/libusb_transport.cc)
   target_link_libraries(holocap_capture PRIVATE PkgConfig::LIBUSB)
@@ -56,5 +57,5 @@ endif()
 if(LIBUSB_FOUND)
   list(APPEND CAPTURE_DEVICE_DEFINES HOLOCAP_CAPTURE_USB)
 endif()
-set_source_files_properties(source/source_factory.cc source/usb_source.cc PROPERTIES
+set_source_files_properties(source/source_factory.cc source/usb_source.cc source/device_listing.cc PROPERTIES
   COMPILE_DEFINITIONS "${CAPTURE_DEVICE_DEFINES}")

@@ -1,5 +1,6 @@
 // UsbTransport over libusb 1.0: synchronous bulk reads, or asynchronous isochronous transfers;
-// hotplug callbacks where supported. All libusb events of a transport (transfer completions,
+// hotplug callbacks where supported; control transfers (UVC probe/commit) synchronous with
+// libusb_control_transfer, a STALL (LIBUSB_ERROR_PIPE) reported as kDeviceError. All libusb events of a transport (transfer completions,
 // hotplug) are handled on the thread that calls Next() / TakeHotplugEvents() / Close(): there
 // is no event thread, so the callbacks need no locks beyond the hotplug list's.
 //
@@ -226,7 +227,23 @@ class LibusbTransport final : public UsbTransport {
     else if (r == LIBUSB_ERROR_NO_DEVICE) t.result = UsbTransfer::Result::kNoDevice;
     else if (r != 0 && r != LIBUSB_ERROR_TIMEOUT) t.result = UsbTransfer::Result::kError;
     else t.data.assign(buffer_.begin(), buffer_.begin() + got);
+    t.received = std::chrono::steady_clock::now();
     return t;
+  }
+
+  Result<int> Control(const UsbControlRequest& q, std::span<uint8_t> data) override {
+    if (handle_ == nullptr) return NotFoundError("USB control transfer: no device open");
+    if (data.size() > 0xffff) return InvalidArgumentError("USB control transfer: more than 65535 bytes");
+    const int r = libusb_control_transfer(handle_, q.request_type, q.request, q.value, q.index, data.data(),
+                                          static_cast<uint16_t>(data.size()),
+                                          static_cast<unsigned>(std::max<int64_t>(1, q.timeout.count())));
+    if (r >= 0) return r;
+    const std::string what =
+        fmt::format("control request 0x{:02x} (bmRequestType 0x{:02x}, wValue 0x{:04x}, wIndex {}) to {}", q.request,
+                    q.request_type, q.value, q.index, name_);
+    if (r == LIBUSB_ERROR_PIPE) return DeviceError(what + ": STALL (the device refused the request)");
+    if (r == LIBUSB_ERROR_TIMEOUT) return DeadlineExceededError(what + ": timed out");
+    return LibusbStatus(r, what);
   }
 
   std::vector<UsbHotplugEvent> TakeHotplugEvents() override {
@@ -287,6 +304,7 @@ class LibusbTransport final : public UsbTransport {
       return;
     }
     UsbTransfer out;
+    out.received = std::chrono::steady_clock::now();
     if (t->status == LIBUSB_TRANSFER_COMPLETED) {
       out.packets.resize(static_cast<size_t>(t->num_iso_packets));
       for (int i = 0; i < t->num_iso_packets; ++i) {
@@ -346,11 +364,27 @@ class LibusbTransport final : public UsbTransport {
       info.vid = desc.idVendor;
       info.pid = desc.idProduct;
       libusb_device_handle* h = nullptr;
-      if (read_serial && desc.iSerialNumber != 0 && libusb_open(d, &h) == 0) {
+      if (read_serial && (desc.iSerialNumber != 0 || desc.iProduct != 0) && libusb_open(d, &h) == 0) {
         unsigned char buf[256];
-        const int n = libusb_get_string_descriptor_ascii(h, desc.iSerialNumber, buf, sizeof buf);
+        int n = desc.iSerialNumber == 0 ? 0 : libusb_get_string_descriptor_ascii(h, desc.iSerialNumber, buf, sizeof buf);
         if (n > 0) info.serial.assign(reinterpret_cast<char*>(buf), static_cast<size_t>(n));
+        n = desc.iProduct == 0 ? 0 : libusb_get_string_descriptor_ascii(h, desc.iProduct, buf, sizeof buf);
+        if (n > 0) info.product.assign(reinterpret_cast<char*>(buf), static_cast<size_t>(n));
         libusb_close(h);
+      }
+      // A VideoStreaming interface (class 0x0e, subclass 0x02) in the active or first config.
+      libusb_config_descriptor* cfg = nullptr;
+      if (read_serial && libusb_get_active_config_descriptor(d, &cfg) != 0) {
+        cfg = nullptr;
+        if (libusb_get_config_descriptor(d, 0, &cfg) != 0) cfg = nullptr;  // unconfigured
+      }
+      if (cfg != nullptr) {
+        for (int i = 0; i < cfg->bNumInterfaces && !info.uvc_streaming; ++i)
+          for (int a = 0; a < cfg->interface[i].num_altsetting; ++a) {
+            const libusb_interface_descriptor& alt = cfg->interface[i].altsetting[a];
+            if (alt.bInterfaceClass == LIBUSB_CLASS_VIDEO && alt.bInterfaceSubClass == 0x02) info.uvc_streaming = true;
+          }
+        libusb_free_config_descriptor(cfg);
       }
     }
     info.bus = libusb_get_bus_number(d);

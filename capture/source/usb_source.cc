@@ -59,6 +59,7 @@ void UsbSource::Stop() {
 }
 
 int64_t UsbSource::StampNs(const UvcPayloadAssembler::Frame& f) {
+  if (f.host_ns != 0) return f.host_ns;  // the SCR clock fit (uvc_clock.h)
   if (f.has_pts) return static_cast<int64_t>(f.pts) * 1000;
   return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
       .count();

@@ -8,8 +8,10 @@
 // `reset_after` failed transfers in a row, removal and reconnection on arrival. The URI keys and
 // their defaults are in docs/formats.md ("rig.yaml source").
 //
-// A frame's stamp is its PTS in µs of the device clock (×1000 ns); without a PTS, the host's
-// steady clock at assembly. Colour pairs with the depth frame whose stamp is nearest, within half
+// A frame's stamp: when the stream's payloads carry an SCR, the host steady-clock time of its
+// PTS through a least-squares fit of the device clock (uvc_clock.h; before the fit has 16
+// samples, its first payload's receive time); else its PTS in µs of the device clock (×1000
+// ns); without either, the host's steady clock at assembly. Colour pairs with the depth frame whose stamp is nearest, within half
 // a period (`fps` of the depth URI, default 30); a depth frame without one has no colour.
 //
 // Health: frames / incomplete / disconnects / reconnects / connected are the depth stream's;

@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <memory>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -26,6 +27,10 @@ struct UsbDeviceInfo {
   std::string serial;  // may be empty when it cannot be read
   int bus = 0;
   int address = 0;
+  // An interface of class 0x0e (video) subclass 0x02 (VideoStreaming) in the active (else the
+  // first) configuration: a UVC camera's streaming interface.
+  bool uvc_streaming = false;
+  std::string product;  // iProduct, may be empty
 };
 
 enum class UsbTransferType { kBulk, kIsochronous };
@@ -68,6 +73,20 @@ struct UsbTransfer {
   Result result = Result::kCompleted;
   std::vector<uint8_t> data;         // bulk: one payload
   std::vector<UsbIsoPacket> packets;  // isochronous: the transfer's packets in order
+  // When the host got it (steady clock; the completion callback or the end of the bulk read).
+  // Unset (epoch): the caller takes its own now(). The SCR clock fit pairs it with the device
+  // clock (uvc_clock.h).
+  std::chrono::steady_clock::time_point received{};
+};
+
+// A control transfer on endpoint 0 (USB 2.0 §9.3): bmRequestType bit 7 set = device to host
+// (`data` is filled), clear = host to device (`data` is sent).
+struct UsbControlRequest {
+  uint8_t request_type = 0;
+  uint8_t request = 0;
+  uint16_t value = 0;
+  uint16_t index = 0;
+  std::chrono::milliseconds timeout{1000};
 };
 
 struct UsbHotplugEvent {
@@ -94,6 +113,10 @@ class UsbTransport {
   // The next transfer, or kTimedOut after `timeout`; kNoDevice once the device is gone.
   virtual UsbTransfer Next(std::chrono::milliseconds timeout) = 0;
   virtual std::vector<UsbHotplugEvent> TakeHotplugEvents() = 0;
+  // A control transfer to the open device: the bytes transferred (device to host: at most
+  // data.size(), the device may send fewer), kDeviceError naming the request on a STALL
+  // (the device refused it), kNotFound when the device is gone, kDeadlineExceeded on a timeout.
+  virtual Result<int> Control(const UsbControlRequest& request, std::span<uint8_t> data) = 0;
 };
 
 // libusb 1.0: synchronous bulk reads, or asynchronous isochronous transfers (N in flight of K

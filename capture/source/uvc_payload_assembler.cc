@@ -28,7 +28,18 @@ void UvcPayloadAssembler::Reset() {
   cause_ = Cause::kNone;
 }
 
-void UvcPayloadAssembler::Feed(std::span<const uint8_t> p, std::vector<Frame>* done) {
+bool UvcPayloadAssembler::ParseScr(std::span<const uint8_t> p, uint32_t* stc, uint16_t* sof) {
+  if (p.size() < 2 || p[0] < 2 || p[0] > p.size() || (p[1] & 0x08) == 0) return false;
+  const size_t at = (p[1] & 0x04) != 0 ? 6 : 2;
+  if (p[0] < at + 6) return false;
+  std::memcpy(stc, p.data() + at, 4);
+  uint16_t s = 0;
+  std::memcpy(&s, p.data() + at + 4, 2);
+  *sof = s & 0x7ff;
+  return true;
+}
+
+void UvcPayloadAssembler::Feed(std::span<const uint8_t> p, std::vector<Frame>* done, int64_t received_ns) {
   if (p.empty()) {
     ++counters_["uvc_empty_packets"];
     return;
@@ -52,6 +63,7 @@ void UvcPayloadAssembler::Feed(std::span<const uint8_t> p, std::vector<Frame>* d
   if (in_frame_ && fid != fid_) Finish(/*by_toggle=*/true, done);  // FID toggled without EOF
   fid_ = fid;
   if (!in_frame_ && data.empty() && !eof && !err) return;  // header-only filler between frames
+  if (!in_frame_) frame_.received_ns = received_ns;
   in_frame_ = true;
   if (has_pts && hlen >= 6 && !frame_.has_pts) {
     frame_.has_pts = true;

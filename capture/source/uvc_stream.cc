@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <thread>
+#include <type_traits>
 
 namespace holocap::capture {
 namespace {
@@ -25,7 +26,8 @@ bool ParseHex16(const std::string& s, uint16_t* out) {
 
 Result<UvcStreamOptions> ParseUvcStreamOptions(const SourceUri& uri, int width, int height, bool color) {
   HOLOCAP_RETURN_IF_ERROR(uri.CheckKnownParams({"endpoint", "transfer", "max_payload", "transfers", "packets", "alt",
-                                                "reset_after", "fps", "format"}));
+                                                "reset_after", "fps", "format", "probe", "format_index", "frame_index",
+                                                "interval", "probe_len", "clock_window"}));
   UvcStreamOptions o;
   // target: vid:pid[:serial]
   const std::string& t = uri.target;
@@ -69,6 +71,39 @@ Result<UvcStreamOptions> ParseUvcStreamOptions(const SourceUri& uri, int width, 
   if (o.format == UvcFormat::kYuyv && width % 2 != 0)
     return InvalidArgumentError(
         fmt::format("source '{}': YUYV needs an even colour width (the rig says {})", uri.text, width));
+  HOLOCAP_ASSIGN_OR_RETURN(o.probe, uri.BoolParam("probe", true));
+  HOLOCAP_ASSIGN_OR_RETURN(int64_t fmt_index, uri.IntParam("format_index", 1));
+  HOLOCAP_ASSIGN_OR_RETURN(int64_t frame_index, uri.IntParam("frame_index", 1));
+  HOLOCAP_ASSIGN_OR_RETURN(int64_t interval, uri.IntParam("interval", 0));
+  HOLOCAP_ASSIGN_OR_RETURN(int64_t probe_len, uri.IntParam("probe_len", 0));
+  HOLOCAP_ASSIGN_OR_RETURN(int64_t clock_window, uri.IntParam("clock_window", 2048));
+  if (fmt_index < 1 || fmt_index > 255)
+    return InvalidArgumentError(fmt::format(
+        "source '{}': format_index={} is not a UVC bFormatIndex (1..255; `lsusb -v` lists the device's "
+        "VS_FORMAT_* descriptors in order, the first is 1)",
+        uri.text, fmt_index));
+  if (frame_index < 1 || frame_index > 255)
+    return InvalidArgumentError(fmt::format(
+        "source '{}': frame_index={} is not a UVC bFrameIndex (1..255; the VS_FRAME_* descriptor of the rig's size "
+        "under the chosen format, the first is 1)",
+        uri.text, frame_index));
+  if (interval < 0 || interval > 0xffffffffLL)
+    return InvalidArgumentError(fmt::format(
+        "source '{}': interval={} must be a dwFrameInterval in 100 ns units (333333 for 30 fps), or left out for "
+        "1e7 / fps",
+        uri.text, interval));
+  if (probe_len != 0 && probe_len != 26 && probe_len != 34 && probe_len != 48)
+    return InvalidArgumentError(fmt::format(
+        "source '{}': probe_len={} must be 26 (UVC 1.0), 34 (1.1) or 48 (1.5), or left out to try 48, 34, 26",
+        uri.text, probe_len));
+  if (clock_window < 2 || clock_window > (1 << 20))
+    return InvalidArgumentError(
+        fmt::format("source '{}': clock_window={} must be in [2, 1048576] SCR samples", uri.text, clock_window));
+  o.format_index = static_cast<int>(fmt_index);
+  o.frame_index = static_cast<int>(frame_index);
+  o.interval = interval > 0 ? static_cast<uint32_t>(interval) : static_cast<uint32_t>(std::llround(1e7 / o.fps));
+  o.probe_len = static_cast<size_t>(probe_len);
+  o.clock_window = static_cast<size_t>(clock_window);
   o.endpoint = static_cast<uint8_t>(ep);
   o.max_payload = static_cast<size_t>(mp);
   o.reset_after = static_cast<int>(ra);
@@ -84,7 +119,8 @@ UvcStream::UvcStream(std::string uri_text, UvcStreamOptions options, std::unique
     : uri_(std::move(uri_text)),
       o_(std::move(options)),
       transport_(std::move(transport)),
-      assembler_(UvcExactFrameBytes(o_.format, o_.width, o_.height), UvcMaxFrameBytes(o_.format, o_.width, o_.height)) {}
+      assembler_(UvcExactFrameBytes(o_.format, o_.width, o_.height), UvcMaxFrameBytes(o_.format, o_.width, o_.height)),
+      clock_(o_.clock_window) {}
 
 bool UvcStream::Matches(const UsbDeviceInfo& d) const {
   return d.vid == o_.vid && d.pid == o_.pid && (o_.serial.empty() || d.serial == o_.serial);
@@ -104,7 +140,37 @@ Result<UsbStreamConfig> UvcStream::ChooseConfig() {
   c.max_payload = o_.max_payload;
   c.transfers = o_.transfers;
   c.packets = o_.packets;
-  if (!iso) return c;
+  // UVC probe/commit before any alternate setting but 0 is selected (UVC 1.5 §4.3.1.1).
+  size_t payload_bytes = 0;  // the negotiated dwMaxPayloadTransferSize; 0: none
+  if (o_.probe) {
+    UvcProbeCommit::Request want;
+    want.format_index = static_cast<uint8_t>(o_.format_index);
+    want.frame_index = static_cast<uint8_t>(o_.frame_index);
+    want.frame_interval = o_.interval;
+    want.length = o_.probe_len;
+    HOLOCAP_ASSIGN_OR_RETURN(UvcProbeControl got, UvcProbeCommit::Negotiate(want, info.interface_number, transport_.get()));
+    const size_t exact = UvcExactFrameBytes(o_.format, o_.width, o_.height);
+    if (exact > 0 && got.max_video_frame_size > 0 && got.max_video_frame_size < exact)
+      return InvalidArgumentError(fmt::format(
+          "the device negotiated frames of at most {} bytes (dwMaxVideoFrameSize) but {}x{} {} needs {}: pick the "
+          "frame_index= of a {}x{} frame (`lsusb -v`, VS_FRAME_*) or fix the rig's size",
+          got.max_video_frame_size, o_.width, o_.height, UvcFormatName(o_.format), exact, o_.width, o_.height));
+    payload_bytes = got.max_payload_transfer_size;
+    std::lock_guard lock(mu_);
+    negotiated_ = got;
+    // Variable-size formats (MJPEG): the device's bound replaces the worst-case guess.
+    if (exact == 0 && got.max_video_frame_size > 0) assembler_.set_max_bytes(got.max_video_frame_size);
+    stats_.counters["uvc_frame_interval_100ns"] = got.frame_interval;
+    stats_.counters["uvc_max_video_frame_bytes"] = got.max_video_frame_size;
+    stats_.counters["uvc_max_payload_bytes"] = got.max_payload_transfer_size;
+    stats_.counters["uvc_probe_len"] = static_cast<int64_t>(got.length);
+    if (got.clock_frequency > 0) stats_.counters["uvc_clock_hz"] = got.clock_frequency;
+  }
+  // Bulk: one read holds a whole payload.
+  if (!iso) {
+    c.max_payload = std::max(c.max_payload, payload_bytes);
+    return c;
+  }
   if (info.iso_alt_bytes.empty())
     return NotFoundError(fmt::format("endpoint 0x{:02x} is isochronous but no alternate setting of interface {} has it",
                                      o_.endpoint, info.interface_number));
@@ -118,11 +184,14 @@ Result<UsbStreamConfig> UvcStream::ChooseConfig() {
     c.packet_bytes = it->second;
     return c;
   }
-  // The bandwidth: a frame's bytes (MJPEG: as much as YUYV, its worst case) at fps, spread
-  // over the bus's service intervals, plus one payload header per interval.
+  // The negotiated payload size (one payload per packet), or without a negotiation the
+  // bandwidth: a frame's bytes (MJPEG: as much as YUYV, its worst case) at fps, spread over the
+  // bus's service intervals, plus one payload header per interval.
   const double frame_bytes = static_cast<double>(o_.width) * o_.height * 2;
-  const int need = static_cast<int>(std::ceil(frame_bytes * o_.fps / std::max(1, info.intervals_per_second))) +
-                   static_cast<int>(kUvcHeaderBytes);
+  const int need = payload_bytes > 0 ? static_cast<int>(std::min<size_t>(payload_bytes, 1 << 30))
+                                     : static_cast<int>(std::ceil(frame_bytes * o_.fps /
+                                                                  std::max(1, info.intervals_per_second))) +
+                                           static_cast<int>(kUvcHeaderBytes);
   std::vector<std::pair<int, int>> alts = info.iso_alt_bytes;
   std::sort(alts.begin(), alts.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
   auto fit = std::find_if(alts.begin(), alts.end(), [&](const auto& a) { return a.second >= need; });
@@ -160,6 +229,8 @@ Status UvcStream::Open() {
     ready_.clear();
     std::lock_guard lock(mu_);
     assembler_.Reset();
+    clock_.Reset();
+    clock_seen_ = false;
     stats_.connected = true;
     stats_.counters["usb_isochronous"] = config_.type == UsbTransferType::kIsochronous ? 1 : 0;
     stats_.counters["usb_alt_setting"] = config_.alt_setting;
@@ -197,12 +268,33 @@ Status UvcStream::Restart() {
   }
   ready_.clear();
   HOLOCAP_RETURN_IF_ERROR(transport_->Reset());
+  {
+    std::lock_guard lock(mu_);
+    clock_.Reset();
+    clock_seen_ = false;
+  }
+  // A reset device forgot the committed format: negotiate again.
+  HOLOCAP_ASSIGN_OR_RETURN(config_, ChooseConfig());
   return transport_->StartStream(config_);
 }
 
 void UvcStream::Process(const UsbTransfer& t) {
+  const int64_t received =
+      (t.received == std::chrono::steady_clock::time_point{} ? std::chrono::steady_clock::now() : t.received)
+          .time_since_epoch()
+          .count();
+  static_assert(std::is_same_v<std::chrono::steady_clock::duration, std::chrono::nanoseconds>);
+  auto feed = [&](std::span<const uint8_t> p) {
+    uint32_t stc = 0;
+    uint16_t sof = 0;
+    if (UvcPayloadAssembler::ParseScr(p, &stc, &sof)) {
+      clock_.AddSample(stc, received);
+      clock_seen_ = true;
+    }
+    assembler_.Feed(p, &done_, received);
+  };
   if (t.packets.empty()) {
-    assembler_.Feed(t.data, &done_);
+    feed(t.data);
   } else {
     ++stats_.counters["usb_iso_transfers"];
     for (const UsbIsoPacket& p : t.packets) {
@@ -211,10 +303,19 @@ void UvcStream::Process(const UsbTransfer& t) {
         assembler_.MarkLost(UvcPayloadAssembler::Cause::kLostPacket);
         continue;
       }
-      assembler_.Feed(p.data, &done_);
+      feed(p.data);
     }
   }
-  for (UvcPayloadAssembler::Frame& f : done_) ready_.push_back(std::move(f));
+  for (UvcPayloadAssembler::Frame& f : done_) {
+    if (clock_seen_) {
+      // The PTS through the clock fit; until it has enough samples, the first payload's
+      // receive time (host clock either way, so stamps do not jump between clocks).
+      std::optional<int64_t> h = f.has_pts ? clock_.ToHost(f.pts) : std::nullopt;
+      f.host_ns = h ? *h : f.received_ns;
+      if (h) ++stats_.counters["uvc_clock_mapped_frames"];
+    }
+    ready_.push_back(std::move(f));
+  }
   done_.clear();
 }
 

@@ -13,12 +13,15 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 
 #include "capture/source/source_uri.h"
 #include "capture/source/usb_transport.h"
+#include "capture/source/uvc_clock.h"
 #include "capture/source/uvc_format.h"
 #include "capture/source/uvc_payload_assembler.h"
+#include "capture/source/uvc_probe_commit.h"
 
 namespace holocap::capture {
 
@@ -35,10 +38,17 @@ struct UvcStreamOptions {
   UvcFormat format = UvcFormat::kMono16;
   int width = 0, height = 0;
   double fps = 30;  // for the isochronous bandwidth and for pairing colour with depth
+  // UVC probe/commit: bFormatIndex, bFrameIndex (1-based, as `lsusb -v` lists them),
+  // dwFrameInterval in 100 ns units (default 1e7 / fps), the block length (0: 48, 34, 26).
+  bool probe = true;
+  int format_index = 1, frame_index = 1;
+  uint32_t interval = 0;
+  size_t probe_len = 0;
+  size_t clock_window = 2048;  // SCR samples in the clock fit
 };
 
 // usb:<vid>:<pid>[:<serial>][?endpoint=&transfer=&max_payload=&transfers=&packets=&alt=&
-// reset_after=&fps=&format=] for a stream of width x height (format: mono16 for depth; yuyv or
+// reset_after=&fps=&format=&probe=&format_index=&frame_index=&interval=&probe_len=&clock_window=] for a stream of width x height (format: mono16 for depth; yuyv or
 // mjpeg for colour). kInvalidArgument naming the URI.
 Result<UvcStreamOptions> ParseUvcStreamOptions(const SourceUri& uri, int width, int height, bool color);
 
@@ -63,12 +73,17 @@ class UvcStream {
   };
   Stats stats() const;
   const UvcStreamOptions& options() const { return o_; }
+  // What the last probe/commit settled on (probe=0: nothing).
+  std::optional<UvcProbeControl> negotiated() const {
+    std::lock_guard lock(mu_);
+    return negotiated_;
+  }
   const std::string& uri() const { return uri_; }
 
  private:
   bool Matches(const UsbDeviceInfo& d) const;
   Result<UsbStreamConfig> ChooseConfig();
-  Status Restart();  // Reset(), then StartStream again
+  Status Restart();  // Reset(), then probe/commit and StartStream again
   void Lose();
   void Process(const UsbTransfer& t);  // under mu_
 
@@ -84,6 +99,9 @@ class UvcStream {
   std::vector<UvcPayloadAssembler::Frame> done_;  // scratch
   mutable std::mutex mu_;                         // guards the members below
   UvcPayloadAssembler assembler_;
+  UvcClock clock_;
+  bool clock_seen_ = false;  // a payload had an SCR since the last (re)start
+  std::optional<UvcProbeControl> negotiated_;
   Stats stats_;
 };
 

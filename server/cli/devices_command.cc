@@ -1,10 +1,13 @@
-// `holocap devices [--json]`: the OpenCL platforms and devices, with the default marked.
+// `holocap devices [--cameras] [--json]`: the OpenCL platforms and devices, with the default
+// marked; with --cameras also the capture devices (Aravis, USB; capture/source/device_listing.h)
+// with the `source:` URI of each.
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
 #include <cstdio>
 
+#include "capture/source/device_listing.h"
 #include "core/cl/context.h"
 #include "server/cli/command.h"
 
@@ -21,11 +24,41 @@ class DevicesCommand final : public Command {
  public:
   explicit DevicesCommand(CLI::App& app)
       : Command(app.add_subcommand("devices", "List OpenCL platforms and devices; * marks the default")) {
-    subcommand_->add_flag("--json", json_, "Print a JSON array instead of a table");
+    subcommand_->add_flag("--json", json_, "Print JSON instead of a table (with --cameras: {opencl, cameras, notes})");
+    subcommand_->add_flag("--cameras", cameras_,
+                          "Also list capture devices (Aravis, USB) with the source: URI to paste into rig.yaml");
+  }
+
+  static nlohmann::json CamerasJson(const capture::DeviceListing& l) {
+    nlohmann::json out = nlohmann::json::array();
+    for (const capture::CaptureDeviceInfo& d : l.devices)
+      out.push_back({{"kind", d.kind}, {"id", d.id}, {"vendor", d.vendor}, {"model", d.model}, {"serial", d.serial},
+                     {"address", d.address}, {"protocol", d.protocol}, {"uvc", d.uvc}, {"uri", d.uri}});
+    return out;
+  }
+
+  static void PrintCameras(const capture::DeviceListing& l) {
+    std::printf("capture devices:\n");
+    if (l.devices.empty()) std::printf("  none\n");
+    for (const capture::CaptureDeviceInfo& d : l.devices) {
+      if (d.kind == "usb")
+        std::printf("  usb    %s  %s%s, %s, %s\n", d.id.c_str(), d.model.empty() ? "" : (d.model + ", ").c_str(),
+                    d.serial.empty() ? "no serial" : ("serial " + d.serial).c_str(), d.address.c_str(),
+                    d.uvc ? "UVC video streaming" : "no UVC streaming interface");
+      else
+        std::printf("  aravis %s  %s %s, serial %s, %s, %s\n", d.id.c_str(), d.vendor.c_str(), d.model.c_str(),
+                    d.serial.c_str(), d.address.c_str(), d.protocol.c_str());
+      std::printf("         source: %s\n", d.uri.c_str());
+    }
+    for (const std::string& n : l.notes) std::printf("  (%s)\n", n.c_str());
   }
 
   Status Run(const GlobalOptions& global) override {
-    HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl::DeviceInfo> devices, cl::ListDevices());
+    Result<std::vector<cl::DeviceInfo>> listed = cl::ListDevices();
+    if (!listed.ok() && !cameras_) return listed.status();
+    std::vector<cl::DeviceInfo> devices = listed.ok() ? *listed : std::vector<cl::DeviceInfo>{};
+    capture::DeviceListing cams;
+    if (cameras_) cams = capture::ListCaptureDevices();
     int selected = -1;
     if (!devices.empty()) {
       if (global.device >= 0) {
@@ -47,7 +80,17 @@ class DevicesCommand final : public Command {
                        {"device_version", d.device_version}, {"driver_version", d.driver_version},
                        {"int64_atomics", d.int64_atomics}, {"fp64", d.fp64}});
       }
-      std::printf("%s\n", out.dump(2).c_str());
+      if (cameras_) {
+        nlohmann::json all = {{"opencl", out}, {"cameras", CamerasJson(cams)}, {"notes", cams.notes}};
+        std::printf("%s\n", all.dump(2).c_str());
+      } else {
+        std::printf("%s\n", out.dump(2).c_str());
+      }
+      return OkStatus();
+    }
+    if (cameras_) PrintCameras(cams);
+    if (devices.empty() && cameras_) {
+      std::printf("no OpenCL devices%s\n", listed.ok() ? "" : (": " + listed.status().message()).c_str());
       return OkStatus();
     }
     if (devices.empty()) {
@@ -73,6 +116,7 @@ class DevicesCommand final : public Command {
 
  private:
   bool json_ = false;
+  bool cameras_ = false;
 };
 
 }  // namespace

@@ -11,6 +11,11 @@ if(ARAVIS_FOUND)
 endif()
 # USB colour (YUYV, MJPEG) through scripted transports (scripted_usb_transport.h).
 target_sources(capture_test PRIVATE uvc_color_test.cc)
+# UVC probe/commit with scripted control transfers, the SCR clock fit, the device listing.
+target_sources(capture_test PRIVATE uvc_probe_commit_test.cc uvc_clock_test.cc device_listing_test.cc)
+if(ARAVIS_FOUND)
+  set_source_files_properties(device_listing_test.cc PROPERTIES COMPILE_DEFINITIONS HOLOCAP_TEST_ARAVIS)
+endif()
 target_link_libraries(capture_test PRIVATE opencv_imgproc)
 # The USB protocol objects and their tests once more with AddressSanitizer (LeakSanitizer on): a
 # removal, reset or hotplug must not leak or touch freed transfers. The instrumented objects
@@ -23,8 +28,11 @@ if(LIBUSB_FOUND)
     ${PROJECT_SOURCE_DIR}/capture/source/uvc_stream.cc
     ${PROJECT_SOURCE_DIR}/capture/source/uvc_payload_assembler.cc
     ${PROJECT_SOURCE_DIR}/capture/source/uvc_format.cc
+    ${PROJECT_SOURCE_DIR}/capture/source/uvc_probe_commit.cc
+    ${PROJECT_SOURCE_DIR}/capture/source/uvc_clock.cc
     ${PROJECT_SOURCE_DIR}/capture/source/libusb_transport.cc)
-  add_executable(usb_asan_test usb_source_test.cc uvc_color_test.cc ${USB_ASAN_SOURCES})
+  add_executable(usb_asan_test usb_source_test.cc uvc_color_test.cc uvc_probe_commit_test.cc uvc_clock_test.cc
+                 ${USB_ASAN_SOURCES})
   target_compile_definitions(usb_asan_test PRIVATE HOLOCAP_CAPTURE_USB)
   target_compile_options(usb_asan_test PRIVATE -fsanitize=address -fno-omit-frame-pointer)
   target_link_options(usb_asan_test PRIVATE -fsanitize=address)

@@ -1,12 +1,19 @@
 // A UsbTransport that plays a script: what Next() returns, hotplug events, whether the device
-// is present, the endpoint's descriptor; and counts what the source asked of it. For the usb:
-// source tests (usb_source_test.cc, uvc_color_test.cc).
+// is present, the endpoint's descriptor, the answers to control transfers; and counts what the
+// source asked of it. For the usb: source tests (usb_source_test.cc, uvc_color_test.cc,
+// uvc_probe_commit_test.cc, uvc_clock_test.cc).
+//
+// Control transfers: `on_control` answers them when set; else the device takes every SET_CUR
+// and answers a GET_CUR with the last block set for that selector (a UVC device that accepts
+// any proposal unchanged, and leaves the sizes at 0).
 #pragma once
 
 #include <gtest/gtest.h>
 
 #include <cstring>
 #include <deque>
+#include <functional>
+#include <map>
 #include <memory>
 
 #include "capture/source/usb_transport.h"
@@ -23,6 +30,13 @@ struct UsbScript {
   int opens = 0, closes = 0, resets = 0, streams = 0;
   bool open = false;
   UsbStreamConfig last_config;
+  struct Control {
+    UsbControlRequest request;
+    std::vector<uint8_t> data;  // sent (host to device) or answered (device to host)
+  };
+  std::vector<Control> controls;  // every control transfer, in order
+  std::function<Result<int>(const UsbControlRequest&, std::span<uint8_t>)> on_control;
+  std::map<uint16_t, std::vector<uint8_t>> control_state;  // the default device: wValue → last SET_CUR
 };
 
 class ScriptedUsbTransport final : public UsbTransport {
@@ -30,7 +44,7 @@ class ScriptedUsbTransport final : public UsbTransport {
   explicit ScriptedUsbTransport(std::shared_ptr<UsbScript> s) : s_(std::move(s)) {}
   std::vector<UsbDeviceInfo> Enumerate() override {
     if (!s_->present) return {{0x1234, 0x0001, "OTHER", 1, 2}};
-    return {{0x1234, 0x0001, "OTHER", 1, 2}, {0x2bc5, 0x0401, "AY42", 1, 7}};
+    return {{0x1234, 0x0001, "OTHER", 1, 2}, {0x2bc5, 0x0401, "AY42", 1, 7, /*uvc_streaming=*/true, "Depth Bar"}};
   }
   Status Open(const UsbDeviceInfo& d) override {
     if (!s_->present) return NotFoundError("gone");
@@ -63,6 +77,25 @@ class ScriptedUsbTransport final : public UsbTransport {
     UsbTransfer t = std::move(s_->transfers.front());
     s_->transfers.pop_front();
     return t;
+  }
+  Result<int> Control(const UsbControlRequest& q, std::span<uint8_t> data) override {
+    if (!s_->open) return NotFoundError("control transfer: no device open");
+    const bool in = (q.request_type & 0x80) != 0;
+    Result<int> r = 0;
+    if (s_->on_control) {
+      r = s_->on_control(q, data);
+    } else if (!in) {
+      s_->control_state[q.value].assign(data.begin(), data.end());
+      r = static_cast<int>(data.size());
+    } else {
+      const std::vector<uint8_t>& b = s_->control_state[q.value];
+      const size_t n = std::min(b.size(), data.size());
+      std::copy(b.begin(), b.begin() + n, data.begin());
+      r = static_cast<int>(n);
+    }
+    const size_t logged = in ? (r.ok() ? static_cast<size_t>(*r) : 0) : data.size();
+    s_->controls.push_back({q, std::vector<uint8_t>(data.begin(), data.begin() + std::min(logged, data.size()))});
+    return r;
   }
   std::vector<UsbHotplugEvent> TakeHotplugEvents() override {
     std::vector<UsbHotplugEvent> out(s_->hotplug.begin(), s_->hotplug.end());

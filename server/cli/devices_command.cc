@@ -88,9 +88,9 @@ class DevicesCommand final : public Command {
       }
       return OkStatus();
     }
-    if (cameras_) PrintCameras(cams);
     if (devices.empty() && cameras_) {
       std::printf("no OpenCL devices%s\n", listed.ok() ? "" : (": " + listed.status().message()).c_str());
+      PrintCameras(cams);
       return OkStatus();
     }
     if (devices.empty()) {
@@ -111,6 +111,7 @@ class DevicesCommand final : public Command {
                   d.device_version.c_str(), d.driver_version.c_str(), d.int64_atomics ? "yes" : "no");
     }
     std::printf("* default device; choose another with --device N or HOLOCAP_DEVICE=N\n");
+    if (cameras_) PrintCameras(cams);
     return OkStatus();
   }
 

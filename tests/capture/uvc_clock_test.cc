@@ -59,13 +59,13 @@ constexpr int kPayloads = 16;  // per frame
 // A payload with a 12-byte header: FID, EOF, PTS and SCR (STC + SOF).
 std::vector<uint8_t> ScrPayload(int fid, bool eof, uint32_t pts, uint32_t stc, uint16_t sof, const uint8_t* d,
                                 size_t n) {
-  std::vector<uint8_t> p(12, 0);
+  std::vector<uint8_t> p(12 + n, 0);
   p[0] = 12;
   p[1] = static_cast<uint8_t>((fid & 1) | (eof ? 0x02 : 0) | 0x04 | 0x08);
   std::memcpy(&p[2], &pts, 4);
   std::memcpy(&p[6], &stc, 4);
   std::memcpy(&p[10], &sof, 2);
-  p.insert(p.end(), d, d + n);
+  if (n > 0) std::memcpy(&p[12], d, n);
   return p;
 }
 

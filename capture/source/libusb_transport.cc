@@ -234,6 +234,19 @@ class LibusbTransport final : public UsbTransport {
   Result<int> Control(const UsbControlRequest& q, std::span<uint8_t> data) override {
     if (handle_ == nullptr) return NotFoundError("USB control transfer: no device open");
     if (data.size() > 0xffff) return InvalidArgumentError("USB control transfer: more than 65535 bytes");
+    // A request to an interface (UVC probe/commit) needs it claimed, and uvcvideo detached
+    // (auto-detach happens on the claim): usbfs would claim it implicitly, but not from a bound
+    // kernel driver.
+    if ((q.request_type & 0x1f) == LIBUSB_RECIPIENT_INTERFACE && claimed_ != (q.index & 0xff)) {
+      if (streaming_)
+        return InvalidArgumentError(fmt::format("control request to interface {} of {} while interface {} streams",
+                                                q.index & 0xff, name_, claimed_));
+      if (claimed_ >= 0) libusb_release_interface(handle_, claimed_);
+      claimed_ = -1;
+      const int c = libusb_claim_interface(handle_, q.index & 0xff);
+      if (c != 0) return LibusbStatus(c, fmt::format("claiming interface {} of {}", q.index & 0xff, name_));
+      claimed_ = q.index & 0xff;
+    }
     const int r = libusb_control_transfer(handle_, q.request_type, q.request, q.value, q.index, data.data(),
                                           static_cast<uint16_t>(data.size()),
                                           static_cast<unsigned>(std::max<int64_t>(1, q.timeout.count())));

@@ -475,6 +475,9 @@ TEST(LibusbTransportTest, EnumeratesAndReportsAMissingDeviceByUri) {
   iso.type = UsbTransferType::kIsochronous;
   EXPECT_EQ((*t)->StartStream(iso).code(), StatusCode::kNotFound);
   EXPECT_EQ((*t)->Next(Ms(1)).result, UsbTransfer::Result::kNoDevice);
+  std::vector<uint8_t> probe(48, 0);
+  UsbControlRequest get_cur{0xa1, 0x81, 0x0100, 1};
+  EXPECT_EQ((*t)->Control(get_cur, probe).status().code(), StatusCode::kNotFound);
   (*t)->Close();
   for (const char* uri : {"usb:ffff:fffe:NOPE", "usb:ffff:fffe:NOPE?transfer=iso&transfers=8&packets=64"}) {
     SensorSourceSpec spec;

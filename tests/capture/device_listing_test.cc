@@ -1,16 +1,22 @@
 // The capture-device listing (device_listing.h): USB devices from a scripted transport's
 // Enumerate() as usb: URIs that open through UsbSource, and Aravis' in-process fake camera
 // (arv_enable_interface("Fake")) listed with the aravis: URI that opens and streams through the
-// source factory.
+// source factory; and `holocap devices --cameras [--json]` printing the same listing.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <sys/wait.h>
+
 #include <algorithm>
+#include <cstdlib>
+#include <nlohmann/json.hpp>
+#include <set>
 
 #include "capture/source/device_listing.h"
 #include "capture/source/source_factory.h"
 #include "capture/source/usb_source.h"
 #include "scripted_usb_transport.h"
+#include "support/test_env.h"
 
 namespace holocap::capture {
 namespace {
@@ -49,6 +55,41 @@ TEST(DeviceListingTest, UsbDevicesAreListedWithAUriThatOpens) {
   ASSERT_TRUE(src.ok()) << src.status().message();
   ASSERT_TRUE((*src)->Start().ok());
   EXPECT_EQ(script->opens, 1);
+}
+
+TEST(DeviceListingTest, TheCliPrintsTheSameListingAsTextAndJson) {
+  namespace fs = std::filesystem;
+  testing::ScratchDir dir("holocap-devices-cli");
+  const fs::path build = std::getenv("HOLOCAP_BINARY_DIR") != nullptr
+                             ? testing::BinaryDir()
+                             : fs::read_symlink("/proc/self/exe").parent_path().parent_path();
+  auto run = [&](const std::string& args) {
+    const std::string cmd = (build / "bin/holocap").string() + " devices " + args + " >" + (dir / "out").string() +
+                            " 2>" + (dir / "err").string();
+    const int status = std::system(cmd.c_str());
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << args << ": " << testing::ReadFile(dir / "err");
+    return testing::ReadFile(dir / "out");
+  };
+  const DeviceListing here = ListCaptureDevices();
+  std::set<std::string> want;
+  for (const CaptureDeviceInfo& d : here.devices)
+    if (d.protocol != "Fake") want.insert(d.uri);  // this process may have the Fake interface enabled
+  const nlohmann::json j = nlohmann::json::parse(run("--cameras --json"));
+  ASSERT_TRUE(j.contains("opencl") && j.contains("cameras") && j.contains("notes")) << j.dump();
+  std::set<std::string> got;
+  for (const auto& c : j["cameras"]) {
+    const std::string uri = c["uri"], kind = c["kind"];
+    EXPECT_EQ(uri.rfind(kind + ":", 0), 0u) << uri;
+    EXPECT_TRUE(ParseSourceUri(uri).ok()) << uri;
+    got.insert(uri);
+  }
+  EXPECT_EQ(got, want);
+  EXPECT_EQ(j["notes"].size(), here.notes.size());
+  const std::string text = run("--cameras");
+  EXPECT_NE(text.find("capture devices:"), std::string::npos) << text;
+  for (const std::string& uri : want) EXPECT_NE(text.find("source: " + uri), std::string::npos) << uri;
+  // Without --cameras the OpenCL listing alone, as before.
+  EXPECT_EQ(run("").find("capture devices:"), std::string::npos);
 }
 
 #ifdef HOLOCAP_TEST_ARAVIS  // tests/capture/CMakeLists.txt: Aravis 0.8 was found

@@ -1,7 +1,7 @@
 // A UsbTransport that plays a script: what Next() returns, hotplug events, whether the device
 // is present, the endpoint's descriptor, the answers to control transfers; and counts what the
 // source asked of it. For the usb: source tests (usb_source_test.cc, uvc_color_test.cc,
-// uvc_probe_commit_test.cc, uvc_clock_test.cc).
+// uvc_probe_commit_test.cc, uvc_clock_test.cc, device_listing_test.cc).
 //
 // Control transfers: `on_control` answers them when set; else the device takes every SET_CUR
 // and answers a GET_CUR with the last block set for that selector (a UVC device that accepts

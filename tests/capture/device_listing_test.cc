@@ -5,7 +5,6 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
-#include <sys/wait.h>
 
 #include <algorithm>
 #include <cstdlib>
@@ -58,17 +57,10 @@ TEST(DeviceListingTest, UsbDevicesAreListedWithAUriThatOpens) {
 }
 
 TEST(DeviceListingTest, TheCliPrintsTheSameListingAsTextAndJson) {
-  namespace fs = std::filesystem;
-  testing::ScratchDir dir("holocap-devices-cli");
-  const fs::path build = std::getenv("HOLOCAP_BINARY_DIR") != nullptr
-                             ? testing::BinaryDir()
-                             : fs::read_symlink("/proc/self/exe").parent_path().parent_path();
-  auto run = [&](const std::string& args) {
-    const std::string cmd = (build / "bin/holocap").string() + " devices " + args + " >" + (dir / "out").string() +
-                            " 2>" + (dir / "err").string();
-    const int status = std::system(cmd.c_str());
-    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << args << ": " << testing::ReadFile(dir / "err");
-    return testing::ReadFile(dir / "out");
+  auto run = [](const std::string& args) {
+    const testing::CommandRun r = testing::RunHolocap("devices " + args);
+    EXPECT_EQ(r.exit_code, 0) << args << ": " << r.err;
+    return r.out;
   };
   const DeviceListing here = ListCaptureDevices();
   std::set<std::string> want;

@@ -16,7 +16,8 @@ set(CAPTURE_SIMULATOR_SOURCES
   simulator/simulate_sequence.cc
   simulator/studio8_rig.cc
   simulator/studio_simulator.cc
-  simulator/subject.cc)
+  simulator/subject.cc
+  simulator/surface_visibility.cc)
 # Live capture (issue #9): sensor sources by URI (replay:, sim:, aravis:, usb:), the frame
 # synchroniser and the crash-safe recorder.
 set(CAPTURE_LIVE_SOURCES
@@ -44,7 +45,8 @@ if(ARAVIS_FOUND)
 endif()
 pkg_check_modules(LIBUSB IMPORTED_TARGET libusb-1.0)
 target_sources(holocap_capture PRIVATE source/usb_source.cc  # the protocol; tested with scripted transports
-  source/uvc_stream.cc source/uvc_payload_assembler.cc source/uvc_format.cc)
+  source/uvc_stream.cc source/uvc_payload_assembler.cc source/uvc_format.cc
+  source/uvc_probe_commit.cc source/uvc_clock.cc source/device_listing.cc)
 if(LIBUSB_FOUND)
   target_sources(holocap_capture PRIVATE source/libusb_transport.cc)
   target_link_libraries(holocap_capture PRIVATE PkgConfig::LIBUSB)
@@ -56,5 +58,5 @@ endif()
 if(LIBUSB_FOUND)
   list(APPEND CAPTURE_DEVICE_DEFINES HOLOCAP_CAPTURE_USB)
 endif()
-set_source_files_properties(source/source_factory.cc source/usb_source.cc PROPERTIES
+set_source_files_properties(source/source_factory.cc source/usb_source.cc source/device_listing.cc PROPERTIES
   COMPILE_DEFINITIONS "${CAPTURE_DEVICE_DEFINES}")

@@ -11,7 +11,7 @@ namespace {
 
 constexpr char kMagic[4] = {'H', 'C', 'M', 'S'};
 constexpr uint32_t kVersion = 1;
-constexpr uint32_t kFlagNormals = 1, kFlagColors = 2;
+constexpr uint32_t kFlagNormals = 1, kFlagColors = 2, kFlagUvs = 4;
 
 }  // namespace
 
@@ -27,7 +27,9 @@ std::string EncodeMeshMessage(const MeshMessage& m) {
   StoreLe<uint32_t>(m.mesh.faces, out.data() + 28);
   StoreLe<uint32_t>(static_cast<uint32_t>(m.mesh.bytes.size()), out.data() + 32);
   StoreLe<uint32_t>(static_cast<uint32_t>(m.texture.size()), out.data() + 36);
-  StoreLe<uint32_t>((m.mesh.has_normals ? kFlagNormals : 0) | (m.mesh.has_colors ? kFlagColors : 0), out.data() + 40);
+  StoreLe<uint32_t>((m.mesh.has_normals ? kFlagNormals : 0) | (m.mesh.has_colors ? kFlagColors : 0) |
+                        (m.mesh.has_uvs ? kFlagUvs : 0),
+                    out.data() + 40);
   out += m.mesh.bytes;
   out += m.texture;
   return out;
@@ -49,6 +51,7 @@ Result<MeshMessage> DecodeMeshMessage(std::string_view in) {
   const uint32_t flags = LoadLe<uint32_t>(in.data() + 40);
   m.mesh.has_normals = flags & kFlagNormals;
   m.mesh.has_colors = flags & kFlagColors;
+  m.mesh.has_uvs = flags & kFlagUvs;
   if (kMeshMessageHeaderBytes + geometry + texture != in.size())
     return DataLossError(fmt::format("mesh message: geometry_bytes {} + texture_bytes {} + header {} != {} bytes",
                                      geometry, texture, kMeshMessageHeaderBytes, in.size()));

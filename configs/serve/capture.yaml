@@ -39,6 +39,7 @@ reconstruct:              # the producer of meshes (see demo.yaml for every key)
   pipeline_config: ""     # configs/pipeline/reconstruct.yaml ("": defaults)
   texture: true           # bake the atlas and stream it as a JPEG (false or left out: vertex colour)
   texture_quality: 85     # the atlas JPEG's quality, 1-100
+  max_triangles: 50000    # simplify each streamed mesh to this budget (0: the pipeline config's)
 
 gateway:
   port: 8080

@@ -25,6 +25,9 @@ reconstruct:              # the producer: a replay of meshes, or the non-rigid P
                           #   A textured 270k-triangle mesh is 3.3 MB .drc + 1.0 MB JPEG: raise
                           #   ring.slot_bytes (8388608), else such frames go out in vertex colour
   texture_quality: 85     # the atlas JPEG's quality, 1-100
+  max_triangles: 50000    # with sequence: simplify each streamed mesh to this budget (0: the
+                          #   pipeline config's output.max_triangles); a textured 50k-triangle
+                          #   frame is well under ring.slot_bytes
 
 gateway:                  # HTTP + WebSocket (docs/stream-protocol.md)
   port: 8080              # 0: a free port, chosen once and kept across gateway restarts

@@ -87,6 +87,11 @@ class ReconstructWorkerCommand final : public Command {
     subcommand_->add_option("--texture-quality", texture_quality_, "JPEG quality of the streamed atlas")
         ->check(CLI::Range(1, 100))
         ->capture_default_str();
+    subcommand_->add_option("--max-triangles", max_triangles_,
+                            "With --sequence/--capture-ring: simplify each mesh to this many triangles "
+                            "(0: the pipeline config's output.max_triangles)")
+        ->check(CLI::Range(0, 100000000))
+        ->capture_default_str();
     subcommand_->add_option("--stall-ms", stall_ms_,
                             "With --sequence: stop heartbeats when one frame takes longer than this")
         ->check(CLI::Range(1, 3600000))
@@ -176,6 +181,8 @@ class ReconstructWorkerCommand final : public Command {
     if (!config.ok()) return config.status().WithContext("--pipeline-config");
     // --texture decides, whatever the pipeline config's output.texture says.
     HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(texture_ ? "output.texture=true" : "output.texture=false"));
+    if (max_triangles_ > 0)
+      HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(fmt::format("output.max_triangles={}", max_triangles_)));
     HOLOCAP_ASSIGN_OR_RETURN(ReconstructOptions options, ParseReconstructOptions(config->root()));
     HOLOCAP_ASSIGN_OR_RETURN(cl::Context ctx, cl::Context::Create({.device_index = global.device}));
     HOLOCAP_ASSIGN_OR_RETURN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(),
@@ -329,6 +336,7 @@ class ReconstructWorkerCommand final : public Command {
   int stall_ms_ = 30000;
   bool texture_ = false;
   int texture_quality_ = 85;
+  int max_triangles_ = 0;
   int standby_fd_ = -1;
   std::string ring_;
   std::string meshes_;

@@ -228,6 +228,10 @@ Status SupervisorLoop::Prepare() {
     rec.args.push_back(config_.texture ? "true" : "false");
     rec.args.push_back("--texture-quality");
     rec.args.push_back(std::to_string(config_.texture_quality));
+    if (config_.max_triangles > 0) {
+      rec.args.push_back("--max-triangles");
+      rec.args.push_back(std::to_string(config_.max_triangles));
+    }
   }
   if (config_.loop) rec.args.push_back("--loop");
 

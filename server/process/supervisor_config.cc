@@ -85,7 +85,8 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
   }
   HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode rec,
                            Section(root, "reconstruct", {"meshes", "sequence", "source", "pipeline_config", "fps",
-                                                         "loop", "position_bits", "texture", "texture_quality"}));
+                                                         "loop", "position_bits", "texture", "texture_quality",
+                                                         "max_triangles"}));
   if (rec.IsMap()) {
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "meshes", &c.meshes));
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "sequence", &c.sequence));
@@ -114,6 +115,8 @@ Result<SupervisorConfig> LoadSupervisorConfig(const std::string& path) {
     HOLOCAP_RETURN_IF_ERROR(Read(rec, "texture", &c.texture));
     HOLOCAP_RETURN_IF_ERROR(
         ReadInt(rec, "texture_quality", 1, 100, &c.texture_quality, "the atlas JPEG quality; 85 is usual"));
+    HOLOCAP_RETURN_IF_ERROR(ReadInt(rec, "max_triangles", 0, 100000000, &c.max_triangles,
+                                    "0 keeps the pipeline config's budget; 50000 suits a live stream"));
   }
   HOLOCAP_ASSIGN_OR_RETURN(const ConfigNode cap, Section(root, "capture", {"rig", "fps", "frame_slot_bytes",
                                                                             "frame_slots", "stats_interval_ms"}));

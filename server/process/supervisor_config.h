@@ -42,6 +42,9 @@ struct SupervisorConfig {
   // and a mesh too large for the atlas (kResourceExhausted) would fail the frame.
   bool texture = false;
   int texture_quality = 85;
+  // With sequence or source: capture: > 0 simplifies each streamed mesh to this many triangles
+  // (the Pipeline's output.max_triangles); 0: the pipeline config's.
+  int max_triangles = 0;
 
   // capture: the capture worker (issue #9), on when `capture_rig` is set: a CaptureSession over the
   // rig's source: maps, publishing each frame set into the frame ring and its counters into the

@@ -25,6 +25,7 @@
 #include <regex>
 #include <thread>
 
+#include "server/gateway/atlas_jpeg.h"
 #include "server/gateway/draco_mesh_codec.h"
 #include "server/gateway/stream_header.h"
 #include "server/ipc/shm_ring.h"
@@ -99,6 +100,8 @@ TEST(SupervisorConfigTest, DemoConfigLoadsAndErrorsNameFileLineAndKey) {
   EXPECT_EQ(demo.port, 8080);
   EXPECT_EQ(demo.bind, "127.0.0.1");
   EXPECT_EQ(demo.ring_slots, 8u);
+  EXPECT_TRUE(demo.texture);
+  EXPECT_EQ(demo.max_triangles, 50000);
 
   holocap::testing::ScratchDir dir("holocap-supervisor-config");
   auto error_for = [&](const std::string& text) {
@@ -118,6 +121,12 @@ TEST(SupervisorConfigTest, DemoConfigLoadsAndErrorsNameFileLineAndKey) {
   EXPECT_THAT(range.message(), HasSubstr("0 picks a free port"));
   const Status timeout = error_for("supervisor: {heartbeat_ms: 500, heartbeat_timeout_ms: 600}\n");
   EXPECT_THAT(timeout.message(), HasSubstr("at least twice heartbeat_ms"));
+  const Status quality = error_for("format: holocap-serve\nreconstruct:\n  texture_quality: 101\n");
+  EXPECT_THAT(quality.message(), HasSubstr("bad.yaml:3:"));
+  EXPECT_THAT(quality.message(), HasSubstr("reconstruct.texture_quality"));
+  const Status budget = error_for("format: holocap-serve\nreconstruct: {max_triangles: -5}\n");
+  EXPECT_THAT(budget.message(), HasSubstr("reconstruct.max_triangles"));
+  EXPECT_THAT(budget.message(), HasSubstr("50000"));
   const Status format = error_for("format: holocap-sequence\n");
   EXPECT_THAT(format.message(), HasSubstr("holocap-serve"));
   EXPECT_EQ(LoadSupervisorConfig((dir / "missing.yaml").string()).status().code(), StatusCode::kNotFound);
@@ -241,9 +250,10 @@ TEST(SupervisorTest, ServeWithConfigRunsTheSupervisedProcesses) {
   EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << serve.Logs();
 }
 
-// The reconstruct worker on the real Pipeline (reconstruct.sequence): a 2-frame simulated take
-// of the small studio is reconstructed in the worker process, and the client decodes the
-// subject (CesiumMan, about 1.5 m tall) from the stream.
+// The reconstruct worker on the real Pipeline (reconstruct.sequence), textured as the shipped serve
+// configs run it: a 2-frame simulated take of the small studio is reconstructed in the worker
+// process, simplified to the live budget and textured; the client decodes the subject (CesiumMan,
+// about 1.5 m tall) with its corner UVs from the stream, and the atlas JPEG after it.
 TEST(SupervisorTest, ReconstructWorkerStreamsPipelineMeshesOfASequence) {
   holocap::testing::ScratchDir dir("holocap-supervisor-pipeline");
   const std::string bin = (holocap::testing::BinaryDir() / "bin/holocap").string();
@@ -256,8 +266,9 @@ TEST(SupervisorTest, ReconstructWorkerStreamsPipelineMeshesOfASequence) {
   const uint16_t port = FreePort();
   std::string config = TestConfig(ring_name, port, dir / "status.json");
   config = std::regex_replace(config, std::regex("reconstruct: \\{fps: 30\\}"),
-                              "reconstruct: {sequence: " + seq + ", loop: false}");
+                              "reconstruct: {sequence: " + seq + ", loop: false, texture: true, max_triangles: 20000}");
   config = std::regex_replace(config, std::regex("start_timeout_ms: 15000"), "start_timeout_ms: 300000");
+  config = std::regex_replace(config, std::regex("slot_bytes: 1048576"), "slot_bytes: 4194304");  // demo.yaml's
   ASSERT_THAT(config, HasSubstr("sequence: "));
   holocap::testing::WriteFile(dir / "serve.yaml", config);
   SupervisorProcess sup(dir / "serve.yaml", dir.path());
@@ -287,7 +298,19 @@ TEST(SupervisorTest, ReconstructWorkerStreamsPipelineMeshesOfASequence) {
   ASSERT_OK_AND_ASSIGN(const TriangleMesh mesh,
                        DecodeDracoMesh(std::string_view(message).substr(kStreamHeaderBytes, h.geometry_bytes)));
   EXPECT_GT(mesh.vertices.size(), 500u);
-  EXPECT_EQ(mesh.colors.size(), mesh.vertices.size());
+  EXPECT_LE(mesh.triangles.size(), 20000u) << "reconstruct.max_triangles";
+  EXPECT_GT(mesh.triangles.size(), 10000u);
+  ASSERT_EQ(mesh.corner_uvs.size(), 3 * mesh.triangles.size()) << "a textured .drc carries corner UVs";
+  for (const Eigen::Vector2f& uv : mesh.corner_uvs)
+    ASSERT_TRUE(uv.x() >= 0 && uv.x() <= 1 && uv.y() >= 0 && uv.y() <= 1) << uv.transpose();
+  EXPECT_TRUE(mesh.colors.empty()) << "no vertex colour beside the atlas";
+  ASSERT_GT(h.texture_bytes, 0u);
+  ASSERT_OK_AND_ASSIGN(const ColorImage atlas,
+                       DecodeAtlasJpeg(std::string_view(message).substr(kStreamHeaderBytes + h.geometry_bytes)));
+  EXPECT_GE(atlas.width(), 256);
+  EXPECT_EQ(atlas.width(), atlas.height());
+  std::printf("textured frame: %zu triangles, .drc %u bytes, atlas %dx%d JPEG %u bytes\n", mesh.triangles.size(),
+              h.geometry_bytes, atlas.width(), atlas.height(), h.texture_bytes);
   float lo = 1e9f, hi = -1e9f;
   for (const Eigen::Vector3f& v : mesh.vertices) {
     lo = std::min(lo, v.y());

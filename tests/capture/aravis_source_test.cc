@@ -167,6 +167,7 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
         auto rec = Recorder::Create(dir / "take", {.name = "fake8", .fps = kFps}, rig);
         if (!session.ok() || !rec.ok()) return {{"error", 1}};
         int64_t warmup = 0, recorded = 0, missing = 0, excluded = 0;
+        double gaps_before = 0;  // frame-id gaps while the bars were still starting (not recorded)
         const auto t0 = std::chrono::steady_clock::now();
         CaptureCallbacks cb;
         cb.on_set = [&](SyncedSet&& s) {
@@ -175,6 +176,8 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
             ++warmup;  // bars still starting
             return;
           }
+          if (recorded == 0)
+            for (SensorSource* src : raw) gaps_before += src->health().counters["frame_id_gaps"];
           missing += static_cast<int64_t>(s.missing.size());
           excluded += static_cast<int64_t>(s.excluded.size());
           (*rec)->Submit(std::move(s.set));
@@ -209,20 +212,23 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
         for (const BarLiveStats& b : (*session)->Stats()) max_offset_ms = std::max(max_offset_ms, std::abs(b.offset_ns) / 1e6);
         return {{"recorded", recorded}, {"warmup", warmup}, {"missing", missing}, {"excluded", excluded},
                 {"valid", valid}, {"frames", reader.ok() ? (*reader)->info().frame_count : -1},
-                {"gaps", gaps}, {"failures", failures}, {"missing_packets", missing_packets},
+                {"gaps", gaps - gaps_before}, {"gaps_before", gaps_before}, {"failures", failures}, {"missing_packets", missing_packets},
                 {"resend_requests", resend}, {"completed", completed}, {"underruns", underruns}, {"stamp_gaps", stamp_gaps}, {"late", late}, {"off_slot", off_slot}, {"seconds", seconds},
                 {"max_offset_ms", max_offset_ms}};
       },
       &message);
   ASSERT_EQ(f.count("error"), 0u) << message;
   std::printf("fake GigE x8 at %.0f fps: %.0f sets recorded after %.0f warm-up sets in %.1f s; missing %.0f, excluded "
-              "%.0f, frame-id gaps %.0f; aravis n_completed_buffers %.0f, n_failures %.0f, n_missing_packets %.0f, "
+              "%.0f, frame-id gaps %.0f (%.0f more while starting); aravis n_completed_buffers %.0f, n_failures %.0f, n_missing_packets %.0f, "
               "n_resend_requests %.0f, n_underruns %.0f; camera-skipped periods (stamp gaps) %.0f, late frames %.0f, off-slot frames %.0f; last sync offsets within %.2f ms; sequence valid %.0f (%.0f frames)\n",
-              kFps, f.at("recorded"), f.at("warmup"), f.at("seconds"), f.at("missing"), f.at("excluded"), f.at("gaps"),
+              kFps, f.at("recorded"), f.at("warmup"), f.at("seconds"), f.at("missing"), f.at("excluded"), f.at("gaps"), f.at("gaps_before"),
               f.at("completed"), f.at("failures"), f.at("missing_packets"), f.at("resend_requests"),
               f.at("underruns"), f.at("stamp_gaps"), f.at("late"), f.at("off_slot"), f.at("max_offset_ms"), f.at("valid"), f.at("frames"));
   EXPECT_EQ(f.at("recorded"), 300);
-  // Nothing a camera numbered is lost (transport, Aravis, holocap): no frame-id gaps. A fake
+  // Nothing a camera numbered is lost (transport, Aravis, holocap) from the first recorded set on:
+  // no frame-id gaps. (While the eight cameras and streams are still starting, before any set is
+  // complete, a few frames can be lost on these 2 cores: 8 and 3 in 2 of 16 quiet runs, 0 in the
+  // recorded window of all 16; they are printed above, and not part of the recording.) A fake
   // camera that is descheduled skips periods without numbering them (it renders one frame per
   // wake-up); on this shared 2-core box that happens a few times per run (stamp gaps), and those
   // cells are missing or excluded; so are frames it stamped more than 1/4 period late (it stamps

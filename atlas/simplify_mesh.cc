@@ -92,4 +92,24 @@ Status SimplifyMesh(int64_t max_triangles, TriangleMesh* mesh, SimplifyReport* r
   return OkStatus();
 }
 
+int64_t DropCollapsedTriangles(TriangleMesh* mesh) {
+  const bool uvs = mesh->corner_uvs.size() == 3 * mesh->triangles.size();
+  size_t kept = 0;
+  for (size_t f = 0; f < mesh->triangles.size(); ++f) {
+    const Eigen::Vector3i& t = mesh->triangles[f];
+    const Eigen::Vector3f &a = mesh->vertices[t[0]], &b = mesh->vertices[t[1]], &c = mesh->vertices[t[2]];
+    if (a == b || b == c || a == c) continue;
+    if (kept != f) {
+      mesh->triangles[kept] = t;
+      if (uvs)
+        for (int k = 0; k < 3; ++k) mesh->corner_uvs[3 * kept + k] = mesh->corner_uvs[3 * f + k];
+    }
+    ++kept;
+  }
+  const int64_t removed = static_cast<int64_t>(mesh->triangles.size() - kept);
+  mesh->triangles.resize(kept);
+  if (uvs) mesh->corner_uvs.resize(3 * kept);
+  return removed;
+}
+
 }  // namespace holocap::atlas

@@ -27,4 +27,12 @@ struct SimplifyReport {
 // Drops texture fields (UVs of the old triangles no longer apply).
 Status SimplifyMesh(int64_t max_triangles, TriangleMesh* mesh, SimplifyReport* report = nullptr);
 
+// Removes the triangles with two corners at the same position (the same vertex, or two vertices
+// with bitwise equal coordinates: marching cubes makes them where the surface passes exactly
+// through a voxel corner, and decimation can keep them). Draco merges such corners and drops the
+// face, so a GLB or .drc would decode to fewer triangles than written. Keeps the order of the
+// others (and their corner_uvs when there are 3 per triangle); vertices are left as they are.
+// Returns how many were removed.
+int64_t DropCollapsedTriangles(TriangleMesh* mesh);
+
 }  // namespace holocap::atlas

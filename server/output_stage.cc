@@ -30,6 +30,9 @@ Status OutputStage::Run(const fusion::DeviceViews& views, const calib::Rig& rig,
                         std::map<std::string, double>* stage_ms) {
   if (mesh == nullptr) return InvalidArgumentError("OutputStage::Run: `mesh` is null");
   if (mesh->triangles.empty()) return OkStatus();
+  // Collapsed triangles would vanish in Draco (GLB, the stream) and leave counts that disagree.
+  atlas::DropCollapsedTriangles(mesh);
+  if (mesh->triangles.empty()) return OkStatus();
   std::map<std::string, double> local;
   StageTimer timer(*context_, stage_ms != nullptr ? stage_ms : &local);
   if (options_.max_triangles > 0) {

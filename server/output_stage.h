@@ -35,7 +35,8 @@ class OutputStage {
   // kInvalidArgument (options), kNotFound (the registry lacks atlas::EmbeddedKernels()).
   static Result<OutputStage> Create(cl::ProgramRegistry& registry, const OutputOptions& options);
 
-  // Simplifies and textures `mesh` in place (nothing for an empty mesh); adds "simplify" and
+  // Drops collapsed triangles (atlas::DropCollapsedTriangles), then simplifies and textures `mesh`
+  // in place (nothing for an empty mesh); adds "simplify" and
   // "atlas" times to `stage_ms` when given.
   Status Run(const fusion::DeviceViews& views, const calib::Rig& rig, TriangleMesh* mesh,
              std::map<std::string, double>* stage_ms = nullptr);

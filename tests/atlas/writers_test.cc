@@ -195,6 +195,44 @@ TEST(GlbWriterTest, DracoRoundTripKeepsGeometryUvsAndTheExactTexture) {
   }
 }
 
+// A triangle with two corners at one position (the same vertex, or a duplicate vertex at equal
+// coordinates) is removed, the others keep their order and corner UVs, and the GLB then decodes to
+// exactly the triangles the mesh has.
+TEST(GlbWriterTest, CollapsedTrianglesAreDroppedSoTheGlbDecodesToTheMeshCount) {
+  TriangleMesh m = TexturedSphere(20, 30);
+  const size_t n = m.triangles.size();
+  const TriangleMesh original = m;
+  const int a = m.triangles[0][0], b = m.triangles[0][1];
+  m.vertices.push_back(m.vertices[a]);  // a duplicate of vertex a at bitwise equal coordinates
+  if (!m.normals.empty()) m.normals.push_back(m.normals[a]);
+  if (!m.colors.empty()) m.colors.push_back(m.colors[a]);
+  const int dup = static_cast<int>(m.vertices.size()) - 1;
+  m.triangles.insert(m.triangles.begin() + 5, Eigen::Vector3i(a, dup, b));
+  m.corner_uvs.insert(m.corner_uvs.begin() + 15, {m.corner_uvs[0], m.corner_uvs[0], m.corner_uvs[1]});
+  m.triangles.emplace_back(b, b, a);
+  m.corner_uvs.insert(m.corner_uvs.end(), {m.corner_uvs[1], m.corner_uvs[1], m.corner_uvs[0]});
+  ASSERT_TRUE(m.textured());
+  EXPECT_EQ(DropCollapsedTriangles(&m), 2);
+  ASSERT_EQ(m.triangles.size(), n);
+  ASSERT_EQ(m.corner_uvs.size(), 3 * n);
+  for (size_t f = 0; f < n; ++f) {
+    ASSERT_EQ(m.triangles[f], original.triangles[f]) << f;
+    for (int k = 0; k < 3; ++k) ASSERT_EQ(m.corner_uvs[3 * f + k], original.corner_uvs[3 * f + k]);
+  }
+  EXPECT_EQ(DropCollapsedTriangles(&m), 0);
+
+  ASSERT_OK_AND_ASSIGN(std::vector<uint8_t> bytes, EncodeDracoGlb(m, {}));
+  const Glb g = ParseGlb(bytes);
+  const std::vector<uint8_t> drc =
+      BufferViewBytes(g, g.json["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"]["bufferView"]);
+  draco::DecoderBuffer buffer;
+  buffer.Init(reinterpret_cast<const char*>(drc.data()), drc.size());
+  draco::Decoder decoder;
+  auto decoded = decoder.DecodeMeshFromBuffer(&buffer);
+  ASSERT_TRUE(decoded.ok()) << decoded.status().error_msg_string();
+  EXPECT_EQ(decoded.value()->num_faces(), n);
+}
+
 TEST(GlbWriterTest, RejectsInconsistentMeshes) {
   TriangleMesh m = TexturedSphere(6, 8);
   m.corner_uvs.pop_back();

@@ -13,9 +13,11 @@ find_package(TinyGLTF REQUIRED)
 holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_SOURCES} ${SERVER_PROCESS_TEST_SOURCES} ${SERVER_LIVE_CAPTURE_TEST_SOURCES} ${SERVER_TEST_SUPPORT_SOURCES} DEPS holocap::server nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF
   SERIAL StreamServerTest.ConnectionLimit* StreamServerTest.IdleClient* StreamServerTest.StalledClient*
          StreamServerTest.ClientThatStopsReading* StreamServerTest.StopCloses*
-         ShmRingTest.WaitForNewer* SupervisorTest.* CaptureWorkerTest.*
+         ShmRingTest.WaitForNewer* SupervisorTest.SendsReady* SupervisorTest.ServeWithConfig*
+         SupervisorTest.KillNine* SupervisorTest.HungChild* CaptureWorkerTest.*
   HEAVY ReconstructTest.TexturedOutputBeatsVertexColourOnHeldOutViews ReconstructTest.ReconstructsASimulatedTakeAccurately
-        ScanTest.RecoversTrajectoryAndSurfaceOfARigidlyMovedSubject)
+        ScanTest.RecoversTrajectoryAndSurfaceOfARigidlyMovedSubject
+        SupervisorTest.ReconstructWorkerStreamsPipelineMeshesOfASequence)
 add_dependencies(server_test holocap)
 # Textured live stream (issue #8): the tests decode the atlas JPEG with cv::imdecode.
 target_link_libraries(server_test PRIVATE opencv_core opencv_imgcodecs)

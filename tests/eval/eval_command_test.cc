@@ -44,15 +44,9 @@ std::vector<TimedPose> GroundTruthPoses() {
   return poses;
 }
 
-// SEQ with one sensor whose frames are all dropped (no images needed), GT meshes and trajectory.
-void WriteSequence(const fs::path& dir) {
-  calib::Sensor s;
-  s.id = "bar0";
-  s.serial = "SIM-0000";
-  s.depth = CameraModel::Pinhole(64, 48, 50, 50, 32, 24);
-  s.color = CameraModel::Pinhole(64, 48, 50, 50, 32, 24);
-  calib::Rig rig;
-  rig.sensors.push_back(s);
+// SEQ of `rig` whose frames are all dropped (no images needed), with GT meshes, and with the GT
+// trajectory when `trajectory` (a moving-sensor take; without it the rig is fixed).
+void WriteSequence(const fs::path& dir, const calib::Rig& rig, bool trajectory) {
   capture::SequenceInfo info;
   info.name = "eval-test";
   info.fps = 30;
@@ -64,8 +58,20 @@ void WriteSequence(const fs::path& dir) {
     ASSERT_OK(writer->WriteFrameSet(set));
     ASSERT_OK(writer->WriteGroundTruthMesh(f, GroundTruth(f)));
   }
-  ASSERT_OK(writer->WriteGroundTruthTrajectory(GroundTruthPoses()));
+  if (trajectory) ASSERT_OK(writer->WriteGroundTruthTrajectory(GroundTruthPoses()));
   ASSERT_OK(writer->Finish());
+}
+
+// One small sensor, with the trajectory.
+void WriteSequence(const fs::path& dir) {
+  calib::Sensor s;
+  s.id = "bar0";
+  s.serial = "SIM-0000";
+  s.depth = CameraModel::Pinhole(64, 48, 50, 50, 32, 24);
+  s.color = CameraModel::Pinhole(64, 48, 50, 50, 32, 24);
+  calib::Rig rig;
+  rig.sensors.push_back(s);
+  WriteSequence(dir, rig, /*trajectory=*/true);
 }
 
 // OUT with manifest.json and one mesh per frame: the GT moved `offset_m` along its normals.
@@ -191,21 +197,7 @@ TEST(EvalObservedSurfaceTest, CompletenessIsSplitIntoTheSurfaceTheRigObservesAnd
   s.world_T_depth.translation() = camera;
   calib::Rig rig;
   rig.sensors.push_back(s);
-  capture::SequenceInfo info;
-  info.name = "eval-observed";
-  info.fps = 30;
-  {
-    ASSERT_OK_AND_ASSIGN(std::unique_ptr<capture::SequenceWriter> writer,
-                         capture::SequenceWriter::Create(dir / "seq", info, rig));
-    for (int f = 0; f < kFrames; ++f) {
-      capture::FrameSet set;
-      set.index = f;
-      set.rig_time_ns = f * 33'333'333;
-      ASSERT_OK(writer->WriteFrameSet(set));
-      ASSERT_OK(writer->WriteGroundTruthMesh(f, GroundTruth(f)));
-    }
-    ASSERT_OK(writer->Finish());
-  }
+  ASSERT_NO_FATAL_FAILURE(WriteSequence(dir / "seq", rig, /*trajectory=*/false));
   fs::create_directories(dir / "out/mesh");
   MeshManifest manifest;
   manifest.fps = 30;

@@ -18,6 +18,15 @@ option(HOLOCAP_BUILD_BENCHMARKS "Build the Google Benchmark binaries" ON)
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers)
 
+# Debug info is zlib-compressed in objects and binaries (gdb, addr2line and the sanitizers read it).
+# Uncompressed, the release and ASan trees of one CI run took 10.3 GB and filled a CI disk.
+include(CheckCXXCompilerFlag)
+check_cxx_compiler_flag(-gz HOLOCAP_HAVE_GZ)
+if(HOLOCAP_HAVE_GZ)
+  add_compile_options(-gz)
+  add_link_options(-gz)
+endif()
+
 # Third-party packages, all from Debian 12 (scripts/install-deps.sh).
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)

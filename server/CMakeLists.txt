@@ -24,9 +24,11 @@ set(SERVER_GATEWAY_SOURCES
   gateway/draco_mesh_codec.cc
   gateway/gateway_metrics.cc
   gateway/stream_server.cc
+  gateway/web_root.cc
   cli/serve_command.cc)
 set(SERVER_GATEWAY_DEPS draco::draco Eigen3::Eigen Boost::headers prometheus-cpp::core Threads::Threads)
-set_source_files_properties(cli/serve_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
+# The viewer's default folder is looked up in the source tree when run from elsewhere.
+set_source_files_properties(gateway/web_root.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 # simulate resolves its default rig and subject in the source tree when run from elsewhere.
 set_source_files_properties(cli/simulate_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 holocap_add_module(server
@@ -67,7 +69,6 @@ set(SERVER_PROCESS_SOURCES
   cli/supervise_command.cc
   cli/gateway_command.cc
   cli/reconstruct_worker_command.cc)
-set_source_files_properties(cli/gateway_command.cc PROPERTIES COMPILE_DEFINITIONS "HOLOCAP_SOURCE_DIR=\"${CMAKE_SOURCE_DIR}\"")
 target_sources(holocap_server PRIVATE ${SERVER_PROCESS_SOURCES})
 target_link_libraries(holocap_server PRIVATE PkgConfig::HOLOCAP_LIBSYSTEMD)
 

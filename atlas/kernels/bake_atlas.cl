@@ -1,5 +1,5 @@
 // The per-triangle atlas of algorithm.md §14: per-vertex view weights, then one work-item per
-// texel that blends every colour camera which sees the texel. Host twin: atlas/atlas_baker.cc;
+// pair square that blends, per texel, every colour camera which sees it. Host twin: atlas/atlas_baker.cc;
 // layout: atlas/atlas_layout.h; reference: tests/reference/atlas_reference.cc.
 
 // One depth + colour view (host twin AtlasView in atlas_baker.cc, 224 bytes).
@@ -98,12 +98,19 @@ __kernel void pack_rgba(__global const uchar* src, const int num_pixels, __globa
 // image: bilinear RGB there. Σ w_v c_v / Σ w_v, or, when Σ w_v ≤ min_weight, the barycentric blend
 // of the fused vertex colours (0xAABBGGRR; alpha 0 = none → grey 128). Squares past the last
 // triangle, and B of an odd last pair, are black. atlas: W·H RGB bytes. At most 32 views.
-// x is never formed: the camera maps are affine, so x's depth- and colour-camera coordinates are
-// the same barycentric blend of the corners' (p = P0 + b1 (P1 − P0) + b2 (P2 − P0)), projected once
-// per triangle and view. rgba: pack_rgba's words, at the views' colour_offset (in pixels here).
+// x is never formed: the camera maps are affine, so x's homogeneous pixel coordinates in the depth
+// and colour cameras (K·[R|t]·x, intrinsics folded in) are the same barycentric blend of the
+// corners', computed once per triangle and view; a texel divides by its own depth (perspective-
+// correct). rgba: pack_rgba's words, at the views' colour_offset (in pixels here).
+// Loop order: a triangle's texels go in chunks of ATLAS_CHUNK; per chunk the views are the outer
+// loop, with the view's constants in registers, and the chunk's texels the inner one, 8 at a time
+// in float8 / int8 lanes: branch-free (indices clamped, invalid lanes selected away), so PoCL's
+// scalar work-item loop still runs 8-wide SIMD; only the depth and colour reads are per lane.
+// rgba here is the same buffer as uint words (R in the low byte).
+#define ATLAS_CHUNK 64
 __kernel void bake_squares(__global const float4* vertices, __global const int* triangles, __global const uint* colors,
                            const int num_triangles, __global const float* weights, __constant const AtlasView* views,
-                           const int num_views, __global const float* depth, __global const uchar4* rgba,
+                           const int num_views, __global const float* depth, __global const uint* rgba,
                            const int square, const int per_row, const int atlas_width, const float vis_tol_m,
                            const float min_weight, const float min_relative, const int num_squares,
                            __global uchar* atlas) {
@@ -114,8 +121,7 @@ __kernel void bake_squares(__global const float4* vertices, __global const int* 
     const int t = 2 * p + side;
     if (t >= num_triangles) {
       for (int j = 0; j < square; ++j)
-        for (int i = 0; i < square; ++i) {
-          if ((i >= j) != (side == 0)) continue;
+        for (int i = side == 0 ? j : 0; i < (side == 0 ? square : j); ++i) {
           __global uchar* out = atlas + 3 * ((long)(oy + j) * atlas_width + ox + i);
           out[0] = 0;
           out[1] = 0;
@@ -129,43 +135,32 @@ __kernel void bake_squares(__global const float4* vertices, __global const int* 
     const float inv_den = 1.0f / (e1.x * e2.y - e1.y * e2.x);
     const int i0 = triangles[3 * t], i1 = triangles[3 * t + 1], i2 = triangles[3 * t + 2];
     const float3 v0 = vertices[i0].xyz, v1 = vertices[i1].xyz, v2 = vertices[i2].xyz;
-    // The triangle's views: those whose largest corner weight reaches min_relative × the best
-    // view's (with w ∝ (n̂·v̂)^8 the rest add a few percent at most), corner weights hoisted, and
-    // the corners in each active view's depth and colour camera.
+    // The triangle's views: those with colour whose largest corner weight is positive and reaches
+    // min_relative × the best view's (with w ∝ (n̂·v̂)^8 the rest add a few percent at most).
     float best = 0.0f;
     for (int v = 0; v < num_views; ++v)
       best = fmax(best, fmax(weights[i0 * num_views + v], fmax(weights[i1 * num_views + v], weights[i2 * num_views + v])));
     int active[ATLAS_MAX_VIEWS];
-    float3 aw[ATLAS_MAX_VIEWS];
-    float3 d0[ATLAS_MAX_VIEWS], d1[ATLAS_MAX_VIEWS], d2[ATLAS_MAX_VIEWS];  // depth camera: P0, P1 − P0, P2 − P0
-    float3 k0c[ATLAS_MAX_VIEWS], k1c[ATLAS_MAX_VIEWS], k2c[ATLAS_MAX_VIEWS];  // colour camera
     int num_active = 0;
     for (int v = 0; v < num_views && best > 0.0f; ++v) {
-      const float3 w = (float3)(weights[i0 * num_views + v], weights[i1 * num_views + v], weights[i2 * num_views + v]);
-      if (fmax(w.x, fmax(w.y, w.z)) >= min_relative * best) {
-        __constant const AtlasView* view = &views[v];
-        const float3 pd0 = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], v0);
-        const float3 pc0 = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], v0);
-        active[num_active] = v;
-        aw[num_active] = w;
-        d0[num_active] = pd0;
-        d1[num_active] = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], v1) - pd0;
-        d2[num_active] = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], v2) - pd0;
-        k0c[num_active] = pc0;
-        k1c[num_active] = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], v1) - pc0;
-        k2c[num_active] = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], v2) - pc0;
-        ++num_active;
-      }
+      const float top = fmax(weights[i0 * num_views + v], fmax(weights[i1 * num_views + v], weights[i2 * num_views + v]));
+      if (views[v].color_offset >= 0 && top > 0.0f && top >= min_relative * best) active[num_active++] = v;
     }
     const uint q0 = colors[i0], q1 = colors[i1], q2 = colors[i2];
     const float3 g = (float3)(128.0f);
     const float3 f0 = (q0 >> 24) ? (float3)(q0 & 255u, (q0 >> 8) & 255u, (q0 >> 16) & 255u) : g;
     const float3 f1 = (q1 >> 24) ? (float3)(q1 & 255u, (q1 >> 8) & 255u, (q1 >> 16) & 255u) : g;
     const float3 f2 = (q2 >> 24) ? (float3)(q2 & 255u, (q2 >> 8) & 255u, (q2 >> 16) & 255u) : g;
-    for (int j = 0; j < square; ++j) {
-      for (int i = 0; i < square; ++i) {
-        if ((i >= j) != (side == 0)) continue;
-        const float2 eq = (float2)((float)(ox + i) + 0.5f, (float)(oy + j) + 0.5f) - c0;
+    // Owned texels row by row: A (side 0) i = j … S−1, B (side 1) i = 0 … j−1.
+    int row = side, col = 0;
+    while (row < square) {
+      float tb1[ATLAS_CHUNK], tb2[ATLAS_CHUNK];
+      float ar[ATLAS_CHUNK], ag[ATLAS_CHUNK], ab[ATLAS_CHUNK], wsum[ATLAS_CHUNK];
+      int toff[ATLAS_CHUNK];
+      int n = 0;
+      for (; row < square && n < ATLAS_CHUNK; ++n) {
+        const int i = side == 0 ? row + col : col;
+        const float2 eq = (float2)((float)(ox + i) + 0.5f, (float)(oy + row) + 0.5f) - c0;
         float b1 = (eq.x * e2.y - eq.y * e2.x) * inv_den;
         float b2 = (e1.x * eq.y - e1.y * eq.x) * inv_den;
         float b0 = 1.0f - b1 - b2;
@@ -174,44 +169,91 @@ __kernel void bake_squares(__global const float4* vertices, __global const int* 
           b1 = fmax(b1, 0.0f);
           b2 = fmax(b2, 0.0f);
           const float inv = 1.0f / (b0 + b1 + b2);
-          b0 *= inv;
           b1 *= inv;
           b2 *= inv;
         }
-        float4 acc = (float4)(0.0f);
-        float wsum = 0.0f;
-        for (int a = 0; a < num_active; ++a) {
-          const float wv = b0 * aw[a].x + b1 * aw[a].y + b2 * aw[a].z;
-          if (!(wv > 0.0f)) continue;
-          __constant const AtlasView* view = &views[active[a]];
-          const float3 pd = d0[a] + b1 * d1[a] + b2 * d2[a];
-          if (!(pd.z > 0.0f)) continue;
-          const float izd = 1.0f / pd.z;
-          const int du = (int)floor(view->depth_cam.fx * pd.x * izd + view->depth_cam.cx + 0.5f);
-          const int dv = (int)floor(view->depth_cam.fy * pd.y * izd + view->depth_cam.cy + 0.5f);
-          if (du < 0 || dv < 0 || du >= view->depth_cam.width || dv >= view->depth_cam.height) continue;
-          const float dz = depth[view->depth_offset + dv * view->depth_cam.width + du];
-          if (!(dz > 0.0f) || fabs(dz - pd.z) > vis_tol_m) continue;
-          const float3 pc = k0c[a] + b1 * k1c[a] + b2 * k2c[a];
-          if (!(pc.z > 0.0f)) continue;
-          const float izc = 1.0f / pc.z;
-          const float fu = view->color_cam.fx * pc.x * izc + view->color_cam.cx;
-          const float fv = view->color_cam.fy * pc.y * izc + view->color_cam.cy;
-          const int cw = view->color_cam.width, ch = view->color_cam.height;
-          if (!(fu >= 0.0f && fv >= 0.0f && fu <= (float)(cw - 1) && fv <= (float)(ch - 1))) continue;
-          const int u0 = min((int)fu, cw - 2), r0 = min((int)fv, ch - 2);
-          const float au = fu - (float)u0, av = fv - (float)r0;
-          __global const uchar4* px = rgba + view->color_offset + r0 * cw + u0;
-          const float4 top = mix(convert_float4(px[0]), convert_float4(px[1]), au);
-          const float4 bottom = mix(convert_float4(px[cw]), convert_float4(px[cw + 1]), au);
-          acc += wv * mix(top, bottom, av);
-          wsum += wv;
+        tb1[n] = b1;
+        tb2[n] = b2;
+        toff[n] = (oy + row) * atlas_width + ox + i;
+        if (++col == (side == 0 ? square - row : row)) {
+          col = 0;
+          ++row;
         }
-        const float3 col = wsum > min_weight ? acc.xyz / wsum : b0 * f0 + b1 * f1 + b2 * f2;
-        __global uchar* out = atlas + 3 * ((long)(oy + j) * atlas_width + ox + i);
-        out[0] = (uchar)clamp(col.x + 0.5f, 0.0f, 255.0f);
-        out[1] = (uchar)clamp(col.y + 0.5f, 0.0f, 255.0f);
-        out[2] = (uchar)clamp(col.z + 0.5f, 0.0f, 255.0f);
+      }
+      // Lanes past n (up to a multiple of 8) repeat corner 0 and are never written.
+      const int n8 = (n + 7) & ~7;
+      for (int k = 0; k < n8; ++k) {
+        if (k >= n) tb1[k] = tb2[k] = 0.0f;
+        ar[k] = ag[k] = ab[k] = wsum[k] = 0.0f;
+      }
+      for (int a = 0; a < num_active; ++a) {
+        const int v = active[a];
+        __constant const AtlasView* view = &views[v];
+        const float3 w = (float3)(weights[i0 * num_views + v], weights[i1 * num_views + v], weights[i2 * num_views + v]);
+        // Homogeneous pixel coordinates of the corners: depth (u + ½, v + ½, z), colour (u, v, z).
+        const float3 kd = (float3)(view->depth_cam.fx, view->depth_cam.fy, 1.0f);
+        const float3 od = (float3)(view->depth_cam.cx + 0.5f, view->depth_cam.cy + 0.5f, 0.0f);
+        const float3 kc = (float3)(view->color_cam.fx, view->color_cam.fy, 1.0f);
+        const float3 oc = (float3)(view->color_cam.cx, view->color_cam.cy, 0.0f);
+        const float3 pd0 = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], v0);
+        const float3 pd1 = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], v1);
+        const float3 pd2 = atlas_apply(view->depth_rows[0], view->depth_rows[1], view->depth_rows[2], v2);
+        const float3 pc0 = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], v0);
+        const float3 pc1 = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], v1);
+        const float3 pc2 = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], v2);
+        const float3 hd0 = kd * pd0 + od * pd0.z, hd1 = kd * pd1 + od * pd1.z - hd0, hd2 = kd * pd2 + od * pd2.z - hd0;
+        const float3 hc0 = kc * pc0 + oc * pc0.z, hc1 = kc * pc1 + oc * pc1.z - hc0, hc2 = kc * pc2 + oc * pc2.z - hc0;
+        const int dw = view->depth_cam.width, dh = view->depth_cam.height;
+        const int cw = view->color_cam.width, ch = view->color_cam.height;
+        __global const float* dm = depth + view->depth_offset;
+        __global const uint* cm = rgba + view->color_offset;
+        const float fcw = (float)(cw - 1), fch = (float)(ch - 1);
+        // 8 texels per step as float8 / int8 lanes; the image reads are per lane (gathers).
+        for (int k = 0; k < n8; k += 8) {
+          const float8 b1 = vload8(0, tb1 + k), b2 = vload8(0, tb2 + k), b0 = 1.0f - b1 - b2;
+          const float8 wv = b0 * w.x + b1 * w.y + b2 * w.z;
+          const float8 hz = hd0.z + b1 * hd1.z + b2 * hd2.z;
+          const float8 izd = 1.0f / hz;
+          const int8 du = convert_int8_sat_rtn((hd0.x + b1 * hd1.x + b2 * hd2.x) * izd);
+          const int8 dv = convert_int8_sat_rtn((hd0.y + b1 * hd1.y + b2 * hd2.y) * izd);
+          int8 ok = (wv > 0.0f) & (hz > 0.0f) & (du >= 0) & (dv >= 0) & (du < dw) & (dv < dh);
+          const int8 di = clamp(dv, 0, dh - 1) * dw + clamp(du, 0, dw - 1);
+          const float8 dz = (float8)(dm[di.s0], dm[di.s1], dm[di.s2], dm[di.s3], dm[di.s4], dm[di.s5], dm[di.s6], dm[di.s7]);
+          ok &= (dz > 0.0f) & (fabs(dz - hz) <= vis_tol_m);
+          const float8 cz = hc0.z + b1 * hc1.z + b2 * hc2.z;
+          const float8 izc = 1.0f / cz;
+          const float8 fu = (hc0.x + b1 * hc1.x + b2 * hc2.x) * izc, fv = (hc0.y + b1 * hc1.y + b2 * hc2.y) * izc;
+          ok &= (cz > 0.0f) & (fu >= 0.0f) & (fv >= 0.0f) & (fu <= fcw) & (fv <= fch);
+          const int8 u0 = clamp(convert_int8_sat_rtz(fu), 0, cw - 2), r0 = clamp(convert_int8_sat_rtz(fv), 0, ch - 2);
+          const float8 zero = (float8)(0.0f);
+          const float8 au = select(zero, fu - convert_float8(u0), ok), av = select(zero, fv - convert_float8(r0), ok);
+          const float8 wk = select(zero, wv, ok);
+          const int8 ci = r0 * cw + u0;
+#define ATLAS_GATHER8(o) \
+  (uint8)(cm[ci.s0 + (o)], cm[ci.s1 + (o)], cm[ci.s2 + (o)], cm[ci.s3 + (o)], cm[ci.s4 + (o)], cm[ci.s5 + (o)], \
+          cm[ci.s6 + (o)], cm[ci.s7 + (o)])
+          const uint8 q00 = ATLAS_GATHER8(0), q01 = ATLAS_GATHER8(1), q10 = ATLAS_GATHER8(cw), q11 = ATLAS_GATHER8(cw + 1);
+#undef ATLAS_GATHER8
+          // Bilinear per channel (RGBA words: R in the low byte).
+          const float8 w00 = (1.0f - au) * (1.0f - av) * wk, w01 = au * (1.0f - av) * wk;
+          const float8 w10 = (1.0f - au) * av * wk, w11 = au * av * wk;
+#define ATLAS_CHANNEL(s) \
+  (w00 * convert_float8((q00 >> (s)) & 255u) + w01 * convert_float8((q01 >> (s)) & 255u) + \
+   w10 * convert_float8((q10 >> (s)) & 255u) + w11 * convert_float8((q11 >> (s)) & 255u))
+          vstore8(vload8(0, ar + k) + ATLAS_CHANNEL(0), 0, ar + k);
+          vstore8(vload8(0, ag + k) + ATLAS_CHANNEL(8), 0, ag + k);
+          vstore8(vload8(0, ab + k) + ATLAS_CHANNEL(16), 0, ab + k);
+#undef ATLAS_CHANNEL
+          vstore8(vload8(0, wsum + k) + wk, 0, wsum + k);
+        }
+      }
+      for (int k = 0; k < n; ++k) {
+        const float b1 = tb1[k], b2 = tb2[k], b0 = 1.0f - b1 - b2;
+        const float3 c = wsum[k] > min_weight ? (float3)(ar[k], ag[k], ab[k]) / wsum[k] : b0 * f0 + b1 * f1 + b2 * f2;
+        __global uchar* out = atlas + 3 * (long)toff[k];
+        out[0] = (uchar)clamp(c.x + 0.5f, 0.0f, 255.0f);
+        out[1] = (uchar)clamp(c.y + 0.5f, 0.0f, 255.0f);
+        out[2] = (uchar)clamp(c.z + 0.5f, 0.0f, 255.0f);
       }
     }
   }

@@ -20,6 +20,7 @@
 #include "server/cli/command.h"
 #include "server/gateway/capture_metrics.h"
 #include "server/gateway/stream_server.h"
+#include "server/gateway/web_root.h"
 #include "server/ipc/capture_stats_message.h"
 #include "server/ipc/mesh_message.h"
 #include "server/ipc/shm_ring.h"
@@ -74,7 +75,7 @@ class GatewayCommand final : public Command {
       if (const char* env = std::getenv("HOLOCAP_TOKEN"); env != nullptr) options.token = env;
     if (options.token.empty()) return InvalidArgumentError("gateway: no token; pass --token or set HOLOCAP_TOKEN");
     options.allowed_origins = origins_;
-    options.web_root = WebRoot();
+    options.web_root = FindWebRoot(web_);
     options.fps = fps_;
     options.max_clients = max_clients_;
     // The capture counters, before the server can answer a /metrics request.
@@ -138,14 +139,6 @@ class GatewayCommand final : public Command {
   }
 
  private:
-  std::string WebRoot() const {
-    if (!web_.empty()) return web_;
-    if (std::filesystem::is_regular_file("web/index.html")) return "web";
-    const std::filesystem::path source = std::filesystem::path(HOLOCAP_SOURCE_DIR) / "web";
-    if (std::filesystem::is_regular_file(source / "index.html")) return source.string();
-    return "";
-  }
-
   std::string ring_;
   int reader_slot_ = 0;
   uint16_t port_ = 8080;

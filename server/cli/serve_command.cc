@@ -27,6 +27,7 @@
 #include "server/gateway/atlas_jpeg.h"
 #include "server/gateway/draco_mesh_codec.h"
 #include "server/gateway/stream_server.h"
+#include "server/gateway/web_root.h"
 #include "server/process/mesh_playlist.h"
 
 namespace holocap::server {
@@ -156,7 +157,8 @@ class ServeCommand final : public Command {
       printed_token = true;
     }
     options.allowed_origins = origins_;
-    options.web_root = WebRoot();
+    options.web_root = FindWebRoot(web_);
+    if (options.web_root.empty()) spdlog::warn("serve: no web/index.html found; the viewer is not served (pass --web DIR)");
     options.fps = fps;
     options.max_clients = max_clients_;
     Result<std::unique_ptr<StreamServer>> started = StreamServer::Start(options);
@@ -216,15 +218,6 @@ class ServeCommand final : public Command {
   }
 
  private:
-  std::string WebRoot() const {
-    if (!web_.empty()) return web_;
-    if (std::filesystem::is_regular_file("web/index.html")) return "web";
-    const std::filesystem::path source = std::filesystem::path(HOLOCAP_SOURCE_DIR) / "web";
-    if (std::filesystem::is_regular_file(source / "index.html")) return source.string();
-    spdlog::warn("serve: no web/index.html found; the viewer is not served (pass --web DIR)");
-    return "";
-  }
-
   std::string config_;
   std::string meshes_;
   uint16_t port_ = 8080;

@@ -37,7 +37,7 @@ HostBricks Corridor(int n, uint32_t seed) {
   for (int i = 0; i < n; ++i) {
     h.coords.push_back({i, 0, 0});
     for (int v = 0; v < kBrickVoxels; ++v)
-      h.voxels.push_back({t(rng), w(rng), 0xff000000u | (rng() & 0xffffffu)});
+      h.voxels.push_back({t(rng), w(rng), static_cast<uint32_t>(0xff000000u | (rng() & 0xffffffu))});
   }
   return h;
 }

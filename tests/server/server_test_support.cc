@@ -31,22 +31,29 @@ uint16_t FreePort() {
   return a.local_endpoint().port();
 }
 
-std::string HttpGet(uint16_t port, const std::string& target) {
+std::optional<http::response<http::string_body>> HttpGetResponse(uint16_t port, const std::string& target) {
   net::io_context ioc;
   beast::tcp_stream stream(ioc);
   beast::error_code ec;
   stream.expires_after(2s);
   stream.connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port), ec);
-  if (ec) return "";
+  if (ec) return std::nullopt;
   http::request<http::empty_body> req(http::verb::get, target, 11);
   req.set(http::field::host, "127.0.0.1");
+  req.keep_alive(false);
   http::write(stream, req, ec);
-  if (ec) return "";
+  if (ec) return std::nullopt;
   beast::flat_buffer buffer;
   http::response<http::string_body> res;
   http::read(stream, buffer, res, ec);
-  if (ec || res.result() != http::status::ok) return "";
-  return res.body();
+  if (ec) return std::nullopt;
+  return res;
+}
+
+std::string HttpGet(uint16_t port, const std::string& target) {
+  const auto res = HttpGetResponse(port, target);
+  if (!res || res->result() != http::status::ok) return "";
+  return res->body();
 }
 
 HolocapProcess::HolocapProcess(const std::vector<std::string>& args, const std::filesystem::path& dir,
@@ -134,29 +141,60 @@ beast::error_code StreamClient::Run(Start start, std::chrono::milliseconds limit
   return *result;
 }
 
-bool StreamClient::Join() {
-  tcp::socket& socket = beast::get_lowest_layer(ws_);
-  if (Run([&](auto h) { socket.async_connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port_), h); },
-          2000ms))
-    return false;
+beast::error_code StreamClient::Connect(const std::string& origin, size_t receive_buffer,
+                                       std::chrono::milliseconds limit) {
+  tcp::socket& socket = ws_.next_layer();
+  beast::error_code ec;
+  socket.open(tcp::v4(), ec);
+  if (receive_buffer) socket.set_option(net::socket_base::receive_buffer_size(static_cast<int>(receive_buffer)), ec);
+  if (ec) return ec;
+  ec = Run([&](auto h) { socket.async_connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port_), h); }, limit);
+  if (ec) return ec;
+  if (!origin.empty())
+    ws_.set_option(beast::websocket::stream_base::decorator(
+        [origin](beast::websocket::request_type& req) { req.set(http::field::origin, origin); }));
   ws_.read_message_max(64 << 20);
-  if (Run([&](auto h) { ws_.async_handshake("127.0.0.1", "/stream", h); }, 3000ms)) return false;
-  const std::string hello = nlohmann::json{{"type", "hello"}, {"protocol", 1}, {"token", token_}}.dump();
-  ws_.text(true);
-  if (Run([&](auto h) { ws_.async_write(net::buffer(hello), h); }, 3000ms)) return false;
+  return Run([&](auto h) { ws_.async_handshake(response_, "127.0.0.1", "/stream", h); }, limit);
+}
+
+beast::error_code StreamClient::Send(const std::string& message, bool binary) {
+  ws_.binary(binary);
+  return Run([&](auto h) { ws_.async_write(net::buffer(message), h); }, 5000ms);
+}
+
+beast::error_code StreamClient::SendHello(const std::string& token) {
+  return Send(nlohmann::json{{"type", "hello"}, {"protocol", 1}, {"token", token}}.dump());
+}
+
+beast::error_code StreamClient::ReadMessage(std::string* message, bool* text, std::chrono::milliseconds limit) {
+  beast::flat_buffer buffer;
+  const beast::error_code ec = Run([&](auto h) { ws_.async_read(buffer, h); }, limit);
+  if (!ec) {
+    *message = beast::buffers_to_string(buffer.data());
+    if (text) *text = ws_.got_text();
+  }
+  return ec;
+}
+
+int StreamClient::ReadUntilClosed() {
+  std::string m;
+  for (int i = 0; i < 100; ++i) {
+    const beast::error_code ec = ReadMessage(&m, nullptr, 5000ms);
+    if (ec == beast::websocket::error::closed) return ws_.reason().code;
+    if (ec) return 0;
+  }
+  return 0;
+}
+
+bool StreamClient::Join() {
+  if (Connect("", 0, 3000ms) || SendHello(token_)) return false;
   std::string welcome;
   bool text = false;
   if (!Read(&welcome, &text) || !text) return false;
   return nlohmann::json::parse(welcome, nullptr, false).value("type", "") == "welcome";
 }
 
-bool StreamClient::Read(std::string* message, bool* text) {
-  beast::flat_buffer buffer;
-  if (Run([&](auto h) { ws_.async_read(buffer, h); }, read_timeout_)) return false;
-  *message = beast::buffers_to_string(buffer.data());
-  *text = ws_.got_text();
-  return true;
-}
+bool StreamClient::Read(std::string* message, bool* text) { return !ReadMessage(message, text, read_timeout_); }
 
 std::optional<uint64_t> StreamClient::NextFrameId(std::string* message) {
   for (int i = 0; i < 20; ++i) {

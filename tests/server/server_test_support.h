@@ -15,6 +15,8 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/beast/core/error.hpp>
+#include <boost/beast/http/message.hpp>
+#include <boost/beast/http/string_body.hpp>
 #include <boost/beast/websocket/stream.hpp>
 #include <chrono>
 #include <cstdint>
@@ -30,6 +32,9 @@ uint16_t FreePort();
 
 // GET `target` on 127.0.0.1:port with a 2 s limit: the body of a 200 response, or "".
 std::string HttpGet(uint16_t port, const std::string& target);
+// The same GET's whole response (status, headers, body); nullopt when it could not be read.
+std::optional<boost::beast::http::response<boost::beast::http::string_body>> HttpGetResponse(uint16_t port,
+                                                                                             const std::string& target);
 
 // `holocap <args...>` (build tree's bin/holocap) with stdout and stderr in <dir>/<name>.out|.err
 // and `extra_env` ("KEY=value") added to this process's environment. The destructor SIGKILLs it if
@@ -62,7 +67,8 @@ class SupervisorProcess : public HolocapProcess {
                     const std::string& subcommand = "supervise");
 };
 
-// A /stream client on 127.0.0.1:port (docs/stream-protocol.md).
+// A /stream client on 127.0.0.1:port (docs/stream-protocol.md). Every operation runs on the
+// client's own io_context with a time limit, so a server bug fails a test instead of hanging it.
 class StreamClient {
  public:
   StreamClient(uint16_t port, std::string token) : port_(port), token_(std::move(token)), ws_(ioc_) {}
@@ -78,6 +84,19 @@ class StreamClient {
   // `message` receives the whole HCM1 message.
   std::optional<uint64_t> NextFrameId(std::string* message = nullptr);
 
+  // The steps, for the tests of hostile clients. TCP connect and the WebSocket upgrade, with
+  // `origin` as the Origin header when it is set and a `receive_buffer`-byte socket buffer when it
+  // is non-zero; response() is the server's HTTP answer.
+  boost::beast::error_code Connect(const std::string& origin = "", size_t receive_buffer = 0,
+                                   std::chrono::milliseconds limit = std::chrono::milliseconds(5000));
+  boost::beast::error_code Send(const std::string& message, bool binary = false);
+  boost::beast::error_code SendHello(const std::string& token);
+  boost::beast::error_code ReadMessage(std::string* message, bool* text, std::chrono::milliseconds limit);
+  // The close code once the server closes (0 if it did not within 100 reads).
+  int ReadUntilClosed();
+  const boost::beast::websocket::response_type& response() const { return response_; }
+  boost::asio::ip::tcp::socket& socket() { return ws_.next_layer(); }
+
  private:
   template <class Start>
   boost::beast::error_code Run(Start start, std::chrono::milliseconds limit);
@@ -87,6 +106,7 @@ class StreamClient {
   std::chrono::milliseconds read_timeout_{5000};
   boost::asio::io_context ioc_;
   boost::beast::websocket::stream<boost::asio::ip::tcp::socket> ws_;
+  boost::beast::websocket::response_type response_;
 };
 
 }  // namespace holocap::server::test_support

@@ -31,6 +31,7 @@
 #include "server/gateway/atlas_jpeg.h"
 #include "server/gateway/stream_header.h"
 #include "server/gateway_test_meshes.h"
+#include "server/server_test_support.h"
 #include "support/test_env.h"
 
 namespace holocap::server {
@@ -46,84 +47,16 @@ using ::testing::HasSubstr;
 
 constexpr char kToken[] = "test-token-0123";
 
-// A WebSocket client whose every operation runs on its own io_context with a time limit, so a
-// server bug fails the test instead of hanging it.
-class TestClient {
+// test_support's client with this file's token and two stream checks.
+class TestClient : public test_support::StreamClient {
  public:
-  explicit TestClient(uint16_t port) : port_(port), ws_(ioc_) {}
+  explicit TestClient(uint16_t port) : test_support::StreamClient(port, kToken) {}
 
-  template <class Start>
-  beast::error_code Run(Start start, std::chrono::milliseconds limit = 5000ms) {
-    std::optional<beast::error_code> result;
-    start([&result](beast::error_code ec, auto&&...) { result = ec; });
-    ioc_.restart();
-    ioc_.run_for(limit);
-    if (!result) {
-      beast::get_lowest_layer(ws_).close();
-      ioc_.restart();
-      ioc_.run_for(1000ms);
-      return net::error::timed_out;
-    }
-    return *result;
-  }
-
-  // TCP connect and the WebSocket upgrade; `response` receives the server's HTTP answer.
-  beast::error_code Connect(const std::string& origin = "", size_t receive_buffer = 0) {
-    tcp::socket& socket = beast::get_lowest_layer(ws_);
-    beast::error_code ec;
-    socket.open(tcp::v4(), ec);
-    if (receive_buffer) socket.set_option(net::socket_base::receive_buffer_size(static_cast<int>(receive_buffer)), ec);
-    if (ec) return ec;
-    ec = Run([&](auto h) { socket.async_connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port_), h); });
-    if (ec) return ec;
-    if (!origin.empty())
-      ws_.set_option(websocket::stream_base::decorator(
-          [origin](websocket::request_type& req) { req.set(http::field::origin, origin); }));
-    ws_.read_message_max(64 << 20);
-    return Run([&](auto h) { ws_.async_handshake(response, "127.0.0.1", "/stream", h); });
-  }
-
-  beast::error_code Send(const std::string& text, bool binary = false) {
-    ws_.binary(binary);
-    return Run([&](auto h) { ws_.async_write(net::buffer(text), h); });
-  }
-
-  beast::error_code SendHello(const std::string& token = kToken) {
-    return Send(nlohmann::json{{"type", "hello"}, {"protocol", 1}, {"token", token}}.dump());
-  }
+  beast::error_code SendHello(const std::string& token = kToken) { return test_support::StreamClient::SendHello(token); }
 
   // One message; `text` tells its type.
   beast::error_code Read(std::string* message, bool* text = nullptr, std::chrono::milliseconds limit = 5000ms) {
-    beast::flat_buffer buffer;
-    const beast::error_code ec = Run([&](auto h) { ws_.async_read(buffer, h); }, limit);
-    if (!ec) {
-      *message = beast::buffers_to_string(buffer.data());
-      if (text) *text = ws_.got_text();
-    }
-    return ec;
-  }
-
-  // Connect, hello, and the welcome.
-  void Join() {
-    ASSERT_FALSE(Connect()) << "connect";
-    ASSERT_FALSE(SendHello()) << "hello";
-    std::string welcome;
-    bool text = false;
-    ASSERT_FALSE(Read(&welcome, &text)) << "welcome";
-    ASSERT_TRUE(text);
-    const nlohmann::json w = nlohmann::json::parse(welcome);
-    ASSERT_EQ(w["type"], "welcome");
-  }
-
-  // Reads until the server closes; returns the close code (0 if it did not close in time).
-  int ReadUntilClosed() {
-    std::string m;
-    for (int i = 0; i < 100; ++i) {
-      const beast::error_code ec = Read(&m);
-      if (ec == websocket::error::closed) return ws_.reason().code;
-      if (ec) return 0;
-    }
-    return 0;
+    return ReadMessage(message, text, limit);
   }
 
   // Reads binary frames until one with id >= `id` arrives; returns its header.
@@ -142,33 +75,14 @@ class TestClient {
     return std::nullopt;
   }
 
-  tcp::socket& socket() { return beast::get_lowest_layer(ws_); }
-
-  websocket::response_type response;
   std::string last_message;
-
- private:
-  uint16_t port_;
-  net::io_context ioc_;
-  websocket::stream<tcp::socket> ws_;
 };
 
-// A plain HTTP GET.
+// A plain HTTP GET's whole response (a failed request fails the test).
 http::response<http::string_body> Get(uint16_t port, const std::string& target) {
-  net::io_context ioc;
-  tcp::socket socket(ioc);
-  beast::error_code ec;
-  socket.connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), port), ec);
-  EXPECT_FALSE(ec) << ec.message();
-  http::request<http::empty_body> req(http::verb::get, target, 11);
-  req.set(http::field::host, "127.0.0.1");
-  req.keep_alive(false);
-  http::write(socket, req, ec);
-  beast::flat_buffer buffer;
-  http::response<http::string_body> res;
-  http::read(socket, buffer, res, ec);
-  EXPECT_FALSE(ec) << target << ": " << ec.message();
-  return res;
+  auto res = test_support::HttpGetResponse(port, target);
+  EXPECT_TRUE(res.has_value()) << "GET " << target;
+  return res ? std::move(*res) : http::response<http::string_body>{};
 }
 
 class StreamServerTest : public ::testing::Test {
@@ -272,7 +186,7 @@ ColorImage AtlasLikeImage(int width, int height) {
 TEST_F(StreamServerTest, TexturedFrameCarriesTheAtlasJpeg) {
   StartServer();
   TestClient client(server_->port());
-  client.Join();
+  ASSERT_TRUE(client.Join());
   // A textured mesh: UVs per corner into an atlas-like image.
   TriangleMesh mesh = test_meshes::WavyGrid(10, 6);
   for (size_t f = 0; f < mesh.triangles.size(); ++f)
@@ -349,7 +263,7 @@ TEST_F(StreamServerTest, BakedAtlasArrivesAsJpegWithinTheJpegError) {
 
   StartServer();
   TestClient client(server_->port());
-  client.Join();
+  ASSERT_TRUE(client.Join());
   ASSERT_OK_AND_ASSIGN(const DracoMesh drc, EncodeDracoMesh(mesh));
   ASSERT_TRUE(drc.has_uvs);
   ASSERT_OK_AND_ASSIGN(const std::string jpeg, EncodeAtlasJpeg(mesh.texture, 85));
@@ -407,7 +321,7 @@ TEST(AtlasJpegTest, QualityTradesSizeForErrorAndBadInputsFail) {
 TEST_F(StreamServerTest, WrongTokenClosesWithPolicyCodeAndOthersKeepStreaming) {
   StartServer();
   TestClient good(server_->port());
-  good.Join();
+  ASSERT_TRUE(good.Join());
   TestClient bad(server_->port());
   ASSERT_FALSE(bad.Connect());
   ASSERT_FALSE(bad.SendHello("wrong-token-0123"));
@@ -423,7 +337,7 @@ TEST_F(StreamServerTest, WrongTokenClosesWithPolicyCodeAndOthersKeepStreaming) {
 TEST_F(StreamServerTest, BadHelloAndBinaryFromClientAreClosed) {
   StartServer();
   TestClient good(server_->port());
-  good.Join();
+  ASSERT_TRUE(good.Join());
   struct Case {
     std::string message;
     bool binary;
@@ -463,7 +377,7 @@ std::string FrameHeader(uint8_t first_byte, uint64_t length) {
 TEST_F(StreamServerTest, OversizedMessageClosesWithTooBig) {
   StartServer({.max_inbound_message_bytes = 64 * 1024});
   TestClient good(server_->port());
-  good.Join();
+  ASSERT_TRUE(good.Join());
   // The server must refuse on the frame header, before reading the payload. (Sending the whole
   // payload would race the server's close against TCP: unread data turns the close into a reset.)
   TestClient big(server_->port());
@@ -474,14 +388,14 @@ TEST_F(StreamServerTest, OversizedMessageClosesWithTooBig) {
   EXPECT_EQ(big.ReadUntilClosed(), kCloseTooBig);
   // After the hello, as a fragmented message: 60 KiB arrive whole, the next fragment would pass 64 KiB.
   TestClient big2(server_->port());
-  big2.Join();
+  ASSERT_TRUE(big2.Join());
   const std::string first = FrameHeader(0x01, 60 * 1024) + std::string(60 * 1024, 'a');
   net::write(big2.socket(), net::buffer(first + FrameHeader(0x80, 8 * 1024)), ec);
   ASSERT_FALSE(ec);
   EXPECT_EQ(big2.ReadUntilClosed(), kCloseTooBig);
   // Just under the limit is fine.
   TestClient fits(server_->port());
-  fits.Join();
+  ASSERT_TRUE(fits.Join());
   ASSERT_FALSE(fits.Send(R"({"type":"ping","pad":")" + std::string(60 * 1024, 'p') + "\"}"));
   std::string pong;
   ASSERT_FALSE(fits.Read(&pong));
@@ -492,7 +406,7 @@ TEST_F(StreamServerTest, OversizedMessageClosesWithTooBig) {
 TEST_F(StreamServerTest, MalformedFramesCloseWithProtocolError) {
   StartServer();
   TestClient good(server_->port());
-  good.Join();
+  ASSERT_TRUE(good.Join());
   // Raw frames written under the WebSocket layer (RFC 6455 §5.1–5.5).
   const std::vector<std::string> frames = {
       std::string("\x81\x05hello", 7),                          // unmasked client frame
@@ -516,10 +430,10 @@ TEST_F(StreamServerTest, MalformedFramesCloseWithProtocolError) {
 TEST_F(StreamServerTest, BadOriginIsRefusedAtTheUpgrade) {
   StartServer({.allowed_origins = {"https://studio.example"}});
   TestClient good(server_->port());
-  good.Join();
+  ASSERT_TRUE(good.Join());
   TestClient evil(server_->port());
   EXPECT_TRUE(evil.Connect("https://evil.example"));
-  EXPECT_EQ(evil.response.result(), http::status::forbidden);
+  EXPECT_EQ(evil.response().result(), http::status::forbidden);
   TestClient allowed(server_->port());
   EXPECT_FALSE(allowed.Connect("https://studio.example"));
   ASSERT_FALSE(allowed.SendHello());
@@ -532,10 +446,10 @@ TEST_F(StreamServerTest, BadOriginIsRefusedAtTheUpgrade) {
 TEST_F(StreamServerTest, ConnectionLimitAndHelloTimeout) {
   StartServer({.max_clients = 2, .handshake_timeout = 300ms});
   TestClient a(server_->port()), b(server_->port()), c(server_->port());
-  a.Join();
+  ASSERT_TRUE(a.Join());
   ASSERT_FALSE(b.Connect());  // no hello: closed after the handshake timeout
   EXPECT_TRUE(c.Connect());
-  EXPECT_EQ(c.response.result(), http::status::service_unavailable);
+  EXPECT_EQ(c.response().result(), http::status::service_unavailable);
   const auto t0 = std::chrono::steady_clock::now();
   EXPECT_EQ(b.ReadUntilClosed(), kClosePolicy);
   EXPECT_LT(std::chrono::steady_clock::now() - t0, 2s);
@@ -543,15 +457,15 @@ TEST_F(StreamServerTest, ConnectionLimitAndHelloTimeout) {
   // The silent client's slot is free again.
   std::this_thread::sleep_for(100ms);
   TestClient d(server_->port());
-  d.Join();
+  ASSERT_TRUE(d.Join());
 }
 
 TEST_F(StreamServerTest, IdleClientIsDisconnected) {
   StartServer({.idle_timeout = 400ms});
   TestClient good(server_->port());
-  good.Join();
+  ASSERT_TRUE(good.Join());
   TestClient idle(server_->port());
-  idle.Join();
+  ASSERT_TRUE(idle.Join());
   ASSERT_EQ(server_->stats().clients, 2);
   // `idle` runs no I/O now, so it answers no ping; `good` reads (and answers pings) meanwhile.
   const auto t0 = std::chrono::steady_clock::now();
@@ -567,7 +481,7 @@ TEST_F(StreamServerTest, IdleClientIsDisconnected) {
 TEST_F(StreamServerTest, ControlMessageRateLimit) {
   StartServer({.max_control_messages_per_second = 20});
   TestClient client(server_->port());
-  client.Join();
+  ASSERT_TRUE(client.Join());
   for (int i = 0; i < 5; ++i) ASSERT_FALSE(client.Send(R"({"type":"ping"})"));
   std::string pong;
   ASSERT_FALSE(client.Read(&pong));
@@ -602,7 +516,7 @@ TEST_F(StreamServerTest, StalledClientHoldsAtMostTwoFramesAndDoesNotSlowOthers) 
   ASSERT_OK_AND_ASSIGN(mesh_, EncodeDracoMesh(test_meshes::WavyGrid(120, 9), {.position_bits = 16}));
   ASSERT_GT(mesh_.bytes.size(), 40000u);
   TestClient fast(server_->port()), stalled(server_->port());
-  fast.Join();
+  ASSERT_TRUE(fast.Join());
   ASSERT_FALSE(stalled.Connect("", 4096));
   ASSERT_FALSE(stalled.SendHello());  // and never reads again
 
@@ -634,7 +548,7 @@ TEST_F(StreamServerTest, ClientThatStopsReadingIsDisconnectedAfterTheSlowTimeout
   StartServer({.slow_client_timeout = 300ms});
   ASSERT_OK_AND_ASSIGN(mesh_, EncodeDracoMesh(test_meshes::WavyGrid(120, 9), {.position_bits = 16}));
   TestClient fast(server_->port()), stalled(server_->port());
-  fast.Join();
+  ASSERT_TRUE(fast.Join());
   ASSERT_FALSE(stalled.Connect("", 4096));
   ASSERT_FALSE(stalled.SendHello());
   for (int i = 0; i < 200 && server_->stats().clients < 2; ++i) std::this_thread::sleep_for(10ms);
@@ -664,7 +578,7 @@ TEST_F(StreamServerTest, ClientThatStopsReadingIsDisconnectedAfterTheSlowTimeout
 TEST_F(StreamServerTest, StopClosesClientsWithGoingAway) {
   StartServer();
   TestClient client(server_->port());
-  client.Join();
+  ASSERT_TRUE(client.Join());
   int code = 0;
   std::thread reader([&] { code = client.ReadUntilClosed(); });
   const auto t0 = std::chrono::steady_clock::now();

@@ -5,7 +5,10 @@
 // taken when the mesh is published (serve pre-encodes; the encode time is reported from /metrics
 // separately). With STALLED > 0, that many extra clients send the hello and then never read
 // (their sockets paused), to measure what a stalled client costs the others (reliability.md G11).
-// Not a test: prints medians and p99.
+// Not a test: prints medians and p99, over all frames and over the frames after the first
+// WARMUP = 10 (draco3d's WebAssembly is compiled lazily: the first decodes take 50 ms and hold the
+// next frames in Node's event loop), plus the arrival latency (before the decode) of the same frames
+// and the six worst frames.
 //   node tests/benchmarks/stream_latency.mjs path/to/holocap [frames=300] [fps=30] [stalled=0]
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
@@ -22,6 +25,7 @@ const draco3d = require('draco3d');
 const [holocap, framesArg = '300', fpsArg = '30', stalledArg = '0'] = process.argv.slice(2);
 const STALLED = Number(stalledArg);
 const FRAMES = Number(framesArg), FPS = Number(fpsArg), N = 159;  // 2·158² = 49,928 triangles
+const WARMUP = 10;
 
 function writeGrid(file, phase) {
   const nv = N * N, nf = 2 * (N - 1) * (N - 1);
@@ -73,7 +77,7 @@ for (let k = 0; k < STALLED; k++) {
   stalled.push(ws);
 }
 const dm = await draco3d.createDecoderModule({});
-const latencies = [], decodeMs = [];
+const latencies = [], decodeMs = [], arrival = [];
 let bytes = 0;
 await new Promise((resolve) => {
   const ws = new WebSocket(`ws://127.0.0.1:${port}/stream`);
@@ -81,6 +85,7 @@ await new Promise((resolve) => {
   ws.on('message', (data, binary) => {
     if (!binary) return;
     const captureMs = Number(data.readBigUInt64LE(16)) / 1e6, geometry = data.readUInt32LE(24);
+    arrival.push(Date.now() - captureMs);
     const t0 = performance.now();
     const d = new dm.Decoder(), mesh = new dm.Mesh();
     const s = d.DecodeArrayToMesh(new Int8Array(data.buffer, data.byteOffset + 40, geometry), geometry, mesh);
@@ -107,6 +112,14 @@ const encodeMean = 1e3 * num('holocap_stream_encode_seconds_sum') / num('holocap
 console.log(`stream_latency: ${FRAMES} frames at ${FPS} fps, ${2 * (N - 1) ** 2} triangles, ${bytes} bytes/message`);
 console.log(`  publish → decoded: p50 ${q(latencies, 0.5).toFixed(1)} ms, p99 ${q(latencies, 0.99).toFixed(1)} ms, ` +
             `max ${Math.max(...latencies).toFixed(1)} ms`);
+const steady = latencies.slice(WARMUP), steadyArrival = arrival.slice(WARMUP), steadyDecode = decodeMs.slice(WARMUP);
+console.log(`  after the first ${WARMUP} frames: publish → decoded p50 ${q(steady, 0.5).toFixed(1)} ms, ` +
+            `p99 ${q(steady, 0.99).toFixed(1)} ms, max ${Math.max(...steady).toFixed(1)} ms; ` +
+            `publish → received p50 ${q(steadyArrival, 0.5).toFixed(1)} ms, p99 ${q(steadyArrival, 0.99).toFixed(1)} ms; ` +
+            `decode p99 ${q(steadyDecode, 0.99).toFixed(1)} ms`);
+const worst = latencies.map((v, i) => [v, i]).sort((a, b) => b[0] - a[0]).slice(0, 6);
+console.log('  worst frames (decoded ms @ index / received ms): ' +
+            worst.map(([v, i]) => `${v.toFixed(0)} @ ${i} / ${arrival[i].toFixed(0)}`).join(', '));
 console.log(`  draco3d decode alone: p50 ${q(decodeMs, 0.5).toFixed(1)} ms, p99 ${q(decodeMs, 0.99).toFixed(1)} ms`);
 console.log(`  Draco encode (server, at load): mean ${encodeMean.toFixed(1)} ms`);
 console.log(`  ${STALLED} stalled clients; server: max_held_frames ${status.max_held_frames}, ` +

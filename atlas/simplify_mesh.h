@@ -29,7 +29,7 @@ Status SimplifyMesh(int64_t max_triangles, TriangleMesh* mesh, SimplifyReport* r
 
 // Removes the triangles with two corners at the same position (the same vertex, or two vertices
 // with bitwise equal coordinates: marching cubes makes them where the surface passes exactly
-// through a voxel corner, and decimation can keep them). Draco merges such corners and drops the
+// through a voxel corner, and decimation can keep them or form new ones from such vertices). Draco merges such corners and drops the
 // face, so a GLB or .drc would decode to fewer triangles than written. Keeps the order of the
 // others (and their corner_uvs when there are 3 per triangle); vertices are left as they are.
 // Returns how many were removed.

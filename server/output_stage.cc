@@ -30,15 +30,16 @@ Status OutputStage::Run(const fusion::DeviceViews& views, const calib::Rig& rig,
                         std::map<std::string, double>* stage_ms) {
   if (mesh == nullptr) return InvalidArgumentError("OutputStage::Run: `mesh` is null");
   if (mesh->triangles.empty()) return OkStatus();
-  // Collapsed triangles would vanish in Draco (GLB, the stream) and leave counts that disagree.
-  atlas::DropCollapsedTriangles(mesh);
-  if (mesh->triangles.empty()) return OkStatus();
   std::map<std::string, double> local;
   StageTimer timer(*context_, stage_ms != nullptr ? stage_ms : &local);
   if (options_.max_triangles > 0) {
     HOLOCAP_RETURN_IF_ERROR(atlas::SimplifyMesh(options_.max_triangles, mesh));
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("simplify"));
   }
+  // Collapsed triangles would vanish in Draco (GLB, the stream) and leave counts that disagree;
+  // after the decimation, which can keep or form them from vertices at equal positions.
+  atlas::DropCollapsedTriangles(mesh);
+  if (mesh->triangles.empty()) return OkStatus();
   if (baker_) {
     HOLOCAP_RETURN_IF_ERROR(baker_->Bake(views, rig, mesh).WithContext("atlas"));
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("atlas"));

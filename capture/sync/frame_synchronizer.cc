@@ -145,9 +145,12 @@ SyncedSet FrameSynchronizer::Emit(int64_t slot, OpenSet s, int64_t now_ns) {
       b.state = BarState::kOk;
       events_.push_back({SyncEvent::Kind::kResynced, bar, now_ns, rig, offset});
     }
-    if (b.state != BarState::kOk) continue;
     if (std::llabs(offset) > tolerance_) {
-      ++b.off_slot;
+      ++b.off_slot;  // admitted or not, this frame is off its slot
+      continue;
+    }
+    if (b.state != BarState::kOk) {
+      ++b.recovering;  // in its slot, but the bar is still proving it is back in sync
       continue;
     }
     present[bar] = true;
@@ -188,15 +191,21 @@ void FrameSynchronizer::Watchdog(int64_t now_ns) {
 
 std::vector<SyncedSet> FrameSynchronizer::Poll(int64_t now_ns) {
   std::lock_guard lock(mu_);
-  Watchdog(now_ns);
   std::vector<SyncedSet> out = std::move(ready_);
   ready_.clear();
   const int64_t wait = static_cast<int64_t>(options_.set_wait_periods * static_cast<double>(period_));
   // The latest slot that is complete (a bar went silent) or waited long enough.
-  int64_t through = INT64_MIN;
-  for (const auto& [slot, set] : open_)
-    if (Complete(set) || now_ns - set.first_arrival_ns >= wait) through = slot;
-  if (through != INT64_MIN) EmitThrough(through, now_ns, &out);
+  auto emit_due = [&] {
+    int64_t through = INT64_MIN;
+    for (const auto& [slot, set] : open_)
+      if (Complete(set) || now_ns - set.first_arrival_ns >= wait) through = slot;
+    if (through != INT64_MIN) EmitThrough(through, now_ns, &out);
+  };
+  // Sets already due leave before the watchdog judges the bars: after a late Poll (a descheduled
+  // consumer) a bar that has gone quiet since must not lose the frames it did deliver to them.
+  emit_due();
+  Watchdog(now_ns);
+  emit_due();
   return out;
 }
 

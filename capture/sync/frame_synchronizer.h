@@ -12,9 +12,10 @@
 //   * a frame whose |offset| > tolerance_ns is not put in the set (counted as off_slot);
 //   * |offset| > lost_sync_periods·period for lost_sync_frames frames in a row → kOutOfSync,
 //     excluded from sets (a kLostSync event); after recover_frames frames in a row within that
-//     threshold it is re-admitted (kResynced);
-//   * no frame for watchdog_periods·period of arrival time → kSilent (kSilent event, from Poll);
-//     its next frame brings it back (kReturned).
+//     threshold it is re-admitted (kResynced); the in-slot frames before that count as recovering;
+//   * no frame for watchdog_periods·period of arrival time → kSilent (kSilent event, from Poll,
+//     after the sets already due have left with the frames it did deliver); its next frame brings
+//     it back (kReturned).
 // A set leaves when every admitted or not-yet-seen bar has a frame in it, or set_wait_periods·
 // period after its first frame arrived; absent admitted bars are listed in `missing`, bars out of
 // sync or silent in `excluded`. Sets leave in time order, numbered 0, 1, 2, ...; a frame for an
@@ -57,7 +58,8 @@ struct BarSyncStatus {
   int64_t frames = 0;           // pushed
   int64_t in_sets = 0;          // put into emitted sets
   int64_t missing = 0;          // emitted sets without this bar's frame
-  int64_t off_slot = 0;         // frames outside tolerance_ns
+  int64_t off_slot = 0;         // frames outside tolerance_ns (admitted or not)
+  int64_t recovering = 0;       // frames in their slot, left out while kOutOfSync (< recover_frames)
   int64_t late = 0;             // frames for slots already emitted
   int64_t sync_losses = 0;      // kLostSync events
   int64_t silences = 0;         // kSilent events

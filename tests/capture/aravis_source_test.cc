@@ -3,6 +3,7 @@
 // so the test process keeps its network). Every camera process is started and killed by pid.
 // The child measures; the parent asserts on the figures it reports over a pipe.
 #include <gmock/gmock.h>
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <sched.h>
 #include <signal.h>
@@ -168,6 +169,7 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
         if (!session.ok() || !rec.ok()) return {{"error", 1}};
         int64_t warmup = 0, recorded = 0, missing = 0, excluded = 0;
         double gaps_before = 0;  // frame-id gaps while the bars were still starting (not recorded)
+        std::vector<int64_t> lost_cells(kBars, 0);  // per bar: missing or excluded in recorded sets
         const auto t0 = std::chrono::steady_clock::now();
         CaptureCallbacks cb;
         cb.on_set = [&](SyncedSet&& s) {
@@ -180,6 +182,8 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
             for (SensorSource* src : raw) gaps_before += src->health().counters["frame_id_gaps"];
           missing += static_cast<int64_t>(s.missing.size());
           excluded += static_cast<int64_t>(s.excluded.size());
+          for (int b : s.missing) ++lost_cells[b];
+          for (int b : s.excluded) ++lost_cells[b];
           (*rec)->Submit(std::move(s.set));
           if (++recorded == 300) (*session)->Stop();
         };
@@ -193,10 +197,14 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
         auto reader = SequenceReader::Open(dir / "take");
         const bool valid = reader.ok() && (*reader)->Check({.deep = true}).ok();
         double gaps = 0, failures = 0, missing_packets = 0, resend = 0, completed = 0, underruns = 0, stamp_gaps = 0, late = 0;
-        double off_slot = 0;
+        double off_slot = 0, recovering = 0, sync_losses = 0, silences = 0;
         for (int b = 0; b < kBars; ++b) {
-          late += (*session)->synchronizer().status(b).late;
-          off_slot += (*session)->synchronizer().status(b).off_slot;
+          const BarSyncStatus st = (*session)->synchronizer().status(b);
+          late += st.late;
+          off_slot += st.off_slot;
+          recovering += st.recovering;
+          sync_losses += st.sync_losses;
+          silences += st.silences;
         }
         for (SensorSource* s : raw) {
           SourceHealth h = s->health();
@@ -210,20 +218,41 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
         }
         double max_offset_ms = 0;
         for (const BarLiveStats& b : (*session)->Stats()) max_offset_ms = std::max(max_offset_ms, std::abs(b.offset_ns) / 1e6);
+        // Per bar, the cells it lost in the recorded sets and the events of the run that explain
+        // them (printed with the figures). Counted over the whole run: the consumer can take the
+        // first recorded set after later frames have already been counted (a stall that ended
+        // while it was descheduled), so a snapshot there would miss causes. An off-slot frame can
+        // leave two cells empty: its own slot, and the neighbouring one its stamp drifted into or
+        // out of (a camera that stamps 0.6 periods late lands in the next slot, whose own frame is
+        // then a second frame there); every other cause leaves one.
+        double unexplained = 0, not_made = 0;  // not_made: lost cells that are periods the camera skipped
+        for (int b = 0; b < kBars; ++b) {
+          const BarSyncStatus st = (*session)->synchronizer().status(b);
+          const double stamp = raw[b]->health().counters["stamp_gaps"];
+          const double explained = stamp + static_cast<double>(st.late + 2 * st.off_slot + st.recovering);
+          unexplained += std::max(0.0, static_cast<double>(lost_cells[b]) - explained);
+          not_made += std::min(static_cast<double>(lost_cells[b]), stamp);
+          *msg += fmt::format("  bar{}: {} cells lost; stamp gaps {}, late {}, off-slot {}, recovering {}; silences {}, "
+                              "sync losses {}, incomplete buffers {}\n",
+                              b, lost_cells[b], stamp, st.late, st.off_slot, st.recovering, st.silences, st.sync_losses,
+                              raw[b]->health().incomplete);
+        }
         return {{"recorded", recorded}, {"warmup", warmup}, {"missing", missing}, {"excluded", excluded},
                 {"valid", valid}, {"frames", reader.ok() ? (*reader)->info().frame_count : -1},
                 {"gaps", gaps - gaps_before}, {"gaps_before", gaps_before}, {"failures", failures}, {"missing_packets", missing_packets},
-                {"resend_requests", resend}, {"completed", completed}, {"underruns", underruns}, {"stamp_gaps", stamp_gaps}, {"late", late}, {"off_slot", off_slot}, {"seconds", seconds},
-                {"max_offset_ms", max_offset_ms}};
+                {"resend_requests", resend}, {"completed", completed}, {"underruns", underruns}, {"stamp_gaps", stamp_gaps}, {"late", late}, {"off_slot", off_slot}, {"recovering", recovering},
+                {"sync_losses", sync_losses}, {"silences", silences}, {"seconds", seconds},
+                {"max_offset_ms", max_offset_ms}, {"unexplained", unexplained}, {"not_made", not_made}};
       },
       &message);
   ASSERT_EQ(f.count("error"), 0u) << message;
   std::printf("fake GigE x8 at %.0f fps: %.0f sets recorded after %.0f warm-up sets in %.1f s; missing %.0f, excluded "
               "%.0f, frame-id gaps %.0f (%.0f more while starting); aravis n_completed_buffers %.0f, n_failures %.0f, n_missing_packets %.0f, "
-              "n_resend_requests %.0f, n_underruns %.0f; camera-skipped periods (stamp gaps) %.0f, late frames %.0f, off-slot frames %.0f; last sync offsets within %.2f ms; sequence valid %.0f (%.0f frames)\n",
+              "n_resend_requests %.0f, n_underruns %.0f; camera-skipped periods (stamp gaps) %.0f, late frames %.0f, off-slot frames %.0f, recovering frames %.0f (%.0f sync losses, %.0f silences); last sync offsets within %.2f ms; sequence valid %.0f (%.0f frames)\n",
               kFps, f.at("recorded"), f.at("warmup"), f.at("seconds"), f.at("missing"), f.at("excluded"), f.at("gaps"), f.at("gaps_before"),
               f.at("completed"), f.at("failures"), f.at("missing_packets"), f.at("resend_requests"),
-              f.at("underruns"), f.at("stamp_gaps"), f.at("late"), f.at("off_slot"), f.at("max_offset_ms"), f.at("valid"), f.at("frames"));
+              f.at("underruns"), f.at("stamp_gaps"), f.at("late"), f.at("off_slot"), f.at("recovering"), f.at("sync_losses"), f.at("silences"), f.at("max_offset_ms"), f.at("valid"), f.at("frames"));
+  std::printf("%s", message.c_str());
   EXPECT_EQ(f.at("recorded"), 300);
   // Nothing a camera numbered is lost (transport, Aravis, holocap) from the first recorded set on:
   // no frame-id gaps. (While the eight cameras and streams are still starting, before any set is
@@ -233,10 +262,18 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
   // wake-up); on this shared 2-core box that happens a few times per run (stamp gaps), and those
   // cells are missing or excluded; so are frames it stamped more than 1/4 period late (it stamps
   // at wake-up, not at the period boundary). Every missing or excluded cell must be a skipped
-  // period, an off-slot frame, or a frame that arrived too late for its set.
+  // period, an off-slot frame, a frame that arrived too late for its set, or an in-slot frame of a
+  // bar that lost sync (3 off-slot frames in a row) and is not yet re-admitted (recover_frames - 1
+  // = 2 such frames per loss when it comes straight back).
   EXPECT_EQ(f.at("gaps"), 0);
-  EXPECT_LE(f.at("missing") + f.at("excluded"), f.at("stamp_gaps") + f.at("late") + f.at("off_slot"));
-  EXPECT_LE(f.at("missing") + f.at("excluded"), 0.02 * 8 * 300);
+  // Checked per bar (the lines printed above): lost cells ≤ stamp gaps + late + 2·off-slot +
+  // recovering.
+  EXPECT_EQ(f.at("unexplained"), 0) << message;
+  EXPECT_LE(f.at("recovering"), 2 * f.at("sync_losses"));
+  // Of the cells the cameras did make a frame for, at most 2 % are lost (late or off their slot).
+  // The periods a fake camera skips are its own: 3 at a time on this box (it stalls for about 4
+  // periods), 22-59 cells in all over 12 runs.
+  EXPECT_LE(f.at("missing") + f.at("excluded") - f.at("not_made"), 0.02 * 8 * 300);
   EXPECT_EQ(f.at("valid"), 1);
   EXPECT_EQ(f.at("frames"), 300);
   EXPECT_GE(f.at("completed"), 8 * 300);
@@ -329,7 +366,7 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
         }
         // Loss on the other bars: sets they missed while admitted, and frame-id gaps at the source.
         double others_missing = 0, others_gaps = 0, others_silent = 0, others_lost = 0, others_skipped = 0,
-               others_late = 0, others_off_slot = 0;
+               others_late = 0, others_off_slot = 0, others_recovering = 0;
         const int64_t sets = (*session)->synchronizer().sets_emitted() - sets_before;
         for (int b = 0; b < kBars; ++b) {
           if (b == kVictim) continue;
@@ -339,6 +376,7 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
           others_lost += sets - (now.in_sets - before[b].in_sets);
           others_late += now.late - before[b].late;
           others_off_slot += now.off_slot - before[b].off_slot;
+          others_recovering += now.recovering - before[b].recovering;
           SourceHealth h = raw[b]->health();
           others_gaps += h.counters["frame_id_gaps"] - gaps_before[b];
           others_skipped += h.counters["stamp_gaps"] - skipped_before[b];
@@ -353,7 +391,7 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
                 {"mean_reconnect_ms", reconnected ? sum_reconnect_ms / reconnected : -1},
                 {"others_missing", others_missing}, {"others_gaps", others_gaps}, {"others_silent", others_silent},
                 {"others_lost", others_lost}, {"others_skipped", others_skipped}, {"others_late", others_late},
-                {"others_off_slot", others_off_slot},
+                {"others_off_slot", others_off_slot}, {"others_recovering", others_recovering},
                 {"sets", static_cast<double>(sets)},
                 {"victim_disconnects", victim.disconnects}, {"victim_reconnects", victim.reconnects},
                 {"run_ok", run.ok()}};
@@ -364,11 +402,11 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
   std::printf("kill -9 of a fake camera, %.0f cycles at %.0f fps: detected %.0f (max %.1f ms = %.2f periods, mean %.1f "
               "ms), reconnected %.0f (max %.0f ms, mean %.0f ms after its restart); other 7 bars over %.0f sets: %.0f cells "
               "not in a set (%.0f missing, %.0f silences), %.0f frame-id gaps, %.0f camera-skipped periods, %.0f late "
-              "and %.0f off-slot frames; victim source disconnects %.0f, reconnects %.0f\n",
+              "and %.0f off-slot frames, %.0f recovering; victim source disconnects %.0f, reconnects %.0f\n",
               f.at("cycles"), kFps, f.at("detected"), f.at("max_detect_ms"), f.at("max_detect_ms") / period_ms,
               f.at("mean_detect_ms"), f.at("reconnected"), f.at("max_reconnect_ms"), f.at("mean_reconnect_ms"),
               f.at("sets"), f.at("others_lost"), f.at("others_missing"), f.at("others_silent"), f.at("others_gaps"),
-              f.at("others_skipped"), f.at("others_late"), f.at("others_off_slot"), f.at("victim_disconnects"),
+              f.at("others_skipped"), f.at("others_late"), f.at("others_off_slot"), f.at("others_recovering"), f.at("victim_disconnects"),
               f.at("victim_reconnects"));
   EXPECT_EQ(f.at("run_ok"), 1) << message;
   EXPECT_EQ(f.at("detected"), kCycles);
@@ -382,9 +420,11 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
   EXPECT_LE(f.at("max_reconnect_ms"), 1000.0);
   // The other bars lose nothing their cameras numbered; cells they miss are periods their fake
   // camera skipped while descheduled, frames it stamped more than 1/4 period late (it stamps at
-  // wake-up, not at the period boundary), or frames that arrived too late (see the test above).
+  // wake-up, not at the period boundary), frames that arrived too late, or in-slot frames of a bar
+  // re-proving its sync (see the test above).
   EXPECT_EQ(f.at("others_gaps"), 0);
-  EXPECT_LE(f.at("others_lost"), f.at("others_skipped") + f.at("others_late") + f.at("others_off_slot"));
+  EXPECT_LE(f.at("others_lost"),
+            f.at("others_skipped") + f.at("others_late") + f.at("others_off_slot") + f.at("others_recovering"));
 }
 
 }  // namespace

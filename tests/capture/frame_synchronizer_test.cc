@@ -96,6 +96,11 @@ TEST(FrameSynchronizerTest, StepOffsetIsExcludedWithin100MsAndReadmitted) {
   }
   EXPECT_EQ(sync->status(3).sync_losses, 1);
   EXPECT_EQ(sync->status(3).state, BarState::kOk);
+  // Every cell without bar 3 has one cause: frames 30..59 are off their slots (admitted or not),
+  // 60 and 61 are in their slots but bar 3 is still recovering.
+  EXPECT_EQ(sync->status(3).off_slot, 30);
+  EXPECT_EQ(sync->status(3).recovering, 2);
+  EXPECT_EQ(sync->status(3).in_sets, 58);  // 0..29 and 62..89: 30 + 2 + 58 = 90 frames
 }
 
 TEST(FrameSynchronizerTest, DriftingClockIsExcludedWithin100MsOfPassingAQuarterPeriod) {
@@ -141,6 +146,29 @@ TEST(FrameSynchronizerTest, WatchdogFlagsASilentBarWithinThreePeriodsAndItReturn
   // The 7 others lost nothing.
   for (int b = 0; b < 8; ++b)
     if (b != 2) EXPECT_EQ(sync->status(b).in_sets, 60);
+}
+
+TEST(FrameSynchronizerTest, LatePollKeepsTheFramesOfBarsThatWentQuietAfterDeliveringThem) {
+  // The consumer is descheduled for 3.5 periods after frame 1: every bar has been quiet longer
+  // than the watchdog allows by the time it polls, but 7 of them delivered frame 1, whose set
+  // (bar 5 never sent it) is due. The set leaves with those 7 frames; then the bars go silent.
+  auto sync = MakeSync();
+  for (int f = 0; f < 2; ++f)
+    for (int b = 0; b < 8; ++b)
+      if (f == 0 || b != 5) sync->Push(Stamped(b, kT0 + f * kPeriod), kT0 + f * kPeriod + kLatency);
+  const std::vector<SyncedSet> sets = sync->Poll(kT0 + kPeriod + kLatency + 7 * kPeriod / 2);
+  ASSERT_EQ(sets.size(), 2u);
+  EXPECT_EQ(sets[0].set.frames.size(), 8u);
+  EXPECT_EQ(sets[1].set.frames.size(), 7u);
+  EXPECT_THAT(sets[1].missing, ::testing::ElementsAre(5));
+  EXPECT_TRUE(sets[1].excluded.empty());
+  int silent = 0;
+  for (const SyncEvent& e : sync->TakeEvents()) silent += e.kind == SyncEvent::Kind::kSilent;
+  EXPECT_EQ(silent, 8);
+  for (int b = 0; b < 8; ++b) {
+    EXPECT_EQ(sync->status(b).state, BarState::kSilent) << b;
+    EXPECT_EQ(sync->status(b).recovering, 0) << b;
+  }
 }
 
 TEST(FrameSynchronizerTest, ReplaySourceWithInjectedOffsetIsExcluded) {

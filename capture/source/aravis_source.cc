@@ -286,10 +286,11 @@ class AravisSource final : public SensorSource {
     }
     if (flush_) {
       flush_ = false;
+      // Frames queued before this (re)start: stale. last_stamp_ stays, so the periods a stall
+      // long enough to reconnect cost are counted as stamp gaps when the camera's clock ran on.
       const int64_t n = depth_->Flush() + (color_ ? color_->Flush() : 0);
-      last_stamp_ = 0;
       std::lock_guard lock(mu_);
-      health_.counters["flushed_at_start"] += n;
+      health_.counters["flushed"] += n;
     }
     ArvBuffer* buffer = depth_->Pop(std::chrono::duration_cast<std::chrono::microseconds>(timeout).count());
     if (buffer == nullptr) {
@@ -311,7 +312,9 @@ class AravisSource final : public SensorSource {
       int64_t skipped = 0;
       if (last_stamp_ != 0 && half_period_ns_ > 0) {
         const int64_t dt = f.stamp_ns - last_stamp_;
-        if (dt > 3 * half_period_ns_) skipped = (dt + half_period_ns_) / (2 * half_period_ns_) - 1;
+        // A camera that restarted its clock (dt < 0) or came back after more than a minute
+        // says nothing about the periods in between.
+        if (dt > 3 * half_period_ns_ && dt < 60'000'000'000) skipped = (dt + half_period_ns_) / (2 * half_period_ns_) - 1;
       }
       last_stamp_ = f.stamp_ns;
       size_t size = 0;

@@ -167,7 +167,7 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
         auto session = CaptureSession::Create(rig, std::move(sources), so);
         auto rec = Recorder::Create(dir / "take", {.name = "fake8", .fps = kFps}, rig);
         if (!session.ok() || !rec.ok()) return {{"error", 1}};
-        int64_t warmup = 0, recorded = 0, missing = 0, excluded = 0;
+        int64_t warmup = 0, recorded = 0, after = 0, missing = 0, excluded = 0;
         double gaps_before = 0;  // frame-id gaps while the bars were still starting (not recorded)
         std::vector<int64_t> lost_cells(kBars, 0);  // per bar: missing or excluded in recorded sets
         const auto t0 = std::chrono::steady_clock::now();
@@ -178,6 +178,12 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
             ++warmup;  // bars still starting
             return;
           }
+          if (recorded == 300) {
+            // A few more sets, not recorded, so that what explains a loss in the last recorded
+            // sets (a frame that arrives after its set left) is counted before the session stops.
+            if (++after == 5) (*session)->Stop();
+            return;
+          }
           if (recorded == 0)
             for (SensorSource* src : raw) gaps_before += src->health().counters["frame_id_gaps"];
           missing += static_cast<int64_t>(s.missing.size());
@@ -185,7 +191,7 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
           for (int b : s.missing) ++lost_cells[b];
           for (int b : s.excluded) ++lost_cells[b];
           (*rec)->Submit(std::move(s.set));
-          if (++recorded == 300) (*session)->Stop();
+          ++recorded;
         };
         const Status run = (*session)->Run(cb);
         const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -228,14 +234,15 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
         double unexplained = 0, not_made = 0;  // not_made: lost cells that are periods the camera skipped
         for (int b = 0; b < kBars; ++b) {
           const BarSyncStatus st = (*session)->synchronizer().status(b);
-          const double stamp = raw[b]->health().counters["stamp_gaps"];
-          const double explained = stamp + static_cast<double>(st.late + 2 * st.off_slot + st.recovering);
+          SourceHealth h = raw[b]->health();
+          const double stamp = h.counters["stamp_gaps"], flushed = h.counters["flushed"];
+          const double explained = stamp + flushed + static_cast<double>(st.late + 2 * st.off_slot + st.recovering);
           unexplained += std::max(0.0, static_cast<double>(lost_cells[b]) - explained);
           not_made += std::min(static_cast<double>(lost_cells[b]), stamp);
-          *msg += fmt::format("  bar{}: {} cells lost; stamp gaps {}, late {}, off-slot {}, recovering {}; silences {}, "
-                              "sync losses {}, incomplete buffers {}\n",
-                              b, lost_cells[b], stamp, st.late, st.off_slot, st.recovering, st.silences, st.sync_losses,
-                              raw[b]->health().incomplete);
+          *msg += fmt::format("  bar{}: {} cells lost; stamp gaps {}, late {}, off-slot {}, recovering {}, flushed {}; "
+                              "silences {}, sync losses {}, incomplete buffers {}, reconnects {}\n",
+                              b, lost_cells[b], stamp, st.late, st.off_slot, st.recovering, flushed, st.silences,
+                              st.sync_losses, h.incomplete, h.reconnects);
         }
         return {{"recorded", recorded}, {"warmup", warmup}, {"missing", missing}, {"excluded", excluded},
                 {"valid", valid}, {"frames", reader.ok() ? (*reader)->info().frame_count : -1},
@@ -264,10 +271,12 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
   // at wake-up, not at the period boundary). Every missing or excluded cell must be a skipped
   // period, an off-slot frame, a frame that arrived too late for its set, or an in-slot frame of a
   // bar that lost sync (3 off-slot frames in a row) and is not yet re-admitted (recover_frames - 1
-  // = 2 such frames per loss when it comes straight back).
+  // = 2 such frames per loss when it comes straight back), or a stale frame flushed when the source
+  // reconnected after a camera stalled past lost_after_ms (200 ms; seen once with two CPU hogs
+  // beside the test: 22 cells).
   EXPECT_EQ(f.at("gaps"), 0);
-  // Checked per bar (the lines printed above): lost cells ≤ stamp gaps + late + 2·off-slot +
-  // recovering.
+  // Checked per bar (the lines printed above): lost cells ≤ stamp gaps + flushed + late +
+  // 2·off-slot + recovering.
   EXPECT_EQ(f.at("unexplained"), 0) << message;
   EXPECT_LE(f.at("recovering"), 2 * f.at("sync_losses"));
   // Of the cells the cameras did make a frame for, at most 2 % are lost (late or off their slot).

@@ -85,29 +85,64 @@ void Rasterize(std::span<const Eigen::Vector3f> vertices_cam, std::span<const Ei
   }
 }
 
-std::vector<int32_t> BuildDistortionLookup(const CameraModel& camera) {
-  std::vector<int32_t> lookup(static_cast<size_t>(camera.width) * camera.height, -1);
+DistortionLookup BuildDistortionLookup(const CameraModel& camera) {
+  DistortionLookup lookup;
+  const size_t n = static_cast<size_t>(camera.width) * camera.height;
+  lookup.nearest.assign(n, -1);
+  lookup.ray_xy.resize(n);
   for (int y = 0; y < camera.height; ++y) {
     for (int x = 0; x < camera.width; ++x) {
       const Eigen::Vector2d xy = camera.Undistort({(x - camera.cx) / camera.fx, (y - camera.cy) / camera.fy});
+      const size_t i = static_cast<size_t>(y) * camera.width + x;
+      lookup.ray_xy[i] = xy.cast<float>();
       const long u = std::lround(camera.fx * xy.x() + camera.cx);
       const long v = std::lround(camera.fy * xy.y() + camera.cy);
       if (u >= 0 && v >= 0 && u < camera.width && v < camera.height)
-        lookup[static_cast<size_t>(y) * camera.width + x] = static_cast<int32_t>(v * camera.width + u);
+        lookup.nearest[i] = static_cast<int32_t>(v * camera.width + u);
     }
   }
   return lookup;
 }
 
-void RemapToDistorted(const RasterBuffer& pinhole, std::span<const int32_t> lookup, RasterBuffer* out) {
+void RemapToDistorted(const RasterBuffer& pinhole, const DistortionLookup& lookup,
+                      std::span<const Eigen::Vector3f> vertices_cam, std::span<const Eigen::Vector3i> triangles,
+                      RasterBuffer* out, int32_t triangle_id_offset) {
   out->Reset(pinhole.width, pinhole.height);
-  for (size_t i = 0; i < lookup.size(); ++i) {
-    const int32_t src = lookup[i];
+  for (size_t i = 0; i < lookup.nearest.size(); ++i) {
+    const int32_t src = lookup.nearest[i];
     if (src < 0) continue;
+    const int32_t id = pinhole.triangle[src];
     out->z[i] = pinhole.z[src];
-    out->triangle[i] = pinhole.triangle[src];
+    out->triangle[i] = id;
     out->b1[i] = pinhole.b1[src];
     out->b2[i] = pinhole.b2[src];
+    if (id < 0) continue;
+    const size_t t = static_cast<size_t>(id - triangle_id_offset);
+    if (t >= triangles.size()) continue;
+    // Möller–Trumbore from the camera centre along d = (x, y, 1): p0 + b1 e1 + b2 e2 = z d.
+    const Eigen::Vector3i& tri = triangles[t];
+    const Eigen::Vector3d p0 = vertices_cam[tri[0]].cast<double>(), p1 = vertices_cam[tri[1]].cast<double>(),
+                          p2 = vertices_cam[tri[2]].cast<double>();
+    const Eigen::Vector3d d(lookup.ray_xy[i].x(), lookup.ray_xy[i].y(), 1.0);
+    const Eigen::Vector3d e1 = p1 - p0, e2 = p2 - p0, pv = d.cross(e2);
+    const double det = e1.dot(pv);
+    if (!(std::abs(det) > 1e-18)) continue;  // seen edge-on: keep the nearest pixel's values
+    const Eigen::Vector3d tv = -p0, qv = tv.cross(e1);
+    double b1 = tv.dot(pv) / det, b2 = d.dot(qv) / det;
+    double z = e2.dot(qv) / det;
+    if (b1 < 0 || b2 < 0 || b1 + b2 > 1) {
+      // The ray passes just beside the triangle (the exact hit is a neighbour's): the nearest
+      // point of this triangle, in barycentrics.
+      b1 = std::max(0.0, b1);
+      b2 = std::max(0.0, b2);
+      const double sum = b1 + b2;
+      if (sum > 1) b1 /= sum, b2 /= sum;
+      z = (1 - b1 - b2) * p0.z() + b1 * p1.z() + b2 * p2.z();
+    }
+    if (!(z > 0)) continue;
+    out->z[i] = static_cast<float>(z);
+    out->b1[i] = static_cast<float>(b1);
+    out->b2[i] = static_cast<float>(b2);
   }
 }
 
@@ -121,7 +156,7 @@ Image<float> RenderDepth(std::span<const Eigen::Vector3f> vertices_world,
   Rasterize(cam, triangles, PinholeIntrinsics::Of(camera), options, &buffer);
   if (!camera.distortion.IsNone()) {
     RasterBuffer distorted;
-    RemapToDistorted(buffer, BuildDistortionLookup(camera), &distorted);
+    RemapToDistorted(buffer, BuildDistortionLookup(camera), cam, triangles, &distorted);
     buffer = std::move(distorted);
   }
   Image<float> depth(camera.width, camera.height, 0.0f);

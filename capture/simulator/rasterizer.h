@@ -87,12 +87,24 @@ Image<float> RenderDepth(std::span<const Eigen::Vector3f> vertices_world,
                          std::span<const Eigen::Vector3i> triangles, const CameraModel& camera,
                          const Transform& world_T_cam, const RasterOptions& options = {});
 
-// For a camera with lens distortion: `lookup` (width * height of the distorted image) holds, per
-// distorted pixel, the index of the nearest pixel of the undistorted pinhole render with the
-// same fx, fy, cx, cy, or -1 when that falls outside it. Built once per camera.
-std::vector<int32_t> BuildDistortionLookup(const CameraModel& camera);
-// Resamples a pinhole render into the distorted image through `lookup` (nearest neighbour, so
-// depth is never interpolated across edges). `out` gets the same size as `pinhole`.
-void RemapToDistorted(const RasterBuffer& pinhole, std::span<const int32_t> lookup, RasterBuffer* out);
-
+// For a camera with lens distortion, built once per camera: per distorted pixel, its ray (the
+// undistorted normalised coordinates (x, y) of Undistort, the ray being (x, y, 1)) and the index of
+// the nearest pixel of the undistorted pinhole render with the same fx, fy, cx, cy (-1 when that
+// falls outside it).
+struct DistortionLookup {
+  std::vector<int32_t> nearest;
+  std::vector<Eigen::Vector2f> ray_xy;
+  bool empty() const { return nearest.empty(); }
+};
+DistortionLookup BuildDistortionLookup(const CameraModel& camera);
+// Resamples a pinhole render into the distorted image through `lookup`. The surface is the one the
+// nearest pinhole pixel saw (so depth is never interpolated across edges), hit exactly along the
+// distorted pixel's own ray: z and barycentrics are recomputed by intersecting that ray with the
+// pixel's triangle (`vertices_cam`, `triangles`, ids as Rasterize wrote them, less
+// `triangle_id_offset`), and clamped onto the triangle where the ray passes just outside it. With
+// the nearest pixel's values alone the image content would move by up to half a pixel, unevenly:
+// 0.3 px RMS on rendered calibration corners. `out` gets the same size as `pinhole`.
+void RemapToDistorted(const RasterBuffer& pinhole, const DistortionLookup& lookup,
+                      std::span<const Eigen::Vector3f> vertices_cam, std::span<const Eigen::Vector3i> triangles,
+                      RasterBuffer* out, int32_t triangle_id_offset = 0);
 }  // namespace holocap::capture

@@ -107,7 +107,25 @@ void StudioSimulator::BuildScene(double t_s, Scene* scene) const {
   ComputeVertexNormals(scene->vertices, scene->triangles, &scene->normals);
 }
 
-void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene, ColorImage* out) const {
+namespace {
+
+// Barycentrics (b1, b2) where the ray (x, y, 1) from the camera centre meets the plane of the
+// triangle (p0, p1, p2) (camera frame); false when the ray runs parallel to it.
+bool RayBarycentrics(const Eigen::Vector3f& p0, const Eigen::Vector3f& p1, const Eigen::Vector3f& p2, float x, float y,
+                     Eigen::Vector2f* b) {
+  const Eigen::Vector3f d(x, y, 1), e1 = p1 - p0, e2 = p2 - p0, pv = d.cross(e2);
+  const float det = e1.dot(pv);
+  if (!(std::abs(det) > 1e-20f)) return false;
+  const Eigen::Vector3f tv = -p0, qv = tv.cross(e1);
+  *b = Eigen::Vector2f(tv.dot(pv), d.dot(qv)) / det;
+  return true;
+}
+
+}  // namespace
+
+void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene,
+                                 std::span<const Eigen::Vector3f> cam_vertices, const PinholeIntrinsics& k,
+                                 ColorImage* out) const {
   if (out->width() != buf.width || out->height() != buf.height) *out = ColorImage(buf.width, buf.height);
   const Eigen::Vector3f light = kLight;
   const auto& colors = subject_->vertex_colors();
@@ -128,7 +146,28 @@ void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene, Co
     const float shade = 0.4f + 0.6f * std::max(0.0f, n.dot(light));
     Eigen::Vector3f c;
     if (textured[t]) {
-      c = subject_->SampleTexture(b0 * uvs[tri[0]] + b1 * uvs[tri[1]] + b2 * uvs[tri[2]]);
+      const Eigen::Vector2f uv = b0 * uvs[tri[0]] + b1 * uvs[tri[1]] + b2 * uvs[tri[2]];
+      // The pixel's footprint on the texture: the texture coordinates one pixel right and one
+      // down of the surface point (pinhole pixels, on the triangle's plane).
+      const Eigen::Vector3f& p0 = cam_vertices[tri[0]];
+      const Eigen::Vector3f& p1 = cam_vertices[tri[1]];
+      const Eigen::Vector3f& p2 = cam_vertices[tri[2]];
+      const Eigen::Vector3f hit = b0 * p0 + b1 * p1 + b2 * p2;
+      float texels = 0;
+      Eigen::Vector2f bx, by;
+      if (hit.z() > 0) {
+        const float x = hit.x() / hit.z(), y = hit.y() / hit.z();
+        const float sx = static_cast<float>(1.0 / k.fx), sy = static_cast<float>(1.0 / k.fy);
+        if (RayBarycentrics(p0, p1, p2, x + sx, y, &bx) && RayBarycentrics(p0, p1, p2, x, y + sy, &by)) {
+          const Eigen::Vector2f e1 = uvs[tri[1]] - uvs[tri[0]], e2 = uvs[tri[2]] - uvs[tri[0]];
+          const Eigen::Vector2f size(static_cast<float>(subject_->texture().width()),
+                                     static_cast<float>(subject_->texture().height()));
+          const Eigen::Vector2f dx = ((bx.x() - b1) * e1 + (bx.y() - b2) * e2).cwiseProduct(size);
+          const Eigen::Vector2f dy = ((by.x() - b1) * e1 + (by.y() - b2) * e2).cwiseProduct(size);
+          texels = std::max(dx.norm(), dy.norm());
+        }
+      }
+      c = subject_->SampleTexture(uv, texels);
     } else {
       auto col = [&](int v) {
         const Rgb8& r = colors[v];
@@ -153,7 +192,7 @@ void StudioSimulator::RenderSensor(int s, int64_t frame, const Scene& scene, Scr
   Rasterize(scratch->cam_vertices, scene.triangles, dk, raster, &scratch->pinhole);
   const RasterBuffer* depth_buf = &scratch->pinhole;
   if (!depth_lookup_[s].empty()) {
-    RemapToDistorted(scratch->pinhole, depth_lookup_[s], &scratch->distorted);
+    RemapToDistorted(scratch->pinhole, depth_lookup_[s], scratch->cam_vertices, scene.triangles, &scratch->distorted);
     depth_buf = &scratch->distorted;
   }
   auto& tn = scratch->triangle_normals;
@@ -180,10 +219,10 @@ void StudioSimulator::RenderSensor(int s, int64_t frame, const Scene& scene, Scr
     Rasterize(scratch->cam_vertices, scene.triangles, ck, raster, &scratch->pinhole);
     const RasterBuffer* color_buf = &scratch->pinhole;
     if (!color_lookup_[s].empty()) {
-      RemapToDistorted(scratch->pinhole, color_lookup_[s], &scratch->distorted);
+      RemapToDistorted(scratch->pinhole, color_lookup_[s], scratch->cam_vertices, scene.triangles, &scratch->distorted);
       color_buf = &scratch->distorted;
     }
-    ShadeColor(*color_buf, scene, &out->color);
+    ShadeColor(*color_buf, scene, scratch->cam_vertices, ck, &out->color);
     AddColorNoise(options_.sensor, &rng, &out->color);
   } else {
     out->color = ColorImage();

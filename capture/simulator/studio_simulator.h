@@ -86,13 +86,16 @@ class StudioSimulator {
   StudioSimulator(calib::Rig rig, std::unique_ptr<Subject> subject, const StudioSimulatorOptions& options);
   void BuildScene(double t_s, Scene* scene) const;
   void RenderSensor(int sensor, int64_t frame, const Scene& scene, Scratch* scratch, Frame* out) const;
-  void ShadeColor(const RasterBuffer& buffer, const Scene& scene, ColorImage* out) const;
+  // `cam_vertices`: the scene in the colour camera's frame, `k` its pinhole part (for each
+  // pixel's texture footprint).
+  void ShadeColor(const RasterBuffer& buffer, const Scene& scene, std::span<const Eigen::Vector3f> cam_vertices,
+                  const PinholeIntrinsics& k, ColorImage* out) const;
 
   calib::Rig rig_;
   std::unique_ptr<Subject> subject_;
   StudioSimulatorOptions options_;
   int threads_ = 1;
-  std::vector<std::vector<int32_t>> depth_lookup_, color_lookup_;  // per sensor; empty = no distortion
+  std::vector<DistortionLookup> depth_lookup_, color_lookup_;  // per sensor; empty = no distortion
   // Floor: static geometry appended after the subject.
   std::vector<Eigen::Vector3f> floor_vertices_;
   std::vector<Eigen::Vector3i> floor_triangles_;

@@ -26,8 +26,11 @@ TriangleMesh Subject::MeshAt(double t_s) const {
   return mesh;
 }
 
-Eigen::Vector3f Subject::SampleTexture(const Eigen::Vector2f& uv) const {
-  const int w = texture_.width(), h = texture_.height();
+namespace {
+
+// Bilinear lookup in one level, texel centres at (i + 0.5) / w, wrap-around.
+Eigen::Vector3f Bilinear(const ColorImage& texture, const Eigen::Vector2f& uv) {
+  const int w = texture.width(), h = texture.height();
   // Texel centres at (i + 0.5) / w; wrap-around.
   const float fx = uv.x() * w - 0.5f, fy = uv.y() * h - 0.5f;
   const float x0f = std::floor(fx), y0f = std::floor(fy);
@@ -36,10 +39,43 @@ Eigen::Vector3f Subject::SampleTexture(const Eigen::Vector2f& uv) const {
   const int x0 = wrap(static_cast<int>(x0f), w), x1 = wrap(x0 + 1, w);
   const int y0 = wrap(static_cast<int>(y0f), h), y1 = wrap(y0 + 1, h);
   auto px = [&](int x, int y) {
-    const Rgb8& p = texture_.at(x, y);
+    const Rgb8& p = texture.at(x, y);
     return Eigen::Vector3f(p.r, p.g, p.b);
   };
   return (1 - ay) * ((1 - ax) * px(x0, y0) + ax * px(x1, y0)) + ay * ((1 - ax) * px(x0, y1) + ax * px(x1, y1));
+}
+
+// The next mip level: 2×2 box average (the last row / column of an odd size is used twice).
+ColorImage Halve(const ColorImage& in) {
+  const int w = std::max(1, in.width() / 2), h = std::max(1, in.height() / 2);
+  ColorImage out(w, h);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      int sum[3] = {0, 0, 0};
+      for (int dy = 0; dy < 2; ++dy)
+        for (int dx = 0; dx < 2; ++dx) {
+          const Rgb8& p = in.at(std::min(2 * x + dx, in.width() - 1), std::min(2 * y + dy, in.height() - 1));
+          sum[0] += p.r, sum[1] += p.g, sum[2] += p.b;
+        }
+      out.at(x, y) = {static_cast<uint8_t>((sum[0] + 2) / 4), static_cast<uint8_t>((sum[1] + 2) / 4),
+                      static_cast<uint8_t>((sum[2] + 2) / 4)};
+    }
+  return out;
+}
+
+}  // namespace
+
+Eigen::Vector3f Subject::SampleTexture(const Eigen::Vector2f& uv) const { return Bilinear(texture_, uv); }
+
+Eigen::Vector3f Subject::SampleTexture(const Eigen::Vector2f& uv, float texels_per_pixel) const {
+  if (!(texels_per_pixel > 1.0f) || mips_.empty()) return Bilinear(texture_, uv);
+  const float lod = std::min(std::log2(texels_per_pixel), static_cast<float>(mips_.size()));
+  const int l0 = static_cast<int>(lod);
+  const float a = lod - static_cast<float>(l0);
+  auto level = [&](int l) -> const ColorImage& { return l == 0 ? texture_ : mips_[std::min<size_t>(l, mips_.size()) - 1]; };
+  const Eigen::Vector3f c0 = Bilinear(level(l0), uv);
+  if (a <= 0.0f || l0 >= static_cast<int>(mips_.size())) return c0;
+  return (1 - a) * c0 + a * Bilinear(level(l0 + 1), uv);
 }
 
 Status Subject::FinishLoading(double size_m) {
@@ -76,6 +112,11 @@ Status Subject::FinishLoading(double size_m) {
     volume += rest[t[0]].cast<double>().dot(rest[t[1]].cast<double>().cross(rest[t[2]].cast<double>()));
   if (volume < 0)
     for (Eigen::Vector3i& t : triangles_) std::swap(t[1], t[2]);
+
+  mips_.clear();
+  if (!texture_.empty())
+    for (const ColorImage* prev = &texture_; prev->width() > 1 || prev->height() > 1; prev = &mips_.back())
+      mips_.push_back(Halve(*prev));
 
   // Vertex colours of textured vertices from the texture.
   if (!uvs_.empty()) {

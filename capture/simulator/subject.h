@@ -54,6 +54,11 @@ class Subject {
 
   // Bilinear texture lookup with wrap-around (glTF's default REPEAT), as float RGB 0..255.
   Eigen::Vector3f SampleTexture(const Eigen::Vector2f& uv) const;
+  // The same, filtered over a pixel's footprint of `texels_per_pixel` level-0 texels (trilinear
+  // over a 2×2 box mip pyramid, as a GPU samples textures): what a camera pixel that integrates
+  // the light over its area sees of a texture it minifies. At ≤ 1 texel per pixel this is the
+  // plain bilinear lookup.
+  Eigen::Vector3f SampleTexture(const Eigen::Vector2f& uv, float texels_per_pixel) const;
 
  protected:
   // Positions before placement on the stage (the asset's own frame and units).
@@ -71,6 +76,7 @@ class Subject {
   std::vector<Eigen::Vector2f> uvs_;
   std::vector<uint8_t> triangle_textured_;
   ColorImage texture_;
+  std::vector<ColorImage> mips_;  // texture_ halved 1, 2, ... times down to 1×1 (FinishLoading)
   // When false, FinishLoading() leaves the raw positions where they are (the subclass already
   // placed them on the stage in metres).
   bool fit_to_stage_ = true;

@@ -155,10 +155,9 @@ TEST(RasterizerTest, DistortedRenderSamplesTheUndistortedRay) {
     for (int x = 0; x < cam.width; x += 7) {
       if (depth.at(x, y) == 0) continue;
       const Eigen::Vector2d xy = cam.Undistort({(x - cam.cx) / cam.fx, (y - cam.cy) / cam.fy});
-      // Nearest-neighbour resampling: the ray of the nearest pinhole pixel.
-      const Eigen::Vector3d ray((std::round(cam.fx * xy.x() + cam.cx) - cam.cx) / cam.fx,
-                                (std::round(cam.fy * xy.y() + cam.cy) - cam.cy) / cam.fy, 1);
-      EXPECT_NEAR(depth.at(x, y), n.dot(p0) / n.dot(ray), 1e-4);
+      // The pixel's own ray, not that of the nearest pinhole pixel (up to half a pixel off).
+      const Eigen::Vector3d ray(xy.x(), xy.y(), 1);
+      EXPECT_NEAR(depth.at(x, y), n.dot(p0) / n.dot(ray), 2e-6);
       ++checked;
     }
   EXPECT_GT(checked, 300);

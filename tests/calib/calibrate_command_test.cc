@@ -249,11 +249,12 @@ TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
               "%.4f %% (bar3, 1 %% injected: %.4f %%)\n",
               j["rms_px"].get<double>(), j["views_used"].get<int>(), j["frames_used"].get<int>(), frames, worst_mm,
               worst_deg, 100 * worst_unit, 100 * injected_unit);
-  // Issue #10's targets are 1 mm and 0.05°. The full take (studio8, 48 frames) measured 1.10 mm
-  // and 0.031°: at the target, not reliably within it. The quick take (half-size images, 8-11
-  // views per bar) measured 2.5-6.0 mm and 0.05-0.13°. The adjustment itself meets the targets on
-  // synthetic corners with 0.15 px noise (rig_calibration_test.cc).
-  EXPECT_LT(worst_mm, full ? 1.5 : 10.0);
+  // Issue #10's targets are 1 mm and 0.05°, on the full take (studio8, 48 frames): 0.591 mm and
+  // 0.0198° measured (rms 0.169 px) since the simulator filters textures over each pixel's
+  // footprint (1.10 mm / 0.031° with the aliased corners before). The quick take (half-size
+  // images, 8-11 views per bar) measured 5.6 mm and 0.17°. The adjustment itself meets the targets
+  // on synthetic corners with 0.15 px noise (rig_calibration_test.cc).
+  EXPECT_LT(worst_mm, full ? 1.0 : 10.0);
   EXPECT_LT(worst_deg, full ? 0.05 : 0.25);
   // bar3's 1 % depth scale error comes back to within 0.1 % (#10's target); the other bars' units
   // move by less than 0.1 % (full) or 0.3 % (quick: fewer, coarser depth pixels on the board).
@@ -302,7 +303,8 @@ TEST(CharucoBoardSubjectTest, RenderedCornersAreUnbiased) {
               "px, worst %.3f px\n",
               view_rms.size(), corners, bias.x(), bias.y(), median, view_rms.back());
   EXPECT_LT(bias.norm(), 0.05);
-  EXPECT_LT(median, 0.5);
+  // 0.083 px measured (0.301 px when the simulator sampled textures at pixel centres only, aliased).
+  EXPECT_LT(median, 0.15);
 }
 
 }  // namespace

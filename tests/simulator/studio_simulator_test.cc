@@ -11,6 +11,7 @@
 #include "capture/simulator/rasterizer.h"
 #include "capture/simulator/simulate_sequence.h"
 #include "capture/simulator/studio8_rig.h"
+#include "tests/simulator/textured_square.h"
 #include "tests/support/test_env.h"
 
 namespace holocap::capture {
@@ -114,6 +115,43 @@ TEST(StudioSimulatorTest, ColourShowsTheTexturedSubjectWhereItProjects) {
     ASSERT_GT(inside, 2500) << sensor.id;
     EXPECT_GT(on_subject, 0.995 * inside) << sensor.id;
   }
+}
+
+// A one-texel checkerboard far finer than the pixels (about 3 texels per pixel at 2.5 m): a
+// camera integrates it to flat grey, where sampling the texture at pixel centres alone would give
+// a random black-and-white pattern (moiré).
+TEST(StudioSimulatorTest, MinifiedTextureIntegratesToItsMeanInsteadOfAliasing) {
+  ColorImage checker(2048, 2048);
+  for (int y = 0; y < 2048; ++y)
+    for (int x = 0; x < 2048; ++x) checker.at(x, y) = (x + y) % 2 ? Rgb8{255, 255, 255} : Rgb8{0, 0, 0};
+  StudioSimulatorOptions o;
+  o.render_floor = false;
+  o.sensor.color_noise_sigma = 0;
+  ASSERT_OK_AND_ASSIGN(auto sim, StudioSimulator::Create(MakeStudio8Rig(Studio8Size::kFull),
+                                                         TexturedSquareForTest(std::move(checker)), o));
+  ASSERT_OK_AND_ASSIGN(SimulatedFrame f, sim->Render(0));
+  int views = 0;
+  for (const Frame& fr : f.frame_set.frames) {
+    // The square's flat shading is one factor per side: compare each pixel with its neighbours.
+    double sum = 0, sq = 0;
+    int n = 0;
+    for (int y = 1; y + 1 < fr.color.height(); ++y)
+      for (int x = 1; x + 1 < fr.color.width(); ++x) {
+        bool inner = true;
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) inner &= !(fr.color.at(x + dx, y + dy) == Rgb8{40, 40, 44});
+        if (!inner) continue;
+        const double d = fr.color.at(x, y).g - fr.color.at(x + 1, y).g;
+        sum += d;
+        sq += d * d;
+        ++n;
+      }
+    if (n < 2000) continue;
+    ++views;
+    const double rms = std::sqrt(sq / n);
+    EXPECT_LT(rms, 4.0) << "sensor " << fr.sensor_index << ": neighbouring pixels differ by " << rms << " levels RMS";
+  }
+  EXPECT_GE(views, 4);
 }
 
 TEST(StudioSimulatorTest, SameSeedGivesIdenticalBytesWhateverTheThreadCount) {

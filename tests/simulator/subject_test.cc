@@ -5,10 +5,12 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 
 #include "capture/simulator/gltf_subject.h"
 #include "capture/simulator/md2_subject.h"
 #include "capture/simulator/mesh_subject.h"
+#include "tests/simulator/textured_square.h"
 #include "tests/support/test_env.h"
 
 namespace holocap::capture {
@@ -39,6 +41,33 @@ double MaxSpeed(const Subject& s, double fps, double duration_s) {
     for (size_t i = 0; i < a.size(); ++i) best = std::max<double>(best, (b[i] - a[i]).norm() * fps);
   }
   return best;
+}
+
+TEST(SubjectTest, TextureFootprintAveragesTheTexelsItCovers) {
+  // Level L of the pyramid, sampled at one of its texel centres with a footprint of 2^L texels,
+  // is the plain mean of the 2^L × 2^L level-0 texels under it (within the rounding of L halvings).
+  std::mt19937 rng(3);
+  ColorImage tex(64, 64);
+  for (Rgb8& p : tex.pixels()) p = {static_cast<uint8_t>(rng()), static_cast<uint8_t>(rng()), static_cast<uint8_t>(rng())};
+  const auto square = TexturedSquareForTest(tex);
+  for (int level = 0; level <= 4; ++level) {
+    const int n = 1 << level;
+    double worst = 0;
+    for (int j = 0; j < 64 / n; j += 3)
+      for (int i = 0; i < 64 / n; i += 5) {
+        const Eigen::Vector2f uv((i + 0.5f) * n / 64, (j + 0.5f) * n / 64);
+        Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+        for (int y = j * n; y < (j + 1) * n; ++y)
+          for (int x = i * n; x < (i + 1) * n; ++x) mean += Eigen::Vector3f(tex.at(x, y).r, tex.at(x, y).g, tex.at(x, y).b);
+        mean /= static_cast<float>(n * n);
+        worst = std::max<double>(worst, (square->SampleTexture(uv, static_cast<float>(n)) - mean).cwiseAbs().maxCoeff());
+      }
+    EXPECT_LE(worst, 0.5 * level + 1e-3) << "level " << level;
+  }
+  // At or below one texel per pixel: the bilinear lookup.
+  const Eigen::Vector2f uv(0.3f, 0.7f);
+  EXPECT_EQ(square->SampleTexture(uv, 0.5f), square->SampleTexture(uv));
+  EXPECT_EQ(square->SampleTexture(uv, 1.0f), square->SampleTexture(uv));
 }
 
 TEST(GltfSubjectTest, CesiumManIsHumanSizedAndStandsOnTheFloor) {

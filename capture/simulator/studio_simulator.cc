@@ -109,16 +109,32 @@ void StudioSimulator::BuildScene(double t_s, Scene* scene) const {
 
 namespace {
 
-// Barycentrics (b1, b2) where the ray (x, y, 1) from the camera centre meets the plane of the
-// triangle (p0, p1, p2) (camera frame); false when the ray runs parallel to it.
-bool RayBarycentrics(const Eigen::Vector3f& p0, const Eigen::Vector3f& p1, const Eigen::Vector3f& p2, float x, float y,
-                     Eigen::Vector2f* b) {
-  const Eigen::Vector3f d(x, y, 1), e1 = p1 - p0, e2 = p2 - p0, pv = d.cross(e2);
-  const float det = e1.dot(pv);
-  if (!(std::abs(det) > 1e-20f)) return false;
-  const Eigen::Vector3f tv = -p0, qv = tv.cross(e1);
-  *b = Eigen::Vector2f(tv.dot(pv), d.dot(qv)) / det;
-  return true;
+// Texture coordinates as a function of the ray r = (x, y, 1) through a triangle's plane (camera
+// frame): projective, uv(r) = U r / (n · r). A point of the plane is P = (d0 / (n · r)) r with
+// d0 = n · p0, and its barycentrics are b_k = g_k · (P − p0) with the dual vectors g_k of the
+// edges, so b_k (n · r) = (d0 g_k − (g_k · p0) n) · r is linear in r. Per pixel the footprint is
+// then ∂uv/∂x = (U.col(0) − uv n.x) / (n · r) (and y), in normalised image units.
+struct TextureMap {
+  Eigen::Matrix<float, 2, 3> u;
+  Eigen::Vector3f n;
+  bool ok = false;
+};
+
+TextureMap MakeTextureMap(const Eigen::Vector3f& p0f, const Eigen::Vector3f& p1f, const Eigen::Vector3f& p2f,
+                          const Eigen::Vector2f& uv0, const Eigen::Vector2f& uv1, const Eigen::Vector2f& uv2) {
+  TextureMap m;
+  const Eigen::Vector3d p0 = p0f.cast<double>(), e1 = (p1f - p0f).cast<double>(), e2 = (p2f - p0f).cast<double>();
+  const Eigen::Vector3d n = e1.cross(e2);
+  const double den = n.squaredNorm();
+  if (!(den > 1e-30)) return m;
+  const Eigen::Vector3d g1 = e2.cross(n) / den, g2 = n.cross(e1) / den;  // g_i · e_j = δ_ij, g_i · n = 0
+  const double d0 = n.dot(p0);
+  const Eigen::Vector3d a1 = d0 * g1 - g1.dot(p0) * n, a2 = d0 * g2 - g2.dot(p0) * n;
+  const Eigen::Vector2d q0 = uv0.cast<double>(), d1 = (uv1 - uv0).cast<double>(), d2 = (uv2 - uv0).cast<double>();
+  m.u = (q0 * n.transpose() + d1 * a1.transpose() + d2 * a2.transpose()).cast<float>();
+  m.n = n.cast<float>();
+  m.ok = true;
+  return m;
 }
 
 }  // namespace
@@ -131,6 +147,19 @@ void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene,
   const auto& colors = subject_->vertex_colors();
   const auto& uvs = subject_->uvs();
   const auto& textured = subject_->triangle_textured();
+  // Per textured triangle, its texture map in this camera (pixel footprints below).
+  std::vector<TextureMap> maps(scene.subject_triangles);
+  for (size_t t = 0; t < scene.subject_triangles; ++t)
+    if (textured[t]) {
+      const Eigen::Vector3i& tri = scene.triangles[t];
+      maps[t] = MakeTextureMap(cam_vertices[tri[0]], cam_vertices[tri[1]], cam_vertices[tri[2]], uvs[tri[0]],
+                               uvs[tri[1]], uvs[tri[2]]);
+    }
+  // One pixel is 1/fx (1/fy) in normalised image units; texture coordinates × size are texels.
+  const Eigen::Vector2f tex_size(static_cast<float>(subject_->texture().width()),
+                                 static_cast<float>(subject_->texture().height()));
+  const Eigen::Vector2f texel_scale_x = tex_size / static_cast<float>(k.fx);
+  const Eigen::Vector2f texel_scale_y = tex_size / static_cast<float>(k.fy);
   Rgb8* px = out->data();
   for (size_t i = 0; i < buf.triangle.size(); ++i) {
     const int32_t t = buf.triangle[i];
@@ -147,24 +176,18 @@ void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene,
     Eigen::Vector3f c;
     if (textured[t]) {
       const Eigen::Vector2f uv = b0 * uvs[tri[0]] + b1 * uvs[tri[1]] + b2 * uvs[tri[2]];
-      // The pixel's footprint on the texture: the texture coordinates one pixel right and one
-      // down of the surface point (pinhole pixels, on the triangle's plane).
-      const Eigen::Vector3f& p0 = cam_vertices[tri[0]];
-      const Eigen::Vector3f& p1 = cam_vertices[tri[1]];
-      const Eigen::Vector3f& p2 = cam_vertices[tri[2]];
-      const Eigen::Vector3f hit = b0 * p0 + b1 * p1 + b2 * p2;
+      // The pixel's footprint on the texture: how far its texture coordinates move one pixel
+      // right and one down (pinhole pixels, on the triangle's plane), in texels.
       float texels = 0;
-      Eigen::Vector2f bx, by;
-      if (hit.z() > 0) {
-        const float x = hit.x() / hit.z(), y = hit.y() / hit.z();
-        const float sx = static_cast<float>(1.0 / k.fx), sy = static_cast<float>(1.0 / k.fy);
-        if (RayBarycentrics(p0, p1, p2, x + sx, y, &bx) && RayBarycentrics(p0, p1, p2, x, y + sy, &by)) {
-          const Eigen::Vector2f e1 = uvs[tri[1]] - uvs[tri[0]], e2 = uvs[tri[2]] - uvs[tri[0]];
-          const Eigen::Vector2f size(static_cast<float>(subject_->texture().width()),
-                                     static_cast<float>(subject_->texture().height()));
-          const Eigen::Vector2f dx = ((bx.x() - b1) * e1 + (bx.y() - b2) * e2).cwiseProduct(size);
-          const Eigen::Vector2f dy = ((by.x() - b1) * e1 + (by.y() - b2) * e2).cwiseProduct(size);
-          texels = std::max(dx.norm(), dy.norm());
+      const TextureMap& m = maps[t];
+      if (m.ok) {
+        const Eigen::Vector3f hit = b0 * cam_vertices[tri[0]] + b1 * cam_vertices[tri[1]] + b2 * cam_vertices[tri[2]];
+        const Eigen::Vector3f r(hit.x() / hit.z(), hit.y() / hit.z(), 1.0f);
+        const float nr = m.n.dot(r);
+        if (hit.z() > 0 && std::abs(nr) > 0) {
+          const Eigen::Vector2f dx = (m.u.col(0) - uv * m.n.x()).cwiseProduct(texel_scale_x) / nr;
+          const Eigen::Vector2f dy = (m.u.col(1) - uv * m.n.y()).cwiseProduct(texel_scale_y) / nr;
+          texels = std::sqrt(std::max(dx.squaredNorm(), dy.squaredNorm()));
         }
       }
       c = subject_->SampleTexture(uv, texels);

@@ -35,9 +35,14 @@ Eigen::Vector3f Bilinear(const ColorImage& texture, const Eigen::Vector2f& uv) {
   const float fx = uv.x() * w - 0.5f, fy = uv.y() * h - 0.5f;
   const float x0f = std::floor(fx), y0f = std::floor(fy);
   const float ax = fx - x0f, ay = fy - y0f;
-  auto wrap = [](int v, int n) { v %= n; return v < 0 ? v + n : v; };
-  const int x0 = wrap(static_cast<int>(x0f), w), x1 = wrap(x0 + 1, w);
-  const int y0 = wrap(static_cast<int>(y0f), h), y1 = wrap(y0 + 1, h);
+  // The modulo only off the common path (uv inside [0, 1)).
+  auto wrap = [](int v, int n) {
+    if (v >= 0 && v < n) return v;
+    v %= n;
+    return v < 0 ? v + n : v;
+  };
+  const int x0 = wrap(static_cast<int>(x0f), w), x1 = x0 + 1 < w ? x0 + 1 : 0;
+  const int y0 = wrap(static_cast<int>(y0f), h), y1 = y0 + 1 < h ? y0 + 1 : 0;
   auto px = [&](int x, int y) {
     const Rgb8& p = texture.at(x, y);
     return Eigen::Vector3f(p.r, p.g, p.b);

@@ -306,9 +306,14 @@ Result<RigCalibration> CalibrateRigExtrinsics(const BoardSpec& board, const Rig&
   return out;
 }
 
-void CollectDepthPlaneSamples(const BoardSpec& board, const CameraModel& camera, const Transform& camera_T_board,
-                              const Image<uint16_t>& depth, double unit_m, DepthPlaneSamples* samples,
-                              double gate_fraction) {
+namespace {
+
+// Calls fn(ray at z = 1, predicted z, measured z) for every depth pixel inside the board's corner
+// area where `camera_T_board` puts it, whose measurement is within `gate_fraction` of the plane's
+// depth (occluders and flying pixels are left out).
+template <class Fn>
+void ForEachBoardDepthPixel(const BoardSpec& board, const CameraModel& camera, const Transform& camera_T_board,
+                            const Image<uint16_t>& depth, double unit_m, double gate_fraction, Fn fn) {
   if (depth.empty()) return;
   // The corner area: the rectangle spanned by the board's corners, in board coordinates.
   const std::vector<Eigen::Vector3d> object = board.ObjectPoints();
@@ -344,9 +349,112 @@ void CollectDepthPlaneSamples(const BoardSpec& board, const CameraModel& camera,
       if (pb.x() < lo.x() || pb.x() > hi.x() || pb.y() < lo.y() || pb.y() > hi.y()) continue;
       const double measured = d * unit_m;
       if (std::abs(measured - z) > gate_fraction * z) continue;
-      samples->predicted_m.push_back(z);
-      samples->measured_m.push_back(measured);
+      fn(ray, z, measured);
     }
+}
+
+}  // namespace
+
+void CollectDepthPlaneSamples(const BoardSpec& board, const CameraModel& camera, const Transform& camera_T_board,
+                              const Image<uint16_t>& depth, double unit_m, DepthPlaneSamples* samples,
+                              double gate_fraction) {
+  ForEachBoardDepthPixel(board, camera, camera_T_board, depth, unit_m, gate_fraction,
+                         [&](const Eigen::Vector3d&, double predicted, double measured) {
+                           samples->predicted_m.push_back(predicted);
+                           samples->measured_m.push_back(measured);
+                         });
+}
+
+void CollectBoardPlanePoints(const BoardSpec& board, const CameraModel& depth_camera, const Transform& depth_T_board,
+                             const Transform& color_T_board, const Image<uint16_t>& depth, double unit_m,
+                             BoardPlaneObservation* observation, double gate_fraction) {
+  observation->normal_color = color_T_board.linear().col(2);
+  observation->offset_m = observation->normal_color.dot(color_T_board.translation());
+  ForEachBoardDepthPixel(board, depth_camera, depth_T_board, depth, unit_m, gate_fraction,
+                         [&](const Eigen::Vector3d& ray, double, double measured) {
+                           observation->points_depth.push_back(ray * measured);
+                         });
+}
+
+namespace {
+
+// n · (R (s p) + t) − offset for one depth point p on a plane (n, offset) of the colour frame.
+struct PlanePointResidual {
+  PlanePointResidual(const Eigen::Vector3d& n, double offset, const Eigen::Vector3d& p)
+      : n(n), offset(offset), p(p), weight(1.0 / std::max(0.01, p.z() * p.z())) {}
+  template <typename T>
+  bool operator()(const T* color_T_depth, const T* scale, T* residual) const {
+    const T x[3] = {scale[0] * p.x(), scale[0] * p.y(), scale[0] * p.z()};
+    T y[3];
+    ceres::AngleAxisRotatePoint(color_T_depth, x, y);
+    // Weighted by 1/σ(z) with σ ∝ z² (structured-light / ToF axial noise, the simulator's model),
+    // in metres at 1 m.
+    residual[0] = (T(n.x()) * (y[0] + color_T_depth[3]) + T(n.y()) * (y[1] + color_T_depth[4]) +
+                   T(n.z()) * (y[2] + color_T_depth[5]) - T(offset)) * T(weight);
+    return true;
+  }
+  Eigen::Vector3d n;
+  double offset;
+  Eigen::Vector3d p;
+  double weight;
+};
+
+}  // namespace
+
+Result<DepthToColorFit> FitDepthToColor(const std::vector<BoardPlaneObservation>& planes, const Transform& initial,
+                                        double huber_m) {
+  DepthToColorFit fit;
+  Eigen::Matrix3d spread = Eigen::Matrix3d::Zero();
+  for (const BoardPlaneObservation& o : planes) {
+    if (o.points_depth.size() < 50) continue;
+    ++fit.planes;
+    fit.points += static_cast<int>(o.points_depth.size());
+    spread += o.normal_color * o.normal_color.transpose();
+  }
+  if (fit.planes < 3)
+    return InvalidArgumentError(fmt::format(
+        "depth-to-colour: the depth camera saw the board in {} frame(s) with at least 50 pixels on it; at least 3 "
+        "are needed (show the board to the depth camera in more frames)",
+        fit.planes));
+  spread /= fit.planes;
+  fit.weakest_normal_spread = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(spread).eigenvalues()(0);
+  if (fit.weakest_normal_spread < 0.01)
+    return InvalidArgumentError(fmt::format(
+        "depth-to-colour: the board's orientations do not spread (weakest eigenvalue of the normals' mean n n^T is "
+        "{:.4f}, needs 0.01): tilt and turn the board more between frames",
+        fit.weakest_normal_spread));
+  Pose6 pose = ToPose6(initial);
+  double scale = 1;
+  ceres::Problem problem;
+  for (const BoardPlaneObservation& o : planes) {
+    if (o.points_depth.size() < 50) continue;
+    for (const Eigen::Vector3d& p : o.points_depth)
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PlanePointResidual, 1, 6, 1>(
+                                   new PlanePointResidual(o.normal_color, o.offset_m, p)),
+                               new ceres::HuberLoss(huber_m), pose.p, &scale);
+  }
+  ceres::Solver::Options options;
+  options.linear_solver_type = ceres::DENSE_QR;
+  options.max_num_iterations = 100;
+  options.function_tolerance = 1e-12;
+  options.parameter_tolerance = 1e-12;
+  options.num_threads = 1;
+  ceres::Solver::Summary summary;
+  ceres::Solve(options, &problem, &summary);
+  if (!summary.IsSolutionUsable())
+    return InternalError(fmt::format("depth-to-colour: the solve failed: {}", summary.message));
+  fit.color_T_depth = FromPose6(pose);
+  fit.depth_scale = 1.0 / scale;  // points were scaled by `scale` to reach the true plane
+  double sq = 0;
+  for (const BoardPlaneObservation& o : planes) {
+    if (o.points_depth.size() < 50) continue;
+    for (const Eigen::Vector3d& p : o.points_depth) {
+      const double r = o.normal_color.dot(fit.color_T_depth * (scale * p)) - o.offset_m;
+      sq += r * r;
+    }
+  }
+  fit.rms_m = std::sqrt(sq / std::max(1, fit.points));
+  return fit;
 }
 
 Result<DepthCorrection> FitDepthCorrection(const DepthPlaneSamples& samples, bool fit_offset) {

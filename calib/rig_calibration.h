@@ -98,4 +98,38 @@ struct DepthCorrection {
 // narrow (< 10 cm) to tell scale from offset.
 Result<DepthCorrection> FitDepthCorrection(const DepthPlaneSamples& samples, bool fit_offset = false);
 
+// Depth→colour registration from the board (issue #10 §3), for sensors without a factory
+// color_T_depth: the board plane is known in the colour frame from the adjustment, and the depth
+// camera measures points on it; color_T_depth (and a depth scale, which would otherwise bias the
+// translation along the view) is fitted by point-to-plane least squares (Ceres, Huber loss) over
+// every frame in which both saw the board. Several board orientations are needed: one plane fixes
+// only three of the six degrees of freedom.
+struct BoardPlaneObservation {
+  Eigen::Vector3d normal_color = Eigen::Vector3d::UnitZ();  // unit, colour frame
+  double offset_m = 0;                                       // n · x = offset on the plane
+  std::vector<Eigen::Vector3d> points_depth;                 // measured, depth frame
+};
+
+// The depth pixels inside the board's corner area, where `depth_T_board` (the current guess)
+// puts it, with a measurement within `gate_fraction` of the predicted depth, back-projected to
+// metres; the plane from `color_T_board`. Nothing is added when the board is behind the camera.
+void CollectBoardPlanePoints(const BoardSpec& board, const CameraModel& depth_camera, const Transform& depth_T_board,
+                             const Transform& color_T_board, const Image<uint16_t>& depth, double unit_m,
+                             BoardPlaneObservation* observation, double gate_fraction = 0.05);
+
+struct DepthToColorFit {
+  Transform color_T_depth = Transform::Identity();
+  double depth_scale = 1;  // measured ≈ scale · true (reported; calibrate rig's --depth-scale fits its own)
+  int planes = 0;
+  int points = 0;
+  double rms_m = 0;        // point-to-plane residual after the fit
+  double weakest_normal_spread = 0;  // smallest eigenvalue of the mean n nᵀ over the planes
+};
+
+// kInvalidArgument with fewer than 3 planes of at least 50 points, or normals that do not spread
+// (weakest eigenvalue of the mean n nᵀ below 0.01: the board needs more tilt and turn between
+// frames). `initial` starts the solve (the rig.yaml value).
+Result<DepthToColorFit> FitDepthToColor(const std::vector<BoardPlaneObservation>& planes, const Transform& initial,
+                                        double huber_m = 0.01);
+
 }  // namespace holocap::calib

@@ -172,6 +172,9 @@ class CalibrateCommand final : public Command {
         ->check(CLI::NonNegativeNumber);
     rig_->add_flag("--depth-scale", apply_depth_scale_,
                    "Also correct each bar's depth unit by the scale measured on the board plane");
+    rig_->add_flag("--depth-to-color", fit_depth_to_color_,
+                   "Also fit each bar's color_T_depth to the board plane seen in its depth images (for sensors "
+                   "without a factory depth-to-colour calibration; by default rig.yaml's is kept)");
     rig_->add_option("--min-views", rig_options_.min_views_per_sensor, "Fewest frames in which each bar sees the board")
         ->capture_default_str()
         ->check(CLI::Range(1, 100000));
@@ -315,6 +318,55 @@ class CalibrateCommand final : public Command {
     if (!calibrated.ok()) return calibrated.status().WithContext(fmt::format("--sequence {}", sequence_));
     calib::RigCalibration& c = *calibrated;
 
+    // Optional pass: color_T_depth per bar from the board plane in its depth images (two rounds:
+    // the pixels on the board are chosen through the current estimate).
+    std::vector<json> depth_to_color(n_sensors);
+    if (fit_depth_to_color_) {
+      std::vector<std::vector<std::pair<size_t, DepthImage>>> depths(n_sensors);
+      for (size_t i = 0; i < reader->rows().size(); ++i) {
+        if (!c.board_seen[i]) continue;
+        Result<capture::FrameSet> set = reader->ReadFrameSet(reader->rows()[i].frame);
+        if (!set.ok()) return set.status().WithContext(fmt::format("frame {}", reader->rows()[i].frame));
+        for (int s = 0; s < n_sensors; ++s) {
+          const capture::Frame* frame = set->ForSensor(s);
+          if (frame == nullptr || !detections[i][s].found || frame->depth.counts.empty()) continue;
+          depths[s].emplace_back(i, frame->depth);
+        }
+      }
+      for (int s = 0; s < n_sensors; ++s) {
+        calib::Sensor& sensor = c.rig.sensors[s];
+        const Transform world_T_color = sensor.world_T_color();
+        Result<calib::DepthToColorFit> fit = InvalidArgumentError("no depth images");
+        for (int round = 0; round < 2; ++round) {
+          std::vector<calib::BoardPlaneObservation> obs;
+          for (const auto& [i, depth] : depths[s]) {
+            const Transform color_T_board = world_T_color.inverse() * c.world_T_board[i];
+            calib::BoardPlaneObservation o;
+            calib::CollectBoardPlanePoints(board, sensor.depth, sensor.color_T_depth.inverse() * color_T_board,
+                                           color_T_board, depth.counts, depth.unit_m, &o);
+            obs.push_back(std::move(o));
+          }
+          fit = calib::FitDepthToColor(obs, sensor.color_T_depth);
+          if (!fit.ok()) break;
+          sensor.color_T_depth = fit->color_T_depth;
+          sensor.world_T_depth = world_T_color * sensor.color_T_depth;
+        }
+        if (!fit.ok())
+          return fit.status().WithContext(fmt::format("--depth-to-color: sensor '{}'", sensor.id));
+        const Eigen::Vector3d t = fit->color_T_depth.translation();
+        depth_to_color[s] = {{"T", {t.x(), t.y(), t.z()}},
+                             {"planes", fit->planes},
+                             {"points", fit->points},
+                             {"rms_m", fit->rms_m},
+                             {"depth_scale", fit->depth_scale},
+                             {"normal_spread", fit->weakest_normal_spread}};
+        if (!json_)
+          spdlog::info("calibrate rig: {}: color_T_depth from {} board planes ({} pixels, rms {:.1f} mm): T ({:.2f}, "
+                       "{:.2f}, {:.2f}) mm",
+                       sensor.id, fit->planes, fit->points, 1e3 * fit->rms_m, 1e3 * t.x(), 1e3 * t.y(), 1e3 * t.z());
+      }
+    }
+
     // Pass 2: the board plane in every depth image where the colour camera saw the board.
     std::vector<calib::DepthPlaneSamples> samples(n_sensors);
     for (size_t i = 0; i < reader->rows().size(); ++i) {
@@ -337,6 +389,7 @@ class CalibrateCommand final : public Command {
                 {"views", c.sensors[s].views},
                 {"rms_px", c.sensors[s].rms_px},
                 {"position_m", {t.x(), t.y(), t.z()}}};
+      if (fit_depth_to_color_) j["depth_to_color"] = depth_to_color[s];
       Result<calib::DepthCorrection> depth = calib::FitDepthCorrection(samples[s], /*fit_offset=*/false);
       if (depth.ok()) {
         Result<calib::DepthCorrection> affine = calib::FitDepthCorrection(samples[s], /*fit_offset=*/true);
@@ -403,6 +456,7 @@ class CalibrateCommand final : public Command {
   CLI::App* rig_ = nullptr;
   std::string sequence_, anchor_;
   bool apply_depth_scale_ = false;
+  bool fit_depth_to_color_ = false;
   calib::RigCalibrationOptions rig_options_;
   CLI::App* stereo_ = nullptr;
   std::string board_;

@@ -262,6 +262,65 @@ TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
   EXPECT_LT(worst_unit, full ? 0.001 : 0.003);
 }
 
+// --depth-to-color: every bar's color_T_depth fitted to the board plane in its depth images, from
+// a start 27 mm and 0.6 degrees off on every bar but the anchor (whose colour pose defines the
+// world; bar3's depth also 1 % long). Quick take by
+// default, HOLOCAP_CALIB_RIG_TAKE=full for the studio8 one.
+TEST(CalibrateCommandTest, RigFitsDepthToColourFromTheBoardPlane) {
+  const char* take_env = std::getenv("HOLOCAP_CALIB_RIG_TAKE");
+  const bool full = take_env != nullptr && std::string(take_env) == "full";
+  ASSERT_OK_AND_ASSIGN(const calib::Rig truth,
+                       calib::LoadRig((testing::SourceDir() / (full ? "configs/rig/studio8.yaml"
+                                                                    : "configs/rig/studio8-small.yaml")).string()));
+  ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
+  const int kFrames = full ? 48 : 24;
+  ASSERT_OK_AND_ASSIGN(auto subject, testing::CharucoBoardSubject::Create(board, BoardPoses(truth, board, kFrames), 30));
+  capture::StudioSimulatorOptions sim_options;
+  sim_options.threads = 2;
+  ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(truth, std::move(subject), sim_options));
+  testing::ScratchDir dir("holocap-calibrate-d2c");
+  const std::string seq = (dir / "seq").string();
+  ASSERT_OK(capture::SimulateSequence(sim.get(), seq, {.frames = kFrames, .name = "charuco-take"}));
+  ASSERT_OK_AND_ASSIGN(calib::Rig start, calib::LoadRig(seq + "/rig.yaml"));
+  for (size_t s = 1; s < start.sensors.size(); ++s) {
+    const Transform world_T_color = start.sensors[s].world_T_color();
+    start.sensors[s].color_T_depth =
+        start.sensors[s].color_T_depth * MakeTransform(Eigen::Vector3d(0.006, -0.008, 0.003), Eigen::Vector3d(0.02, -0.015, 0.01));
+    start.sensors[s].world_T_depth = world_T_color * start.sensors[s].color_T_depth;
+  }
+  start.sensors[3].depth_unit_m = 0.00101;
+  ASSERT_OK(calib::SaveRig(start, seq + "/rig.yaml"));
+  const std::string out = (dir / "rig.yaml").string();
+  const CommandRun r = RunHolocap("-q calibrate rig --sequence " + seq + " --board " + kBoard + " --out " + out +
+                                  " --depth-to-color --depth-scale --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json j = json::parse(r.out);
+  ASSERT_OK_AND_ASSIGN(const calib::Rig got, calib::LoadRig(out));
+  double worst_mm = 0, worst_deg = 0, start_mm = 0;
+  for (size_t s = 0; s < truth.sensors.size(); ++s) {
+    const Transform& a = got.sensors[s].color_T_depth;
+    const Transform& b = truth.sensors[s].color_T_depth;
+    const double mm = 1e3 * (a.translation() - b.translation()).norm();
+    const double deg = Eigen::AngleAxisd(a.linear().transpose() * b.linear()).angle() * 180 / kPi;
+    start_mm = std::max(start_mm, 1e3 * (start.sensors[s].color_T_depth.translation() - b.translation()).norm());
+    const json& d = j["sensors"][s]["depth_to_color"];
+    std::printf("[ figures  ] %s: color_T_depth error %.2f mm, %.3f deg (%d planes, %d pixels, rms %.1f mm, depth scale "
+                "%.4f, normal spread %.3f)\n",
+                truth.sensors[s].id.c_str(), mm, deg, d["planes"].get<int>(), d["points"].get<int>(),
+                1e3 * d["rms_m"].get<double>(), d["depth_scale"].get<double>(), d["normal_spread"].get<double>());
+    worst_mm = std::max(worst_mm, mm);
+    worst_deg = std::max(worst_deg, deg);
+  }
+  std::printf("[ figures  ] depth-to-colour: worst %.2f mm, %.3f deg (start %.1f mm off)\n", worst_mm, worst_deg, start_mm);
+  // Measured (2026-12-14): quick take (320x288 depth, 6-11 board planes per bar) 1.5-10.9 mm and
+  // at most 0.27 deg; full take (640x576, 18-24 planes) 1.3-3.3 mm and at most 0.031 deg. What is
+  // left is mostly the depth scale, fitted with it (0.07-0.14 % high on every bar of the full take),
+  // trading against the translation along the view: the board's distances vary by only ±16 %.
+  EXPECT_GT(start_mm, 25.0);
+  EXPECT_LT(worst_mm, full ? 5.0 : 15.0);
+  EXPECT_LT(worst_deg, full ? 0.05 : 0.4);
+}
+
 // ChArUco corners detected in rendered views agree with the ground-truth projections: no bias
 // (a half-pixel convention error would show as a mean of ±0.5 px) and a small spread.
 TEST(CharucoBoardSubjectTest, RenderedCornersAreUnbiased) {

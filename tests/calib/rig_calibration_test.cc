@@ -236,5 +236,47 @@ TEST(RigCalibrationTest, MissingViewsNameTheSensor) {
   EXPECT_THAT(empty.status().message(), HasSubstr("0 depth pixels on the board"));
 }
 
+// FitDepthToColor against exact synthetic planes: points drawn on planes of the colour frame,
+// moved into a depth frame by a known color_T_depth and shrunk by a known depth scale, are put
+// back exactly; too few planes, or planes that all face one way, are refused with the reason.
+TEST(RigCalibrationTest, DepthToColourComesBackFromExactBoardPlanes) {
+  const Transform truth = MakeTransform(Eigen::Vector3d(0.01, -0.02, 0.015), Eigen::Vector3d(-0.032, 0.004, 0.011));
+  const double scale = 1.008;  // the depth reads 0.8 % long
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> u(-1, 1);
+  auto planes_facing = [&](double spread_rad, int count) {
+    std::vector<BoardPlaneObservation> planes;
+    for (int k = 0; k < count; ++k) {
+      BoardPlaneObservation o;
+      const Eigen::Vector3d n =
+          (Eigen::Vector3d(spread_rad * u(rng), spread_rad * u(rng), -1.0)).normalized();  // facing the camera
+      const Eigen::Vector3d centre(0.3 * u(rng), 0.2 * u(rng), 2.5 + 0.4 * u(rng));
+      o.normal_color = n;
+      o.offset_m = n.dot(centre);
+      const Eigen::Vector3d a = n.unitOrthogonal(), b = n.cross(a);
+      for (int i = 0; i < 200; ++i) {
+        const Eigen::Vector3d x = centre + 0.3 * u(rng) * a + 0.3 * u(rng) * b;  // on the plane, colour frame
+        o.points_depth.push_back(scale * (truth.inverse() * x));
+      }
+      planes.push_back(std::move(o));
+    }
+    return planes;
+  };
+  ASSERT_OK_AND_ASSIGN(const DepthToColorFit fit, FitDepthToColor(planes_facing(0.6, 8), Transform::Identity()));
+  EXPECT_EQ(fit.planes, 8);
+  EXPECT_EQ(fit.points, 1600);
+  EXPECT_LT(1e3 * (fit.color_T_depth.translation() - truth.translation()).norm(), 1e-4);
+  EXPECT_LT(AngleDeg(fit.color_T_depth.linear(), truth.linear()), 1e-5);
+  EXPECT_NEAR(fit.depth_scale, scale, 1e-8);
+  EXPECT_LT(fit.rms_m, 1e-9);
+
+  const Result<DepthToColorFit> two = FitDepthToColor(planes_facing(0.6, 2), Transform::Identity());
+  ASSERT_FALSE(two.ok());
+  EXPECT_THAT(two.status().message(), HasSubstr("in 2 frame(s)"));
+  const Result<DepthToColorFit> flat = FitDepthToColor(planes_facing(0.01, 8), Transform::Identity());
+  ASSERT_FALSE(flat.ok());
+  EXPECT_THAT(flat.status().message(), HasSubstr("tilt and turn the board more"));
+}
+
 }  // namespace
 }  // namespace holocap::calib

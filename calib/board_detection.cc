@@ -179,4 +179,22 @@ Result<BoardDetection> DetectBoardInFile(const BoardSpec& board, const std::stri
   return Detect(board, gray, options);
 }
 
+Result<Image<uint8_t>> DrawBoard(const BoardSpec& board, int pixels_per_square) {
+  HOLOCAP_RETURN_IF_ERROR(board.Validate());
+  if (board.kind != BoardSpec::Kind::kCharuco)
+    return InvalidArgumentError(fmt::format("DrawBoard: '{}' is not a ChArUco board (only ChArUco boards are drawn)",
+                                            board.ToString()));
+  if (pixels_per_square < 8)
+    return InvalidArgumentError(fmt::format("DrawBoard: {} pixels per square, needs at least 8", pixels_per_square));
+  const cv::Ptr<cv::aruco::CharucoBoard> charuco =
+      cv::aruco::CharucoBoard::create(board.cols, board.rows, static_cast<float>(board.square_m),
+                                      static_cast<float>(board.marker_m), Dictionary(board.dictionary));
+  cv::Mat img;
+  charuco->draw(cv::Size(board.cols * pixels_per_square, board.rows * pixels_per_square), img, 0, 1);
+  Image<uint8_t> out(img.cols, img.rows);
+  for (int y = 0; y < img.rows; ++y)
+    for (int x = 0; x < img.cols; ++x) out.at(x, y) = img.at<uint8_t>(y, x);
+  return out;
+}
+
 }  // namespace holocap::calib

@@ -47,4 +47,9 @@ Result<BoardDetection> DetectBoard(const BoardSpec& board, const Image<uint8_t>&
 Result<BoardDetection> DetectBoardInFile(const BoardSpec& board, const std::string& path,
                                          const BoardDetectionOptions& options = {});
 
+// The printable image of a ChArUco board (cv::aruco::CharucoBoard::draw, no margin, one bit per
+// module): `pixels_per_square` per square; the image's top-left is the board frame's origin and
+// its rows run along board +y. kInvalidArgument for a chessboard spec or a size under 8 px.
+Result<Image<uint8_t>> DrawBoard(const BoardSpec& board, int pixels_per_square);
+
 }  // namespace holocap::calib

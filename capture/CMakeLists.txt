@@ -8,6 +8,7 @@ set(CAPTURE_SEQUENCE_SOURCES
   import/tum_importer.cc
   import/seven_scenes_importer.cc)
 set(CAPTURE_SIMULATOR_SOURCES
+  simulator/board_subject.cc
   simulator/gltf_subject.cc
   simulator/md2_subject.cc
   simulator/mesh_subject.cc

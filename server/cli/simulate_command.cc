@@ -13,6 +13,8 @@
 #include "capture/simulator/simulate_sequence.h"
 #include "capture/simulator/studio8_rig.h"
 #include "capture/simulator/studio_simulator.h"
+#include "calib/board_spec.h"
+#include "capture/simulator/board_subject.h"
 #include "capture/simulator/subject.h"
 #include "server/cli/command.h"
 
@@ -39,7 +41,8 @@ class SimulateCommand final : public Command {
     subcommand_->add_option("--rig", rig_, "rig.yaml of the studio")->capture_default_str();
     subcommand_->add_option("--subject", subject_,
                             "cesiumman | gltf:PATH[:ANIMATION] | mesh:PATH:MOTION (bend, twist, bulge, fast, "
-                            "contact, spin, rigid) | md2:PATH")
+                            "contact, spin, rigid) | md2:PATH | board:charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT (a "
+                            "calibration take: the board moved through the stage, one pose per frame)")
         ->capture_default_str();
     subcommand_->add_option("--frames", frames_, "Number of frames")->check(CLI::PositiveNumber)->capture_default_str();
     subcommand_->add_option("--fps", fps_, "Frame rate")->check(CLI::Range(0.1, 1000.0))->capture_default_str();
@@ -70,8 +73,7 @@ class SimulateCommand final : public Command {
   Status Run(const GlobalOptions& global) override {
     const std::filesystem::path rig_path = ResolveInSource(rig_);
     HOLOCAP_ASSIGN_OR_RETURN(calib::Rig rig, calib::LoadRig(rig_path.string()));
-    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::Subject> subject,
-                             capture::MakeSubject(subject_, HOLOCAP_SOURCE_DIR));
+    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::Subject> subject, MakeTakeSubject(rig));
     const std::string name = name_.empty() ? subject->name() : name_;
     capture::StudioSimulatorOptions options;
     options.fps = fps_;
@@ -105,6 +107,19 @@ class SimulateCommand final : public Command {
     return OkStatus();
   }
 
+  // --subject: a calibration board (board:SPEC) moves through the stage of `rig`, one pose per
+  // frame (capture::CalibrationBoardPoses, seeded by --seed); anything else is MakeSubject's.
+  Result<std::unique_ptr<capture::Subject>> MakeTakeSubject(const calib::Rig& rig) const {
+    constexpr std::string_view kBoard = "board:";
+    if (subject_.compare(0, kBoard.size(), kBoard) != 0) return capture::MakeSubject(subject_, HOLOCAP_SOURCE_DIR);
+    Result<calib::BoardSpec> board = calib::ParseBoardSpec(subject_.substr(kBoard.size()));
+    if (!board.ok()) return board.status().WithContext(fmt::format("--subject {}", subject_));
+    Result<std::unique_ptr<capture::BoardSubject>> s = capture::BoardSubject::Create(
+        *board, capture::CalibrationBoardPoses(rig, *board, static_cast<int>(frames_), static_cast<uint32_t>(seed_)), fps_);
+    if (!s.ok()) return s.status().WithContext(fmt::format("--subject {}", subject_));
+    return std::unique_ptr<capture::Subject>(std::move(*s));
+  }
+
   // Ground truth for texture quality (docs/formats.md, "held-out views"): N cameras midway between
   // the rig's sensors in azimuth, 0.4 m above their mean height, looking at the stage centre at
   // 0.9 m; each is the rig's first colour camera without distortion, with its depth camera equal to
@@ -132,8 +147,7 @@ class SimulateCommand final : public Command {
                                         Eigen::Vector3d(0, 0.9, 0));
       heldout.sensors.push_back(s);
     }
-    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::Subject> subject,
-                             capture::MakeSubject(subject_, HOLOCAP_SOURCE_DIR));
+    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::Subject> subject, MakeTakeSubject(rig));
     options.sensor.enabled = false;
     options.render_floor = false;
     options.drop_rate = 0;

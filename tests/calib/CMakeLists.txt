@@ -9,8 +9,8 @@ holocap_add_test(calib rig_io_test.cc ${CALIB_CALIBRATION_TESTS}
   DEPS holocap::calib opencv_core opencv_calib3d opencv_imgproc opencv_imgcodecs opencv_aruco)
 
 # `holocap calibrate` end to end: its own binary, so calib_test does not wait for the whole server.
-# The rig test renders a ChArUco take with the studio simulator (charuco_board_subject.cc).
-add_executable(calib_cli_test calibrate_command_test.cc charuco_board_subject.cc)
+# The rig tests render a ChArUco take with the studio simulator (capture/simulator/board_subject.h).
+add_executable(calib_cli_test calibrate_command_test.cc)
 target_link_libraries(calib_cli_test PRIVATE holocap_test_support holocap::calib holocap::capture opencv_core opencv_aruco
                       nlohmann_json::nlohmann_json GTest::gtest GTest::gmock GTest::gtest_main)
 set_target_properties(calib_cli_test PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)

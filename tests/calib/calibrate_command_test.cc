@@ -3,7 +3,7 @@
 // targets (RMS ≤ 0.45 px, fx within 0.5 % of OpenCV's left_intrinsics.yml), cam.yaml imports
 // through ImportOpenCvCalibration, the stereo baseline is ~83.5 mm, and bad input exits non-zero
 // with a message saying what is missing. `calibrate rig` on a simulated 8-bar take of a ChArUco
-// board (the studio simulator with tests/calib/charuco_board_subject.h) recovers every bar's pose
+// board (the studio simulator with capture/simulator/board_subject.h) recovers every bar's pose
 // and a 1 % depth scale error.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -23,7 +23,7 @@
 #include "capture/simulator/simulate_sequence.h"
 #include "capture/simulator/studio_simulator.h"
 #include "support/test_env.h"
-#include "tests/calib/charuco_board_subject.h"
+#include "capture/simulator/board_subject.h"
 
 namespace holocap {
 namespace {
@@ -145,9 +145,9 @@ constexpr const char* kBoard = "charuco:5x7:0.15:0.11:DICT_4X4_50";
 
 // The board texture's layout is OpenCV's board frame: detecting the board in it puts corner id i
 // at ObjectPoints()[i] scaled to pixels.
-TEST(CharucoBoardSubjectTest, TextureMatchesTheBoardFrame) {
+TEST(BoardSubjectTest, TextureMatchesTheBoardFrame) {
   ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
-  ASSERT_OK_AND_ASSIGN(auto subject, testing::CharucoBoardSubject::Create(board, {Transform::Identity()}, 30));
+  ASSERT_OK_AND_ASSIGN(auto subject, capture::BoardSubject::Create(board, {Transform::Identity()}, 30));
   const ColorImage& tex = subject->texture();
   Image<uint8_t> gray(tex.width(), tex.height());
   for (int y = 0; y < tex.height(); ++y)
@@ -164,32 +164,6 @@ TEST(CharucoBoardSubjectTest, TextureMatchesTheBoardFrame) {
   }
 }
 
-// Board poses around the stage centre, frame f facing bar f % 8 (± 30° yaw, ± 20° tilt, ± 20° roll).
-std::vector<Transform> BoardPoses(const calib::Rig& rig, const calib::BoardSpec& board, int frames) {
-  std::mt19937 rng(5);
-  std::uniform_real_distribution<double> u(-1, 1);
-  const Eigen::Vector3d half(board.cols * board.square_m / 2, board.rows * board.square_m / 2, 0);
-  std::vector<Transform> poses;
-  for (int f = 0; f < frames; ++f) {
-    const Eigen::Vector3d centre(0.4 * u(rng), 1.2 + 0.25 * u(rng), 0.4 * u(rng));
-    const Eigen::Vector3d bar = rig.sensors[f % rig.sensors.size()].world_T_color().translation();
-    Eigen::Vector3d to_bar = bar - centre;
-    to_bar.y() = 0;
-    const Eigen::Vector3d z = -to_bar.normalized();  // the board's +z points away from the bar
-    const Eigen::Vector3d x = z.cross(Eigen::Vector3d::UnitY()).normalized();
-    Eigen::Matrix3d r;
-    r << x, z.cross(x), z;
-    r = Eigen::AngleAxisd(30 * kPi / 180 * u(rng), Eigen::Vector3d::UnitY()).toRotationMatrix() * r *
-        Eigen::AngleAxisd(20 * kPi / 180 * u(rng), Eigen::Vector3d::UnitX()).toRotationMatrix() *
-        Eigen::AngleAxisd(20 * kPi / 180 * u(rng), Eigen::Vector3d::UnitZ()).toRotationMatrix();
-    Transform t = Transform::Identity();
-    t.linear() = r;
-    t.translation() = centre - r * half;
-    poses.push_back(t);
-  }
-  return poses;
-}
-
 TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
   // By default a quick take: studio8-small (640x360 colour), 24 frames. HOLOCAP_CALIB_RIG_TAKE=full
   // renders the issue #10 accuracy take instead: studio8 (1280x720), 48 frames (~10x the time).
@@ -200,7 +174,7 @@ TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
                                                                     : "configs/rig/studio8-small.yaml")).string()));
   ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
   const int frames = full ? 48 : 24;
-  ASSERT_OK_AND_ASSIGN(auto subject, testing::CharucoBoardSubject::Create(board, BoardPoses(truth, board, frames), 30));
+  ASSERT_OK_AND_ASSIGN(auto subject, capture::BoardSubject::Create(board, capture::CalibrationBoardPoses(truth, board, frames), 30));
   capture::StudioSimulatorOptions sim_options;
   sim_options.threads = 2;
   ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(truth, std::move(subject), sim_options));
@@ -249,10 +223,10 @@ TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
               "%.4f %% (bar3, 1 %% injected: %.4f %%)\n",
               j["rms_px"].get<double>(), j["views_used"].get<int>(), j["frames_used"].get<int>(), frames, worst_mm,
               worst_deg, 100 * worst_unit, 100 * injected_unit);
-  // Issue #10's targets are 1 mm and 0.05°, on the full take (studio8, 48 frames): 0.591 mm and
-  // 0.0198° measured (rms 0.169 px) since the simulator filters textures over each pixel's
+  // Issue #10's targets are 1 mm and 0.05°, on the full take (studio8, 48 frames): 0.633 mm and
+  // 0.0207° measured (rms 0.172 px) since the simulator filters textures over each pixel's
   // footprint (1.10 mm / 0.031° with the aliased corners before). The quick take (half-size
-  // images, 8-11 views per bar) measured 5.6 mm and 0.17°. The adjustment itself meets the targets
+  // images, 8-11 views per bar) measured 6.5 mm and 0.19°. The adjustment itself meets the targets
   // on synthetic corners with 0.15 px noise (rig_calibration_test.cc).
   EXPECT_LT(worst_mm, full ? 1.0 : 10.0);
   EXPECT_LT(worst_deg, full ? 0.05 : 0.25);
@@ -274,7 +248,7 @@ TEST(CalibrateCommandTest, RigFitsDepthToColourFromTheBoardPlane) {
                                                                     : "configs/rig/studio8-small.yaml")).string()));
   ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
   const int kFrames = full ? 48 : 24;
-  ASSERT_OK_AND_ASSIGN(auto subject, testing::CharucoBoardSubject::Create(board, BoardPoses(truth, board, kFrames), 30));
+  ASSERT_OK_AND_ASSIGN(auto subject, capture::BoardSubject::Create(board, capture::CalibrationBoardPoses(truth, board, kFrames), 30));
   capture::StudioSimulatorOptions sim_options;
   sim_options.threads = 2;
   ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(truth, std::move(subject), sim_options));
@@ -323,11 +297,41 @@ TEST(CalibrateCommandTest, RigFitsDepthToColourFromTheBoardPlane) {
 
 // ChArUco corners detected in rendered views agree with the ground-truth projections: no bias
 // (a half-pixel convention error would show as a mean of ±0.5 px) and a small spread.
-TEST(CharucoBoardSubjectTest, RenderedCornersAreUnbiased) {
+// `holocap simulate --subject board:SPEC` writes a calibration take that `calibrate rig` solves
+// (rig.yaml's poses are the truth there; calibrate rig re-estimates all but the anchor's), and a
+// board spec it cannot draw is refused naming it.
+TEST(BoardSubjectTest, SimulateWritesABoardTakeThatCalibrates) {
+  testing::ScratchDir dir("holocap-board-take");
+  const std::string seq = (dir / "seq").string();
+  const CommandRun sim = RunHolocap("-q simulate --rig configs/rig/studio8-small.yaml --subject board:" +
+                                    std::string(kBoard) + " --frames 16 --out " + seq);
+  ASSERT_EQ(sim.exit_code, 0) << sim.err;
+  ASSERT_OK_AND_ASSIGN(const calib::Rig truth, calib::LoadRig(seq + "/rig.yaml"));
+  const std::string out = (dir / "rig.yaml").string();
+  const CommandRun r = RunHolocap("-q calibrate rig --sequence " + seq + " --board " + kBoard + " --out " + out +
+                                  " --min-views 2 --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(json::parse(r.out)["frames_used"], 16);
+  ASSERT_OK_AND_ASSIGN(const calib::Rig got, calib::LoadRig(out));
+  double worst_mm = 0;
+  for (size_t s = 0; s < truth.sensors.size(); ++s)
+    worst_mm = std::max(worst_mm, 1e3 * (got.sensors[s].world_T_depth.translation() -
+                                         truth.sensors[s].world_T_depth.translation()).norm());
+  std::printf("[ figures  ] simulate --subject board: 16 frames, calibrate rig worst bar %.2f mm\n", worst_mm);
+  EXPECT_LT(worst_mm, 15.0);
+
+  const CommandRun chess = RunHolocap("-q simulate --rig configs/rig/studio8-small.yaml --subject "
+                                      "board:chessboard:9x6:0.025 --frames 2 --out " + (dir / "chess").string());
+  EXPECT_NE(chess.exit_code, 0);
+  EXPECT_THAT(chess.err, HasSubstr("--subject board:chessboard:9x6:0.025"));
+  EXPECT_THAT(chess.err, HasSubstr("not a ChArUco board"));
+}
+
+TEST(BoardSubjectTest, RenderedCornersAreUnbiased) {
   ASSERT_OK_AND_ASSIGN(const calib::Rig truth, calib::LoadRig((testing::SourceDir() / "configs/rig/studio8.yaml").string()));
   ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
-  const std::vector<Transform> poses = BoardPoses(truth, board, 8);
-  ASSERT_OK_AND_ASSIGN(auto subject, testing::CharucoBoardSubject::Create(board, poses, 30));
+  const std::vector<Transform> poses = capture::CalibrationBoardPoses(truth, board, 8);
+  ASSERT_OK_AND_ASSIGN(auto subject, capture::BoardSubject::Create(board, poses, 30));
   capture::StudioSimulatorOptions options;
   options.threads = 2;
   ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(truth, std::move(subject), options));

@@ -165,10 +165,11 @@ TEST(BoardSubjectTest, TextureMatchesTheBoardFrame) {
 }
 
 TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
-  // By default a quick take: studio8-small (640x360 colour), 24 frames. HOLOCAP_CALIB_RIG_TAKE=full
-  // renders the issue #10 accuracy take instead: studio8 (1280x720), 48 frames (~10x the time).
+  // By default issue #10's accuracy take: studio8 (1280x720 colour), 48 frames (about 100 s in a
+  // release build; labelled heavy, so the sanitizer build leaves it out). HOLOCAP_CALIB_RIG_TAKE=quick
+  // renders a quick one instead: studio8-small (640x360), 24 frames (about 10 s).
   const char* take_env = std::getenv("HOLOCAP_CALIB_RIG_TAKE");
-  const bool full = take_env != nullptr && std::string(take_env) == "full";
+  const bool full = take_env == nullptr || std::string(take_env) != "quick";
   ASSERT_OK_AND_ASSIGN(const calib::Rig truth,
                        calib::LoadRig((testing::SourceDir() / (full ? "configs/rig/studio8.yaml"
                                                                     : "configs/rig/studio8-small.yaml")).string()));

@@ -69,6 +69,21 @@ struct CornerResidual {
   Eigen::Vector2d obs;
 };
 
+// Solves to tight tolerances on one thread (the calibration problems are small; results repeat
+// exactly).
+ceres::Solver::Summary SolveTightly(ceres::Problem* problem, ceres::LinearSolverType solver, int max_iterations) {
+  ceres::Solver::Options options;
+  options.linear_solver_type = solver;
+  options.max_num_iterations = max_iterations;
+  options.function_tolerance = 1e-12;
+  options.parameter_tolerance = 1e-12;
+  options.gradient_tolerance = 1e-14;
+  options.num_threads = 1;
+  ceres::Solver::Summary summary;
+  ceres::Solve(options, problem, &summary);
+  return summary;
+}
+
 // Board pose in a camera by PnP (iterative, from the homography start).
 bool SolveBoardPose(const CameraModel& cam, const std::vector<Eigen::Vector3d>& object, const BoardDetection& d,
                     Transform* camera_T_board) {
@@ -217,15 +232,7 @@ Result<RigCalibration> CalibrateRigExtrinsics(const BoardSpec& board, const Rig&
         }
       }
     problem.SetParameterBlockConstant(cam_params[options.anchor_sensor].p);
-    ceres::Solver::Options solver_options;
-    solver_options.linear_solver_type = ceres::SPARSE_SCHUR;
-    solver_options.max_num_iterations = options.max_iterations;
-    solver_options.function_tolerance = 1e-12;
-    solver_options.parameter_tolerance = 1e-12;
-    solver_options.gradient_tolerance = 1e-14;
-    solver_options.num_threads = 1;
-    ceres::Solver::Summary summary;
-    ceres::Solve(solver_options, &problem, &summary);
+    const ceres::Solver::Summary summary = SolveTightly(&problem, ceres::SPARSE_SCHUR, options.max_iterations);
     if (!summary.IsSolutionUsable())
       return InternalError(fmt::format("calibrate rig: the bundle adjustment failed: {}", summary.message));
     iterations += static_cast<int>(summary.iterations.size());
@@ -433,14 +440,7 @@ Result<DepthToColorFit> FitDepthToColor(const std::vector<BoardPlaneObservation>
                                    new PlanePointResidual(o.normal_color, o.offset_m, p)),
                                new ceres::HuberLoss(huber_m), pose.p, &scale);
   }
-  ceres::Solver::Options options;
-  options.linear_solver_type = ceres::DENSE_QR;
-  options.max_num_iterations = 100;
-  options.function_tolerance = 1e-12;
-  options.parameter_tolerance = 1e-12;
-  options.num_threads = 1;
-  ceres::Solver::Summary summary;
-  ceres::Solve(options, &problem, &summary);
+  const ceres::Solver::Summary summary = SolveTightly(&problem, ceres::DENSE_QR, 100);
   if (!summary.IsSolutionUsable())
     return InternalError(fmt::format("depth-to-colour: the solve failed: {}", summary.message));
   fit.color_T_depth = FromPose6(pose);

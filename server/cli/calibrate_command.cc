@@ -318,11 +318,8 @@ class CalibrateCommand final : public Command {
     if (!calibrated.ok()) return calibrated.status().WithContext(fmt::format("--sequence {}", sequence_));
     calib::RigCalibration& c = *calibrated;
 
-    // Optional pass: color_T_depth per bar from the board plane in its depth images (two rounds:
-    // the pixels on the board are chosen through the current estimate).
-    std::vector<json> depth_to_color(n_sensors);
-    if (fit_depth_to_color_) {
-      std::vector<std::vector<std::pair<size_t, DepthImage>>> depths(n_sensors);
+    // fn(frame row, sensor, depth) for every depth image whose colour image showed the board.
+    auto for_each_board_depth = [&](auto fn) -> Status {
       for (size_t i = 0; i < reader->rows().size(); ++i) {
         if (!c.board_seen[i]) continue;
         Result<capture::FrameSet> set = reader->ReadFrameSet(reader->rows()[i].frame);
@@ -330,9 +327,19 @@ class CalibrateCommand final : public Command {
         for (int s = 0; s < n_sensors; ++s) {
           const capture::Frame* frame = set->ForSensor(s);
           if (frame == nullptr || !detections[i][s].found || frame->depth.counts.empty()) continue;
-          depths[s].emplace_back(i, frame->depth);
+          fn(i, s, frame->depth);
         }
       }
+      return OkStatus();
+    };
+
+    // Optional pass: color_T_depth per bar from the board plane in its depth images (two rounds:
+    // the pixels on the board are chosen through the current estimate).
+    std::vector<json> depth_to_color(n_sensors);
+    if (fit_depth_to_color_) {
+      std::vector<std::vector<std::pair<size_t, DepthImage>>> depths(n_sensors);
+      HOLOCAP_RETURN_IF_ERROR(for_each_board_depth(
+          [&](size_t i, int s, const DepthImage& depth) { depths[s].emplace_back(i, depth); }));
       for (int s = 0; s < n_sensors; ++s) {
         calib::Sensor& sensor = c.rig.sensors[s];
         const Transform world_T_color = sensor.world_T_color();
@@ -369,18 +376,11 @@ class CalibrateCommand final : public Command {
 
     // Pass 2: the board plane in every depth image where the colour camera saw the board.
     std::vector<calib::DepthPlaneSamples> samples(n_sensors);
-    for (size_t i = 0; i < reader->rows().size(); ++i) {
-      if (!c.board_seen[i]) continue;
-      Result<capture::FrameSet> set = reader->ReadFrameSet(reader->rows()[i].frame);
-      if (!set.ok()) return set.status().WithContext(fmt::format("frame {}", reader->rows()[i].frame));
-      for (int s = 0; s < n_sensors; ++s) {
-        const capture::Frame* frame = set->ForSensor(s);
-        if (frame == nullptr || !detections[i][s].found || frame->depth.counts.empty()) continue;
-        const calib::Sensor& sensor = c.rig.sensors[s];
-        calib::CollectDepthPlaneSamples(board, sensor.depth, sensor.world_T_depth.inverse() * c.world_T_board[i],
-                                        frame->depth.counts, frame->depth.unit_m, &samples[s]);
-      }
-    }
+    HOLOCAP_RETURN_IF_ERROR(for_each_board_depth([&](size_t i, int s, const DepthImage& depth) {
+      const calib::Sensor& sensor = c.rig.sensors[s];
+      calib::CollectDepthPlaneSamples(board, sensor.depth, sensor.world_T_depth.inverse() * c.world_T_board[i],
+                                      depth.counts, depth.unit_m, &samples[s]);
+    }));
     json sensors = json::array();
     for (int s = 0; s < n_sensors; ++s) {
       calib::Sensor& sensor = c.rig.sensors[s];

@@ -190,10 +190,26 @@ class CalibrateCommand final : public Command {
         ->check(CLI::IsMember({"color", "depth"}));
     export_->add_option("--sensor", sensor_, "Sensor id (--format opencv; default the first)");
     export_->add_option("--out", out_, "Output file")->required();
+
+    import_ = subcommand_->add_subcommand("import", "Make a rig.yaml from a Kalibr camchain or an OpenCV YAML");
+    import_->add_option("--format", format_, "kalibr (a camchain.yaml, cam0 is the world) or opencv (one camera)")
+        ->required()
+        ->check(CLI::IsMember({"kalibr", "opencv"}));
+    import_->add_option("--in", in_, "The camchain.yaml or OpenCV FileStorage YAML")->required();
+    import_->add_option("--sensor", sensor_, "Sensor id (--format opencv; default cam0)");
+    import_->add_option("--translation-unit", translation_unit_m_,
+                        "Metres per unit of T in an OpenCV file (0.001 when it is in mm)")
+        ->capture_default_str()
+        ->check(CLI::PositiveNumber);
+    import_->add_option("--depth-unit", depth_unit_m_, "Depth unit of the sensors, metres per count")
+        ->capture_default_str()
+        ->check(CLI::PositiveNumber);
+    import_->add_option("--out", out_, "Write the rig.yaml here")->required();
   }
 
   Status Run(const GlobalOptions&) override {
     if (export_->parsed()) return RunExport();
+    if (import_->parsed()) return RunImport();
     Result<calib::BoardSpec> board = calib::ParseBoardSpec(board_);
     if (!board.ok()) return board.status().WithContext("--board");
     if (intrinsics_->parsed()) return RunIntrinsics(*board);
@@ -450,7 +466,25 @@ class CalibrateCommand final : public Command {
     return OkStatus();
   }
 
+  // rig.yaml from the formats `export` writes: every camera is both the sensor's depth and colour
+  // model (color_T_depth identity; edit it for a real depth/colour pair).
+  Status RunImport() {
+    Result<calib::Rig> rig =
+        format_ == "kalibr"
+            ? calib::ImportKalibrCamchain(in_, depth_unit_m_)
+            : calib::ImportOpenCvCalibration(in_, {.sensor_id = sensor_.empty() ? "cam0" : sensor_,
+                                                   .translation_unit_m = translation_unit_m_,
+                                                   .depth_unit_m = depth_unit_m_});
+    if (!rig.ok()) return rig.status().WithContext("--in");
+    if (Status s = calib::SaveRig(*rig, out_); !s.ok()) return s.WithContext("--out");
+    spdlog::info("calibrate import: wrote {} ({} sensor(s) from {} {})", out_, rig->sensors.size(), format_, in_);
+    return OkStatus();
+  }
+
   CLI::App* export_ = nullptr;
+  CLI::App* import_ = nullptr;
+  std::string in_;
+  double translation_unit_m_ = 1.0, depth_unit_m_ = 0.001;
   std::string rig_path_, format_, camera_ = "color", sensor_;
   CLI::App* intrinsics_ = nullptr;
   CLI::App* rig_ = nullptr;

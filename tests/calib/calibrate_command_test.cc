@@ -113,7 +113,7 @@ TEST(CalibrateCommandTest, BadInputSaysWhatIsMissing) {
   EXPECT_THAT(r.err, HasSubstr("/nonexistent/left01.jpg: no such image file"));
 }
 
-TEST(CalibrateCommandTest, ExportWritesKalibrAndOpenCv) {
+TEST(CalibrateCommandTest, ExportAndImportKalibrAndOpenCv) {
   const std::string rig_path = (testing::SourceDir() / "configs/rig/studio8.yaml").string();
   ASSERT_OK_AND_ASSIGN(const calib::Rig rig, calib::LoadRig(rig_path));
   testing::ScratchDir dir("holocap-calibrate-export");
@@ -138,6 +138,30 @@ TEST(CalibrateCommandTest, ExportWritesKalibrAndOpenCv) {
   r = RunHolocap("-q calibrate export --rig " + rig_path + " --format opencv --sensor nope --out " + cam);
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("no sensor 'nope'"));
+
+  // And back: `calibrate import` writes the same rigs the library importers give.
+  const std::string from_kalibr = (dir / "from-kalibr.yaml").string(), from_cv = (dir / "from-opencv.yaml").string();
+  r = RunHolocap("-q calibrate import --format kalibr --in " + camchain + " --out " + from_kalibr);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  ASSERT_OK_AND_ASSIGN(const calib::Rig k2, calib::LoadRig(from_kalibr));
+  ASSERT_EQ(k2.sensors.size(), rig.sensors.size());
+  for (size_t i = 0; i < rig.sensors.size(); ++i) {
+    EXPECT_EQ(k2.sensors[i].color.fx, kalibr.sensors[i].color.fx) << i;
+    EXPECT_LT((k2.sensors[i].world_T_depth.matrix() - kalibr.sensors[i].world_T_depth.matrix()).cwiseAbs().maxCoeff(),
+              1e-12)
+        << i;
+  }
+  r = RunHolocap("-q calibrate import --format opencv --sensor bar3 --in " + cam + " --out " + from_cv);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  ASSERT_OK_AND_ASSIGN(const calib::Rig cv2, calib::LoadRig(from_cv));
+  ASSERT_EQ(cv2.sensors.size(), 1u);
+  EXPECT_EQ(cv2.sensors[0].id, "bar3");
+  EXPECT_EQ(cv2.sensors[0].depth.fx, rig.sensors[3].depth.fx);
+  EXPECT_LT((cv2.sensors[0].world_T_depth.matrix() - rig.sensors[3].world_T_depth.matrix()).cwiseAbs().maxCoeff(), 1e-9);
+  r = RunHolocap("-q calibrate import --format kalibr --in " + cam + " --out " + from_kalibr);
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_THAT(r.err, HasSubstr("--in"));
+  EXPECT_THAT(r.err, HasSubstr("Kalibr camchain"));
 }
 
 constexpr double kPi = 3.14159265358979323846;

@@ -182,9 +182,10 @@ void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene,
       const TextureMap& m = maps[t];
       if (m.ok) {
         const Eigen::Vector3f hit = b0 * cam_vertices[tri[0]] + b1 * cam_vertices[tri[1]] + b2 * cam_vertices[tri[2]];
-        const Eigen::Vector3f r(hit.x() / hit.z(), hit.y() / hit.z(), 1.0f);
+        const Eigen::Vector3f r = hit.z() > 0 ? Eigen::Vector3f(hit.x() / hit.z(), hit.y() / hit.z(), 1.0f)
+                                              : Eigen::Vector3f::Zero();
         const float nr = m.n.dot(r);
-        if (hit.z() > 0 && std::abs(nr) > 0) {
+        if (std::abs(nr) > 0) {
           const Eigen::Vector2f dx = (m.u.col(0) - uv * m.n.x()).cwiseProduct(texel_scale_x) / nr;
           const Eigen::Vector2f dy = (m.u.col(1) - uv * m.n.y()).cwiseProduct(texel_scale_y) / nr;
           texels = std::sqrt(std::max(dx.squaredNorm(), dy.squaredNorm()));

@@ -188,25 +188,37 @@ TEST(BoardSubjectTest, TextureMatchesTheBoardFrame) {
   }
 }
 
+// The rig of a simulated ChArUco take: studio8 (1280x720 colour) when `full`, else studio8-small.
+calib::Rig TakeRig(bool full) {
+  Result<calib::Rig> rig = calib::LoadRig(
+      (testing::SourceDir() / (full ? "configs/rig/studio8.yaml" : "configs/rig/studio8-small.yaml")).string());
+  EXPECT_TRUE(rig.ok()) << rig.status().ToString();
+  return rig.ok() ? *rig : calib::Rig{};
+}
+
+// Renders `frames` of the board moving through `rig`'s stage (CalibrationBoardPoses) to `seq`.
+Status SimulateBoardTake(const calib::Rig& rig, const calib::BoardSpec& board, int frames, const std::string& seq) {
+  HOLOCAP_ASSIGN_OR_RETURN(auto subject,
+                           capture::BoardSubject::Create(board, capture::CalibrationBoardPoses(rig, board, frames), 30));
+  capture::StudioSimulatorOptions options;
+  options.threads = 2;
+  HOLOCAP_ASSIGN_OR_RETURN(auto sim, capture::StudioSimulator::Create(rig, std::move(subject), options));
+  return capture::SimulateSequence(sim.get(), seq, {.frames = frames, .name = "charuco-take"});
+}
+
 TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
   // By default issue #10's accuracy take: studio8 (1280x720 colour), 48 frames (about 100 s in a
   // release build; labelled heavy, so the sanitizer build leaves it out). HOLOCAP_CALIB_RIG_TAKE=quick
   // renders a quick one instead: studio8-small (640x360), 24 frames (about 10 s).
   const char* take_env = std::getenv("HOLOCAP_CALIB_RIG_TAKE");
   const bool full = take_env == nullptr || std::string(take_env) != "quick";
-  ASSERT_OK_AND_ASSIGN(const calib::Rig truth,
-                       calib::LoadRig((testing::SourceDir() / (full ? "configs/rig/studio8.yaml"
-                                                                    : "configs/rig/studio8-small.yaml")).string()));
+  const calib::Rig truth = TakeRig(full);
   ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
   const int frames = full ? 48 : 24;
-  ASSERT_OK_AND_ASSIGN(auto subject, capture::BoardSubject::Create(board, capture::CalibrationBoardPoses(truth, board, frames), 30));
-  capture::StudioSimulatorOptions sim_options;
-  sim_options.threads = 2;
-  ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(truth, std::move(subject), sim_options));
   testing::ScratchDir dir("holocap-calibrate-rig");
   const std::string seq = (dir / "seq").string();
   const auto t0 = std::chrono::steady_clock::now();
-  ASSERT_OK(capture::SimulateSequence(sim.get(), seq, {.frames = frames, .name = "charuco-take"}));
+  ASSERT_OK(SimulateBoardTake(truth, board, frames, seq));
   const auto t1 = std::chrono::steady_clock::now();
   // What calibration starts from: every pose but bar0's off by centimetres and degrees, and bar3's
   // depth reading 1 % long (its unit says 1.01 mm per count; the counts are 1 mm).
@@ -263,23 +275,16 @@ TEST(CalibrateCommandTest, RigRecoversSimulatedBarsAndDepthScale) {
 
 // --depth-to-color: every bar's color_T_depth fitted to the board plane in its depth images, from
 // a start 27 mm and 0.6 degrees off on every bar but the anchor (whose colour pose defines the
-// world; bar3's depth also 1 % long). Quick take by
-// default, HOLOCAP_CALIB_RIG_TAKE=full for the studio8 one.
+// world; bar3's depth also 1 % long). Quick take by default, HOLOCAP_CALIB_RIG_TAKE=full for the
+// studio8 one.
 TEST(CalibrateCommandTest, RigFitsDepthToColourFromTheBoardPlane) {
   const char* take_env = std::getenv("HOLOCAP_CALIB_RIG_TAKE");
   const bool full = take_env != nullptr && std::string(take_env) == "full";
-  ASSERT_OK_AND_ASSIGN(const calib::Rig truth,
-                       calib::LoadRig((testing::SourceDir() / (full ? "configs/rig/studio8.yaml"
-                                                                    : "configs/rig/studio8-small.yaml")).string()));
+  const calib::Rig truth = TakeRig(full);
   ASSERT_OK_AND_ASSIGN(const calib::BoardSpec board, calib::ParseBoardSpec(kBoard));
-  const int kFrames = full ? 48 : 24;
-  ASSERT_OK_AND_ASSIGN(auto subject, capture::BoardSubject::Create(board, capture::CalibrationBoardPoses(truth, board, kFrames), 30));
-  capture::StudioSimulatorOptions sim_options;
-  sim_options.threads = 2;
-  ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(truth, std::move(subject), sim_options));
   testing::ScratchDir dir("holocap-calibrate-d2c");
   const std::string seq = (dir / "seq").string();
-  ASSERT_OK(capture::SimulateSequence(sim.get(), seq, {.frames = kFrames, .name = "charuco-take"}));
+  ASSERT_OK(SimulateBoardTake(truth, board, full ? 48 : 24, seq));
   ASSERT_OK_AND_ASSIGN(calib::Rig start, calib::LoadRig(seq + "/rig.yaml"));
   for (size_t s = 1; s < start.sensors.size(); ++s) {
     const Transform world_T_color = start.sensors[s].world_T_color();

@@ -116,9 +116,9 @@ Status VolumeIntegrator::Integrate(const DeviceViews& views, const IntegrateOpti
 
   // Step B: every voxel of every live visible brick, one launch per view (after the view's per-pixel
   // observation weights; the in-order queue lets one scratch image serve every view).
-  const cl_int num_columns = live * (kBrickVoxels / 8);
+  const cl_int num_rows = live * (kBrickVoxels / 8);  // 8-voxel x-rows
   const size_t local = 64;  // one brick per work-group
-  const size_t global = static_cast<size_t>(num_columns);
+  const size_t global = static_cast<size_t>(num_rows);
   for (const DeviceView& view : views.views) {
     const ViewLevel& l = view.levels[0];
     const size_t pixels = static_cast<size_t>(l.width) * l.height;
@@ -135,7 +135,7 @@ Status VolumeIntegrator::Integrate(const DeviceViews& views, const IntegrateOpti
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
         integrate_, visible_slots_.get(), volume->brick_coords().get(), volume->voxels().get(),
         volume->params_buffer().get(), observations_.get(), color, static_cast<cl_int>(view.has_color),
-        l.camera_buffer.get(), dw[0], dw[1], dw[2], options.free_space_weight, num_columns));
+        l.camera_buffer.get(), dw[0], dw[1], dw[2], options.free_space_weight, num_rows));
     HOLOCAP_RETURN_IF_ERROR(
         HOLOCAP_CL(q.enqueueNDRangeKernel(integrate_, ::cl::NullRange, ::cl::NDRange(global), ::cl::NDRange(local))));
   }

@@ -14,7 +14,7 @@
 // atomic counter), building a duplicate-free visible list with a per-hash-entry frame stamp.
 // compact_visible turns it into pool slots. The host then reads 8 counters once (the only host
 // round trip of the frame: it sizes Step B and fills the report). Step B (observation_weights per
-// pixel, then integrate_voxels over 8-voxel columns, one launch each per view, views in order)
+// pixel, then integrate_voxels over 8-voxel x-rows in float8 lanes, one launch each per view, views in order)
 // updates every voxel of every visible brick:
 //   sdf = d − z (projective, metres, d at the nearest pixel); skipped when sdf < −μ;
 //   sdf > μ: tsdf = 1 with weight free_space_weight (free-space carving, §10.4: w = 0.5);

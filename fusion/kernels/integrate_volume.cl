@@ -165,10 +165,14 @@ __kernel void observation_weights(__global const float* depth_m, __global const 
   obs[pix] = (float2)(d > 0.0f ? d : 0.0f, w);
 }
 
-// Step B, one work-item per 8-voxel z-column of the compacted visible bricks (64 per brick, one
-// brick per work-group; adjacent work-items touch adjacent voxels, so accesses coalesce on a GPU),
-// for one view (views are fused in order, one launch each). The column's camera-frame points are
-// one transform plus k steps along the rotated z axis. Per observation (algorithm.md §10.4, rigid
+// Step B, one work-item per 8-voxel x-row of the compacted visible bricks (64 rows per brick, one
+// brick per work-group, for one view: views are fused in order, one launch each). The row's 8
+// voxels are the 8 lanes of float8 / int8 arithmetic: their camera-frame points are one transform
+// plus k steps along the rotated x axis, and projection, rounding and the TSDF update run in the
+// lanes without branches (PoCL runs a work-item's code scalar and does not vectorise the voxel loop
+// by itself; the lanes make it 8-wide on a CPU). Only the observation gathers and the stores are per
+// lane; the row's voxels are 96 contiguous bytes, and adjacent work-items take adjacent rows, so
+// accesses stay local on a CPU and coalesce on a GPU. Per observation (algorithm.md §10.4, rigid
 // form):
 //   voxel centre → depth camera, nearest pixel (u, v) = round(project), (d, w_band) = obs there;
 //   sdf = d − z (projective, along the optical axis); skip when d is invalid or sdf < −μ;
@@ -182,56 +186,75 @@ __kernel void integrate_voxels(__global const int* visible_slots, __global const
                                __global const float2* obs, __global const uint* color, const int has_color,
                                __constant const CameraParams* cam,
                                const float4 dw0, const float4 dw1, const float4 dw2,  // depth_T_world
-                               const float free_space_weight, const int num_columns) {
+                               const float free_space_weight, const int num_rows) {
   const int gid = get_global_id(0);
-  if (gid >= num_columns) return;
+  if (gid >= num_rows) return;
   const int slot = visible_slots[gid >> 6];
-  const int col = gid & 63;
-  const int cx = col & 7, cy = col >> 3;
-  const int3 g = (int3)(brick_coords[4 * slot + 0] * BRICK_SIZE + cx, brick_coords[4 * slot + 1] * BRICK_SIZE + cy,
-                        brick_coords[4 * slot + 2] * BRICK_SIZE);
+  const int row = gid & 63;
+  const int ry = row & 7, rz = row >> 3;
+  const int3 g = (int3)(brick_coords[4 * slot + 0] * BRICK_SIZE, brick_coords[4 * slot + 1] * BRICK_SIZE + ry,
+                        brick_coords[4 * slot + 2] * BRICK_SIZE + rz);
   const float voxel_m = vp->voxel_m;
   const float mu = vp->truncation_m;
   const float max_weight = vp->max_weight;
   const float fx = cam->fx, fy = cam->fy, ccx = cam->cx, ccy = cam->cy;
   const int width = cam->width, height = cam->height;
   const float3 pc0 = apply_rows(dw0, dw1, dw2, (convert_float3(g) + 0.5f) * voxel_m);
-  const float3 dz = (float3)(dw0.z, dw1.z, dw2.z) * voxel_m;
-  __global Voxel* column = voxels + (long)slot * BRICK_VOXELS + cy * BRICK_SIZE + cx;
-  for (int k = 0; k < BRICK_SIZE; ++k) {
-    const float3 pc = pc0 + (float)k * dz;
-    if (!(pc.z > 0.0f)) continue;
-    const float inv_z = 1.0f / pc.z;
-    const int ui = (int)floor(fx * pc.x * inv_z + ccx + 0.5f);
-    const int vi = (int)floor(fy * pc.y * inv_z + ccy + 0.5f);
-    if (ui < 0 || vi < 0 || ui >= width || vi >= height) continue;
-    const int pix = vi * width + ui;
-    const float2 o = obs[pix];
-    const float d = o.x;
-    if (!(d > 0.0f)) continue;
-    const float sdf = d - pc.z;
-    if (sdf < -mu) continue;
-    const bool band = sdf <= mu;
-    const float t = band ? sdf / mu : 1.0f;
-    const float w = band ? o.y : free_space_weight;
-    if (!(w > 0.0f)) continue;
-    __global Voxel* vox = column + k * (BRICK_SIZE * BRICK_SIZE);
-    const Voxel old = *vox;
-    const float wsum = old.weight + w;
-    Voxel out;
-    out.tsdf = (old.tsdf * old.weight + t * w) / wsum;
-    out.weight = fmin(wsum, max_weight);
-    out.color = old.color;
-    if (band && has_color) {
-      const uint co = color[pix];
-      if ((co >> 24) == 255u) {
-        if ((old.color >> 24) == 0u || old.weight == 0.0f) {
-          out.color = co | (255u << 24);
-        } else {
-          out.color = pack_color((unpack_color(old.color) * old.weight + unpack_color(co) * w) / wsum);
-        }
-      }
-    }
-    *vox = out;
+  const float3 dx = (float3)(dw0.x, dw1.x, dw2.x) * voxel_m;
+  const float8 lane = (float8)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f);
+  const float8 px = pc0.x + lane * dx.x;
+  const float8 py = pc0.y + lane * dx.y;
+  const float8 pz = pc0.z + lane * dx.z;
+  const int8 front = isgreater(pz, (float8)(0.0f));
+  const float8 inv_z = 1.0f / select((float8)(1.0f), pz, front);
+  const int8 ui = convert_int8_sat(floor(fx * px * inv_z + ccx + 0.5f));
+  const int8 vi = convert_int8_sat(floor(fy * py * inv_z + ccy + 0.5f));
+  const int8 inside = front & (ui >= 0) & (vi >= 0) & (ui < width) & (vi < height);
+  if (!any(inside)) return;
+  // Lane-wise gathers written out per component, so the lanes are assembled in registers.
+  const int8 pix = select((int8)(0), vi * width + ui, inside);
+  const float2 o0 = obs[pix.s0], o1 = obs[pix.s1], o2 = obs[pix.s2], o3 = obs[pix.s3];
+  const float2 o4 = obs[pix.s4], o5 = obs[pix.s5], o6 = obs[pix.s6], o7 = obs[pix.s7];
+  const float8 d = (float8)(o0.x, o1.x, o2.x, o3.x, o4.x, o5.x, o6.x, o7.x);
+  const float8 sdf = d - pz;
+  const int8 band = islessequal(sdf, (float8)(mu));
+  const float8 t = select((float8)(1.0f), sdf / mu, band);
+  const float8 w = select((float8)(free_space_weight), (float8)(o0.y, o1.y, o2.y, o3.y, o4.y, o5.y, o6.y, o7.y), band);
+  const int8 active = inside & isgreater(d, (float8)(0.0f)) & isgreaterequal(sdf, (float8)(-mu)) &
+                      isgreater(w, (float8)(0.0f));
+  if (!any(active)) return;
+  // The row's 8 voxels (tsdf, weight, colour interleaved) as 24 words, moved as integers so the
+  // colour words pass unchanged; each voxel belongs to this work-item alone, so the row is written
+  // back whole, inactive lanes unchanged. Word 3k is voxel k's tsdf, 3k + 1 its weight, 3k + 2 its
+  // colour.
+  __global uint* rowp =
+      (__global uint*)(voxels + (long)slot * BRICK_VOXELS + rz * (BRICK_SIZE * BRICK_SIZE) + ry * BRICK_SIZE);
+  const uint8 a = vload8(0, rowp), b = vload8(1, rowp), c = vload8(2, rowp);
+  const float8 T = as_float8((uint8)(a.s0, a.s3, a.s6, b.s1, b.s4, b.s7, c.s2, c.s5));
+  const float8 W = as_float8((uint8)(a.s1, a.s4, a.s7, b.s2, b.s5, c.s0, c.s3, c.s6));
+  const float8 wsum = W + w;
+  const uint8 nt = as_uint8(select(T, (T * W + t * w) / wsum, active));
+  const uint8 nw = as_uint8(select(W, fmin(wsum, max_weight), active));
+  vstore8((uint8)(nt.s0, nw.s0, a.s2, nt.s1, nw.s1, a.s5, nt.s2, nw.s2), 0, rowp);
+  vstore8((uint8)(b.s0, nt.s3, nw.s3, b.s3, nt.s4, nw.s4, b.s6, nt.s5), 1, rowp);
+  vstore8((uint8)(nw.s5, c.s1, nt.s6, nw.s6, c.s4, nt.s7, nw.s7, c.s7), 2, rowp);
+  const int8 colour = active & band;
+  if (!has_color || !any(colour)) return;
+  int use[8], pixl[8];
+  float old_w[8], obs_w[8], wsum_l[8];
+  vstore8(colour, 0, use);
+  vstore8(pix, 0, pixl);
+  vstore8(W, 0, old_w);
+  vstore8(w, 0, obs_w);
+  vstore8(wsum, 0, wsum_l);
+  __global uint* colour_word = rowp + 2;
+  for (int l = 0; l < 8; ++l) {
+    if (!use[l]) continue;
+    const uint co = color[pixl[l]];
+    if ((co >> 24) != 255u) continue;
+    const uint oc = colour_word[3 * l];
+    colour_word[3 * l] = ((oc >> 24) == 0u || old_w[l] == 0.0f)
+                             ? (co | (255u << 24))
+                             : pack_color((unpack_color(oc) * old_w[l] + unpack_color(co) * obs_w[l]) / wsum_l[l]);
   }
 }

@@ -268,13 +268,16 @@ class ReconstructWorkerCommand final : public Command {
         break;
       }
       if (r.ok() && !mesh.vertices.empty()) {
+        // The mesh is ready now: its capture_time_ns (docs/stream-protocol.md) is taken before the
+        // Draco and JPEG encodes, so a client's latency figure includes them.
+        const uint64_t ready_ns = RealtimeNowNs();
         Result<DracoMesh> drc = EncodeDracoMesh(mesh, draco);
         if (!drc.ok()) {
           result = drc.status().WithContext(fmt::format("{} frame {}", live ? "--capture-ring" : "--sequence", f));
           break;
         }
         message.frame_id = frame_id;
-        message.capture_time_ns = RealtimeNowNs();
+        message.capture_time_ns = ready_ns;
         message.mesh = std::move(drc).value();
         message.texture.clear();
         if (texture_ && mesh.textured()) {

@@ -112,6 +112,14 @@ class ServeCommand final : public Command {
     subcommand_->add_option("--texture-quality", texture_quality_, "JPEG quality of --texture-sample's atlas")
         ->check(CLI::Range(1, 100))
         ->capture_default_str();
+    subcommand_->add_option("--draco-speed", draco_speed_,
+                            "Draco encode/decode speed, 0 (smallest) … 10 (fastest, sequential: several times larger)")
+        ->check(CLI::Range(0, 10))
+        ->capture_default_str();
+    subcommand_->add_flag("--encode-live", encode_live_,
+                          "Draco-encode each mesh as it is published, stamping capture_time_ns before the encode as "
+                          "the live reconstruct worker does (to measure mesh-ready → decoded latency), instead of "
+                          "encoding every mesh once at start-up");
     subcommand_->add_option("--frames", max_frames_, "Exit after publishing this many meshes, or after the last one without --loop (0: never)")
         ->check(CLI::NonNegativeNumber);
   }
@@ -125,7 +133,10 @@ class ServeCommand final : public Command {
     }
     if (texture_sample_ && !meshes_.empty())
       return InvalidArgumentError("--texture-sample textures the built-in sample: leave out --meshes");
-    Result<MeshPlaylist> list = LoadMeshPlaylist(meshes_, DracoOptions{.position_bits = position_bits_});
+    if (texture_sample_ && encode_live_)
+      return InvalidArgumentError("--encode-live encodes geometry only: leave out --texture-sample");
+    const DracoOptions draco{.position_bits = position_bits_, .speed = draco_speed_};
+    Result<MeshPlaylist> list = LoadMeshPlaylist(meshes_, draco, encode_live_);
     if (!list.ok()) return list.status();
     std::vector<DracoMesh> encoded = std::move(list->meshes);
     encode_seconds_ = std::move(list->encode_seconds);
@@ -134,7 +145,7 @@ class ServeCommand final : public Command {
       for (size_t f = 0; f < encoded.size(); ++f) {
         TriangleMesh mesh = SampleMesh(static_cast<int>(f), static_cast<int>(encoded.size()));
         AtlasFromVertexColours(&mesh);
-        HOLOCAP_ASSIGN_OR_RETURN(encoded[f], EncodeDracoMesh(mesh, DracoOptions{.position_bits = position_bits_}));
+        HOLOCAP_ASSIGN_OR_RETURN(encoded[f], EncodeDracoMesh(mesh, draco));
         Result<std::string> jpeg = EncodeAtlasJpeg(mesh.texture, texture_quality_);
         if (!jpeg.ok()) return jpeg.status().WithContext("--texture-sample");
         textures[f] = std::move(jpeg).value();
@@ -190,7 +201,16 @@ class ServeCommand final : public Command {
             done ? std::chrono::milliseconds(50) : next - now, std::chrono::milliseconds(50)));
         continue;
       }
-      server->Publish(encoded[index], textures[index], RealtimeNowNs(), static_cast<uint64_t>(published));
+      if (encode_live_) {
+        const uint64_t ready_ns = RealtimeNowNs();
+        const auto t0 = std::chrono::steady_clock::now();
+        Result<DracoMesh> drc = EncodeDracoMesh(list->sources[index], draco);
+        if (!drc.ok()) return drc.status().WithContext(fmt::format("--encode-live: mesh {}", index));
+        server->RecordEncodeSeconds(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+        server->Publish(*drc, textures[index], ready_ns, static_cast<uint64_t>(published));
+      } else {
+        server->Publish(encoded[index], textures[index], RealtimeNowNs(), static_cast<uint64_t>(published));
+      }
       ++published;
       next += period;
       if (now - next > 10 * period) next = now + period;  // fell far behind (suspended): do not burst
@@ -229,6 +249,8 @@ class ServeCommand final : public Command {
   std::vector<std::string> origins_;
   int max_clients_ = 32;
   int position_bits_ = 12;
+  int draco_speed_ = DracoOptions{}.speed;
+  bool encode_live_ = false;
   int64_t max_frames_ = 0;
   bool texture_sample_ = false;
   int texture_quality_ = 85;

@@ -3,15 +3,35 @@
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
+#include <malloc.h>
+
 #include <cstdio>
+#include <cstdlib>
 #include <vector>
 
 #include "core/log.h"
 #include "server/cli/command.h"
 #include "server/version.h"
 
+namespace {
+
+// Every subcommand works frame by frame: it allocates the same large buffers for each frame (a
+// Draco encode of a 50k-triangle mesh allocates and frees a few MB of corner tables) and frees them
+// again. glibc's default trims the heap top back to the kernel as soon as 128 KiB–64 MiB of it is
+// free, so each frame faulted the same pages in again: 45 % of `serve --encode-live`'s 23 ms per
+// encode (docs/benchmarks.md, "stream"). Keep up to 256 MiB of freed heap for reuse and serve
+// allocations up to 32 MiB (glibc's largest setting) from the heap. The MALLOC_TRIM_THRESHOLD_ and
+// MALLOC_MMAP_THRESHOLD_ environment variables still override this.
+void KeepFreedHeapForReuse() {
+  if (std::getenv("MALLOC_TRIM_THRESHOLD_") == nullptr) mallopt(M_TRIM_THRESHOLD, 256 << 20);
+  if (std::getenv("MALLOC_MMAP_THRESHOLD_") == nullptr) mallopt(M_MMAP_THRESHOLD, 32 << 20);
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   using namespace holocap;
+  KeepFreedHeapForReuse();
   CLI::App app{"holocap: live volumetric performance capture and offline reconstruction", "holocap"};
   app.set_version_flag("--version", std::string("holocap ") + server::kVersion);
   app.require_subcommand(0, 1);

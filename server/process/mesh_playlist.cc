@@ -42,7 +42,7 @@ TriangleMesh SampleMesh(int f, int count) {
   return m;
 }
 
-Result<MeshPlaylist> LoadMeshPlaylist(const std::string& meshes, const DracoOptions& draco) {
+Result<MeshPlaylist> LoadMeshPlaylist(const std::string& meshes, const DracoOptions& draco, bool keep_sources) {
   MeshPlaylist list;
   auto encode = [&](const TriangleMesh& mesh, const std::string& what) -> Status {
     const auto t0 = std::chrono::steady_clock::now();
@@ -50,6 +50,7 @@ Result<MeshPlaylist> LoadMeshPlaylist(const std::string& meshes, const DracoOpti
     if (!drc.ok()) return drc.status().WithContext(what);
     list.encode_seconds.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     list.meshes.push_back(std::move(drc).value());
+    if (keep_sources) list.sources.push_back(mesh);
     return OkStatus();
   };
   if (meshes.empty()) {

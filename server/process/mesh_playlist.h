@@ -20,11 +20,13 @@ struct MeshPlaylist {
   double fps = 30;                    // the manifest's fps (30 for the sample)
   std::vector<double> encode_seconds; // one Draco encode duration per mesh
   bool sample = false;                // the built-in sample (always loops)
+  std::vector<TriangleMesh> sources;  // the meshes before encoding; only with keep_sources
 };
 
 // `meshes`: a folder with manifest.json, the manifest itself, or "" for the built-in sample.
-// Errors carry "--meshes" and the frame number or file, as the CLI reports them.
-Result<MeshPlaylist> LoadMeshPlaylist(const std::string& meshes, const DracoOptions& draco);
+// Errors carry "--meshes" and the frame number or file, as the CLI reports them. keep_sources also
+// keeps each mesh as loaded (for a producer that encodes as it publishes, like a live one).
+Result<MeshPlaylist> LoadMeshPlaylist(const std::string& meshes, const DracoOptions& draco, bool keep_sources = false);
 
 // Frame `f` of the `count`-frame built-in sample: a breathing, twisting UV sphere (1 m across,
 // centred 1 m above the floor) coloured by its normal.

@@ -122,7 +122,8 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
   if (root.Has("tracking")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode t, root.Child("tracking"));
     HOLOCAP_RETURN_IF_ERROR(t.CheckKnownKeys({"correspondences", "forward", "backward", "final", "solver_vertex_stride",
-                                              "data_stride_px", "reg_weight", "data_weight", "rigid_iterations"}));
+                                              "data_stride_px", "reg_weight", "data_weight", "rigid_iterations",
+                                              "pcg_iterations"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.correspondences, t.GetOr<std::string>("correspondences", o.correspondences));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.forward, t.GetOr<int>("forward", o.matching.schedule.forward));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.backward, t.GetOr<int>("backward", o.matching.schedule.backward));
@@ -132,6 +133,8 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.reg_weight, t.GetOr<float>("reg_weight", o.matching.solve.reg_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.data_weight, t.GetOr<float>("data_weight", o.matching.solve.data_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.rigid_iterations, t.GetOr<int>("rigid_iterations", o.matching.rigid_iterations));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.pcg_iterations,
+                             t.GetOr<int>("pcg_iterations", o.matching.solve.pcg_iterations));
   }
   if (root.Has("warp_fusion")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode w, root.Child("warp_fusion"));

@@ -65,7 +65,9 @@ struct NonRigidOptions {
   double relative_decrease_tol = 1e-6;    // stop when an accepted step's (E − E')/E, or the
                                           // predicted decrease / E, falls below this
   int max_consecutive_rejections = 8;     // μ grows 2, 4, 8, … ×; stop after this many in a row
-  int pcg_iterations = 10;                // device backend: PCG iterations per LM step, from x = 0
+  int pcg_iterations = 30;                // device backend: PCG iterations per LM step, from x = 0
+                                          // (30: the same final cost in half the LM steps of 10,
+                                          // docs/benchmarks.md "solver: non-rigid solve")
 
   // kInvalidArgument naming the field.
   Status Validate() const;

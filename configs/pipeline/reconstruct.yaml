@@ -22,6 +22,8 @@ tracking:
                                  #   as 2 on CesiumMan at a quarter of the solve time)
   data_stride_px: 2              # data cloud: every n-th pixel in x and y
   rigid_iterations: 10           # multi-view rigid ICP before the non-rigid passes
+  pcg_iterations: 30             # PCG iterations per LM step on the device (10 before 2026-12-23:
+                                 #   30 solves CesiumMan as well or better for +40 ms per frame)
 warp_fusion:
   same_surface_min: 0.8          # C of the same-surface test (§10.3, eq. 10)
   association_m: 0.010           # pixel ↔ warped key vertex association (§10.3, 10 mm)

@@ -278,7 +278,7 @@ Status WarpFusion::WarpToData(const TsdfVolume& key, TsdfVolume* data, WarpFusio
   const auto t0 = std::chrono::steady_clock::now();
   if (key_bricks_ > 0) {
     HOLOCAP_RETURN_IF_ERROR(cube_count_.Fill(context_, 0));
-    size_t items = static_cast<size_t>(key_bricks_) * kBrickVoxels;
+    size_t items = static_cast<size_t>(key_bricks_) * kBrickVoxels / 8;  // mode 0: 8-voxel x-rows
     for (cl_int mode = 0; mode < 3; ++mode) {
       HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
           warp_cubes_, key.hash_keys().get(), key.hash_values().get(), key.voxels().get(), key.brick_coords().get(),

@@ -71,7 +71,8 @@ __kernel void detail_zbuffer(__global const float4* vertices, __global const flo
     for (int dx = -splat_px; dx <= splat_px; ++dx) {
       const int x = u + dx, y = w + dy;
       if (x < 0 || y < 0 || x >= cam->width || y >= cam->height) continue;
-      atomic_min(&zbuf[y * cam->width + x], z);
+      const int pix = y * cam->width + x;
+      if (z < zbuf[pix]) atomic_min(&zbuf[pix], z);  // test first: values only decrease
     }
 }
 

@@ -156,7 +156,8 @@ __kernel void zbuffer_depth(__global const float4* warped_vertices, __global con
     for (int dx = -splat_px; dx <= splat_px; ++dx) {
       const int x = u + dx, y = w + dy;
       if (x < 0 || y < 0 || x >= cam->width || y >= cam->height) continue;
-      atomic_min(&zbuf[y * cam->width + x], z);
+      const int pix = y * cam->width + x;
+      if (z < zbuf[pix]) atomic_min(&zbuf[pix], z);  // test first: values only decrease
     }
   }
 }
@@ -182,7 +183,7 @@ __kernel void zbuffer_index(__global const float4* warped_vertices, __global con
       const int x = u + dx, y = w + dy;
       if (x < 0 || y < 0 || x >= cam->width || y >= cam->height) continue;
       const int pix = y * cam->width + x;
-      if (zbuf[pix] == z) atomic_min(&zidx[pix], i);
+      if (zbuf[pix] == z && i < zidx[pix]) atomic_min(&zidx[pix], i);
     }
   }
 }
@@ -471,33 +472,27 @@ __constant float kTetSign[6] = {1.0f, -1.0f, -1.0f, 1.0f, 1.0f, -1.0f};
 // tetrahedron of the split with non-positive volume (a flip). The warped cube's bounding box is
 // scanned over the data lattice (centres (j + 0.5)·voxel); a lattice point inside one of the 6
 // warped tetrahedra gets the barycentric interpolation of the corners' tsdf, weight and colour.
-//   mode 0: one work-item per key voxel: insert every data brick the box touches (data pool,
-//           counters) and append the cube to `cubes` (cube_count[0] counts them);
+//   mode 0: one work-item per 8-voxel x-row of key voxels: insert every data brick each cube's box
+//           touches (data pool, counters) and append the row's used cubes to `cubes` with one
+//           atomic_add (cube_count[0] counts them);
 //   mode 1: one work-item per listed cube: atom_min(votes[j], (bits of |tsdf| << 32) | cube id):
 //           the smaller |d| wins, ties the smaller cube id (independent of work-item order);
 //   mode 2: the same cubes: the winner writes its value into the data voxel, weight × weight_scale.
-__kernel void warp_cubes(__global const long* keys, __global const int* values, __global const Voxel* voxels,
-                         __global const int* brick_coords, __constant const VolumeParams* vp,
-                         __global const float4* warped, const int num_bricks, const float edge_min,
-                         const float edge_max, const int mode, __global long* dkeys, __global int* dvalues,
-                         __global int* dcoords, __global int* dcounters, __global Voxel* dvoxels,
-                         __constant const VolumeParams* dvp, __global ulong* votes, const float weight_scale,
-                         __global int* cubes, __global int* cube_count) {
-  const int gid = get_global_id(0);
-  int i = gid;
-  if (mode == 0) {
-    if (gid >= num_bricks * BRICK_VOXELS) return;
-  } else {
-    if (gid >= cube_count[0]) return;
-    i = cubes[gid];
-  }
+// The cube at key voxel i (pool index): mode 0 returns 1 when the cube is used (its data bricks
+// inserted), modes 1 and 2 vote and write; see warp_cubes.
+static int warp_cube(__global const long* keys, __global const int* values, __global const Voxel* voxels,
+                     __global const int* brick_coords, __constant const VolumeParams* vp, __global const float4* warped,
+                     const float edge_min, const float edge_max, const int mode, __global long* dkeys,
+                     __global int* dvalues, __global int* dcoords, __global int* dcounters, __global Voxel* dvoxels,
+                     __constant const VolumeParams* dvp, __global ulong* votes, const float weight_scale,
+                     const int i) {
   const int slot = i / BRICK_VOXELS;
   const int3 g = slot_voxel(brick_coords, slot, i % BRICK_VOXELS);
   const int hash_mask = vp->hash_mask;
   const int lv = i % BRICK_VOXELS;
   // Corners inside the cube's own brick are indexed directly; the others go through the hash.
   const int interior = (lv & 7) < 7 && ((lv >> 3) & 7) < 7 && (lv >> 6) < 7;
-  if (warped[i].w != 1.0f || !(voxels[i].weight > 0.0f)) return;  // corner 0 unusable
+  if (warped[i].w != 1.0f || !(voxels[i].weight > 0.0f)) return 0;  // corner 0 unusable
   float3 p[8];
   float t[8], wt[8];
   float3 col[8];
@@ -507,13 +502,13 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
     if (interior) {
       const int idx = i + (c & 1) + ((c >> 1) & 1) * BRICK_SIZE + (c >> 2) * BRICK_SIZE * BRICK_SIZE;
       const float4 w = warped[idx];
-      if (w.w != 1.0f) return;
+      if (w.w != 1.0f) return 0;
       vx = voxels[idx];
-      if (!(vx.weight > 0.0f)) return;
+      if (!(vx.weight > 0.0f)) return 0;
       p[c] = w.xyz;
     } else if (!cube_corner(keys, values, voxels, warped, hash_mask, g + (int3)(c & 1, (c >> 1) & 1, c >> 2), &p[c],
                             &vx)) {
-      return;
+      return 0;
     }
     t[c] = vx.tsdf;
     wt[c] = vx.weight;
@@ -521,7 +516,7 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
     if ((vx.color >> 24) == 0u) colored = 0;
     if (fabs(vx.tsdf) < 1.0f) band = 1;
   }
-  if (!band) return;
+  if (!band) return 0;
   const float voxel_m = vp->voxel_m;
   const float lo2 = edge_min * edge_min * voxel_m * voxel_m, hi2 = edge_max * edge_max * voxel_m * voxel_m;
   for (int c = 0; c < 8; ++c) {
@@ -530,13 +525,13 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
       if (n == c) continue;
       const float3 e = p[n] - p[c];
       const float l2 = dot(e, e);
-      if (l2 < lo2 || l2 > hi2) return;
+      if (l2 < lo2 || l2 > hi2) return 0;
     }
   }
   for (int k = 0; k < 6; ++k) {
     const float3 a = p[kTets[k][0]];
     if (dot(cross(p[kTets[k][1]] - a, p[kTets[k][2]] - a), p[kTets[k][3]] - a) * kTetSign[k] <= 0.0f)
-      return;
+      return 0;
   }
   float3 lo = p[0], hi = p[0];
   for (int c = 1; c < 8; ++c) {
@@ -552,8 +547,7 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
       for (int by = b0.y; by <= b1.y; ++by)
         for (int bx = b0.x; bx <= b1.x; ++bx)
           insert_brick(dkeys, dvalues, dcoords, dcounters, dvp->capacity, dvp->hash_mask, (int3)(bx, by, bz));
-    cubes[atomic_inc(&cube_count[0])] = i;
-    return;
+    return 1;
   }
   const uint cube_id = (uint)i;
   for (int jz = j0.z; jz <= j1.z; ++jz) {
@@ -578,7 +572,7 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
           const long didx = (long)dslot * BRICK_VOXELS + local_index(j);
           const ulong vote = ((ulong)as_uint(fabs(tsdf)) << 32) | (ulong)cube_id;
           if (mode == 1) {
-            atom_min(&votes[didx], vote);
+            if (vote < votes[didx]) atom_min(&votes[didx], vote);  // test first: votes only decrease
           } else if (votes[didx] == vote) {
             Voxel out;
             out.tsdf = tsdf;
@@ -591,4 +585,36 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
       }
     }
   }
+  return 0;
+}
+
+__kernel void warp_cubes(__global const long* keys, __global const int* values, __global const Voxel* voxels,
+                         __global const int* brick_coords, __constant const VolumeParams* vp,
+                         __global const float4* warped, const int num_bricks, const float edge_min,
+                         const float edge_max, const int mode, __global long* dkeys, __global int* dvalues,
+                         __global int* dcoords, __global int* dcounters, __global Voxel* dvoxels,
+                         __constant const VolumeParams* dvp, __global ulong* votes, const float weight_scale,
+                         __global int* cubes, __global int* cube_count) {
+  const int gid = get_global_id(0);
+  if (mode == 0) {
+    // One work-item per 8-voxel x-row of the key bricks, and one atomic per row for the row's used
+    // cubes: a single counter bumped once per cube was half of this kernel's time on PoCL (two
+    // cores bouncing its cache line). The order of `cubes` does not matter (modes 1 and 2 are
+    // order-independent).
+    const int first = gid * 8;
+    if (first >= num_bricks * BRICK_VOXELS) return;
+    int used[8];
+    int n = 0;
+    for (int k = 0; k < 8; ++k)
+      if (warp_cube(keys, values, voxels, brick_coords, vp, warped, edge_min, edge_max, mode, dkeys, dvalues, dcoords,
+                    dcounters, dvoxels, dvp, votes, weight_scale, first + k))
+        used[n++] = first + k;
+    if (n == 0) return;
+    const int base = atomic_add(&cube_count[0], n);
+    for (int k = 0; k < n; ++k) cubes[base + k] = used[k];
+    return;
+  }
+  if (gid >= cube_count[0]) return;
+  warp_cube(keys, values, voxels, brick_coords, vp, warped, edge_min, edge_max, mode, dkeys, dvalues, dcoords, dcounters,
+            dvoxels, dvp, votes, weight_scale, cubes[gid]);
 }

@@ -177,7 +177,11 @@ __kernel void nr_splat(__global const float4* warped, __constant const CameraPar
     for (int dx = -p.splat_r; dx <= p.splat_r; ++dx) {
       const int x = px + dx, y = py + dy;
       if (x < 0 || y < 0 || x >= cam->width || y >= cam->height) continue;
-      atomic_min(&zbuf[y * cam->width + x], z);
+      // Test before the atomic: depths only decrease, so a pixel already nearer needs no locked
+      // instruction (most of a splat's pixels are; the locked compare-and-swap loop was 73 % of
+      // this kernel on PoCL).
+      const int pix = y * cam->width + x;
+      if (z < zbuf[pix]) atomic_min(&zbuf[pix], z);
     }
 }
 

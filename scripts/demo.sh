@@ -2,7 +2,9 @@
 # make demo: the most complete job holocap has, on the embedded sample.
 # OpenCL devices → simulate the sample take (CesiumMan walk, 8 bars) → validate it → reconstruct
 # it non-rigidly (one mesh per frame) → score the meshes against the ground truth → export them as
-# textured, Draco-compressed GLB (50k triangles, per-triangle atlas).
+# textured, Draco-compressed GLB (50k triangles, per-triangle atlas) → stream the meshes live to the
+# browser viewer with `holocap serve` (on a terminal; HOLOCAP_DEMO_SERVE=0 skips it, and without a
+# terminal the command is printed instead, so an unattended `make demo` ends).
 set -euo pipefail
 build=${1:-build}
 bin="$build/bin/holocap"
@@ -38,3 +40,12 @@ echo
 echo "demo: sequence: $(cd "$sample" && pwd)  (a holocap sequence v1: 8 sensors, depth + colour + masks, ground-truth meshes)"
 echo "demo: meshes:   $(cd "$out" && pwd)/mesh  (manifest.json, report.json, eval.json beside them)"
 echo "demo: textured: $(cd "$glb" && pwd)/mesh  (Draco GLB with the atlas: opens in three.js, Blender, any glTF viewer)"
+
+serve=("$bin" serve --meshes "$out" --loop --port "${HOLOCAP_DEMO_PORT:-8080}")
+if [[ -t 0 && ${HOLOCAP_DEMO_SERVE:-1} != 0 ]]; then
+  echo
+  echo "== Streaming the meshes to the browser viewer (holocap serve; open the URL below, Ctrl-C stops)"
+  exec "${serve[@]}"
+else
+  echo "demo: stream:   ${serve[*]}  (serves the viewer and prints its URL; Ctrl-C stops)"
+fi

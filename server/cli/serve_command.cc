@@ -175,7 +175,8 @@ class ServeCommand final : public Command {
     Result<std::unique_ptr<StreamServer>> started = StreamServer::Start(options);
     if (!started.ok()) return started.status().WithContext("serve");
     std::unique_ptr<StreamServer> server = std::move(started).value();
-    for (double seconds : encode_seconds_) server->RecordEncodeSeconds(seconds);  // measured at load
+    if (!encode_live_)  // with --encode-live the histogram holds the per-publish encodes only
+      for (double seconds : encode_seconds_) server->RecordEncodeSeconds(seconds);  // measured at load
 
     const std::string host = bind_ == "0.0.0.0" ? "127.0.0.1" : bind_;
     std::printf("holocap serve: %zu meshes at %.3g fps%s; listening on http://%s:%u/\n", encoded.size(), fps,

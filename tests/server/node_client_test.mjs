@@ -9,7 +9,9 @@
 // and SIGTERM (sent by pid) stops the server with exit code 0. Then `holocap serve
 // --texture-sample` (the sample with an atlas): every frame has texture_bytes > 0, a baseline JPEG
 // (FFD8 … FFD9, SOF0 with the atlas size the layout implies), and a Draco TEX_COORD attribute of
-// 2 components on as many points as GET /status reports (and no COLOR attribute).
+// 2 components on as many points as GET /status reports (and no COLOR attribute). Then `serve
+// --encode-live --draco-speed 10` on the first manifest: frames decode to the PLY's counts, are
+// larger than the speed-5 encodes, and /metrics counts one encode per published mesh.
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import http from 'node:http';
@@ -202,7 +204,7 @@ const good = await runClient(TOKEN, (data) => {
   check(ageMs > -1000 && ageMs < 10000, `frame ${frameId}: capture_time_ns is recent (${ageMs} ms)`);
   const mesh = decodeDraco(data.subarray(headerBytes, headerBytes + geometryBytes));
   check(mesh.ok, `frame ${frameId}: draco3d decodes it (${mesh.error})`);
-  received.push({ frameId, points: mesh.points, faces: mesh.faces });
+  received.push({ frameId, points: mesh.points, faces: mesh.faces, geometryBytes });
   if (mesh.ok) {
     const want = expected[frameId % expected.length];
     check(mesh.points === want.vertices, `frame ${frameId}: ${mesh.points} vertices, the PLY has ${want.vertices}`);
@@ -295,6 +297,42 @@ for (const r of texturedFrames) {
 }
 check(texMatched >= 10, `${texMatched} textured frames are in /status's recent_frames`);
 await stopServer(textured, 'holocap serve --texture-sample');
+
+// --encode-live: each mesh encoded as it is published (capture_time_ns before the encode), here at
+// Draco speed 10 (sequential connectivity: larger than the speed-5 start-up encodes above).
+const speed5Bytes = new Map(received.map((r) => [r.frameId % expected.length, r.geometryBytes]));
+const live = startServer(['--meshes', dir, '--encode-live', '--draco-speed', '10']);
+port = await live.port;
+const liveFrames = [];
+const liveRun = await runClient(TOKEN, (data) => {
+  const headerBytes = data.readUInt32LE(4), frameId = Number(data.readBigUInt64LE(8));
+  const geometryBytes = data.readUInt32LE(24);
+  const ageMs = Date.now() - Number(data.readBigUInt64LE(16) / 1000000n);
+  check(ageMs > -1000 && ageMs < 10000, `live frame ${frameId}: capture_time_ns is recent (${ageMs} ms)`);
+  const mesh = decodeDraco(data.subarray(headerBytes, headerBytes + geometryBytes));
+  check(mesh.ok, `live frame ${frameId}: draco3d decodes it (${mesh.error})`);
+  if (mesh.ok) {
+    const want = expected[frameId % expected.length];
+    check(mesh.points === want.vertices && mesh.faces === want.triangles,
+          `live frame ${frameId}: ${mesh.points}/${mesh.faces}, the PLY has ${want.vertices}/${want.triangles}`);
+    const before = speed5Bytes.get(frameId % expected.length);
+    if (before !== undefined)
+      check(geometryBytes > before, `live frame ${frameId}: speed 10 gives ${geometryBytes} bytes, more than speed 5's ${before}`);
+  }
+  liveFrames.push(frameId);
+  return liveFrames.length >= 20 ? 'done' : '';
+});
+check(!liveRun.timedOut && liveFrames.length >= 20, `the --encode-live client got 20 frames (got ${liveRun.frames})`);
+// /status first: every publish records its encode before it publishes, so the later count of
+// encodes is at least the earlier count of published meshes.
+const liveStatus = await getJson(port, '/status');
+const liveMetrics = await new Promise((resolve) => http.get({ host: '127.0.0.1', port, path: '/metrics' }, (r) => {
+  let t = ''; r.on('data', (c) => (t += c)); r.on('end', () => resolve(t));
+}));
+const encodes = Number((/^holocap_stream_encode_seconds_count (\S+)/m.exec(liveMetrics) || [])[1]);
+check(encodes >= liveStatus.frames_in && liveStatus.frames_in >= 20,
+      `--encode-live encoded once per published mesh: ${encodes} encodes for ${liveStatus.frames_in} meshes published`);
+await stopServer(live, 'holocap serve --encode-live');
 fs.rmSync(dir, { recursive: true, force: true });
 
 console.log(`node_client_test: ${received.length} frames decoded, ids ${received[0]?.frameId}…` +

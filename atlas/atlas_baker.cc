@@ -10,6 +10,7 @@
 
 #include "atlas/atlas_kernels.h"
 #include "core/cl/camera_params.h"
+#include "core/cl/enqueue.h"
 #include "core/cl/kernel_args.h"
 
 namespace holocap::atlas {
@@ -189,7 +190,7 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
       weights_, vertices_.get(), normals_.get(), static_cast<cl_int>(nv), views_buffer_.get(), static_cast<cl_int>(num_views),
       depth_.get(), options_.min_normal_dot, options_.normal_exponent, static_cast<cl_int>(options_.discontinuity_radius_px),
       static_cast<cl_int>(options_.discontinuity_step_px), options_.discontinuity_tolerance_m, weights_buffer_.get()));
-  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(weights_, ::cl::NullRange, ::cl::NDRange(nv))));
+  HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, weights_, nv));
   const int64_t num_squares = static_cast<int64_t>(layout.rows_used()) * layout.squares_per_row;
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
       texels_, vertices_.get(), triangles_.get(), colors_.get(), static_cast<cl_int>(nf), weights_buffer_.get(),

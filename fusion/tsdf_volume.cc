@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include "core/cl/cl_status.h"
+#include "core/cl/enqueue.h"
 
 #include <cmath>
 
@@ -81,8 +82,7 @@ Status TsdfVolume::Reset() {
   ::cl::Kernel k = reset_voxels_;
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(0, voxels_.get())));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(1, static_cast<cl_int>(voxels_.count()))));
-  HOLOCAP_RETURN_IF_ERROR(
-      HOLOCAP_CL(context_.queue().enqueueNDRangeKernel(k, ::cl::NullRange, ::cl::NDRange(voxels_.count()))));
+  HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, k, voxels_.count()));
   HOLOCAP_RETURN_IF_ERROR(counters_.Fill(context_, 0));
   return OkStatus();
 }
@@ -96,7 +96,7 @@ Status TsdfVolume::Clear() {
     ::cl::Kernel k = reset_voxels_;
     HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(0, voxels_.get())));
     HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(k.setArg(1, static_cast<cl_int>(n))));
-    HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(context_.queue().enqueueNDRangeKernel(k, ::cl::NullRange, ::cl::NDRange(n))));
+    HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, k, n));
   }
   HOLOCAP_RETURN_IF_ERROR(counters_.Fill(context_, 0));
   return OkStatus();

@@ -1,4 +1,5 @@
-// Forward, backward and final matching around AlignNonRigid. See solver/non_rigid_matching.h.
+// Forward, backward and final matching around one NonRigidSolver (the persistent form of
+// AlignNonRigid). See solver/non_rigid_matching.h.
 #include "solver/non_rigid_matching.h"
 
 #include <fmt/format.h>
@@ -12,6 +13,7 @@
 #include "core/elapsed.h"
 #include "core/se3.h"
 #include "solver/align_non_rigid.h"
+#include "solver/non_rigid_solver.h"
 #include "solver/point_index.h"
 
 namespace holocap::solver {
@@ -271,6 +273,23 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   if (data.size() == 0) return finish("no valid data pixel in any view (no foreground, or all depth invalid)");
   const PointIndex data_index(data.points);
 
+  // Every pass below solves on one NonRigidSolver: the key surface, skinning, graph and block
+  // structure are built and uploaded once per call instead of once per pass (4 times per frame
+  // with the default schedule).
+  std::unique_ptr<NonRigidSolver> solver;
+  auto align = [&](const Correspondences& pairs, const NonRigidOptions& o, fusion::WarpField* w,
+                   SolveReport* r) -> Status {
+    const auto ts = std::chrono::steady_clock::now();
+    HOLOCAP_RETURN_IF_ERROR(o.Validate());
+    *r = SolveReport{};
+    if (solver == nullptr) {
+      HOLOCAP_ASSIGN_OR_RETURN(solver, NonRigidSolver::Create(registry, key_vertices, key_normals, graph));
+    }
+    HOLOCAP_RETURN_IF_ERROR(solver->Solve(views, pairs, o, w, r));
+    r->ms = MillisecondsSince(ts);
+    return OkStatus();
+  };
+
   // 1. Rigid pre-alignment.
   HOLOCAP_RETURN_IF_ERROR(
       PreAlignRigid(key_vertices, key_normals, graph, data, data_index, options, warp, &report->rigid));
@@ -295,7 +314,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
         HOLOCAP_RETURN_IF_ERROR(source->Find(query, &source_pairs));
       }
       SolveReport r;
-      HOLOCAP_RETURN_IF_ERROR(AlignNonRigid(registry, key_vertices, key_normals, graph, views, source_pairs, o, warp, &r));
+      HOLOCAP_RETURN_IF_ERROR(align(source_pairs, o, warp, &r));
       // One report for the pass: the first call's start, the last call's end, every iteration.
       if (call == 0) {
         report->forward = r;
@@ -333,8 +352,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
               ? ReverseBackwardMatchesToPlane(problem, backward_warp, m, data, options.backward_confidence)
               : ReverseBackwardMatches(m, data, options.backward_confidence);
       SolveReport r;
-      HOLOCAP_RETURN_IF_ERROR(
-          AlignNonRigid(registry, key_vertices, key_normals, graph, views, pairs, o, &backward_warp, &r));
+      HOLOCAP_RETURN_IF_ERROR(align(pairs, o, &backward_warp, &r));
       AddIterations(r, report);
       const bool failed = !r.failure.empty();
       report->backward.push_back(std::move(r));
@@ -353,8 +371,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   final_pairs.insert(final_pairs.end(), reversed.begin(), reversed.end());
   NonRigidOptions o = options.solve;
   o.max_iterations = options.schedule.final;
-  HOLOCAP_RETURN_IF_ERROR(
-      AlignNonRigid(registry, key_vertices, key_normals, graph, views, final_pairs, o, warp, &report->final));
+  HOLOCAP_RETURN_IF_ERROR(align(final_pairs, o, warp, &report->final));
   AddIterations(report->final, report);
   report->converged = report->final.converged;
   if (!report->final.failure.empty()) return finish("final: " + report->final.failure);

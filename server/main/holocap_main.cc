@@ -17,9 +17,10 @@ namespace {
 
 // Every subcommand works frame by frame: it allocates the same large buffers for each frame (a
 // Draco encode of a 50k-triangle mesh allocates and frees a few MB of corner tables) and frees them
-// again. glibc's default trims the heap top back to the kernel as soon as 128 KiB–64 MiB of it is
-// free, so each frame faulted the same pages in again: 45 % of `serve --encode-live`'s 23 ms per
-// encode (docs/benchmarks.md, "stream"). Keep up to 256 MiB of freed heap for reuse and serve
+// again. glibc's default (a trim threshold that follows its dynamic mmap threshold, at most
+// 64 MiB) returns the freed heap top to the kernel after each frame, so the next frame faults the
+// same pages in again: about half of `serve --encode-live`'s 23 ms per encode (docs/benchmarks.md,
+// "stream"). Keep up to 256 MiB of freed heap for reuse and serve
 // allocations up to 32 MiB (glibc's largest setting) from the heap. The MALLOC_TRIM_THRESHOLD_ and
 // MALLOC_MMAP_THRESHOLD_ environment variables still override this.
 void KeepFreedHeapForReuse() {

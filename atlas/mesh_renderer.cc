@@ -34,40 +34,74 @@ Rgb8 ToRgb8(const Eigen::Vector3f& c) {
 
 Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, const Transform& world_T_camera,
                        MeshColorSource source, ColorImage* color, Mask* covered) {
+  return RenderMeshColor(mesh, camera, world_T_camera, source, RenderOptions{}, color, covered);
+}
+
+Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, const Transform& world_T_camera,
+                       MeshColorSource source, const RenderOptions& options, ColorImage* color, Mask* covered) {
   if (mesh.triangles.empty()) return InvalidArgumentError("RenderMeshColor: the mesh has no triangles");
   if (source == MeshColorSource::kTexture && !mesh.textured())
     return InvalidArgumentError("RenderMeshColor: texture colour asked of a mesh without a texture and corner UVs");
   if (!camera.distortion.IsNone())
     return InvalidArgumentError("RenderMeshColor: the camera must be distortion-free (undistort the reference image)");
+  const int s = options.supersample;
+  if (s < 1 || s > 15 || s % 2 == 0)
+    return InvalidArgumentError(
+        fmt::format("RenderMeshColor: supersample must be odd and in 1..15 (got {}), so that one sub-sample sits on "
+                    "the pixel centre",
+                    s));
   std::vector<Eigen::Vector3f> cam;
   capture::TransformVertices(mesh.vertices, world_T_camera.inverse(), &cam);
   const capture::PinholeIntrinsics k = capture::PinholeIntrinsics::Of(camera);
+  // The s× finer grid: pixel centres at integers in both, so sub-sample X of pixel x is
+  // X = s x + j (j = 0 … s − 1) and sub-sample s x + (s − 1) / 2 is the pixel centre.
+  capture::PinholeIntrinsics fine = k;
+  fine.width = k.width * s;
+  fine.height = k.height * s;
+  fine.fx = k.fx * s;
+  fine.fy = k.fy * s;
+  fine.cx = k.cx * s + (s - 1) / 2.0;
+  fine.cy = k.cy * s + (s - 1) / 2.0;
   capture::RasterBuffer buffer;
-  buffer.Reset(k.width, k.height);
-  capture::Rasterize(cam, mesh.triangles, k, {.cull_back_faces = false}, &buffer);
+  buffer.Reset(fine.width, fine.height);
+  capture::Rasterize(cam, mesh.triangles, fine, {.cull_back_faces = false}, &buffer);
   *color = ColorImage(k.width, k.height);
   *covered = Mask(k.width, k.height, 0);
   const bool vcolors = mesh.colors.size() == mesh.vertices.size();
+  auto shade = [&](int X, int Y, Eigen::Vector3f* c) {
+    const size_t i = buffer.index(X, Y);
+    const int32_t t = buffer.triangle[i];
+    if (t < 0) return false;
+    const float b1 = buffer.b1[i], b2 = buffer.b2[i], b0 = 1.0f - b1 - b2;
+    *c = Eigen::Vector3f(128, 128, 128);
+    if (source == MeshColorSource::kTexture) {
+      const Eigen::Vector2f uv =
+          b0 * mesh.corner_uvs[3 * t] + b1 * mesh.corner_uvs[3 * t + 1] + b2 * mesh.corner_uvs[3 * t + 2];
+      *c = SampleBilinear(mesh.texture, uv);
+    } else if (vcolors) {
+      const Eigen::Vector3i& f = mesh.triangles[t];
+      auto v = [&](int j) {
+        const Rgb8& q = mesh.colors[f[j]];
+        return Eigen::Vector3f(q.r, q.g, q.b);
+      };
+      *c = b0 * v(0) + b1 * v(1) + b2 * v(2);
+    }
+    return true;
+  };
+  const int centre = (s - 1) / 2;
   for (int y = 0; y < k.height; ++y) {
     for (int x = 0; x < k.width; ++x) {
-      const size_t i = buffer.index(x, y);
-      const int32_t t = buffer.triangle[i];
-      if (t < 0) continue;
-      const float b1 = buffer.b1[i], b2 = buffer.b2[i], b0 = 1.0f - b1 - b2;
-      Eigen::Vector3f c(128, 128, 128);
-      if (source == MeshColorSource::kTexture) {
-        const Eigen::Vector2f uv =
-            b0 * mesh.corner_uvs[3 * t] + b1 * mesh.corner_uvs[3 * t + 1] + b2 * mesh.corner_uvs[3 * t + 2];
-        c = SampleBilinear(mesh.texture, uv);
-      } else if (vcolors) {
-        const Eigen::Vector3i& f = mesh.triangles[t];
-        auto v = [&](int j) {
-          const Rgb8& q = mesh.colors[f[j]];
-          return Eigen::Vector3f(q.r, q.g, q.b);
-        };
-        c = b0 * v(0) + b1 * v(1) + b2 * v(2);
-      }
-      color->at(x, y) = ToRgb8(c);
+      Eigen::Vector3f c;
+      if (!shade(s * x + centre, s * y + centre, &c)) continue;  // coverage: the pixel centre, as the rasteriser's
+      Eigen::Vector3f sum = Eigen::Vector3f::Zero();
+      int n = 0;
+      for (int j = 0; j < s; ++j)
+        for (int i = 0; i < s; ++i)
+          if (shade(s * x + i, s * y + j, &c)) {
+            sum += c;
+            ++n;
+          }
+      color->at(x, y) = ToRgb8(sum / static_cast<float>(n));
       covered->at(x, y) = 255;
     }
   }

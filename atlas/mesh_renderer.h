@@ -30,6 +30,20 @@ enum class MeshColorSource { kTexture, kVertexColor };
 Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, const Transform& world_T_camera,
                        MeshColorSource source, ColorImage* color, Mask* covered);
 
+// Supersampling: a camera pixel integrates the light over its area, and the simulator's
+// ground truth filters its texture over each pixel's footprint (capture/simulator/subject.h). An
+// output mesh whose triangles or texels are smaller than a pixel, point-sampled once per pixel,
+// aliases instead. With `supersample` = s (odd), the mesh is rasterised on an s×s finer grid and
+// each pixel gets the mean colour of its sub-samples that hit the mesh; coverage stays the pixel
+// centre's (the centre sub-sample), as for s = 1, so silhouettes are not blended with background
+// (neither are the ground truth's).
+struct RenderOptions {
+  int supersample = 1;
+};
+// kInvalidArgument also for an even supersample or one outside 1..15.
+Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, const Transform& world_T_camera,
+                       MeshColorSource source, const RenderOptions& options, ColorImage* color, Mask* covered);
+
 // Peak signal-to-noise ratio (dB, peak 255) over the pixels where `where` is non-zero, all three
 // channels; also returns how many pixels that was. +inf for identical images.
 struct PsnrResult {

@@ -178,7 +178,7 @@ void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene,
       const Eigen::Vector2f uv = b0 * uvs[tri[0]] + b1 * uvs[tri[1]] + b2 * uvs[tri[2]];
       // The pixel's footprint on the texture: how far its texture coordinates move one pixel
       // right and one down (pinhole pixels, on the triangle's plane), in texels.
-      float texels = 0;
+      Eigen::Vector2f dx = Eigen::Vector2f::Zero(), dy = Eigen::Vector2f::Zero();
       const TextureMap& m = maps[t];
       if (m.ok) {
         const Eigen::Vector3f hit = b0 * cam_vertices[tri[0]] + b1 * cam_vertices[tri[1]] + b2 * cam_vertices[tri[2]];
@@ -186,12 +186,11 @@ void StudioSimulator::ShadeColor(const RasterBuffer& buf, const Scene& scene,
                                               : Eigen::Vector3f::Zero();
         const float nr = m.n.dot(r);
         if (std::abs(nr) > 0) {
-          const Eigen::Vector2f dx = (m.u.col(0) - uv * m.n.x()).cwiseProduct(texel_scale_x) / nr;
-          const Eigen::Vector2f dy = (m.u.col(1) - uv * m.n.y()).cwiseProduct(texel_scale_y) / nr;
-          texels = std::sqrt(std::max(dx.squaredNorm(), dy.squaredNorm()));
+          dx = (m.u.col(0) - uv * m.n.x()).cwiseProduct(texel_scale_x) / nr;
+          dy = (m.u.col(1) - uv * m.n.y()).cwiseProduct(texel_scale_y) / nr;
         }
       }
-      c = subject_->SampleTexture(uv, texels);
+      c = subject_->SampleTexture(uv, dx, dy);
     } else {
       auto col = [&](int v) {
         const Rgb8& r = colors[v];

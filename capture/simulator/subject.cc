@@ -83,6 +83,24 @@ Eigen::Vector3f Subject::SampleTexture(const Eigen::Vector2f& uv, float texels_p
   return (1 - a) * c0 + a * Bilinear(level(l0 + 1), uv);
 }
 
+Eigen::Vector3f Subject::SampleTexture(const Eigen::Vector2f& uv, const Eigen::Vector2f& dx_texels,
+                                       const Eigen::Vector2f& dy_texels) const {
+  const float lx = dx_texels.norm(), ly = dy_texels.norm();
+  const float major = std::max(lx, ly), minor = std::min(lx, ly);
+  if (!(major > 1.0f) || mips_.empty()) return Bilinear(texture_, uv);
+  // Probes along the major axis, each filtered over major / n texels (at least the minor axis).
+  const int n = std::clamp(static_cast<int>(std::ceil(major / std::max(minor, 1e-6f))), 1, kMaxAnisotropy);
+  const Eigen::Vector2f axis_uv = (lx >= ly ? dx_texels : dy_texels).cwiseQuotient(
+      Eigen::Vector2f(static_cast<float>(texture_.width()), static_cast<float>(texture_.height())));
+  const float texels = std::max(minor, major / static_cast<float>(n));
+  Eigen::Vector3f sum = Eigen::Vector3f::Zero();
+  for (int i = 0; i < n; ++i) {
+    const float t = (static_cast<float>(i) + 0.5f) / static_cast<float>(n) - 0.5f;
+    sum += SampleTexture(uv + t * axis_uv, texels);
+  }
+  return sum / static_cast<float>(n);
+}
+
 Status Subject::FinishLoading(double size_m) {
   if (num_vertices_ == 0 || triangles_.empty()) return InvalidArgumentError("the subject has no triangles");
   for (const Eigen::Vector3i& t : triangles_)

@@ -59,6 +59,14 @@ class Subject {
   // the light over its area sees of a texture it minifies. At ≤ 1 texel per pixel this is the
   // plain bilinear lookup.
   Eigen::Vector3f SampleTexture(const Eigen::Vector2f& uv, float texels_per_pixel) const;
+  // The same over the pixel's true, anisotropic footprint: `dx_texels` and `dy_texels` are how far
+  // the texture position moves (in level-0 texels) one pixel right and one pixel down. Up to
+  // kMaxAnisotropy trilinear probes spaced along the longer axis, each filtered over the shorter
+  // one (as GPUs' anisotropic filtering): at grazing incidence the isotropic lookup above blurs the
+  // texture over the long axis in both directions, which the camera pixel does not.
+  static constexpr int kMaxAnisotropy = 16;
+  Eigen::Vector3f SampleTexture(const Eigen::Vector2f& uv, const Eigen::Vector2f& dx_texels,
+                                const Eigen::Vector2f& dy_texels) const;
 
  protected:
   // Positions before placement on the stage (the asset's own frame and units).

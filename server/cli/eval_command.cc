@@ -77,8 +77,8 @@ struct ColorScore {
   bool textured = true;
 };
 
-Status ScoreColor(const capture::SequenceReader& heldout, int64_t frame, const TriangleMesh& mesh, ColorScore* total,
-                  json* frame_json) {
+Status ScoreColor(const capture::SequenceReader& heldout, int64_t frame, const TriangleMesh& mesh, int supersample,
+                  ColorScore* total, json* frame_json) {
   HOLOCAP_ASSIGN_OR_RETURN(capture::FrameSet set, heldout.ReadFrameSet(frame));
   ColorScore score;
   score.textured = mesh.textured();
@@ -89,10 +89,12 @@ Status ScoreColor(const capture::SequenceReader& heldout, int64_t frame, const T
     ColorImage vc, tex;
     Mask covered;
     HOLOCAP_RETURN_IF_ERROR(
-        atlas::RenderMeshColor(mesh, s.color, s.world_T_color(), atlas::MeshColorSource::kVertexColor, &vc, &covered));
+        atlas::RenderMeshColor(mesh, s.color, s.world_T_color(), atlas::MeshColorSource::kVertexColor,
+                               {.supersample = supersample}, &vc, &covered));
     if (score.textured)
       HOLOCAP_RETURN_IF_ERROR(
-          atlas::RenderMeshColor(mesh, s.color, s.world_T_color(), atlas::MeshColorSource::kTexture, &tex, &covered));
+          atlas::RenderMeshColor(mesh, s.color, s.world_T_color(), atlas::MeshColorSource::kTexture,
+                                 {.supersample = supersample}, &tex, &covered));
     Mask both(covered.width(), covered.height(), 0), inner(covered.width(), covered.height(), 0);
     for (size_t i = 0; i < both.size(); ++i) {
       score.mask_pixels += f.mask.data()[i] != 0;
@@ -190,6 +192,12 @@ class EvalCommand final : public Command {
     subcommand_->add_flag("--color", color_,
                           "Also score colour: PSNR of the output (atlas and vertex colour) on the held-out views in "
                           "SEQ/groundtruth/heldout (holocap simulate --heldout-views N)");
+    subcommand_->add_option("--color-supersample", color_supersample_,
+                            "--color renders the output on an N×N finer grid and averages each pixel's sub-samples, "
+                            "as a camera pixel integrates light and as the ground truth filters its texture over "
+                            "the pixel's footprint (odd, 1 = one sample at the pixel centre)")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 15));
   }
 
   Status Run(const GlobalOptions& /*global*/) override {
@@ -260,7 +268,7 @@ class EvalCommand final : public Command {
         fj["frame"] = entry.frame;
         fj["file"] = entry.file;
         if (heldout)
-          HOLOCAP_RETURN_IF_ERROR(ScoreColor(*heldout, entry.frame, *output, &color_total, &fj)
+          HOLOCAP_RETURN_IF_ERROR(ScoreColor(*heldout, entry.frame, *output, color_supersample_, &color_total, &fj)
                                       .WithContext(fmt::format("--color, frame {}", entry.frame)));
         frames_json.push_back(std::move(fj));
         table += TableRow(std::to_string(entry.frame), m);
@@ -304,6 +312,7 @@ class EvalCommand final : public Command {
         const double coverage = color_total.mask_pixels > 0 ? double(color_total.pixels) / color_total.mask_pixels : 0.0;
         out["color"] = {{"views", heldout->rig().sensors.size()},
                         {"images", color_total.views},
+                        {"supersample", color_supersample_},
                         {"pixels", color_total.pixels},
                         {"coverage", coverage},
                         {"vertex_psnr_db", pv},
@@ -317,8 +326,9 @@ class EvalCommand final : public Command {
                                                                    : json()}}}};
         if (color_total.textured)
           table += fmt::format("\ncolour on {} held-out views: atlas {:.2f} dB, vertex colour {:.2f} dB (gain {:+.2f} dB) "
-                               "over {} px, {:.1f}% of the subject's pixels\n",
-                               heldout->rig().sensors.size(), pt, pv, pt - pv, color_total.pixels, 100 * coverage) +
+                               "over {} px, {:.1f}% of the subject's pixels ({}×{} sub-samples per pixel)\n",
+                               heldout->rig().sensors.size(), pt, pv, pt - pv, color_total.pixels, 100 * coverage,
+                               color_supersample_, color_supersample_) +
                    fmt::format("  interior (3 px inside the silhouette): atlas {:.2f} dB, vertex colour {:.2f} dB over {} px\n",
                                psnr(color_total.interior_texture_se, color_total.interior_pixels),
                                psnr(color_total.interior_vertex_se, color_total.interior_pixels),
@@ -367,6 +377,7 @@ class EvalCommand final : public Command {
   std::string json_path_;
   std::string trajectory_;
   int samples_ = 20000;
+  int color_supersample_ = 5;
   uint64_t seed_ = 1;
   double curvature_quantile_ = 0.9;
   bool color_ = false;

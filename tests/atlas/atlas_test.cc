@@ -53,6 +53,74 @@ TEST(AtlasLayoutTest, TooManyTrianglesIsResourceExhaustedWithTheFixes) {
 
 // Every bilinear footprint of a point inside a triangle's render UVs reads only texels that
 // triangle owns (so no colour bleeds between triangles), and every corner lies inside its square.
+// RenderMeshColor's supersampling against a dense reference: a fronto-parallel quad whose texture
+// has 8 random texels per pixel. A camera pixel sees the mean of the texture over its square; one
+// bilinear sample per pixel aliases, 7×7 sub-samples come close to that mean, and the coverage
+// (the pixel centre's) does not change.
+TEST(MeshRendererTest, SupersamplingConvergesToThePixelFootprintMean) {
+  std::mt19937 rng(11);
+  TriangleMesh mesh;
+  mesh.texture = ColorImage(256, 256);
+  for (Rgb8& p : mesh.texture.pixels())
+    p = {static_cast<uint8_t>(rng()), static_cast<uint8_t>(rng()), static_cast<uint8_t>(rng())};
+  // Camera at the origin looking down +z; the quad at z = 1 m spans pixels [8, 40) in x and y.
+  const CameraModel cam = CameraModel::Pinhole(48, 48, 100, 100, 23.5, 23.5);
+  auto at = [&](double px, double py) {
+    return Eigen::Vector3f(static_cast<float>((px - cam.cx) / cam.fx), static_cast<float>((py - cam.cy) / cam.fy), 1.0f);
+  };
+  mesh.vertices = {at(7.5, 7.5), at(39.5, 7.5), at(39.5, 39.5), at(7.5, 39.5)};
+  mesh.triangles = {{0, 1, 2}, {0, 2, 3}};
+  const Eigen::Vector2f uv[4] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+  mesh.corner_uvs = {uv[0], uv[1], uv[2], uv[0], uv[2], uv[3]};
+  // The reference: the bilinear texture averaged over each pixel's square, 32×32 points.
+  auto bilinear = [&](float u, float v) {
+    const float x = std::clamp(u * 256 - 0.5f, 0.0f, 255.0f), y = std::clamp(v * 256 - 0.5f, 0.0f, 255.0f);
+    const int x0 = std::min(static_cast<int>(x), 254), y0 = std::min(static_cast<int>(y), 254);
+    const float ax = x - x0, ay = y - y0;
+    auto f = [&](int xx, int yy) {
+      const Rgb8& c = mesh.texture.at(xx, yy);
+      return Eigen::Vector3f(c.r, c.g, c.b);
+    };
+    return Eigen::Vector3f((1 - ay) * ((1 - ax) * f(x0, y0) + ax * f(x0 + 1, y0)) +
+                           ay * ((1 - ax) * f(x0, y0 + 1) + ax * f(x0 + 1, y0 + 1)));
+  };
+  ColorImage one, many;
+  Mask covered_one, covered_many;
+  ASSERT_OK(RenderMeshColor(mesh, cam, Transform::Identity(), MeshColorSource::kTexture, &one, &covered_one));
+  ASSERT_OK(RenderMeshColor(mesh, cam, Transform::Identity(), MeshColorSource::kTexture, {.supersample = 7}, &many,
+                            &covered_many));
+  double se_one = 0, se_many = 0;
+  int n = 0;
+  for (int y = 0; y < 48; ++y)
+    for (int x = 0; x < 48; ++x) {
+      const bool inside = x >= 8 && x < 40 && y >= 8 && y < 40;
+      ASSERT_EQ(covered_one.at(x, y) != 0, inside) << x << "," << y;
+      ASSERT_EQ(covered_many.at(x, y), covered_one.at(x, y)) << x << "," << y;
+      if (!inside) continue;
+      Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+      for (int j = 0; j < 32; ++j)
+        for (int i = 0; i < 32; ++i)
+          mean += bilinear((x - 8 + (i + 0.5f) / 32) / 32, (y - 8 + (j + 0.5f) / 32) / 32);
+      mean /= 1024.0f;
+      auto err = [&](const Rgb8& c) { return (Eigen::Vector3f(c.r, c.g, c.b) - mean).squaredNorm(); };
+      se_one += err(one.at(x, y));
+      se_many += err(many.at(x, y));
+      ++n;
+    }
+  const double rms_one = std::sqrt(se_one / (3 * n)), rms_many = std::sqrt(se_many / (3 * n));
+  std::printf("pixel-footprint mean: rms error %.2f levels with one sample, %.2f with 7x7\n", rms_one, rms_many);
+  EXPECT_GT(rms_one, 20.0);  // aliasing: one bilinear sample of 8×8 random texels
+  EXPECT_LT(rms_many, 0.25 * rms_one);
+  // The default is one sample at the pixel centre, as before.
+  ColorImage plain;
+  ASSERT_OK(RenderMeshColor(mesh, cam, Transform::Identity(), MeshColorSource::kTexture, {.supersample = 1}, &plain,
+                            &covered_many));
+  EXPECT_TRUE(plain.pixels() == one.pixels());
+  EXPECT_FALSE(RenderMeshColor(mesh, cam, Transform::Identity(), MeshColorSource::kTexture, {.supersample = 4}, &plain,
+                               &covered_many)
+                   .ok());
+}
+
 TEST(AtlasLayoutTest, BilinearFootprintsStayInsideTheirTriangle) {
   std::mt19937 rng(7);
   std::uniform_real_distribution<float> uni(0.0f, 1.0f);

@@ -140,13 +140,14 @@ TEST(ReconstructTest, TexturedOutputBeatsVertexColourOnHeldOutViews) {
               c["texture_psnr_db"].get<double>(), c["vertex_psnr_db"].get<double>(),
               c["interior"]["texture_psnr_db"].get<double>(), c["interior"]["vertex_psnr_db"].get<double>(),
               c["coverage"].get<double>());
-  // Measured on frames 0-1 (PNG colour, default noise): atlas 27.22 dB vs vertex colour 25.80 dB;
-  // 3 px inside the silhouette 30.18 vs 27.78 dB; coverage 0.984. The bounds catch a regression
-  // (docs/benchmarks.md has the 120-frame figures).
-  EXPECT_GE(c["texture_psnr_db"].get<double>(), 26.0);
-  EXPECT_GE(c["gain_db"].get<double>(), 0.8);
-  EXPECT_GE(c["interior"]["texture_psnr_db"].get<double>(), 29.0);
-  EXPECT_GE(c["interior"]["texture_psnr_db"].get<double>() - c["interior"]["vertex_psnr_db"].get<double>(), 1.5);
+  // Measured on frames 0-1 (PNG colour, default noise, the simulator's anisotropic texture filter,
+  // eval's 5×5 sub-samples per pixel): atlas 30.62 dB vs vertex colour 28.77 dB; 3 px inside the
+  // silhouette 34.61 vs 31.33 dB; coverage 0.984. The bounds catch a regression; the first is the
+  // issue's 28 dB (docs/benchmarks.md has the figures over whole takes).
+  EXPECT_GE(c["texture_psnr_db"].get<double>(), 28.0);
+  EXPECT_GE(c["gain_db"].get<double>(), 1.2);
+  EXPECT_GE(c["interior"]["texture_psnr_db"].get<double>(), 32.0);
+  EXPECT_GE(c["interior"]["texture_psnr_db"].get<double>() - c["interior"]["vertex_psnr_db"].get<double>(), 2.0);
   EXPECT_GE(c["coverage"].get<double>(), 0.95);
 
   // obj master → export obj: the atlas is rebuilt by the same output stage from the same views,

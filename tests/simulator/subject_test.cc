@@ -70,6 +70,35 @@ TEST(SubjectTest, TextureFootprintAveragesTheTexelsItCovers) {
   EXPECT_EQ(square->SampleTexture(uv, 1.0f), square->SampleTexture(uv));
 }
 
+TEST(SubjectTest, AnisotropicFootprintFiltersOnlyAlongItsLongAxis) {
+  // A texture that varies only down (one random colour per row): a footprint 16 texels wide and
+  // 1 tall covers texels of a single row, so its true mean is that row's colour. The isotropic
+  // lookup blurs 16 rows into it; the anisotropic one must not.
+  std::mt19937 rng(5);
+  ColorImage tex(64, 64);
+  for (int y = 0; y < 64; ++y) {
+    const Rgb8 c{static_cast<uint8_t>(rng()), static_cast<uint8_t>(rng()), static_cast<uint8_t>(rng())};
+    for (int x = 0; x < 64; ++x) tex.at(x, y) = c;
+  }
+  const auto square = TexturedSquareForTest(tex);
+  double worst_aniso = 0, worst_iso = 0;
+  for (int j = 0; j < 64; ++j) {
+    const Eigen::Vector2f uv(0.5f, (j + 0.5f) / 64);
+    const Eigen::Vector3f truth(tex.at(0, j).r, tex.at(0, j).g, tex.at(0, j).b);
+    const Eigen::Vector3f aniso = square->SampleTexture(uv, Eigen::Vector2f(16, 0), Eigen::Vector2f(0, 1));
+    const Eigen::Vector3f iso = square->SampleTexture(uv, 16.0f);
+    worst_aniso = std::max<double>(worst_aniso, (aniso - truth).cwiseAbs().maxCoeff());
+    worst_iso = std::max<double>(worst_iso, (iso - truth).cwiseAbs().maxCoeff());
+  }
+  EXPECT_LE(worst_aniso, 1e-3);
+  EXPECT_GT(worst_iso, 20.0);  // what the isotropic filter got wrong (random rows: ~100 levels)
+  // A round footprint is the isotropic lookup; one under a texel is the bilinear one.
+  for (const Eigen::Vector2f uv : {Eigen::Vector2f(0.3f, 0.7f), Eigen::Vector2f(0.61f, 0.12f)}) {
+    EXPECT_EQ(square->SampleTexture(uv, Eigen::Vector2f(0, 4), Eigen::Vector2f(4, 0)), square->SampleTexture(uv, 4.0f));
+    EXPECT_EQ(square->SampleTexture(uv, Eigen::Vector2f(0.5f, 0), Eigen::Vector2f(0, 0.7f)), square->SampleTexture(uv));
+  }
+}
+
 TEST(GltfSubjectTest, CesiumManIsHumanSizedAndStandsOnTheFloor) {
   auto s = CesiumMan();
   ASSERT_NE(s, nullptr);

@@ -37,6 +37,10 @@ Status TsdfVolumeOptions::Validate() const {
     return InvalidArgumentError(fmt::format("fusion.truncation_m = {}: must be at least one voxel ({} m)",
                                             truncation_m, voxel_m));
   if (!(max_weight > 0)) return InvalidArgumentError("fusion.max_weight must be positive");
+  if (!(color_max_weight > 0) || !std::isfinite(color_max_weight))
+    return InvalidArgumentError(fmt::format(
+        "fusion.color_max_weight = {}: must be positive (equal to fusion.max_weight to average colour like the TSDF)",
+        color_max_weight));
   if (max_bricks <= 0 || max_bricks > (1 << 24))
     return InvalidArgumentError(fmt::format("fusion.max_bricks = {}: must be in [1, 16777216]", max_bricks));
   if (hash_slots != 0 && (hash_slots < max_bricks || (hash_slots & (hash_slots - 1)) != 0))
@@ -51,7 +55,8 @@ Result<TsdfVolume> TsdfVolume::Create(cl::ProgramRegistry& registry, const TsdfV
   HOLOCAP_ASSIGN_OR_RETURN(v.reset_voxels_, registry.GetKernel("tsdf_volume", "reset_voxels", {}));
   v.options_ = options;
   const int slots = options.hash_slots ? options.hash_slots : NextPowerOfTwo(2 * int64_t{options.max_bricks});
-  v.params_ = {options.voxel_m, options.truncation_m, options.max_weight, options.max_bricks, slots - 1, 0, 0, 0};
+  v.params_ = {options.voxel_m,    options.truncation_m, options.max_weight, options.max_bricks,
+               slots - 1,          options.color_max_weight, 0, 0};
   const size_t voxel_count = static_cast<size_t>(options.max_bricks) * kBrickVoxels;
   auto need = [&](Status s) {
     return s.WithContext(fmt::format("TSDF pool of {} bricks needs {:.1f} MiB of device memory; lower fusion.max_bricks",

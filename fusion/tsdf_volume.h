@@ -29,6 +29,11 @@ struct TsdfVolumeOptions {
   float voxel_m = 0.005f;        // 5 mm (algorithm.md §12)
   float truncation_m = 0.025f;   // μ ≈ 5 voxels
   float max_weight = 128.0f;     // running-average cap
+  // The colour's running average weighs its old value by min(W, color_max_weight), so colour
+  // follows the latest observations once W passes it: (c·min(W, C) + c_obs·w) / (min(W, C) + w).
+  // Equal to max_weight (the default), colour averages like the TSDF; a moving subject wants
+  // less (the reconstruct default, server/pipeline.h).
+  float color_max_weight = 128.0f;
   int max_bricks = 32768;        // pool capacity: 32768 bricks × 512 voxels × 12 B = 192 MiB
   int hash_slots = 0;            // 0: the next power of two ≥ 2 × max_bricks
   Status Validate() const;
@@ -44,7 +49,9 @@ static_assert(sizeof(Voxel) == 12, "must match Voxel in tsdf_common.clh");
 
 struct VolumeParams {
   cl_float voxel_m, truncation_m, max_weight;
-  cl_int capacity, hash_mask, pad0, pad1, pad2;
+  cl_int capacity, hash_mask;
+  cl_float color_max_weight;
+  cl_int pad1, pad2;
 };
 static_assert(sizeof(VolumeParams) == 32, "must match VolumeParams in tsdf_common.clh");
 

@@ -89,7 +89,10 @@ struct ScanFrameReport {
 // `holocap reconstruct` (configs/pipeline/reconstruct.yaml).
 struct ReconstructOptions {
   fusion::BuildViewsOptions views;
-  fusion::TsdfVolumeOptions volume{.max_bricks = 16384};  // key and data volumes alike
+  // Key and data volumes alike. Colour follows the last observations (about one frame of views):
+  // with the TSDF's own cap the vertex colour of CesiumMan's walk fell from 28.6 to 24.0 dB on
+  // held-out views over 10 frames, the key's colour averaging misaligned frames (docs/benchmarks.md).
+  fusion::TsdfVolumeOptions volume{.color_max_weight = 0.5f, .max_bricks = 16384};
   fusion::IntegrateOptions integrate;
   fusion::WarpFusionOptions warp;
   fusion::ExtractMeshOptions mesh;

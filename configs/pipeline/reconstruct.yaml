@@ -5,6 +5,7 @@ fusion:
   voxel_m: 0.005                 # 5 mm voxels, key and data volumes (algorithm.md §12)
   truncation_m: 0.025            # μ = 2.5 cm (F4D fusion_mu); also the §8 residual's μ
   max_weight: 128                # running-average cap
+  color_max_weight: 0.5          # colour's old value weighs min(W, this): colour follows the last frame
   max_bricks: 16384              # per volume: 16384 × 512 voxels × 12 B = 96 MiB (key and data)
 views:
   bilateral: true                # 5×5 bilateral, σ_d 2 cm, σ_s 2 px (§2.1)

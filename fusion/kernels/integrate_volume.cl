@@ -180,7 +180,8 @@ __kernel void observation_weights(__global const float* depth_m, __global const 
 //   otherwise:             tsdf = sdf/μ, w = w_band (skip when the pixel's normal is invalid);
 //   skip when w ≤ 0; tsdf ← (tsdf·W + t·w)/(W + w); W ← min(W + w, max_weight).
 //   Colour (band only, when the view has colour and the pixel's alpha is 255): the first colour is
-//   taken as is, later ones blend as (c·W + c_obs·w)/(W + w) with the pre-update W, stored as 8 bits.
+//   taken as is, later ones blend as (c·W_c + c_obs·w)/(W_c + w) with W_c = min(W, color_max_weight)
+//   of the pre-update W, stored as 8 bits.
 __kernel void integrate_voxels(__global const int* visible_slots, __global const int* brick_coords,
                                __global Voxel* voxels, __constant const VolumeParams* vp,
                                __global const float2* obs, __global const uint* color, const int has_color,
@@ -253,8 +254,9 @@ __kernel void integrate_voxels(__global const int* visible_slots, __global const
     const uint co = color[pixl[l]];
     if ((co >> 24) != 255u) continue;
     const uint oc = colour_word[3 * l];
+    const float wc = fmin(old_w[l], vp->color_max_weight);
     colour_word[3 * l] = ((oc >> 24) == 0u || old_w[l] == 0.0f)
                              ? (co | (255u << 24))
-                             : pack_color((unpack_color(oc) * old_w[l] + unpack_color(co) * obs_w[l]) / wsum_l[l]);
+                             : pack_color((unpack_color(oc) * wc + unpack_color(co) * obs_w[l]) / (wc + obs_w[l]));
   }
 }

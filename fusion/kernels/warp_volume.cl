@@ -409,7 +409,10 @@ __kernel void fuse_key_view(__global Voxel* voxels, __constant const VolumeParam
     const uint co = color[pix];
     if ((co >> 24) == 255u) {
       if ((old.color >> 24) == 0u || old.weight == 0.0f) out.color = co | (255u << 24);
-      else out.color = pack_color((unpack_color(old.color) * old.weight + unpack_color(co) * w) / wsum);
+      else {
+        const float wc = fmin(old.weight, vp->color_max_weight);
+        out.color = pack_color((unpack_color(old.color) * wc + unpack_color(co) * w) / (wc + w));
+      }
     }
   }
   voxels[i] = out;

@@ -105,12 +105,22 @@ class IntegrateVolumeTest : public ::testing::Test {
   }
 
   std::unique_ptr<cl::ProgramRegistry> registry_;
+
+  // Two frames of three views each, every voxel against the reference; `color_max_weight` as in
+  // TsdfVolumeOptions (the reference applies the same cap to the colour's old weight).
+  void MatchesReferenceOverTwoFrames(float color_max_weight);
 };
 
-TEST_F(IntegrateVolumeTest, MatchesReferenceVoxelByVoxelOverTwoFrames) {
-  ASSERT_OK_AND_ASSIGN(TsdfVolume volume, TsdfVolume::Create(*registry_, {.max_bricks = 16384}));
+TEST_F(IntegrateVolumeTest, MatchesReferenceVoxelByVoxelOverTwoFrames) { MatchesReferenceOverTwoFrames(128.0f); }
+
+// A colour cap below the observations' weights: the colour follows the last views.
+TEST_F(IntegrateVolumeTest, CappedColourWeightMatchesReference) { MatchesReferenceOverTwoFrames(0.3f); }
+
+void IntegrateVolumeTest::MatchesReferenceOverTwoFrames(float color_max_weight) {
+  ASSERT_OK_AND_ASSIGN(TsdfVolume volume,
+                       TsdfVolume::Create(*registry_, {.color_max_weight = color_max_weight, .max_bricks = 16384}));
   ASSERT_OK_AND_ASSIGN(VolumeIntegrator integrator, VolumeIntegrator::Create(*registry_, volume));
-  reference::ReferenceTsdf ref({});
+  reference::ReferenceTsdf ref({.color_max_weight = color_max_weight});
   std::set<Eigen::Vector3i, reference::Vec3iLess> certain;
   std::mt19937 prng(7);
   std::uniform_real_distribution<double> jitter(-0.1, 0.1);

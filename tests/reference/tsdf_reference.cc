@@ -467,9 +467,10 @@ std::set<Eigen::Vector3i, Vec3iLess> ReferenceTsdf::Integrate(const std::vector<
           if (!vox.has_color || vox.weight == 0) {
             vox.rgb = obs;
           } else {
+            const double wc = std::min<double>(vox.weight, rules_.color_max_weight);
             for (int k = 0; k < 3; ++k)
-              vox.rgb[k] = static_cast<int>(std::clamp(std::floor((vox.rgb[k] * vox.weight + obs[k] * w) / wsum + 0.5),
-                                                       0.0, 255.0));
+              vox.rgb[k] = static_cast<int>(
+                  std::clamp(std::floor((vox.rgb[k] * wc + obs[k] * w) / (wc + w) + 0.5), 0.0, 255.0));
           }
           vox.has_color = true;
         }

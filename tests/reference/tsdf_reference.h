@@ -72,6 +72,7 @@ struct RefIntegrateRules {
   double voxel_m = 0.005;
   double truncation_m = 0.025;
   double max_weight = 128;
+  double color_max_weight = 128;  // the colour's old value weighs min(W, this)
   double free_space_weight = 0.5;
   double incidence_ref = 0.75;
   double distance_ref_m = 1.2;

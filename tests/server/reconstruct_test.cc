@@ -141,8 +141,8 @@ TEST(ReconstructTest, TexturedOutputBeatsVertexColourOnHeldOutViews) {
               c["interior"]["texture_psnr_db"].get<double>(), c["interior"]["vertex_psnr_db"].get<double>(),
               c["coverage"].get<double>());
   // Measured on frames 0-1 (PNG colour, default noise, the simulator's anisotropic texture filter,
-  // eval's 5×5 sub-samples per pixel): atlas 30.62 dB vs vertex colour 28.77 dB; 3 px inside the
-  // silhouette 34.61 vs 31.33 dB; coverage 0.984. The bounds catch a regression; the first is the
+  // eval's 5×5 sub-samples per pixel, colour cap 0.5): atlas 30.62 dB vs vertex colour 28.43 dB;
+  // 3 px inside the silhouette 34.61 vs 30.73 dB; coverage 0.984. The bounds catch a regression; the first is the
   // issue's 28 dB (docs/benchmarks.md has the figures over whole takes).
   EXPECT_GE(c["texture_psnr_db"].get<double>(), 28.0);
   EXPECT_GE(c["gain_db"].get<double>(), 1.2);

@@ -99,8 +99,8 @@ class WarpVolumeTest : public ::testing::Test {
   const cl::Context& ctx() const { return registry_->context(); }
 
   // Key volume = the sampled key sphere; views uploaded; warp set; warped key vertices uploaded.
-  void Prepare(const Scene& s) {
-    ASSERT_OK_AND_ASSIGN(key_, TsdfVolume::Create(*registry_, {.max_bricks = 4096}));
+  void Prepare(const Scene& s, float color_max_weight = 128.0f) {
+    ASSERT_OK_AND_ASSIGN(key_, TsdfVolume::Create(*registry_, {.color_max_weight = color_max_weight, .max_bricks = 4096}));
     ASSERT_OK_AND_ASSIGN(data_, TsdfVolume::Create(*registry_, {.max_bricks = 4096}));
     const double mu = key_->options().truncation_m;
     ASSERT_OK(key_->Upload(reference::SampleSdf(
@@ -147,6 +147,8 @@ class WarpVolumeTest : public ::testing::Test {
     for (const auto& g : s.graph.node_positions) n.push_back(g.cast<double>());
     return n;
   }
+
+  void KeyFusionMatchesReference(float color_max_weight);
 
   std::unique_ptr<cl::ProgramRegistry> registry_;
   std::optional<TsdfVolume> key_, data_;
@@ -258,9 +260,14 @@ TEST_F(WarpVolumeTest, PixelSkinningMatchesReference) {
   }
 }
 
-TEST_F(WarpVolumeTest, KeyFusionMatchesReference) {
+TEST_F(WarpVolumeTest, KeyFusionMatchesReference) { KeyFusionMatchesReference(128.0f); }
+
+// A colour cap below the observations' weights: the key's colour follows the views.
+TEST_F(WarpVolumeTest, KeyFusionWithCappedColourWeightMatchesReference) { KeyFusionMatchesReference(0.3f); }
+
+void WarpVolumeTest::KeyFusionMatchesReference(float color_max_weight) {
   Scene s = MakeScene(/*bend=*/true);
-  Prepare(s);
+  Prepare(s, color_max_weight);
   ASSERT_OK(fusion_->SkinPixels(views_, wv_, wn_, static_cast<int>(s.vertices.size()), vn_, vw_));
   ASSERT_OK_AND_ASSIGN(HostBricks before, key_->Download());
   ASSERT_OK(fusion_->FuseKey(views_, &*key_, nullptr));
@@ -272,12 +279,13 @@ TEST_F(WarpVolumeTest, KeyFusionMatchesReference) {
   std::vector<Voxel> ref = before.voxels;
   std::vector<char> ambiguous(ref.size(), 0);
   reference::FuseRules rules;
+  rules.color_max_weight = color_max_weight;
   for (size_t v = 0; v < s.views.size(); ++v) {
     ASSERT_OK_AND_ASSIGN(auto pn, fusion_->DownloadPixelNodes(static_cast<int>(v)));
     ASSERT_OK_AND_ASSIGN(auto pw, fusion_->DownloadPixelWeights(static_cast<int>(v)));
     reference::FuseKeyView(warped, normals, vnodes, vweights, s.views[v], pn, pw, rules, &ref, &ambiguous);
   }
-  int compared = 0, changed = 0, amb = 0;
+  int compared = 0, changed = 0, amb = 0, recoloured = 0;
   for (size_t i = 0; i < ref.size(); ++i) {
     if (ambiguous[i]) {
       ++amb;
@@ -286,9 +294,16 @@ TEST_F(WarpVolumeTest, KeyFusionMatchesReference) {
     ++compared;
     ASSERT_NEAR(after.voxels[i].weight, ref[i].weight, 1e-4 * std::max(1.0f, ref[i].weight)) << "voxel " << i;
     ASSERT_NEAR(after.voxels[i].tsdf, ref[i].tsdf, 1e-4) << "voxel " << i;
+    ASSERT_EQ(after.voxels[i].color >> 24, ref[i].color >> 24) << "voxel " << i << ": colour presence";
+    for (int k = 0; k < 3; ++k)
+      ASSERT_NEAR(static_cast<int>((after.voxels[i].color >> (8 * k)) & 255u),
+                  static_cast<int>((ref[i].color >> (8 * k)) & 255u), 2)
+          << "voxel " << i << " colour channel " << k;
     if (ref[i].weight != before.voxels[i].weight) ++changed;
+    recoloured += ref[i].color != before.voxels[i].color;
   }
   EXPECT_GT(changed, 10000);
+  EXPECT_GT(recoloured, 5000);
   EXPECT_LT(amb, compared / 50);
 }
 

@@ -240,6 +240,21 @@ void FuseKeyView(const std::vector<cl::Float4>& warped, const std::vector<cl::Fl
     if (!(w > 0)) continue;
     fusion::Voxel& vx = (*voxels)[i];
     const double wsum = vx.weight + w;
+    if (band && view.has_color && (view.color[pix] >> 24) == 255u) {
+      const uint32_t co = view.color[pix];
+      if ((vx.color >> 24) == 0u || vx.weight == 0.0f) {
+        vx.color = co | (255u << 24);
+      } else {
+        const double wc = std::min<double>(vx.weight, rules.color_max_weight);
+        uint32_t packed = 255u << 24;
+        for (int k = 0; k < 3; ++k) {
+          const double old_c = (vx.color >> (8 * k)) & 255u, obs_c = (co >> (8 * k)) & 255u;
+          const double c = std::clamp(std::floor((old_c * wc + obs_c * w) / (wc + w) + 0.5), 0.0, 255.0);
+          packed |= static_cast<uint32_t>(c) << (8 * k);
+        }
+        vx.color = packed;
+      }
+    }
     vx.tsdf = static_cast<float>((vx.tsdf * static_cast<double>(vx.weight) + t * w) / wsum);
     vx.weight = static_cast<float>(std::min(wsum, rules.max_weight));
   }

@@ -57,6 +57,7 @@ std::vector<RefPixelSkin> SkinPixels(const RefView& view, const std::vector<Eige
 struct FuseRules {
   double truncation_m = 0.025;
   double max_weight = 128;
+  double color_max_weight = 128;  // the colour's old value weighs min(W, this)
   double same_surface_min = 0.8;
   double free_space_weight = 0.5;
   double distance_ref_m = 1.2;

@@ -122,6 +122,9 @@ Status NonRigidOptions::Validate() const {
     return InvalidArgumentError("NonRigidOptions.max_consecutive_rejections must be in [1, 60]");
   if (pcg_iterations < 1 || pcg_iterations > 1000)
     return InvalidArgumentError(fmt::format("NonRigidOptions.pcg_iterations = {}: must be in [1, 1000]", pcg_iterations));
+  if (pcg_fused_max_nodes < 0)
+    return InvalidArgumentError(
+        fmt::format("NonRigidOptions.pcg_fused_max_nodes = {}: must be >= 0 (0: never fuse)", pcg_fused_max_nodes));
   return OkStatus();
 }
 

@@ -59,7 +59,7 @@ std::vector<float> Rows34(const Transform& t) {
 
 struct Kernels {
   ::cl::Kernel warp, splat, data_view, data_fixed, corr, edges, reduce_cost, assemble, damping, precond;
-  ::cl::Kernel pcg_init, pcg_precond, pcg_dot, pcg_spmv, pcg_update_x, pcg_update_p;
+  ::cl::Kernel pcg_init, pcg_precond, pcg_dot, pcg_spmv, pcg_update_x, pcg_update_p, pcg_fused;
   ::cl::Kernel predict, candidate, lm_init, lm_decide, commit;
   bool fp64 = false;
 };
@@ -85,6 +85,7 @@ Result<Kernels> GetKernels(cl::ProgramRegistry& registry) {
   HOLOCAP_ASSIGN_OR_RETURN(k.pcg_spmv, registry.GetKernel(p, "pcg_spmv", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.pcg_update_x, registry.GetKernel(p, "pcg_update_x", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.pcg_update_p, registry.GetKernel(p, "pcg_update_p", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.pcg_fused, registry.GetKernel(p, "pcg_fused", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.predict, registry.GetKernel(p, "nr_predict", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.candidate, registry.GetKernel(p, "nr_candidate", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.lm_init, registry.GetKernel(p, "nr_lm_init", o));
@@ -179,6 +180,7 @@ struct NonRigidDevice::State {
   Kernels k;
   NrParams params{};
   int num_nodes = 0, num_vertices = 0, num_edges = 0, num_blocks = 0, pcg_iterations = 0, max_iterations = 0;
+  int pcg_fused_max_nodes = 0;
   bool fixed = false;  // this solve's data term uses the fixed pairs
   // Static: key surface, skinning, graph, structure.
   cl::Buffer<cl::Float4> key_vertex, key_normal, node_pos;
@@ -293,6 +295,7 @@ Status Prepare(const NonRigidProblem& problem, const fusion::DeviceViews* views,
   if (fixed_data == nullptr && views == nullptr)
     return InvalidArgumentError("NonRigidDevice: pass the views, or fixed data pairs");
   d->pcg_iterations = o.pcg_iterations;
+  d->pcg_fused_max_nodes = o.pcg_fused_max_nodes;
   d->max_iterations = o.max_iterations;
   d->fixed = fixed_data != nullptr;
 
@@ -449,6 +452,13 @@ Status EnqueueSolve(State& d, int iterations) {
   HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.damping, kReduceGroup, kReduceGroup));
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.precond, d.jtj.get(), d.damping.get(), d.precond.get(), lm, d.params));
   HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.precond, nn));
+  if (d.num_nodes <= d.pcg_fused_max_nodes) {  // the whole loop in one launch
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.pcg_fused, d.jtj.get(), d.row_offsets.get(), d.row_entries.get(),
+                                              d.damping.get(), d.precond.get(), d.jtr.get(), d.x.get(), d.r.get(),
+                                              d.z.get(), d.p.get(), d.q.get(), d.scal.buffer.get(), lm, nn,
+                                              static_cast<cl_int>(iterations)));
+    return Launch(ctx, k.pcg_fused, kReduceGroup, kReduceGroup);
+  }
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.pcg_init, d.jtr.get(), d.x.get(), d.r.get(), lm, n6));
   HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.pcg_init, n6));
   auto precond = [&]() {
@@ -646,7 +656,7 @@ Result<DeviceNormalEquations> AssembleNormalEquationsOnDevice(cl::ProgramRegistr
 
 Result<Eigen::VectorXd> SolvePcgOnDevice(cl::ProgramRegistry& registry, const BlockSparseStructure& structure,
                                          const std::vector<Matrix6d>& jtj, const Eigen::VectorXd& jtr, double mu,
-                                         int iterations) {
+                                         int iterations, bool fused) {
   if (static_cast<int>(jtj.size()) != structure.num_blocks() || jtr.size() != 6 * structure.num_nodes || iterations < 1)
     return InvalidArgumentError("SolvePcgOnDevice: jtj must have one block per structure block, jtr 6·#N entries, "
                                 "and iterations must be >= 1");
@@ -657,6 +667,7 @@ Result<Eigen::VectorXd> SolvePcgOnDevice(cl::ProgramRegistry& registry, const Bl
   HOLOCAP_ASSIGN_OR_RETURN(d.k, GetKernels(registry));
   HOLOCAP_RETURN_IF_ERROR(UploadStructure(ctx, structure, &d));
   d.params.num_nodes = structure.num_nodes;
+  d.pcg_fused_max_nodes = fused ? structure.num_nodes : 0;
   HOLOCAP_ASSIGN_OR_RETURN(d.scal, RealBuffer::Create(ctx, 2 * static_cast<size_t>(iterations + 1), d.k.fp64));
   HOLOCAP_ASSIGN_OR_RETURN(d.lm, RealBuffer::Create(ctx, kLmSize, d.k.fp64));
   std::vector<double> lm(kLmSize, 0.0);

@@ -86,9 +86,10 @@ class NonRigidDevice {
 
 // The device block-Jacobi PCG on (H + μD) x = −g with H, g given (H upper blocks in structure
 // order, D the mean diagonal of §6), `iterations` iterations from x = 0: for tests against CHOLMOD.
+// `fused`: the single-work-group pcg_fused kernel instead of the 6-launch loop.
 [[nodiscard]] Result<Eigen::VectorXd> SolvePcgOnDevice(cl::ProgramRegistry& registry,
                                                        const BlockSparseStructure& structure,
                                                        const std::vector<Matrix6d>& jtj, const Eigen::VectorXd& jtr,
-                                                       double mu, int iterations);
+                                                       double mu, int iterations, bool fused = false);
 
 }  // namespace holocap::solver

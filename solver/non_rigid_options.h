@@ -68,6 +68,10 @@ struct NonRigidOptions {
   int pcg_iterations = 30;                // device backend: PCG iterations per LM step, from x = 0
                                           // (30: the same final cost in half the LM steps of 10,
                                           // docs/benchmarks.md "solver: non-rigid solve")
+  // Device backend: graphs of at most this many nodes run the PCG loop as one single-work-group
+  // kernel (pcg_fused) instead of 6 launches per iteration; the same arithmetic (tested bit for
+  // bit), for problems where the launches cost more than the work [measured, docs/benchmarks.md].
+  int pcg_fused_max_nodes = 256;
 
   // kInvalidArgument naming the field.
   Status Validate() const;

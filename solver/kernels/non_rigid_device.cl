@@ -6,6 +6,7 @@
 //   assemble       nr_assemble (one work-group per 6×6 block, bucketed, local-memory reduction)
 //   damp + solve   nr_damping (D = mean diagonal) → nr_precond (6×6 Cholesky inverse of H_kk + μD)
 //                  → PCG: pcg_init, pcg_precond, pcg_dot, pcg_spmv, pcg_update_x, pcg_update_p
+//                    (or pcg_fused, the same loop in one work-group, for small graphs)
 //   step           nr_predict (model decrease) → nr_candidate (R ← exp(ω)R, t += δt)
 //   evaluate(x′)   into the candidate buffers
 //   decide         nr_lm_decide (one work-item: ρ, Nielsen μ update, stop tests, per-iteration
@@ -624,6 +625,99 @@ __kernel void pcg_update_p(__global float* pv, __global const float* z, __global
   const real a = scal[2 * k + 2], b = scal[2 * k];
   const float beta = (b > 0 && isfinite((float)(a / b))) ? (float)(a / b) : 0.0f;
   pv[i] = z[i] + beta * pv[i];
+}
+
+// The single-group dot product of pcg_dot inside pcg_fused: the same order of additions, the
+// result in out[slot] and returned to every work-item. Ends with a barrier (scratch is reused).
+static real pcg_group_dot(__global const float* a, __global const float* b, __global real* out, const int slot,
+                          const int n, __local real* scratch) {
+  const int lid = get_local_id(0);
+  real acc = 0;
+  for (int i = lid; i < n; i += NR_REDUCE) acc += (real)a[i] * (real)b[i];
+  scratch[lid] = acc;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (int stride = NR_REDUCE / 2; stride > 0; stride >>= 1) {
+    if (lid < stride) scratch[lid] += scratch[lid + stride];
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  const real v = scratch[0];
+  if (lid == 0) out[slot] = v;
+  barrier(CLK_LOCAL_MEM_FENCE | CLK_GLOBAL_MEM_FENCE);
+  return v;
+}
+
+// The whole PCG loop of pcg_init … pcg_update_p in one work-group of NR_REDUCE, for small graphs,
+// where each of the loop's 6 launches per iteration costs more than its work. Every element is
+// computed by the same expression as in those kernels and the dot products reduce in pcg_dot's
+// order, so x, r and scal come out as the multi-kernel loop's; work-items stride over elements and
+// node rows, with a global-memory barrier between the steps (one work-group: OpenCL 1.2 orders
+// global memory within it).
+__kernel void pcg_fused(__global const float* jtj, __global const int* row_offsets, __global const int2* row_entries,
+                        __global const float* damping, __global const float* precond, __global const float* jtr,
+                        __global float* x, __global float* r, __global float* z, __global float* pv,
+                        __global float* q, __global real* scal, __global const real* lm, const int num_nodes,
+                        const int iterations) {
+  if (nr_stopped(lm)) return;
+  __local real scratch[NR_REDUCE];
+  const int lid = get_local_id(0);
+  const int n = 6 * num_nodes;
+  const float mu = (float)lm[LM_MU];
+  for (int i = lid; i < n; i += NR_REDUCE) {
+    x[i] = 0.0f;
+    r[i] = -jtr[i];
+  }
+  barrier(CLK_GLOBAL_MEM_FENCE);
+  for (int it = -1; it < iterations; ++it) {
+    if (it >= 0) {
+      // q = (H + μD) p
+      for (int k = lid; k < num_nodes; k += NR_REDUCE) {
+        float y[6] = {0, 0, 0, 0, 0, 0};
+        for (int e = row_offsets[k]; e < row_offsets[k + 1]; ++e) {
+          const int2 en = row_entries[e];
+          const int blk = en.x >> 1, transposed = en.x & 1, col = en.y;
+          __global const float* B = jtj + 36 * blk;
+          __global const float* xc = pv + 6 * col;
+          if (!transposed) {
+            for (int i = 0; i < 6; ++i)
+              for (int j = 0; j < 6; ++j) y[i] += B[6 * i + j] * xc[j];
+          } else {
+            for (int i = 0; i < 6; ++i)
+              for (int j = 0; j < 6; ++j) y[i] += B[6 * j + i] * xc[j];
+          }
+        }
+        for (int i = 0; i < 6; ++i) q[6 * k + i] = y[i] + mu * damping[i] * pv[6 * k + i];
+      }
+      barrier(CLK_GLOBAL_MEM_FENCE);
+      const real pq = pcg_group_dot(pv, q, scal, 2 * it + 1, n, scratch);
+      const real rz = scal[2 * it];
+      const float alpha = (rz > 0 && pq > 0 && isfinite((float)(rz / pq))) ? (float)(rz / pq) : 0.0f;
+      for (int i = lid; i < n; i += NR_REDUCE) {
+        x[i] += alpha * pv[i];
+        r[i] -= alpha * q[i];
+      }
+      barrier(CLK_GLOBAL_MEM_FENCE);
+      if (it + 1 == iterations) break;  // the last direction update is not needed
+    }
+    // z = P r per node, then rz and the direction.
+    for (int k = lid; k < num_nodes; k += NR_REDUCE) {
+      __global const float* P = precond + 36 * k;
+      for (int i = 0; i < 6; ++i) {
+        float s = 0.0f;
+        for (int j = 0; j < 6; ++j) s += P[6 * i + j] * r[6 * k + j];
+        z[6 * k + i] = s;
+      }
+    }
+    barrier(CLK_GLOBAL_MEM_FENCE);
+    const real a = pcg_group_dot(r, z, scal, 2 * it + 2, n, scratch);
+    if (it < 0) {
+      for (int i = lid; i < n; i += NR_REDUCE) pv[i] = z[i];
+    } else {
+      const real b = scal[2 * it];
+      const float beta = (b > 0 && isfinite((float)(a / b))) ? (float)(a / b) : 0.0f;
+      for (int i = lid; i < n; i += NR_REDUCE) pv[i] = z[i] + beta * pv[i];
+    }
+    barrier(CLK_GLOBAL_MEM_FENCE);
+  }
 }
 
 // One work-group of NR_REDUCE: lm[LM_PRED] = −gᵀx + xᵀr_cg + μ xᵀDx, the decrease the quadratic

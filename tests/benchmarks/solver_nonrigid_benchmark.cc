@@ -44,6 +44,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <cstdio>
 #include <map>
 #include <memory>
@@ -568,6 +569,9 @@ void BM_HolocapFixed(benchmark::State& state, SceneSpec spec, NonRigidBackend ba
   }
   NonRigidOptions base = s.options;
   base.pcg_iterations = pcg;
+  // fused:1 runs the PCG loop as the single-work-group kernel whatever the size, fused:0 as the
+  // 6-launch loop (the same floats either way: AlignNonRigidTest.DevicePcgMatchesCholmod…).
+  base.pcg_fused_max_nodes = state.range(1) ? std::numeric_limits<int>::max() : 0;
   const NonRigidOptions o = FixedIterations(base, backend, k);
   fusion::WarpField w;
   SolveReport r;
@@ -646,10 +650,11 @@ void RegisterAll() {
     const std::string n = spec.name;
     auto* device = benchmark::RegisterBenchmark(("BM_HolocapDeviceFixed/" + n).c_str(), BM_HolocapFixed, spec,
                                                 NonRigidBackend::kDevicePcg);
-    for (int pcg : kPcgIterations) device->Arg(pcg);
-    device->ArgName("pcg")->Unit(benchmark::kMillisecond)->UseRealTime();
+    for (int pcg : kPcgIterations)
+      for (int fused : {0, 1}) device->Args({pcg, fused});
+    device->ArgNames({"pcg", "fused"})->Unit(benchmark::kMillisecond)->UseRealTime();
     benchmark::RegisterBenchmark(("BM_HolocapHostFixed/" + n).c_str(), BM_HolocapFixed, spec, NonRigidBackend::kHostCholmod)
-        ->Arg(10)->ArgName("pcg")->Unit(benchmark::kMillisecond)->UseRealTime();
+        ->Args({10, 0})->ArgNames({"pcg", "fused"})->Unit(benchmark::kMillisecond)->UseRealTime();
     benchmark::RegisterBenchmark(("BM_CeresFixed/" + n).c_str(), BM_CeresFixed, spec, false)
         ->Unit(benchmark::kMillisecond)->UseRealTime();
     benchmark::RegisterBenchmark(("BM_CeresFixedConverged/" + n).c_str(), BM_CeresFixed, spec, true)

@@ -220,6 +220,11 @@ TEST_F(AlignNonRigidTest, DevicePcgMatchesCholmodOnAWellConditionedSystem) {
   const Eigen::VectorXd ev = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(full).eigenvalues();
   ASSERT_OK_AND_ASSIGN(Eigen::VectorXd x, SolvePcgOnDevice(*registry_, structure, h, g, mu, 150));
   ASSERT_OK_AND_ASSIGN(Eigen::VectorXd x10, SolvePcgOnDevice(*registry_, structure, h, g, mu, 10));
+  // The single-work-group loop (pcg_fused) computes the same floats in the same order.
+  ASSERT_OK_AND_ASSIGN(Eigen::VectorXd xf, SolvePcgOnDevice(*registry_, structure, h, g, mu, 150, /*fused=*/true));
+  ASSERT_OK_AND_ASSIGN(Eigen::VectorXd xf10, SolvePcgOnDevice(*registry_, structure, h, g, mu, 10, /*fused=*/true));
+  EXPECT_EQ((xf - x).cwiseAbs().maxCoeff(), 0.0) << "fused PCG(150) differs from the 6-launch loop";
+  EXPECT_EQ((xf10 - x10).cwiseAbs().maxCoeff(), 0.0) << "fused PCG(10) differs from the 6-launch loop";
   const double rel = (x - ref).norm() / ref.norm();
   // 10 iterations (the LM default) already reduce the quadratic model substantially.
   auto model = [&](const Eigen::VectorXd& y) { return g.dot(y) + 0.5 * y.dot(full * y); };

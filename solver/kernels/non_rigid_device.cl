@@ -547,11 +547,8 @@ __kernel void pcg_init(__global const float* jtr, __global float* x, __global fl
   r[i] = -jtr[i];
 }
 
-// z_k = P_k r_k, one work-item per node.
-__kernel void pcg_precond(__global const float* precond, __global const float* r, __global float* z,
-                          __global const real* lm, const int num_nodes) {
-  const int k = get_global_id(0);
-  if (k >= num_nodes || nr_stopped(lm)) return;
+// z_k = P_k r_k for node k (pcg_precond, pcg_fused).
+static void pcg_precond_node(__global const float* precond, __global const float* r, __global float* z, const int k) {
   __global const float* P = precond + 36 * k;
   for (int i = 0; i < 6; ++i) {
     float s = 0.0f;
@@ -560,29 +557,10 @@ __kernel void pcg_precond(__global const float* precond, __global const float* r
   }
 }
 
-// One work-group of NR_REDUCE: out[slot] = a·b.
-__kernel void pcg_dot(__global const float* a, __global const float* b, __global real* out, const int slot,
-                      __global const real* lm, const int n) {
-  if (nr_stopped(lm)) return;
-  __local real scratch[NR_REDUCE];
-  const int lid = get_local_id(0);
-  real acc = 0;
-  for (int i = lid; i < n; i += NR_REDUCE) acc += (real)a[i] * (real)b[i];
-  scratch[lid] = acc;
-  barrier(CLK_LOCAL_MEM_FENCE);
-  for (int stride = NR_REDUCE / 2; stride > 0; stride >>= 1) {
-    if (lid < stride) scratch[lid] += scratch[lid + stride];
-    barrier(CLK_LOCAL_MEM_FENCE);
-  }
-  if (lid == 0) out[slot] = scratch[0];
-}
-
-// q = (H + μD) p, one work-item per node row of the full symmetric block matrix.
-__kernel void pcg_spmv(__global const float* jtj, __global const int* row_offsets, __global const int2* row_entries,
-                       __global const float* damping, __global const float* pv, __global float* q,
-                       __global const real* lm, const int num_nodes) {
-  const int k = get_global_id(0);
-  if (k >= num_nodes || nr_stopped(lm)) return;
+// q_k = ((H + μD) p)_k for node row k of the full symmetric block matrix (pcg_spmv, pcg_fused).
+static void pcg_spmv_node(__global const float* jtj, __global const int* row_offsets,
+                          __global const int2* row_entries, __global const float* damping, __global const float* pv,
+                          __global float* q, const float mu, const int k) {
   float y[6] = {0, 0, 0, 0, 0, 0};
   for (int e = row_offsets[k]; e < row_offsets[k + 1]; ++e) {
     const int2 en = row_entries[e];
@@ -597,8 +575,50 @@ __kernel void pcg_spmv(__global const float* jtj, __global const int* row_offset
         for (int j = 0; j < 6; ++j) y[i] += B[6 * j + i] * xc[j];
     }
   }
-  const float mu = (float)lm[LM_MU];
   for (int i = 0; i < 6; ++i) q[6 * k + i] = y[i] + mu * damping[i] * pv[6 * k + i];
+}
+
+// z_k = P_k r_k, one work-item per node.
+__kernel void pcg_precond(__global const float* precond, __global const float* r, __global float* z,
+                          __global const real* lm, const int num_nodes) {
+  const int k = get_global_id(0);
+  if (k >= num_nodes || nr_stopped(lm)) return;
+  pcg_precond_node(precond, r, z, k);
+}
+
+// One work-group of NR_REDUCE: out[slot] = a·b, also returned to every work-item (pcg_dot,
+// pcg_fused: the same order of additions in both). Ends with a barrier (scratch is reused).
+static real pcg_group_dot(__global const float* a, __global const float* b, __global real* out, const int slot,
+                          const int n, __local real* scratch) {
+  const int lid = get_local_id(0);
+  real acc = 0;
+  for (int i = lid; i < n; i += NR_REDUCE) acc += (real)a[i] * (real)b[i];
+  scratch[lid] = acc;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (int stride = NR_REDUCE / 2; stride > 0; stride >>= 1) {
+    if (lid < stride) scratch[lid] += scratch[lid + stride];
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  const real v = scratch[0];
+  if (lid == 0) out[slot] = v;
+  barrier(CLK_LOCAL_MEM_FENCE | CLK_GLOBAL_MEM_FENCE);
+  return v;
+}
+
+__kernel void pcg_dot(__global const float* a, __global const float* b, __global real* out, const int slot,
+                      __global const real* lm, const int n) {
+  if (nr_stopped(lm)) return;
+  __local real scratch[NR_REDUCE];
+  pcg_group_dot(a, b, out, slot, n, scratch);
+}
+
+// q = (H + μD) p, one work-item per node row of the full symmetric block matrix.
+__kernel void pcg_spmv(__global const float* jtj, __global const int* row_offsets, __global const int2* row_entries,
+                       __global const float* damping, __global const float* pv, __global float* q,
+                       __global const real* lm, const int num_nodes) {
+  const int k = get_global_id(0);
+  if (k >= num_nodes || nr_stopped(lm)) return;
+  pcg_spmv_node(jtj, row_offsets, row_entries, damping, pv, q, (float)lm[LM_MU], k);
 }
 
 // α = rz_k / pq_k (0 when either is not positive and finite); x += αp, r −= αq.
@@ -627,25 +647,6 @@ __kernel void pcg_update_p(__global float* pv, __global const float* z, __global
   pv[i] = z[i] + beta * pv[i];
 }
 
-// The single-group dot product of pcg_dot inside pcg_fused: the same order of additions, the
-// result in out[slot] and returned to every work-item. Ends with a barrier (scratch is reused).
-static real pcg_group_dot(__global const float* a, __global const float* b, __global real* out, const int slot,
-                          const int n, __local real* scratch) {
-  const int lid = get_local_id(0);
-  real acc = 0;
-  for (int i = lid; i < n; i += NR_REDUCE) acc += (real)a[i] * (real)b[i];
-  scratch[lid] = acc;
-  barrier(CLK_LOCAL_MEM_FENCE);
-  for (int stride = NR_REDUCE / 2; stride > 0; stride >>= 1) {
-    if (lid < stride) scratch[lid] += scratch[lid + stride];
-    barrier(CLK_LOCAL_MEM_FENCE);
-  }
-  const real v = scratch[0];
-  if (lid == 0) out[slot] = v;
-  barrier(CLK_LOCAL_MEM_FENCE | CLK_GLOBAL_MEM_FENCE);
-  return v;
-}
-
 // The whole PCG loop of pcg_init … pcg_update_p in one work-group of NR_REDUCE, for small graphs,
 // where each of the loop's 6 launches per iteration costs more than its work. Every element is
 // computed by the same expression as in those kernels and the dot products reduce in pcg_dot's
@@ -669,24 +670,8 @@ __kernel void pcg_fused(__global const float* jtj, __global const int* row_offse
   barrier(CLK_GLOBAL_MEM_FENCE);
   for (int it = -1; it < iterations; ++it) {
     if (it >= 0) {
-      // q = (H + μD) p
-      for (int k = lid; k < num_nodes; k += NR_REDUCE) {
-        float y[6] = {0, 0, 0, 0, 0, 0};
-        for (int e = row_offsets[k]; e < row_offsets[k + 1]; ++e) {
-          const int2 en = row_entries[e];
-          const int blk = en.x >> 1, transposed = en.x & 1, col = en.y;
-          __global const float* B = jtj + 36 * blk;
-          __global const float* xc = pv + 6 * col;
-          if (!transposed) {
-            for (int i = 0; i < 6; ++i)
-              for (int j = 0; j < 6; ++j) y[i] += B[6 * i + j] * xc[j];
-          } else {
-            for (int i = 0; i < 6; ++i)
-              for (int j = 0; j < 6; ++j) y[i] += B[6 * j + i] * xc[j];
-          }
-        }
-        for (int i = 0; i < 6; ++i) q[6 * k + i] = y[i] + mu * damping[i] * pv[6 * k + i];
-      }
+      for (int k = lid; k < num_nodes; k += NR_REDUCE)
+        pcg_spmv_node(jtj, row_offsets, row_entries, damping, pv, q, mu, k);
       barrier(CLK_GLOBAL_MEM_FENCE);
       const real pq = pcg_group_dot(pv, q, scal, 2 * it + 1, n, scratch);
       const real rz = scal[2 * it];
@@ -699,14 +684,7 @@ __kernel void pcg_fused(__global const float* jtj, __global const int* row_offse
       if (it + 1 == iterations) break;  // the last direction update is not needed
     }
     // z = P r per node, then rz and the direction.
-    for (int k = lid; k < num_nodes; k += NR_REDUCE) {
-      __global const float* P = precond + 36 * k;
-      for (int i = 0; i < 6; ++i) {
-        float s = 0.0f;
-        for (int j = 0; j < 6; ++j) s += P[6 * i + j] * r[6 * k + j];
-        z[6 * k + i] = s;
-      }
-    }
+    for (int k = lid; k < num_nodes; k += NR_REDUCE) pcg_precond_node(precond, r, z, k);
     barrier(CLK_GLOBAL_MEM_FENCE);
     const real a = pcg_group_dot(r, z, scal, 2 * it + 2, n, scratch);
     if (it < 0) {

@@ -39,8 +39,20 @@ Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, cons
 
 Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, const Transform& world_T_camera,
                        MeshColorSource source, const RenderOptions& options, ColorImage* color, Mask* covered) {
-  if (mesh.triangles.empty()) return InvalidArgumentError("RenderMeshColor: the mesh has no triangles");
   if (source == MeshColorSource::kTexture && !mesh.textured())
+    return InvalidArgumentError("RenderMeshColor: texture colour asked of a mesh without a texture and corner UVs");
+  return source == MeshColorSource::kTexture
+             ? RenderMeshColors(mesh, camera, world_T_camera, options, nullptr, color, covered)
+             : RenderMeshColors(mesh, camera, world_T_camera, options, color, nullptr, covered);
+}
+
+Status RenderMeshColors(const TriangleMesh& mesh, const CameraModel& camera, const Transform& world_T_camera,
+                        const RenderOptions& options, ColorImage* vertex_color, ColorImage* texture_color,
+                        Mask* covered) {
+  if (mesh.triangles.empty()) return InvalidArgumentError("RenderMeshColor: the mesh has no triangles");
+  if (covered == nullptr || (vertex_color == nullptr && texture_color == nullptr))
+    return InvalidArgumentError("RenderMeshColors: pass `covered` and at least one image");
+  if (texture_color != nullptr && !mesh.textured())
     return InvalidArgumentError("RenderMeshColor: texture colour asked of a mesh without a texture and corner UVs");
   if (!camera.distortion.IsNone())
     return InvalidArgumentError("RenderMeshColor: the camera must be distortion-free (undistort the reference image)");
@@ -65,43 +77,50 @@ Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, cons
   capture::RasterBuffer buffer;
   buffer.Reset(fine.width, fine.height);
   capture::Rasterize(cam, mesh.triangles, fine, {.cull_back_faces = false}, &buffer);
-  *color = ColorImage(k.width, k.height);
+  if (vertex_color) *vertex_color = ColorImage(k.width, k.height);
+  if (texture_color) *texture_color = ColorImage(k.width, k.height);
   *covered = Mask(k.width, k.height, 0);
   const bool vcolors = mesh.colors.size() == mesh.vertices.size();
-  auto shade = [&](int X, int Y, Eigen::Vector3f* c) {
+  // Both colours of sub-sample (X, Y); false where it hits no triangle.
+  auto shade = [&](int X, int Y, Eigen::Vector3f* vc, Eigen::Vector3f* tc) {
     const size_t i = buffer.index(X, Y);
     const int32_t t = buffer.triangle[i];
     if (t < 0) return false;
     const float b1 = buffer.b1[i], b2 = buffer.b2[i], b0 = 1.0f - b1 - b2;
-    *c = Eigen::Vector3f(128, 128, 128);
-    if (source == MeshColorSource::kTexture) {
+    if (texture_color) {
       const Eigen::Vector2f uv =
           b0 * mesh.corner_uvs[3 * t] + b1 * mesh.corner_uvs[3 * t + 1] + b2 * mesh.corner_uvs[3 * t + 2];
-      *c = SampleBilinear(mesh.texture, uv);
-    } else if (vcolors) {
-      const Eigen::Vector3i& f = mesh.triangles[t];
-      auto v = [&](int j) {
-        const Rgb8& q = mesh.colors[f[j]];
-        return Eigen::Vector3f(q.r, q.g, q.b);
-      };
-      *c = b0 * v(0) + b1 * v(1) + b2 * v(2);
+      *tc = SampleBilinear(mesh.texture, uv);
+    }
+    if (vertex_color) {
+      *vc = Eigen::Vector3f(128, 128, 128);
+      if (vcolors) {
+        const Eigen::Vector3i& f = mesh.triangles[t];
+        auto v = [&](int j) {
+          const Rgb8& q = mesh.colors[f[j]];
+          return Eigen::Vector3f(q.r, q.g, q.b);
+        };
+        *vc = b0 * v(0) + b1 * v(1) + b2 * v(2);
+      }
     }
     return true;
   };
   const int centre = (s - 1) / 2;
   for (int y = 0; y < k.height; ++y) {
     for (int x = 0; x < k.width; ++x) {
-      Eigen::Vector3f c;
-      if (!shade(s * x + centre, s * y + centre, &c)) continue;  // coverage: the pixel centre, as the rasteriser's
-      Eigen::Vector3f sum = Eigen::Vector3f::Zero();
+      Eigen::Vector3f vc, tc;
+      if (!shade(s * x + centre, s * y + centre, &vc, &tc)) continue;  // coverage: the pixel centre's
+      Eigen::Vector3f vsum = Eigen::Vector3f::Zero(), tsum = Eigen::Vector3f::Zero();
       int n = 0;
       for (int j = 0; j < s; ++j)
         for (int i = 0; i < s; ++i)
-          if (shade(s * x + i, s * y + j, &c)) {
-            sum += c;
+          if (shade(s * x + i, s * y + j, &vc, &tc)) {
+            vsum += vc;
+            tsum += tc;
             ++n;
           }
-      color->at(x, y) = ToRgb8(sum / static_cast<float>(n));
+      if (vertex_color) vertex_color->at(x, y) = ToRgb8(vsum / static_cast<float>(n));
+      if (texture_color) texture_color->at(x, y) = ToRgb8(tsum / static_cast<float>(n));
       covered->at(x, y) = 255;
     }
   }

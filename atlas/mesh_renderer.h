@@ -43,6 +43,11 @@ struct RenderOptions {
 // kInvalidArgument also for an even supersample or one outside 1..15.
 Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, const Transform& world_T_camera,
                        MeshColorSource source, const RenderOptions& options, ColorImage* color, Mask* covered);
+// Both sources from one rasterisation (each image null to skip it, not both; `texture_color`
+// needs a textured mesh): the same images as two RenderMeshColor calls, at the cost of one.
+Status RenderMeshColors(const TriangleMesh& mesh, const CameraModel& camera, const Transform& world_T_camera,
+                        const RenderOptions& options, ColorImage* vertex_color, ColorImage* texture_color,
+                        Mask* covered);
 
 // Peak signal-to-noise ratio (dB, peak 255) over the pixels where `where` is non-zero, all three
 // channels; also returns how many pixels that was. +inf for identical images.

@@ -88,13 +88,8 @@ Status ScoreColor(const capture::SequenceReader& heldout, int64_t frame, const T
       return DataLossError(fmt::format("held-out view {} of frame {} has no colour or mask", s.id, frame));
     ColorImage vc, tex;
     Mask covered;
-    HOLOCAP_RETURN_IF_ERROR(
-        atlas::RenderMeshColor(mesh, s.color, s.world_T_color(), atlas::MeshColorSource::kVertexColor,
-                               {.supersample = supersample}, &vc, &covered));
-    if (score.textured)
-      HOLOCAP_RETURN_IF_ERROR(
-          atlas::RenderMeshColor(mesh, s.color, s.world_T_color(), atlas::MeshColorSource::kTexture,
-                                 {.supersample = supersample}, &tex, &covered));
+    HOLOCAP_RETURN_IF_ERROR(atlas::RenderMeshColors(mesh, s.color, s.world_T_color(), {.supersample = supersample},
+                                                    &vc, score.textured ? &tex : nullptr, &covered));
     Mask both(covered.width(), covered.height(), 0), inner(covered.width(), covered.height(), 0);
     for (size_t i = 0; i < both.size(); ++i) {
       score.mask_pixels += f.mask.data()[i] != 0;

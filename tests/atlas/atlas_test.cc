@@ -119,6 +119,16 @@ TEST(MeshRendererTest, SupersamplingConvergesToThePixelFootprintMean) {
   EXPECT_FALSE(RenderMeshColor(mesh, cam, Transform::Identity(), MeshColorSource::kTexture, {.supersample = 4}, &plain,
                                &covered_many)
                    .ok());
+  // Both sources from one rasterisation are the two separate renders, pixel for pixel.
+  mesh.colors = {{250, 0, 0}, {0, 250, 0}, {0, 0, 250}, {120, 120, 0}};
+  ColorImage vc, vc_both, tex_both;
+  Mask covered_vc, covered_both;
+  ASSERT_OK(RenderMeshColor(mesh, cam, Transform::Identity(), MeshColorSource::kVertexColor, {.supersample = 7}, &vc,
+                            &covered_vc));
+  ASSERT_OK(RenderMeshColors(mesh, cam, Transform::Identity(), {.supersample = 7}, &vc_both, &tex_both, &covered_both));
+  EXPECT_TRUE(vc_both.pixels() == vc.pixels());
+  EXPECT_TRUE(tex_both.pixels() == many.pixels());
+  EXPECT_TRUE(covered_both.pixels() == covered_vc.pixels());
 }
 
 TEST(AtlasLayoutTest, BilinearFootprintsStayInsideTheirTriangle) {

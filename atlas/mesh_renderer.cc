@@ -39,8 +39,6 @@ Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, cons
 
 Status RenderMeshColor(const TriangleMesh& mesh, const CameraModel& camera, const Transform& world_T_camera,
                        MeshColorSource source, const RenderOptions& options, ColorImage* color, Mask* covered) {
-  if (source == MeshColorSource::kTexture && !mesh.textured())
-    return InvalidArgumentError("RenderMeshColor: texture colour asked of a mesh without a texture and corner UVs");
   return source == MeshColorSource::kTexture
              ? RenderMeshColors(mesh, camera, world_T_camera, options, nullptr, color, covered)
              : RenderMeshColors(mesh, camera, world_T_camera, options, color, nullptr, covered);
@@ -108,8 +106,9 @@ Status RenderMeshColors(const TriangleMesh& mesh, const CameraModel& camera, con
   const int centre = (s - 1) / 2;
   for (int y = 0; y < k.height; ++y) {
     for (int x = 0; x < k.width; ++x) {
+      // Coverage: the pixel centre's sub-sample, as with one sample per pixel.
+      if (buffer.triangle[buffer.index(s * x + centre, s * y + centre)] < 0) continue;
       Eigen::Vector3f vc, tc;
-      if (!shade(s * x + centre, s * y + centre, &vc, &tc)) continue;  // coverage: the pixel centre's
       Eigen::Vector3f vsum = Eigen::Vector3f::Zero(), tsum = Eigen::Vector3f::Zero();
       int n = 0;
       for (int j = 0; j < s; ++j)

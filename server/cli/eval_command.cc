@@ -192,7 +192,10 @@ class EvalCommand final : public Command {
                             "as a camera pixel integrates light and as the ground truth filters its texture over "
                             "the pixel's footprint (odd, 1 = one sample at the pixel centre)")
         ->capture_default_str()
-        ->check(CLI::Range(1, 15));
+        ->check(CLI::Range(1, 15))
+        ->check(CLI::Validator(
+            [](std::string& v) { return std::stoi(v) % 2 == 1 ? std::string() : "must be odd (a sub-sample on the pixel centre)"; },
+            "ODD"));
   }
 
   Status Run(const GlobalOptions& /*global*/) override {

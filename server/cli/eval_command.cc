@@ -18,6 +18,7 @@
 
 #include "atlas/mesh_renderer.h"
 #include "atlas/obj_reader.h"
+#include "capture/image_io.h"
 #include "capture/sequence.h"
 #include "capture/simulator/surface_visibility.h"
 #include "core/mesh_manifest.h"
@@ -77,8 +78,20 @@ struct ColorScore {
   bool textured = true;
 };
 
+// |a - b| per channel, scaled by 4 and clamped (an error of 64 levels reads white), black outside the mask.
+ColorImage ErrorImage(const ColorImage& a, const ColorImage& b, const Mask& mask) {
+  ColorImage e(a.width(), a.height());
+  auto diff = [](uint8_t p, uint8_t q) { return static_cast<uint8_t>(std::min(255, 4 * std::abs(int(p) - int(q)))); };
+  for (size_t i = 0; i < mask.size(); ++i) {
+    if (!mask.data()[i]) continue;
+    const Rgb8 &p = a.data()[i], &q = b.data()[i];
+    e.data()[i] = {diff(p.r, q.r), diff(p.g, q.g), diff(p.b, q.b)};
+  }
+  return e;
+}
+
 Status ScoreColor(const capture::SequenceReader& heldout, int64_t frame, const TriangleMesh& mesh, int supersample,
-                  ColorScore* total, json* frame_json) {
+                  const std::filesystem::path& images_dir, ColorScore* total, json* frame_json) {
   HOLOCAP_ASSIGN_OR_RETURN(capture::FrameSet set, heldout.ReadFrameSet(frame));
   ColorScore score;
   score.textured = mesh.textured();
@@ -104,6 +117,19 @@ Status ScoreColor(const capture::SequenceReader& heldout, int64_t frame, const T
           for (int dx = -3; dx <= 3 && all; ++dx) all = f.mask.at(x + dx, y + dy) != 0;
         inner.at(x, y) = all && covered.at(x, y) ? 255 : 0;
       }
+    if (!images_dir.empty()) {
+      // What the score saw, for a person to look at: the ground truth, both renders, and their errors.
+      const std::filesystem::path stem = images_dir / fmt::format("{:06d}_{}", frame, s.id);
+      HOLOCAP_RETURN_IF_ERROR(capture::WriteColorImage(f.color, stem.string() + "_truth.png"));
+      HOLOCAP_RETURN_IF_ERROR(capture::WriteMaskPng(both, stem.string() + "_scored.png"));
+      HOLOCAP_RETURN_IF_ERROR(capture::WriteColorImage(vc, stem.string() + "_vertex.png"));
+      HOLOCAP_RETURN_IF_ERROR(capture::WriteColorImage(ErrorImage(vc, f.color, both), stem.string() + "_vertex_error.png"));
+      if (score.textured) {
+        HOLOCAP_RETURN_IF_ERROR(capture::WriteColorImage(tex, stem.string() + "_atlas.png"));
+        HOLOCAP_RETURN_IF_ERROR(
+            capture::WriteColorImage(ErrorImage(tex, f.color, both), stem.string() + "_atlas_error.png"));
+      }
+    }
     if (Result<atlas::PsnrResult> iv = atlas::MaskedPsnr(vc, f.color, inner); iv.ok()) {
       score.interior_vertex_se += iv->mse * 3 * iv->pixels;
       score.interior_pixels += iv->pixels;
@@ -187,6 +213,9 @@ class EvalCommand final : public Command {
     subcommand_->add_flag("--color", color_,
                           "Also score colour: PSNR of the output (atlas and vertex colour) on the held-out views in "
                           "SEQ/groundtruth/heldout (holocap simulate --heldout-views N)");
+    subcommand_->add_option("--color-images", color_images_,
+                            "With --color, write each held-out view's ground truth, atlas and vertex-colour renders "
+                            "their error images (|error| x 4) and the scored pixels to this folder as FRAME_SENSOR_*.png");
     subcommand_->add_option("--color-supersample", color_supersample_,
                             "--color renders the output on an N×N finer grid and averages each pixel's sub-samples, "
                             "as a camera pixel integrates light and as the ground truth filters its texture over "
@@ -214,6 +243,13 @@ class EvalCommand final : public Command {
           return NotFoundError(fmt::format("--color: {} has no held-out views ({}); simulate the take with "
                                            "--heldout-views N", sequence_, dir.string()));
         HOLOCAP_ASSIGN_OR_RETURN(heldout, capture::SequenceReader::Open(dir.string()));
+        if (!color_images_.empty()) {
+          std::error_code ec;
+          fs::create_directories(color_images_, ec);
+          if (ec)
+            return InvalidArgumentError(fmt::format("--color-images {}: cannot create the folder ({}); pick a "
+                                                    "writable path", color_images_.string(), ec.message()));
+        }
       }
       ColorScore color_total;
       std::set<int64_t> sequence_frames;
@@ -266,7 +302,7 @@ class EvalCommand final : public Command {
         fj["frame"] = entry.frame;
         fj["file"] = entry.file;
         if (heldout)
-          HOLOCAP_RETURN_IF_ERROR(ScoreColor(*heldout, entry.frame, *output, color_supersample_, &color_total, &fj)
+          HOLOCAP_RETURN_IF_ERROR(ScoreColor(*heldout, entry.frame, *output, color_supersample_, color_images_, &color_total, &fj)
                                       .WithContext(fmt::format("--color, frame {}", entry.frame)));
         frames_json.push_back(std::move(fj));
         table += TableRow(std::to_string(entry.frame), m);
@@ -376,6 +412,7 @@ class EvalCommand final : public Command {
   std::string trajectory_;
   int samples_ = 20000;
   int color_supersample_ = 5;
+  std::filesystem::path color_images_;
   uint64_t seed_ = 1;
   double curvature_quantile_ = 0.9;
   bool color_ = false;

@@ -158,12 +158,42 @@ TEST(ReconstructTest, TexturedOutputBeatsVertexColourOnHeldOutViews) {
             0)
       << err;
   ASSERT_EQ(Holocap("eval --sequence " + seq.string() + " --meshes " + (dir / "exported").string() +
-                        " --color --samples 2000 --json " + (dir / "exported.json").string(),
+                        " --color --samples 2000 --json " + (dir / "exported.json").string() +
+                        " --color-images " + (dir / "images").string(),
                     &err),
             0)
       << err;
   const nlohmann::json e = ReadJson(dir / "exported.json")["color"];
   EXPECT_NEAR(e["texture_psnr_db"].get<double>(), c["texture_psnr_db"].get<double>(), 0.1);
+  // --color-images wrote what was scored: the PSNR recomputed from its truth, atlas and scored-pixel
+  // images is the JSON's, per frame (the two held-out views pooled).
+  const nlohmann::json exported = ReadJson(dir / "exported.json");
+  ASSERT_EQ(exported["frames"].size(), 2u);
+  for (const nlohmann::json& fj : exported["frames"]) {
+    const int frame = fj["frame"].get<int>();
+    double se = 0;
+    int64_t n = 0;
+    for (const char* view : {"heldout0", "heldout1"}) {
+      const std::string stem = (dir / "images" / fmt::format("{:06d}_{}", frame, view)).string();
+      Result<ColorImage> truth = capture::ReadColorImage(stem + "_truth.png");
+      Result<ColorImage> atlas = capture::ReadColorImage(stem + "_atlas.png");
+      Result<Mask> scored = capture::ReadMaskPng(stem + "_scored.png");
+      ASSERT_TRUE(truth.ok() && atlas.ok() && scored.ok()) << stem;
+      ASSERT_TRUE(fs::exists(stem + "_vertex.png") && fs::exists(stem + "_atlas_error.png") &&
+                  fs::exists(stem + "_vertex_error.png"))
+          << stem;
+      for (size_t i = 0; i < scored->size(); ++i) {
+        if (!scored->data()[i]) continue;
+        const Rgb8 &a = atlas->data()[i], &t = truth->data()[i];
+        se += double(a.r - t.r) * (a.r - t.r) + double(a.g - t.g) * (a.g - t.g) + double(a.b - t.b) * (a.b - t.b);
+        ++n;
+      }
+    }
+    ASSERT_GT(n, 0);
+    EXPECT_EQ(n, fj["color"]["pixels"].get<int64_t>()) << "frame " << frame;
+    EXPECT_NEAR(10 * std::log10(255.0 * 255.0 * 3 * n / se), fj["color"]["texture_psnr_db"].get<double>(), 1e-3)
+        << "frame " << frame;
+  }
   // glb cannot be read back by eval or export: a clear error that says what to do.
   ASSERT_EQ(Holocap("-q export --sequence " + seq.string() + " --meshes " + (dir / "obj").string() +
                         " --format glb --max-triangles 20000 --out " + (dir / "glb").string(),

@@ -24,6 +24,7 @@
 #include "core/mesh_manifest.h"
 #include "core/ply_io.h"
 #include "core/surface_metrics.h"
+#include "core/winding_number.h"
 #include "core/trajectory.h"
 #include "server/cli/command.h"
 #include "core/file_io.h"
@@ -165,6 +166,38 @@ Status ScoreColor(const capture::SequenceReader& heldout, int64_t frame, const T
   return OkStatus();
 }
 
+// GT surface buried inside the subject's own solid (SurfaceBuried: 1 mm out along the surface is
+// still inside the GT mesh): where a skinned arm passes into the torso, the torso's side inside the
+// arm bounds no air, so no camera can see it and no reconstruction of the subject's surface has it.
+// Completeness is scored on the rest, the subject's outer surface; the buried share and the
+// completeness that counts it too are reported beside it.
+constexpr double kBuriedOffsetM = 0.001;
+
+// The completeness distances of the GT samples with keep[i] == want (accuracy untouched).
+SurfaceDistances SplitCompleteness(const SurfaceDistances& d, const std::vector<bool>& keep, bool want) {
+  SurfaceDistances out;
+  out.accuracy_m = d.accuracy_m;
+  out.accuracy_gt_triangle = d.accuracy_gt_triangle;
+  for (size_t i = 0; i < d.completeness_m.size(); ++i) {
+    if (keep[i] != want) continue;
+    out.completeness_m.push_back(d.completeness_m[i]);
+    out.completeness_points.push_back(d.completeness_points[i]);
+    out.completeness_gt_triangle.push_back(d.completeness_gt_triangle[i]);
+  }
+  return out;
+}
+
+json BuriedJson(const SurfaceDistances& outer, const SurfaceDistances& buried, const SurfaceDistances& all) {
+  const SurfaceMetrics b = SummarizeSurfaceDistances(buried), a = SummarizeSurfaceDistances(all);
+  const double total = static_cast<double>(outer.completeness_m.size() + buried.completeness_m.size());
+  return {{"fraction_of_surface", total > 0 ? buried.completeness_m.size() / total : 0.0},
+          {"offset_mm", 1000 * kBuriedOffsetM},
+          {"samples", b.completeness_samples},
+          {"within_5mm", b.completeness_5mm},
+          {"with_buried_within_5mm", a.completeness_5mm},
+          {"with_buried_within_10mm", a.completeness_10mm}};
+}
+
 // The completeness distances of the GT samples that `seen` marks observed (or not).
 SurfaceDistances SelectCompleteness(const SurfaceDistances& d, const std::vector<uint8_t>& seen, bool observed) {
   SurfaceDistances out;
@@ -214,7 +247,7 @@ class EvalCommand final : public Command {
                           "Also score colour: PSNR of the output (atlas and vertex colour) on the held-out views in "
                           "SEQ/groundtruth/heldout (holocap simulate --heldout-views N)");
     subcommand_->add_option("--color-images", color_images_,
-                            "With --color, write each held-out view's ground truth, atlas and vertex-colour renders "
+                            "With --color, write each held-out view's ground truth, atlas and vertex-colour renders, "
                             "their error images (|error| x 4) and the scored pixels to this folder as FRAME_SENSOR_*.png");
     subcommand_->add_option("--color-supersample", color_supersample_,
                             "--color renders the output on an N×N finer grid and averages each pixel's sub-samples, "
@@ -256,7 +289,7 @@ class EvalCommand final : public Command {
       for (const capture::FrameRow& row : reader->rows()) sequence_frames.insert(row.frame);
 
       json frames_json = json::array();
-      SurfaceDistances pooled, pooled_curved, pooled_observed, pooled_unobserved;
+      SurfaceDistances pooled, pooled_curved, pooled_observed, pooled_unobserved, pooled_buried, pooled_all;
       // A fixed rig (no moving-sensor trajectory): completeness is also split by what it observes.
       const bool fixed_rig = !reader->HasGroundTruthTrajectory();
       table = fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "frame", "acc mean", "acc rms",
@@ -274,25 +307,35 @@ class EvalCommand final : public Command {
           return output.status().WithContext(fmt::format("{}: frames[{}].file", manifest_path.string(), i));
         Result<TriangleMesh> gt = reader->ReadGroundTruthMesh(entry.frame);
         if (!gt.ok()) return gt.status().WithContext(fmt::format("ground truth of frame {}", entry.frame));
-        Result<SurfaceDistances> d =
+        Result<SurfaceDistances> computed =
             ComputeSurfaceDistances(*output, *gt, {.num_samples = samples_, .seed = seed_ + 2 * static_cast<uint64_t>(i)});
-        if (!d.ok())
-          return d.status().WithContext(fmt::format("frame {} ({} vs groundtruth)", entry.frame, mesh_path.string()));
-        const SurfaceMetrics m = SummarizeSurfaceDistances(*d);
+        if (!computed.ok())
+          return computed.status().WithContext(fmt::format("frame {} ({} vs groundtruth)", entry.frame, mesh_path.string()));
+        const SurfaceDistances all = std::move(*computed);
+        const std::vector<bool> buried =
+            SurfaceBuried(*gt, all.completeness_points, all.completeness_gt_triangle, kBuriedOffsetM);
+        const SurfaceDistances outer = SplitCompleteness(all, buried, false);  // what completeness scores
+        const SurfaceDistances inside = SplitCompleteness(all, buried, true);
+        const SurfaceMetrics m = SummarizeSurfaceDistances(outer);
         json fj = MetricsJson(m);
+        fj["completeness"]["buried"] = BuriedJson(outer, inside, all);
+        pooled_buried.completeness_m.insert(pooled_buried.completeness_m.end(), inside.completeness_m.begin(),
+                                            inside.completeness_m.end());
+        pooled_all.completeness_m.insert(pooled_all.completeness_m.end(), all.completeness_m.begin(),
+                                         all.completeness_m.end());
         // The high-curvature region of this frame's GT surface.
         const std::vector<double> curvature = TriangleCurvature(*gt);
         const double threshold = Quantile(curvature, curvature_quantile_);
         std::vector<bool> curved(curvature.size());
         for (size_t t = 0; t < curvature.size(); ++t) curved[t] = curvature[t] >= threshold && curvature[t] > 0;
-        const SurfaceDistances dc = SelectAccuracy(*d, curved);
+        const SurfaceDistances dc = SelectAccuracy(outer, curved);
         fj["high_curvature"] = MetricsJson(SummarizeSurfaceDistances(dc))["accuracy_mm"];
         pooled_curved.accuracy_m.insert(pooled_curved.accuracy_m.end(), dc.accuracy_m.begin(), dc.accuracy_m.end());
         if (fixed_rig) {
           Result<std::vector<uint8_t>> seen = capture::CountObservingCameras(
-              reader->rig(), *gt, d->completeness_points, d->completeness_gt_triangle);
+              reader->rig(), *gt, outer.completeness_points, outer.completeness_gt_triangle);
           if (!seen.ok()) return seen.status().WithContext(fmt::format("frame {}: observed surface", entry.frame));
-          const SurfaceDistances o = SelectCompleteness(*d, *seen, true), u = SelectCompleteness(*d, *seen, false);
+          const SurfaceDistances o = SelectCompleteness(outer, *seen, true), u = SelectCompleteness(outer, *seen, false);
           fj["completeness"]["observed"] = ObservedJson(o, u);
           pooled_observed.completeness_m.insert(pooled_observed.completeness_m.end(), o.completeness_m.begin(),
                                                 o.completeness_m.end());
@@ -306,8 +349,8 @@ class EvalCommand final : public Command {
                                       .WithContext(fmt::format("--color, frame {}", entry.frame)));
         frames_json.push_back(std::move(fj));
         table += TableRow(std::to_string(entry.frame), m);
-        pooled.accuracy_m.insert(pooled.accuracy_m.end(), d->accuracy_m.begin(), d->accuracy_m.end());
-        pooled.completeness_m.insert(pooled.completeness_m.end(), d->completeness_m.begin(), d->completeness_m.end());
+        pooled.accuracy_m.insert(pooled.accuracy_m.end(), outer.accuracy_m.begin(), outer.accuracy_m.end());
+        pooled.completeness_m.insert(pooled.completeness_m.end(), outer.completeness_m.begin(), outer.completeness_m.end());
         spdlog::debug("eval: frame {}: accuracy mean {:.3f} mm", entry.frame, m.accuracy_mean_mm);
       }
       const SurfaceMetrics overall = SummarizeSurfaceDistances(pooled);
@@ -326,6 +369,17 @@ class EvalCommand final : public Command {
                            "mean {:.3f}, median {:.3f}, p95 {:.3f} mm over {} samples\n",
                            overall.accuracy_p999_mm, curvature_quantile_, curved.accuracy_mean_mm,
                            curved.accuracy_median_mm, curved.accuracy_p95_mm, curved.accuracy_samples);
+      overall_json["completeness"]["buried"] = BuriedJson(pooled, pooled_buried, pooled_all);
+      {
+        const SurfaceMetrics b = SummarizeSurfaceDistances(pooled_buried), a = SummarizeSurfaceDistances(pooled_all);
+        const double total = static_cast<double>(pooled.completeness_m.size() + pooled_buried.completeness_m.size());
+        table += fmt::format("completeness scores the GT's outer surface: {:.2f}% of the GT surface is buried inside "
+                             "its own solid ({} mm out along it is still inside; {:.1f}% of that within 5 mm); "
+                             "counting it too: {:.2f}% within 5 mm, {:.2f}% within 10 mm\n",
+                             total > 0 ? 100 * pooled_buried.completeness_m.size() / total : 0.0,
+                             1000 * kBuriedOffsetM, 100 * b.completeness_5mm, 100 * a.completeness_5mm,
+                             100 * a.completeness_10mm);
+      }
       if (fixed_rig) {
         overall_json["completeness"]["observed"] = ObservedJson(pooled_observed, pooled_unobserved);
         const SurfaceMetrics o = SummarizeSurfaceDistances(pooled_observed),

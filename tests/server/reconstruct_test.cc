@@ -24,6 +24,7 @@
 #include "core/mesh_manifest.h"
 #include "core/ply_io.h"
 #include "core/surface_metrics.h"
+#include "core/winding_number.h"
 #include "support/test_env.h"
 
 namespace holocap {
@@ -113,6 +114,59 @@ TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {
   EXPECT_LT(md.accuracy_mean_mm, 1.05 * mp.accuracy_mean_mm);
   EXPECT_LT(md.accuracy_p95_mm, 1.05 * mp.accuracy_p95_mm);
   EXPECT_GT(md.completeness_5mm, mp.completeness_5mm - 0.005);
+}
+
+// eval scores completeness on the GT's outer surface. CesiumMan's skinned arms pass into its torso:
+// that part of the GT surface lies inside the subject's own solid, where no camera sees and no
+// reconstruction has surface. An output that is the GT without it is complete on the outer surface;
+// counting the buried part too, it misses exactly that part.
+TEST(ReconstructTest, EvalScoresCompletenessOnTheOuterSurface) {
+  testing::ScratchDir dir("holocap-eval-buried");
+  const fs::path seq = dir / "seq";
+  ASSERT_EQ(Holocap("-q simulate --rig " + SmallRig() + " --subject cesiumman --frames 1 --noise off --out " +
+                    seq.string()),
+            0);
+  ASSERT_OK_AND_ASSIGN(TriangleMesh gt, ReadPly((seq / "groundtruth/mesh/000000.ply").string()));
+  // Drop the triangles whose centroid is buried (the same test eval applies to its samples).
+  std::vector<Eigen::Vector3d> centroids;
+  std::vector<int> tris;
+  for (size_t t = 0; t < gt.triangles.size(); ++t) {
+    const Eigen::Vector3i& f = gt.triangles[t];
+    centroids.push_back(((gt.vertices[f[0]] + gt.vertices[f[1]] + gt.vertices[f[2]]) / 3.0f).cast<double>());
+    tris.push_back(static_cast<int>(t));
+  }
+  const std::vector<bool> buried = SurfaceBuried(gt, centroids, tris, 0.001);
+  TriangleMesh outer = gt;
+  outer.triangles.clear();
+  for (size_t t = 0; t < gt.triangles.size(); ++t)
+    if (!buried[t]) outer.triangles.push_back(gt.triangles[t]);
+  const size_t dropped = gt.triangles.size() - outer.triangles.size();
+  ASSERT_GT(dropped, 0u);
+  fs::create_directories(dir / "out/mesh");
+  ASSERT_OK(WritePly(outer, (dir / "out/mesh/000000.ply").string()));
+  ASSERT_OK(WriteMeshManifest({.fps = 30, .frames = {{.frame = 0, .file = "mesh/000000.ply"}}},
+                              (dir / "out/manifest.json").string()));
+  std::string err;
+  ASSERT_EQ(Holocap("eval --sequence " + seq.string() + " --meshes " + (dir / "out").string() +
+                        " --samples 20000 --json " + (dir / "eval.json").string(),
+                    &err),
+            0)
+      << err;
+  const nlohmann::json c = ReadJson(dir / "eval.json")["overall"]["completeness"];
+  const nlohmann::json& b = c["buried"];
+  std::printf("dropped %zu of %zu GT triangles; buried %.4f of the surface, outer completeness %.4f, with the buried "
+              "part %.4f, buried within 5 mm %.4f\n",
+              dropped, gt.triangles.size(), b["fraction_of_surface"].get<double>(), c["within_5mm"].get<double>(),
+              b["with_buried_within_5mm"].get<double>(), b["within_5mm"].get<double>());
+  EXPECT_GT(b["fraction_of_surface"].get<double>(), 0.005);  // 2.06 % over the full-rig 120-frame walk
+  EXPECT_LT(b["fraction_of_surface"].get<double>(), 0.05);
+  EXPECT_GE(c["within_5mm"].get<double>(), 0.999);
+  // The buried samples are mostly more than 5 mm from the outer surface, and the with-buried figure
+  // is the two pooled.
+  EXPECT_LT(b["within_5mm"].get<double>(), 0.5);
+  const double f = b["fraction_of_surface"].get<double>();
+  EXPECT_NEAR(b["with_buried_within_5mm"].get<double>(),
+              (1 - f) * c["within_5mm"].get<double>() + f * b["within_5mm"].get<double>(), 1e-3);
 }
 
 // Issue #7's quality target on the pipeline's own output: the per-triangle atlas, rendered from

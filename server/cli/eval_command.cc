@@ -24,6 +24,7 @@
 #include "core/mesh_manifest.h"
 #include "core/ply_io.h"
 #include "core/surface_metrics.h"
+#include "core/part_metrics.h"
 #include "core/winding_number.h"
 #include "core/trajectory.h"
 #include "server/cli/command.h"
@@ -290,6 +291,11 @@ class EvalCommand final : public Command {
 
       json frames_json = json::array();
       SurfaceDistances pooled, pooled_curved, pooled_observed, pooled_unobserved, pooled_buried, pooled_all;
+      struct {
+        int frames = 0, separated = 0, bridged = 0, run = 0, longest_run = 0;
+        std::vector<int64_t> bridged_frames;
+        SurfaceDistances contact;
+      } parts;
       // A fixed rig (no moving-sensor trajectory): completeness is also split by what it observes.
       const bool fixed_rig = !reader->HasGroundTruthTrajectory();
       table = fmt::format("{:>8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "frame", "acc mean", "acc rms",
@@ -323,6 +329,32 @@ class EvalCommand final : public Command {
                                             inside.completeness_m.end());
         pooled_all.completeness_m.insert(pooled_all.completeness_m.end(), all.completeness_m.begin(),
                                          all.completeness_m.end());
+        // A GT of several parts (the simulator's contact take): their gap, whether one output component
+        // bridges them once they have separated, and the contact region's accuracy and completeness.
+        HOLOCAP_ASSIGN_OR_RETURN(PartSeparation sep, MeasurePartSeparation(*output, *gt, all.completeness_points,
+                                                                           all.completeness_gt_triangle));
+        if (sep.parts >= 2) {
+          SurfaceDistances contact = SelectAccuracy(outer, sep.contact_triangles);
+          for (size_t k = 0; k < outer.completeness_m.size(); ++k)
+            if (sep.contact_triangles[outer.completeness_gt_triangle[k]])
+              contact.completeness_m.push_back(outer.completeness_m[k]);
+          fj["parts"] = {{"count", sep.parts},
+                         {"gap_mm", 1000 * sep.gap_m},
+                         {"separated", sep.separated},
+                         {"bridged", sep.bridged},
+                         {"bridge_vertices", sep.bridge_vertices},
+                         {"contact_region", MetricsJson(SummarizeSurfaceDistances(contact))}};
+          ++parts.frames;
+          parts.separated += sep.separated;
+          parts.bridged += sep.bridged;
+          parts.run = sep.bridged ? parts.run + 1 : 0;
+          parts.longest_run = std::max(parts.longest_run, parts.run);
+          if (sep.bridged) parts.bridged_frames.push_back(entry.frame);
+          parts.contact.accuracy_m.insert(parts.contact.accuracy_m.end(), contact.accuracy_m.begin(),
+                                          contact.accuracy_m.end());
+          parts.contact.completeness_m.insert(parts.contact.completeness_m.end(), contact.completeness_m.begin(),
+                                              contact.completeness_m.end());
+        }
         // The high-curvature region of this frame's GT surface.
         const std::vector<double> curvature = TriangleCurvature(*gt);
         const double threshold = Quantile(curvature, curvature_quantile_);
@@ -370,6 +402,20 @@ class EvalCommand final : public Command {
                            overall.accuracy_p999_mm, curvature_quantile_, curved.accuracy_mean_mm,
                            curved.accuracy_median_mm, curved.accuracy_p95_mm, curved.accuracy_samples);
       overall_json["completeness"]["buried"] = BuriedJson(pooled, pooled_buried, pooled_all);
+      if (parts.frames > 0) {
+        const SurfaceMetrics c = SummarizeSurfaceDistances(parts.contact);
+        overall_json["parts"] = {{"frames", parts.frames},
+                                 {"separated_frames", parts.separated},
+                                 {"bridged_frames", parts.bridged},
+                                 {"longest_bridged_run", parts.longest_run},
+                                 {"bridged", parts.bridged_frames},
+                                 {"contact_region", MetricsJson(c)}};
+        table += fmt::format("parts: {} frames with a GT of several parts, {} of them separated (gap > 10 mm); an output "
+                             "component bridged them in {} (longest run {} frames); contact region (GT within 50 mm "
+                             "of another part): accuracy mean {:.3f} mm, p95 {:.3f} mm, completeness {:.2f}% within 5 mm\n",
+                             parts.frames, parts.separated, parts.bridged, parts.longest_run, c.accuracy_mean_mm,
+                             c.accuracy_p95_mm, 100 * c.completeness_5mm);
+      }
       {
         const SurfaceMetrics b = SummarizeSurfaceDistances(pooled_buried), a = SummarizeSurfaceDistances(pooled_all);
         const double total = static_cast<double>(pooled.completeness_m.size() + pooled_buried.completeness_m.size());

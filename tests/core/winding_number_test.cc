@@ -6,7 +6,7 @@
 #include <random>
 
 #include "core/mesh_sampling.h"
-#include "test_meshes.h"
+#include "tests/core/test_meshes.h"
 
 namespace holocap {
 namespace {

@@ -14,9 +14,11 @@
 #include <fcntl.h>
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <fstream>
+#include <numeric>
 #include <thread>
 
 #include "capture/image_io.h"
@@ -24,6 +26,7 @@
 #include "core/mesh_manifest.h"
 #include "core/ply_io.h"
 #include "core/surface_metrics.h"
+#include "core/part_metrics.h"
 #include "core/winding_number.h"
 #include "support/test_env.h"
 
@@ -167,6 +170,60 @@ TEST(ReconstructTest, EvalScoresCompletenessOnTheOuterSurface) {
   const double f = b["fraction_of_surface"].get<double>();
   EXPECT_NEAR(b["with_buried_within_5mm"].get<double>(),
               (1 - f) * c["within_5mm"].get<double>() + f * b["within_5mm"].get<double>(), 1e-3);
+}
+
+// eval's parts block on the simulator's contact take (two armadillos, apart at frame 0): the GT
+// itself as output keeps them apart; one sliver triangle joining the two copies bridges them.
+TEST(ReconstructTest, EvalReportsBridgedPartsOfAContactTake) {
+  testing::ScratchDir dir("holocap-eval-parts");
+  const fs::path seq = dir / "seq";
+  const std::string armadillo = (testing::SharedDataDir() / "3d-assets/scans/armadillo.obj").string();
+  ASSERT_EQ(Holocap("-q simulate --rig " + SmallRig() + " --subject mesh:" + armadillo +
+                    ":contact --frames 1 --noise off --floor off --out " + seq.string()),
+            0);
+  ASSERT_OK_AND_ASSIGN(TriangleMesh gt, ReadPly((seq / "groundtruth/mesh/000000.ply").string()));
+  auto eval = [&](const TriangleMesh& mesh, const std::string& name) {
+    fs::create_directories(dir / name / "mesh");
+    EXPECT_OK(WritePly(mesh, (dir / name / "mesh/000000.ply").string()));
+    EXPECT_OK(WriteMeshManifest({.fps = 30, .frames = {{.frame = 0, .file = "mesh/000000.ply"}}},
+                                (dir / name / "manifest.json").string()));
+    std::string err;
+    EXPECT_EQ(Holocap("-q eval --sequence " + seq.string() + " --meshes " + (dir / name).string() +
+                          " --samples 5000 --json " + (dir / (name + ".json")).string(),
+                      &err),
+              0)
+        << err;
+    return ReadJson(dir / (name + ".json"));
+  };
+  const nlohmann::json apart = eval(gt, "apart");
+  const nlohmann::json& p = apart["frames"][0]["parts"];
+  std::printf("contact take, frame 0: %d parts, gap %.1f mm\n", p["count"].get<int>(), p["gap_mm"].get<double>());
+  EXPECT_EQ(p["count"].get<int>(), 2);
+  EXPECT_GT(p["gap_mm"].get<double>(), 10.0);
+  EXPECT_TRUE(p["separated"].get<bool>());
+  EXPECT_FALSE(p["bridged"].get<bool>());
+  EXPECT_EQ(apart["overall"]["parts"]["longest_bridged_run"].get<int>(), 0);
+
+  // Join the copies (the two largest components): one triangle with two corners on the first and
+  // one on the second.
+  int components = 0;
+  const std::vector<int> part = TriangleComponents(gt, &components);
+  ASSERT_GE(components, 2);
+  std::vector<int> size(components, 0), first(components, -1);
+  for (size_t t = 0; t < part.size(); ++t) {
+    if (first[part[t]] < 0) first[part[t]] = static_cast<int>(t);
+    ++size[part[t]];
+  }
+  std::vector<int> order(components);
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](int a, int b) { return size[a] > size[b]; });
+  const Eigen::Vector3i ta = gt.triangles[first[order[0]]], tb = gt.triangles[first[order[1]]];
+  TriangleMesh joined = gt;
+  joined.triangles.push_back(Eigen::Vector3i(ta[0], ta[1], tb[0]));
+  const nlohmann::json bridged = eval(joined, "bridged");
+  EXPECT_TRUE(bridged["frames"][0]["parts"]["bridged"].get<bool>());
+  EXPECT_EQ(bridged["overall"]["parts"]["longest_bridged_run"].get<int>(), 1);
+  EXPECT_EQ(bridged["overall"]["parts"]["bridged"], nlohmann::json::array({0}));
 }
 
 // Issue #7's quality target on the pipeline's own output: the per-triangle atlas, rendered from

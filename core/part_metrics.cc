@@ -5,11 +5,28 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <thread>
 
 #include "core/mesh_distance.h"
 
 namespace holocap {
 namespace {
+
+// Runs body(i) for i in [0, n), split over up to hardware_concurrency threads.
+template <typename Body>
+void ParallelFor(size_t n, const Body& body) {
+  const size_t threads = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 16);
+  const size_t chunk = (n + threads - 1) / threads;
+  std::vector<std::thread> pool;
+  for (size_t t = 0; t < threads; ++t) {
+    const size_t begin = t * chunk, end = std::min(n, begin + chunk);
+    if (begin >= end) break;
+    pool.emplace_back([&body, begin, end] {
+      for (size_t i = begin; i < end; ++i) body(i);
+    });
+  }
+  for (std::thread& th : pool) th.join();
+}
 
 int Find(std::vector<int>& parent, int v) {
   while (parent[v] != v) {
@@ -98,40 +115,51 @@ Result<PartSeparation> MeasurePartSeparation(const TriangleMesh& output, const T
     part_surface.push_back(std::move(d));
   }
 
-  result.gap_m = std::numeric_limits<double>::infinity();
+  // The gap, from the GT samples (each to the nearest other part).
+  std::vector<double> other_distance(samples.size(), std::numeric_limits<double>::infinity());
   for (size_t i = 0; i < samples.size(); ++i) {
     const int t = sample_triangles[i];
-    if (t < 0 || static_cast<size_t>(t) >= ground_truth.triangles.size()) continue;
-    const int p = part_of[tri_component[t]];
-    result.sample_part[i] = p;
-    if (p < 0) continue;
-    double other = std::numeric_limits<double>::infinity();
+    if (t >= 0 && static_cast<size_t>(t) < ground_truth.triangles.size()) result.sample_part[i] = part_of[tri_component[t]];
+  }
+  ParallelFor(samples.size(), [&](size_t i) {
+    const int p = result.sample_part[i];
+    if (p < 0) return;
     for (int q = 0; q < result.parts; ++q)
-      if (q != p) other = std::min(other, part_surface[q].Distance(samples[i]));
-    result.gap_m = std::min(result.gap_m, other);
-  }
-  for (size_t t = 0; t < ground_truth.triangles.size(); ++t) {
-    const int p = part_of[tri_component[t]];
-    if (p < 0) continue;
-    const Eigen::Vector3i& f = ground_truth.triangles[t];
-    const Eigen::Vector3d centroid =
-        (ground_truth.vertices[f[0]] + ground_truth.vertices[f[1]] + ground_truth.vertices[f[2]]).cast<double>() / 3.0;
-    for (int q = 0; q < result.parts && !result.contact_triangles[t]; ++q)
-      if (q != p && part_surface[q].Distance(centroid) <= options.contact_radius_m) result.contact_triangles[t] = true;
-  }
+      if (q != p) other_distance[i] = std::min(other_distance[i], part_surface[q].Distance(samples[i]));
+  });
+  result.gap_m = std::numeric_limits<double>::infinity();
+  for (double d : other_distance) result.gap_m = std::min(result.gap_m, d);
   if (!std::isfinite(result.gap_m)) result.gap_m = 0;
+  // The contact region; none while the parts are further apart than its radius.
+  if (result.gap_m <= options.contact_radius_m) {
+    std::vector<char> contact(ground_truth.triangles.size(), 0);
+    ParallelFor(ground_truth.triangles.size(), [&](size_t t) {
+      const int p = part_of[tri_component[t]];
+      if (p < 0) return;
+      const Eigen::Vector3i& f = ground_truth.triangles[t];
+      const Eigen::Vector3d centroid =
+          (ground_truth.vertices[f[0]] + ground_truth.vertices[f[1]] + ground_truth.vertices[f[2]]).cast<double>() / 3.0;
+      for (int q = 0; q < result.parts && !contact[t]; ++q)
+        if (q != p && part_surface[q].Distance(centroid) <= options.contact_radius_m) contact[t] = 1;
+    });
+    for (size_t t = 0; t < contact.size(); ++t) result.contact_triangles[t] = contact[t] != 0;
+  }
   result.separated = result.gap_m > options.separated_gap_m;
   if (!result.separated) return result;
 
   // Output components and, per component and part, the vertices within near_m of that part.
   int out_components = 0;
   const std::vector<int> vc = VertexComponents(output, &out_components);
-  std::vector<int> near(static_cast<size_t>(out_components) * result.parts, 0);
-  for (size_t v = 0; v < output.vertices.size(); ++v) {
+  std::vector<uint32_t> near_mask(output.vertices.size(), 0);  // bit p: within near_m of part p (≤ 32 parts tested)
+  ParallelFor(output.vertices.size(), [&](size_t v) {
     const Eigen::Vector3d x = output.vertices[v].cast<double>();
-    for (int p = 0; p < result.parts; ++p)
-      if (part_surface[p].Distance(x) <= options.near_m) ++near[static_cast<size_t>(vc[v]) * result.parts + p];
-  }
+    for (int p = 0; p < std::min(result.parts, 32); ++p)
+      if (part_surface[p].Distance(x) <= options.near_m) near_mask[v] |= 1u << p;
+  });
+  std::vector<int> near(static_cast<size_t>(out_components) * result.parts, 0);
+  for (size_t v = 0; v < output.vertices.size(); ++v)
+    for (int p = 0; p < std::min(result.parts, 32); ++p)
+      if (near_mask[v] & (1u << p)) ++near[static_cast<size_t>(vc[v]) * result.parts + p];
   for (int c = 0; c < out_components; ++c)
     for (int p = 0; p < result.parts; ++p)
       for (int q = p + 1; q < result.parts; ++q) {

@@ -12,6 +12,7 @@
 #include "solver/device_graph.h"
 #include "solver/device_warp_field.h"
 #include "solver/heat_skinning.h"
+#include "solver/non_rigid_solver.h"
 #include "solver/warp_mesh.h"
 
 namespace holocap::server {
@@ -47,6 +48,7 @@ struct Pipeline::NonRigidState {
   fusion::DeformationGraph graph;         // on every key-mesh vertex
   fusion::DeformationGraph solver_graph;  // the same nodes, skinning of the solver's vertex subset
   std::vector<Eigen::Vector3f> solver_vertices, solver_normals;
+  std::unique_ptr<solver::NonRigidSolver> nonrigid_solver;  // of this key's solver surface, reused per frame
   solver::DeviceGraph device_graph;
   solver::DeviceWarpField device_warp;
   cl::Buffer<cl::Float4> key_vertices, key_normals, warped_vertices, warped_normals;
@@ -272,6 +274,7 @@ Status Pipeline::SetKeyFromMesh(TriangleMesh key_mesh, FrameReport* report) {
     }
   }
   // The solver's vertex subset.
+  st.nonrigid_solver.reset();  // built by the first TrackNonRigid on this key
   st.solver_graph = st.graph;
   st.solver_graph.vertex_nodes.clear();
   st.solver_graph.vertex_weights.clear();
@@ -366,7 +369,8 @@ Result<FrameReport> Pipeline::TrackAndFuse(const capture::FrameSet& frame_set, d
   // Track key → data.
   fusion::WarpField warp = st.warp;
   HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(registry_, st.solver_vertices, st.solver_normals, st.solver_graph,
-                                                views_, st.source.get(), o.matching, &warp, &r.matching));
+                                                views_, st.source.get(), o.matching, &warp, &r.matching,
+                                                &st.nonrigid_solver));
   HOLOCAP_RETURN_IF_ERROR(timer.Mark("track"));
   std::string failure = r.matching.failure;
 

@@ -247,7 +247,8 @@ Correspondences ReverseBackwardMatchesToPlane(const NonRigidProblem& problem, co
 Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vector3f> key_vertices,
                      std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
                      const fusion::DeviceViews& views, const CorrespondenceSource* source,
-                     const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report) {
+                     const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report,
+                     std::unique_ptr<NonRigidSolver>* solver_cache) {
   const auto t0 = std::chrono::steady_clock::now();
   HOLOCAP_RETURN_IF_ERROR(options.Validate());
   if (report == nullptr) return InvalidArgumentError("TrackNonRigid: report must not be null");
@@ -276,7 +277,11 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   // Every pass below solves on one NonRigidSolver: the key surface, skinning, graph and block
   // structure are built and uploaded once per call instead of once per pass (4 times per frame
   // with the default schedule).
-  std::unique_ptr<NonRigidSolver> solver;
+  std::unique_ptr<NonRigidSolver> local_solver;
+  std::unique_ptr<NonRigidSolver>& solver = solver_cache != nullptr ? *solver_cache : local_solver;
+  if (solver != nullptr && (solver->problem().vertices.size() != key_vertices.size() ||
+                            solver->graph().num_nodes() != graph.num_nodes()))
+    solver.reset();  // made for another key surface
   auto align = [&](const Correspondences& pairs, const NonRigidOptions& o, fusion::WarpField* w,
                    SolveReport* r) -> Status {
     const auto ts = std::chrono::steady_clock::now();

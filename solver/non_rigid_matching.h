@@ -46,6 +46,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -61,6 +62,8 @@
 #include "solver/non_rigid_problem.h"
 
 namespace holocap::solver {
+
+class NonRigidSolver;
 
 // LM iterations per pass; M2F's 3 forward + 2 backward + 2 final [paper]. 0 skips a pass (the
 // final pass then returns the forward result).
@@ -158,9 +161,15 @@ Correspondences ReverseBackwardMatchesToPlane(const NonRigidProblem& problem, co
 
 // Steps 0–5. `source` may be null (no pairs). Errors (Status) as AlignNonRigid's, plus
 // kInvalidArgument for options; failed tracking is report->failure, not an error.
+// `solver_cache` (optional) keeps the NonRigidSolver of this key surface and graph across calls:
+// null inside, one is created there and kept; otherwise it is reused, so a tracker calling once per
+// frame builds and uploads the key's block structure once per key instead of once per frame. The
+// caller resets it when the key surface or graph changes (one whose vertex or node count differs
+// is replaced here).
 [[nodiscard]] Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vector3f> key_vertices,
                                    std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
                                    const fusion::DeviceViews& views, const CorrespondenceSource* source,
-                                   const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report);
+                                   const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report,
+                                   std::unique_ptr<NonRigidSolver>* solver_cache = nullptr);
 
 }  // namespace holocap::solver

@@ -2,7 +2,8 @@
 // meshes (`holocap reconstruct`'s OUT/manifest.json, docs/formats.md) to WebSocket clients at
 // the given fps, and serves the browser viewer (web/), GET /status and GET /metrics
 // (server/gateway/stream_server.h, docs/stream-protocol.md). Without --meshes it streams a small
-// built-in animated sample. Each mesh is Draco-encoded once at start. SIGINT and SIGTERM close
+// built-in animated sample. Each mesh is Draco-encoded once at start (with --encode-live, as it is
+// published instead, and start-up only reads them). SIGINT and SIGTERM close
 // every client with 1001 and exit 0. With --config FILE it runs the multi-process server instead
 // (`holocap supervise`, server/process/supervisor.h), --port and --token overriding the config.
 // --texture-sample streams the built-in sample textured: corner UVs into a per-triangle atlas of
@@ -138,12 +139,13 @@ class ServeCommand final : public Command {
     const DracoOptions draco{.position_bits = position_bits_, .speed = draco_speed_};
     Result<MeshPlaylist> list = LoadMeshPlaylist(meshes_, draco, encode_live_);
     if (!list.ok()) return list.status();
-    std::vector<DracoMesh> encoded = std::move(list->meshes);
+    const size_t count = list->size();
+    std::vector<DracoMesh> encoded = std::move(list->meshes);  // empty with --encode-live
     encode_seconds_ = std::move(list->encode_seconds);
-    std::vector<std::string> textures(encoded.size());  // atlas JPEGs; empty: vertex colour
+    std::vector<std::string> textures(count);  // atlas JPEGs; empty: vertex colour
     if (texture_sample_) {
-      for (size_t f = 0; f < encoded.size(); ++f) {
-        TriangleMesh mesh = SampleMesh(static_cast<int>(f), static_cast<int>(encoded.size()));
+      for (size_t f = 0; f < count; ++f) {
+        TriangleMesh mesh = SampleMesh(static_cast<int>(f), static_cast<int>(count));
         AtlasFromVertexColours(&mesh);
         HOLOCAP_ASSIGN_OR_RETURN(encoded[f], EncodeDracoMesh(mesh, draco));
         Result<std::string> jpeg = EncodeAtlasJpeg(mesh.texture, texture_quality_);
@@ -179,7 +181,7 @@ class ServeCommand final : public Command {
       for (double seconds : encode_seconds_) server->RecordEncodeSeconds(seconds);  // measured at load
 
     const std::string host = bind_ == "0.0.0.0" ? "127.0.0.1" : bind_;
-    std::printf("holocap serve: %zu meshes at %.3g fps%s; listening on http://%s:%u/\n", encoded.size(), fps,
+    std::printf("holocap serve: %zu meshes at %.3g fps%s; listening on http://%s:%u/\n", count, fps,
                 loop ? " in a loop" : "", host.c_str(), server->port());
     std::printf("holocap serve: viewer http://%s:%u/%s  stream ws://%s:%u/stream  status /status  metrics /metrics\n",
                 host.c_str(), server->port(), printed_token ? ("#token=" + options.token).c_str() : "", host.c_str(),
@@ -216,12 +218,12 @@ class ServeCommand final : public Command {
       next += period;
       if (now - next > 10 * period) next = now + period;  // fell far behind (suspended): do not burst
       if (max_frames_ > 0 && published >= max_frames_) break;
-      if (++index == encoded.size()) {
+      if (++index == count) {
         index = 0;
         if (!loop) {
           if (max_frames_ > 0) break;  // --frames without --loop: stop after the last mesh
           done = true;
-          std::printf("holocap serve: all %zu meshes sent; serving until SIGINT/SIGTERM\n", encoded.size());
+          std::printf("holocap serve: all %zu meshes sent; serving until SIGINT/SIGTERM\n", count);
           std::fflush(stdout);
         }
       }

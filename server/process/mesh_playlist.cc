@@ -44,13 +44,16 @@ TriangleMesh SampleMesh(int f, int count) {
 
 Result<MeshPlaylist> LoadMeshPlaylist(const std::string& meshes, const DracoOptions& draco, bool keep_sources) {
   MeshPlaylist list;
-  auto encode = [&](const TriangleMesh& mesh, const std::string& what) -> Status {
+  auto encode = [&](TriangleMesh mesh, const std::string& what) -> Status {
+    if (keep_sources) {  // the producer encodes as it publishes
+      list.sources.push_back(std::move(mesh));
+      return OkStatus();
+    }
     const auto t0 = std::chrono::steady_clock::now();
     Result<DracoMesh> drc = EncodeDracoMesh(mesh, draco);
     if (!drc.ok()) return drc.status().WithContext(what);
     list.encode_seconds.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     list.meshes.push_back(std::move(drc).value());
-    if (keep_sources) list.sources.push_back(mesh);
     return OkStatus();
   };
   if (meshes.empty()) {
@@ -73,9 +76,9 @@ Result<MeshPlaylist> LoadMeshPlaylist(const std::string& meshes, const DracoOpti
     const std::string file = (dir / f.file).string();
     Result<TriangleMesh> mesh = ReadPly(file);
     if (!mesh.ok()) return mesh.status().WithContext(fmt::format("--meshes: frame {}", f.frame));
-    HOLOCAP_RETURN_IF_ERROR(encode(*mesh, fmt::format("--meshes: frame {} ({})", f.frame, file)));
+    HOLOCAP_RETURN_IF_ERROR(encode(std::move(*mesh), fmt::format("--meshes: frame {} ({})", f.frame, file)));
   }
-  spdlog::info("encoded {} meshes from {}", list.meshes.size(), manifest_path.string());
+  spdlog::info("{} {} meshes from {}", keep_sources ? "loaded" : "encoded", list.size(), manifest_path.string());
   return list;
 }
 

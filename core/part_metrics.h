@@ -35,7 +35,7 @@ struct PartSeparation {
   bool separated = false;        // gap_m > separated_gap_m
   bool bridged = false;          // separated, and an output component is near two parts
   int bridge_vertices = 0;       // in the bridging component: the smaller of its two near-vertex counts
-  std::vector<int> sample_part;         // per GT sample: its part (−1: a component below the area fraction)
+  std::vector<int> sample_part;         // per GT sample: its part (−1: below the area fraction, or < 2 parts)
   std::vector<bool> contact_triangles;  // per GT triangle: its centroid within contact_radius_m of another part
 };
 

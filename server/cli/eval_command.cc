@@ -22,9 +22,9 @@
 #include "capture/sequence.h"
 #include "capture/simulator/surface_visibility.h"
 #include "core/mesh_manifest.h"
+#include "core/part_metrics.h"
 #include "core/ply_io.h"
 #include "core/surface_metrics.h"
-#include "core/part_metrics.h"
 #include "core/winding_number.h"
 #include "core/trajectory.h"
 #include "server/cli/command.h"
@@ -263,6 +263,8 @@ class EvalCommand final : public Command {
 
   Status Run(const GlobalOptions& /*global*/) override {
     HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<capture::SequenceReader> reader, capture::SequenceReader::Open(sequence_));
+    if (!color_images_.empty() && !color_)
+      return InvalidArgumentError("--color-images writes what --color scores: add --color");
     json out = {{"format", "holocap-eval"}, {"version", 1}, {"sequence", sequence_}};
     std::string table;
     if (!meshes_.empty()) {

@@ -170,6 +170,12 @@ TEST(ReconstructTest, EvalScoresCompletenessOnTheOuterSurface) {
   const double f = b["fraction_of_surface"].get<double>();
   EXPECT_NEAR(b["with_buried_within_5mm"].get<double>(),
               (1 - f) * c["within_5mm"].get<double>() + f * b["within_5mm"].get<double>(), 1e-3);
+  // --color-images without --color: a clear error, not a silent no-op.
+  EXPECT_NE(Holocap("-q eval --sequence " + seq.string() + " --meshes " + (dir / "out").string() + " --color-images " +
+                        (dir / "img").string(),
+                    &err),
+            0);
+  EXPECT_THAT(err, HasSubstr("add --color"));
 }
 
 // eval's parts block on the simulator's contact take (two armadillos, apart at frame 0): the GT

@@ -16,6 +16,7 @@ holocap_add_test(server scan_test.cc reconstruct_test.cc ${SERVER_GATEWAY_TEST_S
          ShmRingTest.WaitForNewer* SupervisorTest.SendsReady* SupervisorTest.ServeWithConfig*
          SupervisorTest.KillNine* SupervisorTest.HungChild* CaptureWorkerTest.*
   HEAVY ReconstructTest.TexturedOutputBeatsVertexColourOnHeldOutViews ReconstructTest.ReconstructsASimulatedTakeAccurately
+        ReconstructTest.EvalReportsBridgedPartsOfAContactTake
         ScanTest.RecoversTrajectoryAndSurfaceOfARigidlyMovedSubject
         SupervisorTest.ReconstructWorkerStreamsPipelineMeshesOfASequence)
 add_dependencies(server_test holocap)

@@ -5,28 +5,12 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
-#include <thread>
 
 #include "core/mesh_distance.h"
+#include "core/parallel_for.h"
 
 namespace holocap {
 namespace {
-
-// Runs body(i) for i in [0, n), split over up to hardware_concurrency threads.
-template <typename Body>
-void ParallelFor(size_t n, const Body& body) {
-  const size_t threads = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 16);
-  const size_t chunk = (n + threads - 1) / threads;
-  std::vector<std::thread> pool;
-  for (size_t t = 0; t < threads; ++t) {
-    const size_t begin = t * chunk, end = std::min(n, begin + chunk);
-    if (begin >= end) break;
-    pool.emplace_back([&body, begin, end] {
-      for (size_t i = begin; i < end; ++i) body(i);
-    });
-  }
-  for (std::thread& th : pool) th.join();
-}
 
 int Find(std::vector<int>& parent, int v) {
   while (parent[v] != v) {

@@ -5,10 +5,10 @@
 
 #include <algorithm>
 #include <cmath>
-#include <thread>
 
 #include "core/mesh_distance.h"
 #include "core/mesh_sampling.h"
+#include "core/parallel_for.h"
 
 namespace holocap {
 namespace {
@@ -19,21 +19,11 @@ std::vector<double> DistancesTo(const MeshDistance& surface, const std::vector<E
                                 std::vector<int>* triangles = nullptr) {
   std::vector<double> out(points.size());
   if (triangles) triangles->assign(points.size(), -1);
-  const size_t threads = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 16);
-  const size_t chunk = (points.size() + threads - 1) / threads;
-  std::vector<std::thread> pool;
-  for (size_t t = 0; t < threads; ++t) {
-    const size_t begin = t * chunk, end = std::min(points.size(), begin + chunk);
-    if (begin >= end) break;
-    pool.emplace_back([&, begin, end] {
-      for (size_t i = begin; i < end; ++i) {
-        const MeshDistance::Closest c = surface.Query(points[i]);
-        out[i] = c.distance;
-        if (triangles) (*triangles)[i] = c.triangle;
-      }
-    });
-  }
-  for (std::thread& th : pool) th.join();
+  ParallelFor(points.size(), [&](size_t i) {
+    const MeshDistance::Closest c = surface.Query(points[i]);
+    out[i] = c.distance;
+    if (triangles) (*triangles)[i] = c.triangle;
+  });
   return out;
 }
 

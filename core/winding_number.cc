@@ -4,7 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
-#include <thread>
+
+#include "core/parallel_for.h"
 
 namespace holocap {
 namespace {
@@ -109,26 +110,16 @@ std::vector<bool> SurfaceBuried(const TriangleMesh& mesh, const std::vector<Eige
   if (points.size() != triangles.size() || mesh.triangles.empty()) return buried;
   const WindingNumber winding(mesh);
   std::vector<char> out(points.size(), 0);  // vector<bool> is not safe to write from several threads
-  const size_t threads = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 16);
-  const size_t chunk = (points.size() + threads - 1) / threads;
-  std::vector<std::thread> pool;
-  for (size_t th = 0; th < threads; ++th) {
-    const size_t begin = th * chunk, end = std::min(points.size(), begin + chunk);
-    if (begin >= end) break;
-    pool.emplace_back([&, begin, end] {
-      for (size_t i = begin; i < end; ++i) {
-        const int t = triangles[i];
-        if (t < 0 || static_cast<size_t>(t) >= mesh.triangles.size()) continue;
-        const Eigen::Vector3i& tri = mesh.triangles[t];
-        const Eigen::Vector3d a = mesh.vertices[tri[0]].cast<double>(), b = mesh.vertices[tri[1]].cast<double>(),
-                              c = mesh.vertices[tri[2]].cast<double>();
-        const Eigen::Vector3d n = (b - a).cross(c - a);
-        if (!(n.norm() > 0)) continue;
-        out[i] = winding.At(points[i] + offset_m * n.normalized()) > 0.5;
-      }
-    });
-  }
-  for (std::thread& th : pool) th.join();
+  ParallelFor(points.size(), [&](size_t i) {
+    const int t = triangles[i];
+    if (t < 0 || static_cast<size_t>(t) >= mesh.triangles.size()) return;
+    const Eigen::Vector3i& tri = mesh.triangles[t];
+    const Eigen::Vector3d a = mesh.vertices[tri[0]].cast<double>(), b = mesh.vertices[tri[1]].cast<double>(),
+                          c = mesh.vertices[tri[2]].cast<double>();
+    const Eigen::Vector3d n = (b - a).cross(c - a);
+    if (!(n.norm() > 0)) return;
+    out[i] = winding.At(points[i] + offset_m * n.normalized()) > 0.5;
+  });
   for (size_t i = 0; i < points.size(); ++i) buried[i] = out[i] != 0;
   return buried;
 }

@@ -10,15 +10,8 @@ namespace holocap {
 namespace {
 
 using testing::MakeIcosphere;
+using testing::MeshUnion;
 using testing::OffsetAlongNormals;
-
-TriangleMesh Union(const TriangleMesh& a, const TriangleMesh& b) {
-  TriangleMesh m = a;
-  const int offset = static_cast<int>(a.vertices.size());
-  m.vertices.insert(m.vertices.end(), b.vertices.begin(), b.vertices.end());
-  for (const Eigen::Vector3i& t : b.triangles) m.triangles.push_back(t + Eigen::Vector3i::Constant(offset));
-  return m;
-}
 
 // The vertex of `m` in [first, last) closest to p.
 int ClosestVertex(const TriangleMesh& m, int first, int last, const Eigen::Vector3f& p) {
@@ -33,9 +26,9 @@ int ClosestVertex(const TriangleMesh& m, int first, int last, const Eigen::Vecto
 TEST(PartMetricsTest, SeparatedSpheresAreBridgedOnlyWhenOneComponentSpansThem) {
   const double r = 0.1;
   const TriangleMesh a = MakeIcosphere(r, 4), b = MakeIcosphere(r, 4, Eigen::Vector3d(0.25, 0, 0));
-  const TriangleMesh gt = Union(a, b);
+  const TriangleMesh gt = MeshUnion(a, b);
   ASSERT_OK_AND_ASSIGN(MeshSamples s, SampleMeshSurface(gt, {.num_samples = 20000, .seed = 2}));
-  TriangleMesh apart = Union(OffsetAlongNormals(a, 0.001), OffsetAlongNormals(b, 0.001));
+  TriangleMesh apart = MeshUnion(OffsetAlongNormals(a, 0.001), OffsetAlongNormals(b, 0.001));
   ASSERT_OK_AND_ASSIGN(PartSeparation sep,
                        MeasurePartSeparation(apart, gt, s.points, s.triangles, {.contact_radius_m = 0.08}));
   EXPECT_EQ(sep.parts, 2);
@@ -66,7 +59,7 @@ TEST(PartMetricsTest, SeparatedSpheresAreBridgedOnlyWhenOneComponentSpansThem) {
 
 // Overlapping parts are in contact, not separated; one part is no separation at all.
 TEST(PartMetricsTest, TouchingPartsAreNotSeparatedAndOnePartIsNone) {
-  const TriangleMesh gt = Union(MakeIcosphere(0.1, 3), MakeIcosphere(0.1, 3, Eigen::Vector3d(0.195, 0, 0)));
+  const TriangleMesh gt = MeshUnion(MakeIcosphere(0.1, 3), MakeIcosphere(0.1, 3, Eigen::Vector3d(0.195, 0, 0)));
   ASSERT_OK_AND_ASSIGN(MeshSamples s, SampleMeshSurface(gt, {.num_samples = 5000, .seed = 3}));
   ASSERT_OK_AND_ASSIGN(PartSeparation touching, MeasurePartSeparation(gt, gt, s.points, s.triangles));
   EXPECT_EQ(touching.parts, 2);

@@ -68,4 +68,13 @@ inline TriangleMesh OffsetAlongNormals(const TriangleMesh& mesh, double offset_m
   return out;
 }
 
+// Two meshes as one soup: b's vertices after a's, its indices shifted (no vertex shared).
+inline TriangleMesh MeshUnion(const TriangleMesh& a, const TriangleMesh& b) {
+  TriangleMesh m = a;
+  const int offset = static_cast<int>(a.vertices.size());
+  m.vertices.insert(m.vertices.end(), b.vertices.begin(), b.vertices.end());
+  for (const Eigen::Vector3i& t : b.triangles) m.triangles.push_back(t + Eigen::Vector3i::Constant(offset));
+  return m;
+}
+
 }  // namespace holocap::testing

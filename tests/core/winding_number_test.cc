@@ -12,15 +12,7 @@ namespace holocap {
 namespace {
 
 using testing::MakeIcosphere;
-
-// Two closed meshes as one soup (the second's indices shifted).
-TriangleMesh Union(const TriangleMesh& a, const TriangleMesh& b) {
-  TriangleMesh m = a;
-  const int offset = static_cast<int>(a.vertices.size());
-  m.vertices.insert(m.vertices.end(), b.vertices.begin(), b.vertices.end());
-  for (const Eigen::Vector3i& t : b.triangles) m.triangles.push_back(t + Eigen::Vector3i::Constant(offset));
-  return m;
-}
+using testing::MeshUnion;
 
 // Inside a closed sphere the winding number is 1, outside 0; the tree's far-field sum agrees with
 // the exact per-triangle sum.
@@ -59,7 +51,7 @@ TEST(WindingNumberTest, SurfaceBuriedFindsTheCapInsideTheOtherSphere) {
   const double radius = 0.1, offset = 0.001;
   const Eigen::Vector3d ca(0, 0, 0), cb(0.15, 0, 0);
   const TriangleMesh a = MakeIcosphere(radius, 5, ca);
-  const TriangleMesh both = Union(a, MakeIcosphere(radius, 5, cb));
+  const TriangleMesh both = MeshUnion(a, MakeIcosphere(radius, 5, cb));
   Result<MeshSamples> s = SampleMeshSurface(both, {.num_samples = 20000, .seed = 3});
   ASSERT_TRUE(s.ok()) << s.status().ToString();
   const std::vector<bool> buried = SurfaceBuried(both, s->points, s->triangles, offset);
@@ -83,7 +75,7 @@ TEST(WindingNumberTest, SurfaceBuriedFindsTheCapInsideTheOtherSphere) {
   EXPECT_NEAR(double(count) / buried.size(), expected, 0.01);
 
   // 20 mm apart: air between them, nothing buried.
-  const TriangleMesh apart = Union(MakeIcosphere(radius, 4, ca), MakeIcosphere(radius, 4, Eigen::Vector3d(0.22, 0, 0)));
+  const TriangleMesh apart = MeshUnion(MakeIcosphere(radius, 4, ca), MakeIcosphere(radius, 4, Eigen::Vector3d(0.22, 0, 0)));
   Result<MeshSamples> t = SampleMeshSurface(apart, {.num_samples = 5000, .seed = 4});
   ASSERT_TRUE(t.ok());
   const std::vector<bool> none = SurfaceBuried(apart, t->points, t->triangles, offset);

@@ -412,11 +412,14 @@ class EvalCommand final : public Command {
                                  {"longest_bridged_run", parts.longest_run},
                                  {"bridged", parts.bridged_frames},
                                  {"contact_region", MetricsJson(c)}};
-        table += fmt::format("parts: {} frames with a GT of several parts, {} of them separated (gap > 10 mm); an output "
-                             "component bridged them in {} (longest run {} frames); contact region (GT within 50 mm "
-                             "of another part): accuracy mean {:.3f} mm, p95 {:.3f} mm, completeness {:.2f}% within 5 mm\n",
-                             parts.frames, parts.separated, parts.bridged, parts.longest_run, c.accuracy_mean_mm,
-                             c.accuracy_p95_mm, 100 * c.completeness_5mm);
+        // The table line only for takes whose parts come apart (a skinned subject's touching
+        // components, e.g. CesiumMan's, are never separated: the JSON still has them).
+        if (parts.separated > 0)
+          table += fmt::format("parts: {} frames with a GT of several parts, {} of them separated (gap > 10 mm); an output "
+                               "component bridged them in {} (longest run {} frames); contact region (GT within 50 mm "
+                               "of another part): accuracy mean {:.3f} mm, p95 {:.3f} mm, completeness {:.2f}% within 5 mm\n",
+                               parts.frames, parts.separated, parts.bridged, parts.longest_run, c.accuracy_mean_mm,
+                               c.accuracy_p95_mm, 100 * c.completeness_5mm);
       }
       {
         const SurfaceMetrics b = SummarizeSurfaceDistances(pooled_buried), a = SummarizeSurfaceDistances(pooled_all);

@@ -119,6 +119,23 @@ TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {
   EXPECT_GT(md.completeness_5mm, mp.completeness_5mm - 0.005);
 }
 
+// `mesh` as frame 0 of an output folder OUT = dir/name (mesh/000000.ply + manifest.json), scored
+// by `holocap eval` against `seq` with `samples` samples; the eval JSON.
+nlohmann::json EvalOneMesh(const fs::path& seq, const TriangleMesh& mesh, const fs::path& dir, const std::string& name,
+                           int samples) {
+  fs::create_directories(dir / name / "mesh");
+  EXPECT_OK(WritePly(mesh, (dir / name / "mesh/000000.ply").string()));
+  EXPECT_OK(WriteMeshManifest({.fps = 30, .frames = {{.frame = 0, .file = "mesh/000000.ply"}}},
+                              (dir / name / "manifest.json").string()));
+  std::string err;
+  EXPECT_EQ(Holocap("-q eval --sequence " + seq.string() + " --meshes " + (dir / name).string() + " --samples " +
+                        std::to_string(samples) + " --json " + (dir / (name + ".json")).string(),
+                    &err),
+            0)
+      << err;
+  return ReadJson(dir / (name + ".json"));
+}
+
 // eval scores completeness on the GT's outer surface. CesiumMan's skinned arms pass into its torso:
 // that part of the GT surface lies inside the subject's own solid, where no camera sees and no
 // reconstruction has surface. An output that is the GT without it is complete on the outer surface;
@@ -145,17 +162,8 @@ TEST(ReconstructTest, EvalScoresCompletenessOnTheOuterSurface) {
     if (!buried[t]) outer.triangles.push_back(gt.triangles[t]);
   const size_t dropped = gt.triangles.size() - outer.triangles.size();
   ASSERT_GT(dropped, 0u);
-  fs::create_directories(dir / "out/mesh");
-  ASSERT_OK(WritePly(outer, (dir / "out/mesh/000000.ply").string()));
-  ASSERT_OK(WriteMeshManifest({.fps = 30, .frames = {{.frame = 0, .file = "mesh/000000.ply"}}},
-                              (dir / "out/manifest.json").string()));
+  const nlohmann::json c = EvalOneMesh(seq, outer, dir.path(), "out", 20000)["overall"]["completeness"];
   std::string err;
-  ASSERT_EQ(Holocap("eval --sequence " + seq.string() + " --meshes " + (dir / "out").string() +
-                        " --samples 20000 --json " + (dir / "eval.json").string(),
-                    &err),
-            0)
-      << err;
-  const nlohmann::json c = ReadJson(dir / "eval.json")["overall"]["completeness"];
   const nlohmann::json& b = c["buried"];
   std::printf("dropped %zu of %zu GT triangles; buried %.4f of the surface, outer completeness %.4f, with the buried "
               "part %.4f, buried within 5 mm %.4f\n",
@@ -188,20 +196,7 @@ TEST(ReconstructTest, EvalReportsBridgedPartsOfAContactTake) {
                     ":contact --frames 1 --noise off --floor off --out " + seq.string()),
             0);
   ASSERT_OK_AND_ASSIGN(TriangleMesh gt, ReadPly((seq / "groundtruth/mesh/000000.ply").string()));
-  auto eval = [&](const TriangleMesh& mesh, const std::string& name) {
-    fs::create_directories(dir / name / "mesh");
-    EXPECT_OK(WritePly(mesh, (dir / name / "mesh/000000.ply").string()));
-    EXPECT_OK(WriteMeshManifest({.fps = 30, .frames = {{.frame = 0, .file = "mesh/000000.ply"}}},
-                                (dir / name / "manifest.json").string()));
-    std::string err;
-    EXPECT_EQ(Holocap("-q eval --sequence " + seq.string() + " --meshes " + (dir / name).string() +
-                          " --samples 5000 --json " + (dir / (name + ".json")).string(),
-                      &err),
-              0)
-        << err;
-    return ReadJson(dir / (name + ".json"));
-  };
-  const nlohmann::json apart = eval(gt, "apart");
+  const nlohmann::json apart = EvalOneMesh(seq, gt, dir.path(), "apart", 5000);
   const nlohmann::json& p = apart["frames"][0]["parts"];
   std::printf("contact take, frame 0: %d parts, gap %.1f mm\n", p["count"].get<int>(), p["gap_mm"].get<double>());
   EXPECT_EQ(p["count"].get<int>(), 2);
@@ -226,7 +221,7 @@ TEST(ReconstructTest, EvalReportsBridgedPartsOfAContactTake) {
   const Eigen::Vector3i ta = gt.triangles[first[order[0]]], tb = gt.triangles[first[order[1]]];
   TriangleMesh joined = gt;
   joined.triangles.push_back(Eigen::Vector3i(ta[0], ta[1], tb[0]));
-  const nlohmann::json bridged = eval(joined, "bridged");
+  const nlohmann::json bridged = EvalOneMesh(seq, joined, dir.path(), "bridged", 5000);
   EXPECT_TRUE(bridged["frames"][0]["parts"]["bridged"].get<bool>());
   EXPECT_EQ(bridged["overall"]["parts"]["longest_bridged_run"].get<int>(), 1);
   EXPECT_EQ(bridged["overall"]["parts"]["bridged"], nlohmann::json::array({0}));

@@ -42,6 +42,10 @@ Status IntegrateOptions::Validate() const {
   if (!std::isfinite(distance_ref_m) || !(distance_ref_m > 0))
     return InvalidArgumentError(
         fmt::format("IntegrateOptions.distance_ref_m = {}: must be a positive distance (1.2 m in §10.4)", distance_ref_m));
+  if (allocation_stride < 1 || allocation_stride > 4)
+    return InvalidArgumentError(fmt::format(
+        "IntegrateOptions.allocation_stride = {}: must be 1 to 4 pixels (1 walks every pixel's band)",
+        allocation_stride));
   return OkStatus();
 }
 
@@ -83,6 +87,7 @@ Status VolumeIntegrator::Integrate(const DeviceViews& views, const IntegrateOpti
   const auto& q = context_.queue();
 
   // Step A: allocation and the visible list, every view.
+  const int stride = options.allocation_stride;
   for (const DeviceView& view : views.views) {
     const ViewLevel& l = view.levels[0];
     const auto wd = TransformRows(view.world_T_depth);
@@ -90,8 +95,9 @@ Status VolumeIntegrator::Integrate(const DeviceViews& views, const IntegrateOpti
                                     volume->params_buffer().get(), volume->hash_keys().get(),
                                     volume->hash_values().get(), volume->brick_coords().get(),
                                     volume->counters().get(), stamps_.get(), visible_.get(), frame_counters_.get(),
-                                    static_cast<cl_int>(frame_)));
-    HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(allocate_, ::cl::NullRange, ::cl::NDRange(l.width, l.height))));
+                                    static_cast<cl_int>(frame_), static_cast<cl_int>(stride)));
+    HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(
+        allocate_, ::cl::NullRange, ::cl::NDRange((l.width + stride - 1) / stride, (l.height + stride - 1) / stride))));
   }
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(compact_, visible_.get(), volume->hash_values().get(), volume->counters().get(),
                                   volume->params_buffer().get(), visible_slots_.get(), frame_counters_.get()));

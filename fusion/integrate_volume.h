@@ -8,9 +8,10 @@
 //   HOLOCAP_RETURN_IF_ERROR(integrator.Integrate(views, {}, &volume, &report));
 //   if (report.dropped_bricks > 0) { /* the pool is full: see TsdfVolume's policy */ }
 //
-// Per frame: Step A (allocate_bricks, one work-item per valid depth pixel and view) walks the
-// truncation band z ∈ [max(d − μ, 1 mm), d + μ] of the pixel's ray through the bricks (3-D DDA)
-// and inserts every brick it touches (64-bit compare-and-swap on the key, pool slot from an
+// Per frame: Step A (allocate_bricks, one work-item per sampled depth pixel and view: every
+// allocation_stride-th pixel in x and y, every second by default) walks the truncation band
+// z ∈ [max(d − μ, 1 mm), d + μ] of the pixel's ray through the bricks (3-D DDA) and inserts every
+// brick it touches (64-bit compare-and-swap on the key, pool slot from an
 // atomic counter), building a duplicate-free visible list with a per-hash-entry frame stamp.
 // compact_visible turns it into pool slots. The host then reads 8 counters once (the only host
 // round trip of the frame: it sizes Step B and fills the report). Step B (observation_weights per
@@ -22,6 +23,12 @@
 //   F4D's data-volume weight: θ between the pixel's normal and its viewing ray, 0.75 and 1.2 m);
 //   pixels without a valid normal do not update the band; tsdf and colour are running weighted
 //   averages, the weight capped at the volume's max_weight.
+// The stride: a brick is 8 voxels (40 mm) wide and a pixel's footprint is 2–8 mm at 1–4 m, so
+// neighbouring pixels' bands cross the same bricks; walking every second pixel costs a quarter of
+// the walk and leaves out bricks that only odd pixels' bands clip at a corner (about 11 % of the
+// bricks of an 8-view subject, none of its surface: MultiViewAccuracyTest.
+// StridedAllocationKeepsTheSurfaceOfEveryPixelsWalk). Open3D's VoxelBlockGrid samples every 4th
+// pixel at 4 points of the band. Stride 1 walks every pixel.
 // Only bricks touched by a band this frame are updated: bricks allocated earlier and now wholly in
 // free space are not carved (as in voxel hashing).
 #pragma once
@@ -38,6 +45,9 @@ struct IntegrateOptions {
   float free_space_weight = 0.5f;  // weight of a free-space (sdf > μ) observation, §10.4
   float incidence_ref = 0.75f;     // cos θ that gives incidence factor 1, §10.4
   float distance_ref_m = 1.2f;     // depth that gives distance factor 1, §10.4
+  // Step A walks the band of every `allocation_stride`-th pixel in x and y (1 to 4). See the
+  // header comment for what a stride of 2 gives up.
+  int allocation_stride = 2;
   // kInvalidArgument naming the field for a non-finite or out-of-range value.
   Status Validate() const;
 };

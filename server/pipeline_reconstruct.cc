@@ -101,13 +101,15 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
   if (root.Has("fusion")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode f, root.Child("fusion"));
     HOLOCAP_RETURN_IF_ERROR(
-        f.CheckKnownKeys({"voxel_m", "truncation_m", "max_weight", "color_max_weight", "max_bricks"}));
+        f.CheckKnownKeys({"voxel_m", "truncation_m", "max_weight", "color_max_weight", "max_bricks", "allocation_stride"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.volume.voxel_m, f.GetOr<float>("voxel_m", o.volume.voxel_m));
     HOLOCAP_ASSIGN_OR_RETURN(o.volume.truncation_m, f.GetOr<float>("truncation_m", 5 * o.volume.voxel_m));
     HOLOCAP_ASSIGN_OR_RETURN(o.volume.max_weight, f.GetOr<float>("max_weight", o.volume.max_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.volume.color_max_weight,
                              f.GetOr<float>("color_max_weight", o.volume.color_max_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.volume.max_bricks, f.GetOr<int>("max_bricks", o.volume.max_bricks));
+    HOLOCAP_ASSIGN_OR_RETURN(o.integrate.allocation_stride,
+                             f.GetOr<int>("allocation_stride", o.integrate.allocation_stride));
     o.warp.residual_mu_m = o.volume.truncation_m;
     o.warp.skin_extra_radius_m = o.volume.truncation_m;
   }

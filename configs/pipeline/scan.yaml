@@ -6,6 +6,7 @@ fusion:
   truncation_m: 0.025            # μ ≈ 5 voxels
   max_weight: 128                # running-average cap
   max_bricks: 32768              # brick pool: 32768 × 512 voxels × 12 B = 192 MiB
+  allocation_stride: 2           # bricks from the bands of every 2nd pixel in x and y (1: every pixel)
 views:
   bilateral: true                # 5×5 bilateral, σ_d 2 cm, σ_s 2 px (algorithm.md §2.1)
   use_masks: true

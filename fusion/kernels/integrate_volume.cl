@@ -60,16 +60,18 @@ static inline int touch_brick(__global long* keys, __global int* values, __globa
   return found;
 }
 
-// Step A, one work-item per pixel of one view. A valid depth d (metres) spans the band
-// z ∈ [max(d − μ, 1 mm), d + μ] along the pixel's ray; every brick that segment passes through is
-// touched, found by a 3-D DDA in brick units (Amanatides & Woo 1987).
+// Step A, one work-item per sampled pixel of one view: pixel (stride·i, stride·j) for work-item
+// (i, j), every pixel at stride 1. A valid depth d (metres) spans the band z ∈ [max(d − μ, 1 mm),
+// d + μ] along the pixel's ray; every brick that segment passes through is touched, found by a 3-D
+// DDA in brick units (Amanatides & Woo 1987).
 __kernel void allocate_bricks(__global const float* depth_m, __constant const CameraParams* cam,
                               const float4 wd0, const float4 wd1, const float4 wd2,  // world_T_depth
                               __constant const VolumeParams* vp, __global long* keys, __global int* values,
                               __global int* brick_coords, __global int* vol_counters, __global int* stamps,
-                              __global int* visible, __global int* frame_counters, const int frame) {
-  const int x = get_global_id(0);
-  const int y = get_global_id(1);
+                              __global int* visible, __global int* frame_counters, const int frame,
+                              const int stride) {
+  const int x = get_global_id(0) * stride;
+  const int y = get_global_id(1) * stride;
   if (x >= cam->width || y >= cam->height) return;
   const float d = depth_m[y * cam->width + x];
   if (!(d > 0.0f)) return;
@@ -182,10 +184,10 @@ __kernel void observation_weights(__global const float* depth_m, __global const 
 //   Colour (band only, when the view has colour and the pixel's alpha is 255): the first colour is
 //   taken as is, later ones blend as (c·W_c + c_obs·w)/(W_c + w) with W_c = min(W, color_max_weight)
 //   of the pre-update W, stored as 8 bits.
-__kernel void integrate_voxels(__global const int* visible_slots, __global const int* brick_coords,
-                               __global Voxel* voxels, __constant const VolumeParams* vp,
-                               __global const float2* obs, __global const uint* color, const int has_color,
-                               __constant const CameraParams* cam,
+__kernel void integrate_voxels(__global const int* restrict visible_slots, __global const int* restrict brick_coords,
+                               __global Voxel* restrict voxels, __constant const VolumeParams* restrict vp,
+                               __global const float2* restrict obs, __global const uint* restrict color,
+                               const int has_color, __constant const CameraParams* restrict cam,
                                const float4 dw0, const float4 dw1, const float4 dw2,  // depth_T_world
                                const float free_space_weight, const int num_rows) {
   const int gid = get_global_id(0);
@@ -208,10 +210,16 @@ __kernel void integrate_voxels(__global const int* visible_slots, __global const
   const float8 pz = pc0.z + lane * dx.z;
   const int8 front = isgreater(pz, (float8)(0.0f));
   const float8 inv_z = 1.0f / select((float8)(1.0f), pz, front);
-  const int8 ui = convert_int8_sat(floor(fx * px * inv_z + ccx + 0.5f));
-  const int8 vi = convert_int8_sat(floor(fy * py * inv_z + ccy + 0.5f));
-  const int8 inside = front & (ui >= 0) & (vi >= 0) & (ui < width) & (vi < height);
+  // Nearest pixel = floor(u + ½). The bounds are tested on the float (floor(a) ∈ [0, w) ⟺ a ∈ [0, w)
+  // for an integer w; NaN fails both), so truncation, which equals floor for a ≥ 0, rounds: no
+  // floor or saturation code per lane. Lanes outside the image are selected away below.
+  const float8 uf = fx * px * inv_z + (ccx + 0.5f);
+  const float8 vf = fy * py * inv_z + (ccy + 0.5f);
+  const int8 inside = front & isgreaterequal(uf, (float8)(0.0f)) & isless(uf, (float8)((float)width)) &
+                      isgreaterequal(vf, (float8)(0.0f)) & isless(vf, (float8)((float)height));
   if (!any(inside)) return;
+  const int8 ui = convert_int8(select((float8)(0.0f), uf, inside));
+  const int8 vi = convert_int8(select((float8)(0.0f), vf, inside));
   // Lane-wise gathers written out per component, so the lanes are assembled in registers.
   const int8 pix = select((int8)(0), vi * width + ui, inside);
   const float2 o0 = obs[pix.s0], o1 = obs[pix.s1], o2 = obs[pix.s2], o3 = obs[pix.s3];
@@ -219,7 +227,7 @@ __kernel void integrate_voxels(__global const int* visible_slots, __global const
   const float8 d = (float8)(o0.x, o1.x, o2.x, o3.x, o4.x, o5.x, o6.x, o7.x);
   const float8 sdf = d - pz;
   const int8 band = islessequal(sdf, (float8)(mu));
-  const float8 t = select((float8)(1.0f), sdf / mu, band);
+  const float8 t = select((float8)(1.0f), sdf * (1.0f / mu), band);
   const float8 w = select((float8)(free_space_weight), (float8)(o0.y, o1.y, o2.y, o3.y, o4.y, o5.y, o6.y, o7.y), band);
   const int8 active = inside & isgreater(d, (float8)(0.0f)) & isgreaterequal(sdf, (float8)(-mu)) &
                       isgreater(w, (float8)(0.0f));

@@ -96,6 +96,7 @@ struct Holocap {
         *registry, {.voxel_m = kVoxel, .truncation_m = kTrunc, .max_weight = 128, .max_bricks = kBlocks});
     HOLOCAP_CHECK_OK(v.status());
     volume = std::make_unique<fusion::TsdfVolume>(std::move(v).value());
+    HOLOCAP_CHECK_OK(registry->context().Finish());  // the pool's reset is the volume's creation, not integration
     auto in = fusion::VolumeIntegrator::Create(*registry, *volume);
     HOLOCAP_CHECK_OK(in.status());
     integrator = std::make_unique<fusion::VolumeIntegrator>(std::move(in).value());
@@ -165,6 +166,7 @@ void BM_HolocapExtractMesh(benchmark::State& state) {
   Holocap& h = HolocapFixture();
   h.NewVolume();
   for (int i = 0; i < kFrames; ++i) HOLOCAP_CHECK_OK(h.integrator->Integrate(h.views[i], {}, h.volume.get(), nullptr));
+  HOLOCAP_CHECK_OK(h.registry->context().Finish());  // the last view's voxel pass is not part of the first extraction
   size_t tris = 0;
   const double cpu0 = ProcessCpuMs();
   for (auto _ : state) {

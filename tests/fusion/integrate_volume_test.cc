@@ -107,20 +107,28 @@ class IntegrateVolumeTest : public ::testing::Test {
   std::unique_ptr<cl::ProgramRegistry> registry_;
 
   // Two frames of three views each, every voxel against the reference; `color_max_weight` as in
-  // TsdfVolumeOptions (the reference applies the same cap to the colour's old weight).
-  void MatchesReferenceOverTwoFrames(float color_max_weight);
+  // TsdfVolumeOptions (the reference applies the same cap to the colour's old weight), the brick
+  // set walked from every `stride`-th pixel (IntegrateOptions::allocation_stride).
+  void MatchesReferenceOverTwoFrames(float color_max_weight, int stride);
 };
 
-TEST_F(IntegrateVolumeTest, MatchesReferenceVoxelByVoxelOverTwoFrames) { MatchesReferenceOverTwoFrames(128.0f); }
+TEST_F(IntegrateVolumeTest, MatchesReferenceVoxelByVoxelOverTwoFrames) { MatchesReferenceOverTwoFrames(128.0f, 1); }
+
+// The default allocation walks every second pixel's band: the same bricks as the reference's walk
+// of those pixels, and the same voxels in them.
+TEST_F(IntegrateVolumeTest, StridedAllocationMatchesReferenceVoxelByVoxel) {
+  ASSERT_EQ(IntegrateOptions{}.allocation_stride, 2);
+  MatchesReferenceOverTwoFrames(128.0f, 2);
+}
 
 // A colour cap below the observations' weights: the colour follows the last views.
-TEST_F(IntegrateVolumeTest, CappedColourWeightMatchesReference) { MatchesReferenceOverTwoFrames(0.3f); }
+TEST_F(IntegrateVolumeTest, CappedColourWeightMatchesReference) { MatchesReferenceOverTwoFrames(0.3f, 1); }
 
-void IntegrateVolumeTest::MatchesReferenceOverTwoFrames(float color_max_weight) {
+void IntegrateVolumeTest::MatchesReferenceOverTwoFrames(float color_max_weight, int stride) {
   ASSERT_OK_AND_ASSIGN(TsdfVolume volume,
                        TsdfVolume::Create(*registry_, {.color_max_weight = color_max_weight, .max_bricks = 16384}));
   ASSERT_OK_AND_ASSIGN(VolumeIntegrator integrator, VolumeIntegrator::Create(*registry_, volume));
-  reference::ReferenceTsdf ref({.color_max_weight = color_max_weight});
+  reference::ReferenceTsdf ref({.color_max_weight = color_max_weight, .allocation_stride = stride});
   std::set<Eigen::Vector3i, reference::Vec3iLess> certain;
   std::mt19937 prng(7);
   std::uniform_real_distribution<double> jitter(-0.1, 0.1);
@@ -132,7 +140,7 @@ void IntegrateVolumeTest::MatchesReferenceOverTwoFrames(float color_max_weight) 
       views.push_back(SphereOnPlane(LookAt(eye, {0, 0, 0}), 160, 120, 140.0));
     }
     IntegrateReport report;
-    ASSERT_OK(integrator.Integrate(Upload(views), {}, &volume, &report));
+    ASSERT_OK(integrator.Integrate(Upload(views), {.allocation_stride = stride}, &volume, &report));
     const auto c = ref.Integrate(views);
     certain.insert(c.begin(), c.end());
     EXPECT_EQ(report.views, 3);
@@ -266,6 +274,11 @@ TEST_F(IntegrateVolumeTest, InvalidOptionsAndViewsAreRejected) {
             StatusCode::kInvalidArgument);
   EXPECT_EQ(IntegrateViews(*registry_, views, {.distance_ref_m = NAN}, &volume, nullptr).code(),
             StatusCode::kInvalidArgument);
+  for (int stride : {0, 5}) {
+    const Status st = IntegrateViews(*registry_, views, {.allocation_stride = stride}, &volume, nullptr);
+    EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(st.message().find("allocation_stride"), std::string::npos) << st.ToString();
+  }
   DeviceViews bad = Upload({SphereOnPlane(LookAt({0.1, 0.1, 0.7}, {0, 0, 0}), 32, 24, 30.0)});
   bad.views[0].levels[0].width = 64;  // buffers hold 32 × 24
   bad.views[0].levels[0].camera.width = 64;

@@ -4,6 +4,7 @@
 // surface by core/surface_metrics (points sampled on the output mesh → GT triangles).
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 
 #include "capture/simulator/studio8_rig.h"
@@ -29,7 +30,8 @@ struct Fused {
 
 // Simulates frame 0 of the armadillo scan (a real 3-D scan, placed on the stage at human size)
 // with the full studio8 rig, fuses all views and scores the marching-cubes mesh.
-Fused FuseArmadillo(cl::ProgramRegistry& registry, bool sensor_noise) {
+Fused FuseArmadillo(cl::ProgramRegistry& registry, bool sensor_noise,
+                    int allocation_stride = IntegrateOptions{}.allocation_stride) {
   Fused out;
   const std::string spec = "mesh:" + (testing::SharedDataDir() / "3d-assets/scans/armadillo.obj").string() + ":rigid";
   auto subject = capture::MakeSubject(spec, testing::SourceDir());
@@ -56,7 +58,7 @@ Fused FuseArmadillo(cl::ProgramRegistry& registry, bool sensor_noise) {
   EXPECT_OK(integrator.status());
   if (!integrator.ok()) return out;
   IntegrateReport report;
-  EXPECT_OK(integrator->Integrate(views, {}, &*volume, &report));
+  EXPECT_OK(integrator->Integrate(views, {.allocation_stride = allocation_stride}, &*volume, &report));
   EXPECT_EQ(report.dropped_bricks, 0);
   out.bricks = report.bricks_in_use;
   auto mesh = ExtractMesh(registry, *volume, {.normals = false, .colors = false});
@@ -69,10 +71,10 @@ Fused FuseArmadillo(cl::ProgramRegistry& registry, bool sensor_noise) {
 }
 
 void Print(const char* label, const Fused& f) {
-  std::printf("%s: %d bricks, accuracy mean %.3f mm, median %.3f mm, p95 %.3f mm, max %.2f mm; "
-              "completeness %.1f %% within 5 mm\n",
+  std::printf("%s: %d bricks, accuracy mean %.3f mm, median %.3f mm, p95 %.3f mm, p99.9 %.2f mm, max %.2f mm; "
+              "completeness %.2f %% within 5 mm\n",
               label, f.bricks, f.metrics.accuracy_mean_mm, f.metrics.accuracy_median_mm, f.metrics.accuracy_p95_mm,
-              f.metrics.accuracy_max_mm, 100.0 * f.metrics.completeness_5mm);
+              f.metrics.accuracy_p999_mm, f.metrics.accuracy_max_mm, 100.0 * f.metrics.completeness_5mm);
 }
 
 class MultiViewAccuracyTest : public ::testing::Test {
@@ -108,6 +110,26 @@ TEST_F(MultiViewAccuracyTest, DefaultSensorNoiseEightViewsAtFiveMillimetres) {
   EXPECT_LE(f.metrics.accuracy_mean_mm, 2.0);
   EXPECT_LE(f.metrics.accuracy_p95_mm, 5.0);
   EXPECT_GE(f.metrics.completeness_5mm, 0.85);
+}
+
+// The default allocation walks the bands of every second pixel (IntegrateOptions::allocation_stride
+// 2). A brick only odd pixels' bands cross is then left out; this checks that what it gives up is
+// bricks, not surface: against every pixel's walk, at most 15 % fewer bricks, completeness within
+// 0.2 points, accuracy within 0.03 mm (mean) / 0.06 mm (p95) and p99.9 within 1 mm (the 40 000
+// samples alone move p95 by ~0.02 mm between runs). Measured when written (two runs): 8 390 vs
+// 7 486 bricks, completeness 92.55 vs 92.54 %, mean 0.865 / 0.866 vs 0.869 / 0.869 mm, p95 2.427 /
+// 2.421 vs 2.386 / 2.397 mm, p99.9 8.10 / 7.58 vs 8.09 / 7.98 mm.
+TEST_F(MultiViewAccuracyTest, StridedAllocationKeepsTheSurfaceOfEveryPixelsWalk) {
+  const Fused every = FuseArmadillo(*registry_, /*sensor_noise=*/true, /*allocation_stride=*/1);
+  const Fused strided = FuseArmadillo(*registry_, /*sensor_noise=*/true, /*allocation_stride=*/2);
+  Print("every pixel", every);
+  Print("every 2nd pixel", strided);
+  EXPECT_LT(strided.bricks, every.bricks);
+  EXPECT_GE(strided.bricks, 0.85 * every.bricks);
+  EXPECT_GE(strided.metrics.completeness_5mm, every.metrics.completeness_5mm - 0.002);
+  EXPECT_LE(std::abs(strided.metrics.accuracy_mean_mm - every.metrics.accuracy_mean_mm), 0.03);
+  EXPECT_LE(std::abs(strided.metrics.accuracy_p95_mm - every.metrics.accuracy_p95_mm), 0.06);
+  EXPECT_LE(strided.metrics.accuracy_p999_mm, every.metrics.accuracy_p999_mm + 1.0);
 }
 
 }  // namespace

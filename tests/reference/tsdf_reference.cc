@@ -394,8 +394,9 @@ void ReferenceTsdf::TouchedBricks(const RefView& view, std::set<Eigen::Vector3i,
                                   std::set<Eigen::Vector3i, Vec3iLess>* possible) const {
   const double brick_m = rules_.voxel_m * fusion::kBrickSize;
   const double mu = rules_.truncation_m;
-  for (int y = 0; y < view.height; ++y)
-    for (int x = 0; x < view.width; ++x) {
+  const int s = rules_.allocation_stride;
+  for (int y = 0; y < view.height; y += s)
+    for (int x = 0; x < view.width; x += s) {
       const double d = view.depth[static_cast<size_t>(y) * view.width + x];
       if (!(d > 0)) continue;
       const Eigen::Vector3d ray((x - view.cx) / view.fx, (y - view.cy) / view.fy, 1.0);

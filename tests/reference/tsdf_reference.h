@@ -76,6 +76,7 @@ struct RefIntegrateRules {
   double free_space_weight = 0.5;
   double incidence_ref = 0.75;
   double distance_ref_m = 1.2;
+  int allocation_stride = 1;  // bands of every allocation_stride-th pixel in x and y touch bricks
 };
 
 class ReferenceTsdf {

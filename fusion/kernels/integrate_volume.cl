@@ -167,6 +167,10 @@ __kernel void observation_weights(__global const float* depth_m, __global const 
   obs[pix] = (float2)(d > 0.0f ? d : 0.0f, w);
 }
 
+// True when no lane of a comparison mask (0 or −1 per lane) is set: the lanes narrowed to bytes and
+// tested as one 64-bit word, where any() tests the lanes' sign bits one by one on PoCL.
+static inline bool none8(int8 m) { return as_ulong(convert_char8(m)) == 0ul; }
+
 // Step B, one work-item per 8-voxel x-row of the compacted visible bricks (64 rows per brick, one
 // brick per work-group, for one view: views are fused in order, one launch each). The row's 8
 // voxels are the 8 lanes of float8 / int8 arithmetic: their camera-frame points are one transform
@@ -217,7 +221,7 @@ __kernel void integrate_voxels(__global const int* restrict visible_slots, __glo
   const float8 vf = fy * py * inv_z + (ccy + 0.5f);
   const int8 inside = front & isgreaterequal(uf, (float8)(0.0f)) & isless(uf, (float8)((float)width)) &
                       isgreaterequal(vf, (float8)(0.0f)) & isless(vf, (float8)((float)height));
-  if (!any(inside)) return;
+  if (none8(inside)) return;
   const int8 ui = convert_int8(select((float8)(0.0f), uf, inside));
   const int8 vi = convert_int8(select((float8)(0.0f), vf, inside));
   // Lane-wise gathers written out per component, so the lanes are assembled in registers.
@@ -231,7 +235,7 @@ __kernel void integrate_voxels(__global const int* restrict visible_slots, __glo
   const float8 w = select((float8)(free_space_weight), (float8)(o0.y, o1.y, o2.y, o3.y, o4.y, o5.y, o6.y, o7.y), band);
   const int8 active = inside & isgreater(d, (float8)(0.0f)) & isgreaterequal(sdf, (float8)(-mu)) &
                       isgreater(w, (float8)(0.0f));
-  if (!any(active)) return;
+  if (none8(active)) return;
   // The row's 8 voxels (tsdf, weight, colour interleaved) as 24 words, moved as integers so the
   // colour words pass unchanged; each voxel belongs to this work-item alone, so the row is written
   // back whole, inactive lanes unchanged. Word 3k is voxel k's tsdf, 3k + 1 its weight, 3k + 2 its
@@ -248,7 +252,7 @@ __kernel void integrate_voxels(__global const int* restrict visible_slots, __glo
   vstore8((uint8)(b.s0, nt.s3, nw.s3, b.s3, nt.s4, nw.s4, b.s6, nt.s5), 1, rowp);
   vstore8((uint8)(nw.s5, c.s1, nt.s6, nw.s6, c.s4, nt.s7, nw.s7, c.s7), 2, rowp);
   const int8 colour = active & band;
-  if (!has_color || !any(colour)) return;
+  if (!has_color || none8(colour)) return;
   int use[8], pixl[8];
   float old_w[8], obs_w[8], wsum_l[8];
   vstore8(colour, 0, use);

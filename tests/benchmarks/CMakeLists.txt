@@ -18,6 +18,10 @@ if(Open3D_FOUND)
   add_executable(fusion_benchmark fusion_benchmark.cc)
   target_link_libraries(fusion_benchmark PRIVATE holocap::fusion Open3D::Open3D opencv_imgcodecs benchmark::benchmark)
   set_target_properties(fusion_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+  # The peer of `holocap scan` on 7-Scenes: Open3D's own frame-to-model tracker, TUM trajectory out.
+  add_executable(open3d_slam_peer open3d_slam_peer.cc)
+  target_link_libraries(open3d_slam_peer PRIVATE Open3D::Open3D fmt::fmt Eigen3::Eigen)
+  set_target_properties(open3d_slam_peer PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
 endif()
 # Non-rigid solve: holocap (device PCG, host CHOLMOD) vs Ceres 2.1 SPARSE_NORMAL_CHOLESKY on the same
 # fixed-association energy, and per-iteration times at 1k/2k/4k nodes (libceres-dev).

@@ -11,7 +11,8 @@
 namespace holocap::fusion {
 namespace {
 
-constexpr size_t kGroup = 512;  // MC_GROUP in marching_cubes.cl: one work-item per voxel of a brick
+constexpr size_t kGroup = 512;     // MC_GROUP in marching_cubes.cl: mc_classify, one work-item per voxel
+constexpr size_t kEmitGroup = 64;  // MC_ROWS: the emit kernels, one work-item per 8-voxel x-row
 
 }  // namespace
 
@@ -25,7 +26,6 @@ Result<TriangleMesh> ExtractMesh(cl::ProgramRegistry& registry, const TsdfVolume
     return DeviceError(fmt::format("ExtractMesh: device '{}' allows {} work-items per group, marching cubes needs {}",
                                    ctx.info().name, ctx.info().max_work_group_size, kGroup));
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel classify, registry.GetKernel("marching_cubes", "mc_classify", {}));
-  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel count, registry.GetKernel("marching_cubes", "mc_count", {}));
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel emit_v, registry.GetKernel("marching_cubes", "mc_emit_vertices", {}));
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel emit_t, registry.GetKernel("marching_cubes", "mc_emit_triangles", {}));
   HOLOCAP_ASSIGN_OR_RETURN(const int n, volume.NumBricks());
@@ -36,13 +36,12 @@ Result<TriangleMesh> ExtractMesh(cl::ProgramRegistry& registry, const TsdfVolume
   HOLOCAP_ASSIGN_OR_RETURN(auto info, cl::Buffer<cl_uint>::Create(ctx, voxels));
   HOLOCAP_ASSIGN_OR_RETURN(auto counts, cl::Buffer<cl_int>::Create(ctx, 2 * static_cast<size_t>(n)));
   HOLOCAP_RETURN_IF_ERROR(info.Fill(ctx, 0u));
+  HOLOCAP_RETURN_IF_ERROR(counts.Fill(ctx, 0));
   const cl_float min_weight = options.min_weight;
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(classify, volume.hash_keys().get(), volume.hash_values().get(),
                                   volume.brick_coords().get(), volume.voxels().get(), volume.params_buffer().get(),
-                                  min_weight, info.get()));
+                                  min_weight, info.get(), counts.get()));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(classify, ::cl::NullRange, ::cl::NDRange(voxels), ::cl::NDRange(kGroup))));
-  HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(count, info.get(), counts.get()));
-  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(count, ::cl::NullRange, ::cl::NDRange(voxels), ::cl::NDRange(kGroup))));
 
   // Host prefix sums over bricks: the only round trip (2 ints per brick back, 4 per non-empty one out).
   HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_int> c, counts.Download(ctx));
@@ -70,12 +69,12 @@ Result<TriangleMesh> ExtractMesh(cl::ProgramRegistry& registry, const TsdfVolume
                                   volume.brick_coords().get(), volume.voxels().get(), volume.params_buffer().get(),
                                   min_weight, info.get(), active_buf.get(), vertex_base.get(), positions.get(),
                                   normals.get(), colors.get()));
-  const ::cl::NDRange global(num_active * kGroup);
-  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(emit_v, ::cl::NullRange, global, ::cl::NDRange(kGroup))));
+  const ::cl::NDRange global(num_active * kEmitGroup);
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(emit_v, ::cl::NullRange, global, ::cl::NDRange(kEmitGroup))));
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(emit_t, volume.hash_keys().get(), volume.hash_values().get(),
                                   volume.brick_coords().get(), volume.params_buffer().get(), info.get(),
                                   active_buf.get(), vertex_base.get(), triangles.get()));
-  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(emit_t, ::cl::NullRange, global, ::cl::NDRange(kGroup))));
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(emit_t, ::cl::NullRange, global, ::cl::NDRange(kEmitGroup))));
 
   mesh.vertices.resize(total_v);
   mesh.triangles.resize(total_t);

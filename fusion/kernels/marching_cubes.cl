@@ -7,9 +7,10 @@
 // 8 {0,4}, 9 {1,5}, 10 {2,6}, 11 {3,7}. Bourke's triangles wind clockwise seen from outside.
 //
 // Device marching cubes over the allocated bricks, launched by fusion/extract_mesh.cc in order:
-//   mc_classify (one work-group of 512 per pool slot) → mc_count (same) → [host: per-brick
-//   counts, exclusive prefix sums, the list of non-empty bricks] → mc_emit_vertices and
-//   mc_emit_triangles (one work-group of 512 per non-empty brick).
+//   mc_classify (one work-group of 512 per pool slot; it also counts each brick's vertices and
+//   triangles) → [host: per-brick counts, exclusive prefix sums, the list of non-empty bricks] →
+//   mc_emit_vertices and mc_emit_triangles (one work-group of 64 per non-empty brick, one
+//   work-item per 8-voxel x-row).
 // The cube of voxel g has corners g + {0,1}³, read through the 8 bricks b + {0,1}³ (looked up once
 // per work-group), so cubes straddle brick borders. A cube counts only when all 8 corners have
 // weight > min_weight. Each vertex belongs to the voxel edge it lies on, (owner voxel, axis), and
@@ -340,38 +341,34 @@ static inline void mc_load_nb8(__local int* nb, __global const long* keys, __glo
   barrier(CLK_LOCAL_MEM_FENCE);
 }
 
-// In-place exclusive prefix sum of a[0..511] (Blelloch 1990); returns the total. Every work-item
-// of the 512-wide group must call it.
-static inline int mc_exclusive_scan(__local int* a) {
-  const int lid = get_local_id(0);
-  for (int d = 1; d < MC_GROUP; d <<= 1) {
-    barrier(CLK_LOCAL_MEM_FENCE);
-    const int i = (lid + 1) * 2 * d - 1;
-    if (i < MC_GROUP) a[i] += a[i - d];
-  }
+#define MC_ROWS 64  // work-items of the emit kernels: one per 8-voxel x-row of a brick
+
+// In-place exclusive prefix sum of a[0..63], the rows' counts: one work-item adds them up in order
+// between two barriers (64 additions: cheaper than a tree's 12 barriers where a barrier costs a pass
+// over the group, as on PoCL, and negligible on a GPU). Every work-item of the 64-wide group must
+// call it after writing its own entry.
+static inline void mc_exclusive_scan64(__local int* a) {
   barrier(CLK_LOCAL_MEM_FENCE);
-  const int total = a[MC_GROUP - 1];
-  barrier(CLK_LOCAL_MEM_FENCE);
-  if (lid == 0) a[MC_GROUP - 1] = 0;
-  for (int d = MC_GROUP / 2; d >= 1; d >>= 1) {
-    barrier(CLK_LOCAL_MEM_FENCE);
-    const int i = (lid + 1) * 2 * d - 1;
-    if (i < MC_GROUP) {
-      const int t = a[i - d];
-      a[i - d] = a[i];
-      a[i] += t;
+  if (get_local_id(0) == 0) {
+    int sum = 0;
+    for (int i = 0; i < MC_ROWS; ++i) {
+      const int c = a[i];
+      a[i] = sum;
+      sum += c;
     }
   }
   barrier(CLK_LOCAL_MEM_FENCE);
-  return total;
 }
 
 // Pass 1, group = pool slot. info[slot·512 + voxel]: bits 0–2 the owned edges (+x, +y, +z) that
 // carry a vertex of some valid cube, bits 8–15 the voxel's own cube case (0 when invalid/empty).
-// Edge bits are set with atomic_or by whichever cube uses the edge, possibly in another brick.
+// Edge bits are set with atomic_or by whichever cube uses the edge, possibly in another brick; the
+// one whose atomic_or finds the bit clear counts the vertex for the owner's brick. counts (zeroed
+// by the host): [2·slot] the vertices the brick owns, [2·slot + 1] its triangles (sums, so the
+// same whatever order the work-items run in).
 __kernel void mc_classify(__global const long* keys, __global const int* values, __global const int* brick_coords,
                           __global const Voxel* voxels, __constant const VolumeParams* vp, const float min_weight,
-                          __global uint* info) {
+                          __global uint* info, __global int* counts) {
   __local int nb[8];
   const int slot = get_group_id(0);
   const int lid = get_local_id(0);
@@ -388,37 +385,15 @@ __kernel void mc_classify(__global const long* keys, __global const int* values,
   }
   if (cube == 0 || cube == 255) return;
   atomic_or(&info[(long)slot * BRICK_VOXELS + lid], cube << 8);
+  atomic_add(&counts[2 * slot + 1], kMcNumTriangles[cube]);
   const int edges = kMcEdgeTable[cube];
   for (int e = 0; e < 12; ++e) {
     if (!((edges >> e) & 1)) continue;
     const int4 o = kMcEdgeOwner[e];
     const int3 l = v + o.xyz;
     const int s = nb[mc_nb8(l)];
-    atomic_or(&info[(long)s * BRICK_VOXELS + local_index(l)], 1u << o.w);
-  }
-}
-
-// Pass 2, group = pool slot: counts[2·slot] vertices owned by the brick, counts[2·slot + 1] its
-// triangles.
-__kernel void mc_count(__global const uint* info, __global int* counts) {
-  __local int sv[MC_GROUP];
-  __local int st[MC_GROUP];
-  const int slot = get_group_id(0);
-  const int lid = get_local_id(0);
-  const uint i = info[(long)slot * BRICK_VOXELS + lid];
-  sv[lid] = popcount(i & 7u);
-  st[lid] = kMcNumTriangles[(i >> 8) & 255u];
-  for (int s = MC_GROUP / 2; s > 0; s >>= 1) {
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (lid < s) {
-      sv[lid] += sv[lid + s];
-      st[lid] += st[lid + s];
-    }
-  }
-  barrier(CLK_LOCAL_MEM_FENCE);
-  if (lid == 0) {
-    counts[2 * slot] = sv[0];
-    counts[2 * slot + 1] = st[0];
+    const uint bit = 1u << o.w;
+    if (!(atomic_or(&info[(long)s * BRICK_VOXELS + local_index(l)], bit) & bit)) atomic_inc(&counts[2 * s]);
   }
 }
 
@@ -455,16 +430,18 @@ static inline float mc_difference(float2 p, float2 m, float tc, float min_weight
             mc_difference(mc_fetch(nb27, voxels, (l) + (int3)(0, 0, 1)),                              \
                           mc_fetch(nb27, voxels, (l) - (int3)(0, 0, 1)), tc, min_weight)))
 
-// Pass 3, group = non-empty brick a: active[4a] its pool slot, [4a+1] its first vertex id,
-// [4a+2] its first triangle. Writes each owned vertex (metres, world frame; unit normal along the
-// TSDF gradient, i.e. outwards; colour interpolated like the position) and vertex_base per voxel.
+// Pass 3, group = non-empty brick a (64 work-items, one per 8-voxel x-row, the row's voxels in x
+// order, so vertex ids follow the voxel index as with one work-item per voxel): active[4a] its
+// pool slot, [4a+1] its first vertex id, [4a+2] its first triangle. Writes each owned vertex
+// (metres, world frame; unit normal along the TSDF gradient, i.e. outwards; colour interpolated
+// like the position) and vertex_base per voxel.
 __kernel void mc_emit_vertices(__global const long* keys, __global const int* values,
                                __global const int* brick_coords, __global const Voxel* voxels,
                                __constant const VolumeParams* vp, const float min_weight,
                                __global const uint* info, __global const int* active, __global int* vertex_base,
                                __global float* positions, __global float* normals, __global uint* colors) {
   __local int nb27[27];
-  __local int scan[MC_GROUP];
+  __local int scan[MC_ROWS];
   const int a = get_group_id(0);
   const int lid = get_local_id(0);
   const int slot = active[4 * a];
@@ -473,73 +450,86 @@ __kernel void mc_emit_vertices(__global const long* keys, __global const int* va
     const int3 o = (int3)(lid % 3 - 1, (lid / 3) % 3 - 1, lid / 9 - 1);
     nb27[lid] = lid == 13 ? slot : find_brick(keys, values, vp->hash_mask, bc + o);
   }
-  const long self = (long)slot * BRICK_VOXELS + lid;
-  const uint edges = info[self] & 7u;
-  scan[lid] = popcount(edges);
-  mc_exclusive_scan(scan);  // starts with a barrier, so nb27 is visible after it
-  const int base = active[4 * a + 1] + scan[lid];
-  if (edges == 0) return;
-  vertex_base[self] = base;
-  const int3 v = mc_local_coord(lid);
-  const Voxel va = voxels[self];
-  const float3 ga = MC_GRADIENT(nb27, voxels, v, va.tsdf, min_weight);
+  const long row = (long)slot * BRICK_VOXELS + lid * BRICK_SIZE;
+  int owned = 0;
+  for (int x = 0; x < BRICK_SIZE; ++x) owned += popcount(info[row + x] & 7u);
+  scan[lid] = owned;
+  mc_exclusive_scan64(scan);  // starts with a barrier, so nb27 is visible after it
+  if (owned == 0) return;
+  int id = active[4 * a + 1] + scan[lid];
   const float voxel_m = vp->voxel_m;
-  int id = base;
-  for (int k = 0; k < 3; ++k) {
-    if (!((edges >> k) & 1u)) continue;
-    const int3 e = (int3)(k == 0, k == 1, k == 2);
-    const Voxel vb = *mc_voxel27(nb27, voxels, v + e);
-    const float f = va.tsdf / (va.tsdf - vb.tsdf);
-    const float3 p = (convert_float3(bc * BRICK_SIZE + v) + 0.5f + f * convert_float3(e)) * voxel_m;
-    const float3 gb = MC_GRADIENT(nb27, voxels, v + e, vb.tsdf, min_weight);
-    const float3 gn = mix(ga, gb, f);
-    const float len = length(gn);
-    const float3 n = len > 0.0f ? gn / len : (float3)(0.0f, 0.0f, 0.0f);
-    positions[3 * id + 0] = p.x;
-    positions[3 * id + 1] = p.y;
-    positions[3 * id + 2] = p.z;
-    normals[3 * id + 0] = n.x;
-    normals[3 * id + 1] = n.y;
-    normals[3 * id + 2] = n.z;
-    // Colour: interpolated between the endpoints that have one (alpha 255), else none (alpha 0).
-    const bool ca = (va.color >> 24) != 0u, cb = (vb.color >> 24) != 0u;
-    colors[id] = ca && cb ? pack_color(mix(unpack_color(va.color), unpack_color(vb.color), f))
-                 : ca     ? va.color
-                 : cb     ? vb.color
-                          : 0u;
-    ++id;
+  for (int x = 0; x < BRICK_SIZE; ++x) {
+    const long self = row + x;
+    const uint edges = info[self] & 7u;
+    if (edges == 0) continue;
+    vertex_base[self] = id;
+    const int3 v = (int3)(x, lid & 7, lid >> 3);
+    const Voxel va = voxels[self];
+    const float3 ga = MC_GRADIENT(nb27, voxels, v, va.tsdf, min_weight);
+    for (int k = 0; k < 3; ++k) {
+      if (!((edges >> k) & 1u)) continue;
+      const int3 e = (int3)(k == 0, k == 1, k == 2);
+      const Voxel vb = *mc_voxel27(nb27, voxels, v + e);
+      const float f = va.tsdf / (va.tsdf - vb.tsdf);
+      const float3 p = (convert_float3(bc * BRICK_SIZE + v) + 0.5f + f * convert_float3(e)) * voxel_m;
+      const float3 gb = MC_GRADIENT(nb27, voxels, v + e, vb.tsdf, min_weight);
+      const float3 gn = mix(ga, gb, f);
+      const float len = length(gn);
+      const float3 n = len > 0.0f ? gn / len : (float3)(0.0f, 0.0f, 0.0f);
+      positions[3 * id + 0] = p.x;
+      positions[3 * id + 1] = p.y;
+      positions[3 * id + 2] = p.z;
+      normals[3 * id + 0] = n.x;
+      normals[3 * id + 1] = n.y;
+      normals[3 * id + 2] = n.z;
+      // Colour: interpolated between the endpoints that have one (alpha 255), else none (alpha 0).
+      const bool ca = (va.color >> 24) != 0u, cb = (vb.color >> 24) != 0u;
+      colors[id] = ca && cb ? pack_color(mix(unpack_color(va.color), unpack_color(vb.color), f))
+                   : ca     ? va.color
+                   : cb     ? vb.color
+                            : 0u;
+      ++id;
+    }
   }
 }
 
-// Pass 4, group = non-empty brick: the triangles of each voxel's cube, counter-clockwise seen from
-// outside (Bourke's order reversed), as indices of the owners' vertices.
+// Pass 4, group = non-empty brick (64 work-items, one per x-row, as pass 3): the triangles of each
+// voxel's cube, counter-clockwise seen from outside (Bourke's order reversed), as indices of the
+// owners' vertices.
 __kernel void mc_emit_triangles(__global const long* keys, __global const int* values,
                                 __global const int* brick_coords, __constant const VolumeParams* vp,
                                 __global const uint* info, __global const int* active,
                                 __global const int* vertex_base, __global int* triangles) {
   __local int nb[8];
-  __local int scan[MC_GROUP];
+  __local int scan[MC_ROWS];
   const int a = get_group_id(0);
   const int lid = get_local_id(0);
   const int slot = active[4 * a];
   mc_load_nb8(nb, keys, values, vp->hash_mask, brick_coord_of_slot(brick_coords, slot), slot);
-  const uint cube = (info[(long)slot * BRICK_VOXELS + lid] >> 8) & 255u;
-  const int nt = kMcNumTriangles[cube];
-  scan[lid] = nt;
-  mc_exclusive_scan(scan);
-  if (nt == 0) return;
-  const int first = active[4 * a + 2] + scan[lid];
-  const int3 v = mc_local_coord(lid);
-  for (int t = 0; t < nt; ++t) {
-    int id[3];
-    for (int j = 0; j < 3; ++j) {
-      const int4 o = kMcEdgeOwner[kMcTriTable[cube][3 * t + j]];
-      const int3 l = v + o.xyz;
-      const long idx = (long)nb[mc_nb8(l)] * BRICK_VOXELS + local_index(l);
-      id[j] = vertex_base[idx] + popcount(info[idx] & 7u & ((1u << o.w) - 1u));
+  const long row = (long)slot * BRICK_VOXELS + lid * BRICK_SIZE;
+  int count = 0;
+  for (int x = 0; x < BRICK_SIZE; ++x) count += kMcNumTriangles[(info[row + x] >> 8) & 255u];
+  scan[lid] = count;
+  mc_exclusive_scan64(scan);
+  if (count == 0) return;
+  int first = active[4 * a + 2] + scan[lid];
+  for (int x = 0; x < BRICK_SIZE; ++x) {
+    const uint cube = (info[row + x] >> 8) & 255u;
+    const int nt = kMcNumTriangles[cube];
+    if (nt == 0) continue;
+    const int3 v = (int3)(x, lid & 7, lid >> 3);
+    for (int t = 0; t < nt; ++t) {
+      int id[3];
+      for (int j = 0; j < 3; ++j) {
+        const int4 o = kMcEdgeOwner[kMcTriTable[cube][3 * t + j]];
+        const int3 l = v + o.xyz;
+        const long idx = (long)nb[mc_nb8(l)] * BRICK_VOXELS + local_index(l);
+        id[j] = vertex_base[idx] + popcount(info[idx] & 7u & ((1u << o.w) - 1u));
+      }
+      triangles[3 * (first + t) + 0] = id[0];
+      triangles[3 * (first + t) + 1] = id[2];
+      triangles[3 * (first + t) + 2] = id[1];
     }
-    triangles[3 * (first + t) + 0] = id[0];
-    triangles[3 * (first + t) + 1] = id[2];
-    triangles[3 * (first + t) + 2] = id[1];
+    first += nt;
   }
 }

@@ -33,6 +33,9 @@ Status BrickStreamingOptions::Validate() const {
         active_radius_m));
   if (!std::isfinite(high_water) || !(high_water > 0) || high_water > 1)
     return InvalidArgumentError(fmt::format("streaming.high_water = {}: must be in (0, 1] (e.g. 0.75)", high_water));
+  if (!std::isfinite(low_water) || !(low_water > 0) || low_water > 1)
+    return InvalidArgumentError(fmt::format(
+        "streaming.low_water = {}: must be in (0, 1] (e.g. 0.6, below high_water so passes stay rare)", low_water));
   if (!std::isfinite(reload_distance_m) || !(reload_distance_m > 0))
     return InvalidArgumentError(
         fmt::format("streaming.reload_distance_m = {}: must be a positive distance (e.g. 0.5)", reload_distance_m));
@@ -132,9 +135,15 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volu
     taken[j] = 1;
     ++r.streamed_in;
   }
-  // What does not fit the pool stays on the host (degrade loudly).
+  // An active set above high water would start the next pass at once (a whole-pool round trip every
+  // frame) and, once over the pool, leave no slot for the bricks the sensor sees next. So above both
+  // marks the nearest bricks are kept up to the low-water fill and the farther ones wait on the
+  // host: the active radius shrinks to what the pool holds. Nothing is lost (the store merges them
+  // back on a revisit, AllBricks for the mesh), and the report says how many.
   const size_t capacity = static_cast<size_t>(volume->options().max_bricks);
-  if (active.coords.size() > capacity) {
+  const size_t high = static_cast<size_t>(static_cast<double>(options_.high_water) * capacity);
+  const size_t keep = std::max<size_t>(1, static_cast<size_t>(static_cast<double>(options_.low_water) * capacity));
+  if (active.coords.size() > high && active.coords.size() > keep) {
     // Keep the nearest bricks on the device.
     std::vector<size_t> order(active.coords.size());
     for (size_t i = 0; i < order.size(); ++i) order[i] = i;
@@ -145,8 +154,9 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volu
     HostBricks kept;
     for (size_t k = 0; k < order.size(); ++k) {
       const size_t i = order[k];
-      if (k < capacity) {
+      if (k < keep) {
         Append(active, i, &kept);
+        r.kept_radius_m = (BrickCentre(active.coords[i], brick_m) - sensor_world).norm();
       } else {
         HostBricks one;
         Append(active, i, &one);
@@ -165,9 +175,11 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volu
       }
     }
     active = std::move(kept);
-    spdlog::warn("brick streaming: {} active bricks within {} m do not fit the {}-brick pool; kept on the host. "
-                 "Raise fusion.max_bricks or lower streaming.active_radius_m.",
-                 r.not_fitted, radius, capacity);
+    spdlog::warn("brick streaming: {} bricks within {} m are more than {:.0f} % of the {}-brick pool; the {} "
+                 "nearest (within {:.2f} m) stay on the device, {} farther wait on the host. Raise fusion.max_bricks "
+                 "to keep more of the scene on the device.",
+                 r.not_fitted + keep, radius, 100.0 * options_.high_water, capacity, keep, r.kept_radius_m,
+                 r.not_fitted);
   }
   // Compact the store: drop the bricks now on the device.
   HostBricks kept_store;

@@ -10,9 +10,12 @@
 // reload_distance_m since the last pass while the store holds bricks (so a revisited region comes
 // back within about that distance). A pass downloads the pool, splits it, resets the device volume
 // and uploads the active bricks (one host round trip of the whole pool: a few hundred ms for 32k
-// bricks on PoCL, so passes are rare by design). If the active bricks alone exceed the pool, the
-// volume keeps what fits and the report says how many did not (the pool policy of TsdfVolume:
-// degrade loudly).
+// bricks on PoCL, so passes are rare by design). If the active bricks alone are above both
+// high_water and low_water of the pool (a room that lies wholly within the radius), the pass keeps
+// the nearest of them up to low_water and the farther ones wait on the host: the radius shrinks to
+// what the pool holds, new surface still finds free slots, and the next pass waits for high water
+// again instead of running every frame. The report says how many waited (not_fitted) and the
+// radius kept (kept_radius_m); a warning is logged.
 //
 // The final mesh needs every brick: AllBricks() merges the store with the device pool.
 //
@@ -34,6 +37,7 @@ namespace holocap::fusion {
 struct BrickStreamingOptions {
   float active_radius_m = 4.0f;    // bricks within this distance of the sensor stay on the device
   float high_water = 0.75f;        // pass when more than this fraction of the pool is in use
+  float low_water = 0.6f;          // an active set above both marks is cut to this fill, nearest first
   float reload_distance_m = 0.5f;  // pass after this much sensor motion while the store holds bricks
   // kInvalidArgument naming the field.
   Status Validate() const;
@@ -44,7 +48,8 @@ struct BrickStreamReport {
   int streamed_out = 0;      // bricks moved device → host
   int streamed_in = 0;       // bricks moved host → device
   int merged = 0;            // bricks present on both sides, merged
-  int not_fitted = 0;        // active bricks the pool could not hold (kept on the host)
+  int not_fitted = 0;        // active bricks above the low-water fill, kept on the host
+  double kept_radius_m = 0;  // when not_fitted > 0: the farthest brick centre kept on the device
   int device_bricks = 0;     // in the pool after the call
   int64_t host_bricks = 0;   // in the store after the call
   double ms = 0;             // time of the pass

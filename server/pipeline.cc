@@ -80,10 +80,11 @@ Result<ScanOptions> ParseScanOptions(const ConfigNode& root, const calib::Rig& r
   }
   if (root.Has("streaming")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode st, root.Child("streaming"));
-    HOLOCAP_RETURN_IF_ERROR(st.CheckKnownKeys({"enabled", "active_radius_m", "high_water", "reload_distance_m"}));
+    HOLOCAP_RETURN_IF_ERROR(st.CheckKnownKeys({"enabled", "active_radius_m", "high_water", "low_water", "reload_distance_m"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.streaming, st.GetOr<bool>("enabled", o.streaming));
     HOLOCAP_ASSIGN_OR_RETURN(o.stream.active_radius_m, st.GetOr<float>("active_radius_m", o.stream.active_radius_m));
     HOLOCAP_ASSIGN_OR_RETURN(o.stream.high_water, st.GetOr<float>("high_water", o.stream.high_water));
+    HOLOCAP_ASSIGN_OR_RETURN(o.stream.low_water, st.GetOr<float>("low_water", o.stream.low_water));
     HOLOCAP_ASSIGN_OR_RETURN(o.stream.reload_distance_m,
                              st.GetOr<float>("reload_distance_m", o.stream.reload_distance_m));
   }

@@ -22,4 +22,5 @@ streaming:                       # unbounded scans with a bounded pool (fusion/b
   enabled: true
   active_radius_m: 4.0           # bricks farther from the sensor wait in host memory
   high_water: 0.75               # stream when the pool is fuller than this
+  low_water: 0.6                 # a room wholly within the radius: keep the nearest bricks up to this fill
   reload_distance_m: 0.5         # ... or after this much motion while bricks wait on the host

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include <map>
 #include <random>
 
@@ -156,8 +158,9 @@ TEST_F(BrickStreamerTest, ActiveSetLargerThanThePoolKeepsTheNearestAndLosesNothi
     h.voxels.insert(h.voxels.end(), corridor.voxels.begin() + i * kBrickVoxels,
                     corridor.voxels.begin() + (i + 1) * kBrickVoxels);
   }
-  // One streamer whose radius (10 m) covers all 60 bricks seen from x = 0, but only 32 slots: the
-  // 32 nearest stay on the device, the rest wait on the host.
+  // One streamer whose radius (10 m) covers all 60 bricks seen from x = 0, but only 32 slots: above
+  // high water (0.75 · 32 = 24), so the nearest 19 (low water, 0.6 · 32) stay on the device and
+  // leave slots for new surface, the rest wait on the host.
   BrickStreamReport r;
   BrickStreamer one({.active_radius_m = 10.0f});
   ASSERT_OK(volume.Upload(first));
@@ -165,11 +168,15 @@ TEST_F(BrickStreamerTest, ActiveSetLargerThanThePoolKeepsTheNearestAndLosesNothi
   EXPECT_EQ(r.host_bricks, 30);
   ASSERT_OK(volume.Upload(second));
   ASSERT_OK(one.Pass({0, 0, 0}, &volume, &r));
-  EXPECT_EQ(r.not_fitted, 28);
-  EXPECT_EQ(r.device_bricks, 32);
-  EXPECT_EQ(r.host_bricks, 28);
+  EXPECT_EQ(r.not_fitted, 41);
+  EXPECT_EQ(r.device_bricks, 19);
+  EXPECT_EQ(r.host_bricks, 41);
+  EXPECT_NEAR(r.kept_radius_m, Eigen::Vector3d(18.5, 0.5, 0.5).norm() * 0.04, 1e-6);  // brick 18's centre
   ASSERT_OK_AND_ASSIGN(HostBricks device, volume.Download());
-  for (const Eigen::Vector3i& c : device.coords) EXPECT_LT(c.x(), 32) << "a far brick took a near one's slot";
+  for (const Eigen::Vector3i& c : device.coords) EXPECT_LT(c.x(), 19) << "a far brick took a near one's slot";
+  // Below high water now: the next frame does not start another pass.
+  ASSERT_OK(one.Update({0, 0, 0}, &volume, &r));
+  EXPECT_FALSE(r.ran);
   ASSERT_OK_AND_ASSIGN(HostBricks all, one.AllBricks(volume));
   const BrickMap expect = ToMap(corridor), got = ToMap(all);
   ASSERT_EQ(got.size(), expect.size());
@@ -182,6 +189,12 @@ TEST_F(BrickStreamerTest, RejectsBadOptions) {
   const Status s = bad.Update({0, 0, 0}, &volume, nullptr);
   EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
   EXPECT_NE(s.message().find("streaming.active_radius_m"), std::string::npos) << s.message();
+  for (float low : {0.0f, 1.5f, NAN}) {
+    BrickStreamer bad_low({.low_water = low});
+    const Status sl = bad_low.Update({0, 0, 0}, &volume, nullptr);
+    EXPECT_EQ(sl.code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(sl.message().find("streaming.low_water"), std::string::npos) << sl.message();
+  }
   BrickStreamer ok;
   EXPECT_EQ(ok.Update({0, 0, 0}, nullptr, nullptr).code(), StatusCode::kInvalidArgument);
 }

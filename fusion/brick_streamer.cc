@@ -36,6 +36,10 @@ Status BrickStreamingOptions::Validate() const {
   if (!std::isfinite(low_water) || !(low_water > 0) || low_water > 1)
     return InvalidArgumentError(fmt::format(
         "streaming.low_water = {}: must be in (0, 1] (e.g. 0.6, below high_water so passes stay rare)", low_water));
+  if (!std::isfinite(focus_ahead_m) || focus_ahead_m < 0)
+    return InvalidArgumentError(fmt::format(
+        "streaming.focus_ahead_m = {}: must be a distance >= 0 (e.g. 2.0; 0 ranks by distance to the sensor)",
+        focus_ahead_m));
   if (!std::isfinite(reload_distance_m) || !(reload_distance_m > 0))
     return InvalidArgumentError(
         fmt::format("streaming.reload_distance_m = {}: must be a positive distance (e.g. 0.5)", reload_distance_m));
@@ -84,6 +88,15 @@ Status BrickStreamer::Update(const Eigen::Vector3d& sensor_world, TsdfVolume* vo
     return OkStatus();
   }
   return Pass(sensor_world, volume, &r);
+}
+
+Status BrickStreamer::Update(const Eigen::Isometry3d& world_T_sensor, TsdfVolume* volume,
+                             BrickStreamReport* report) {
+  focus_ = world_T_sensor * Eigen::Vector3d(0, 0, options_.focus_ahead_m);
+  has_focus_ = true;
+  const Status s = Update(Eigen::Vector3d(world_T_sensor.translation()), volume, report);
+  has_focus_ = false;
+  return s;
 }
 
 Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volume, BrickStreamReport* report) {
@@ -147,16 +160,17 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volu
     // Keep the nearest bricks on the device.
     std::vector<size_t> order(active.coords.size());
     for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    const Eigen::Vector3d focus = has_focus_ ? focus_ : sensor_world;
     std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
-      return (BrickCentre(active.coords[a], brick_m) - sensor_world).squaredNorm() <
-             (BrickCentre(active.coords[b], brick_m) - sensor_world).squaredNorm();
+      return (BrickCentre(active.coords[a], brick_m) - focus).squaredNorm() <
+             (BrickCentre(active.coords[b], brick_m) - focus).squaredNorm();
     });
     HostBricks kept;
     for (size_t k = 0; k < order.size(); ++k) {
       const size_t i = order[k];
       if (k < keep) {
         Append(active, i, &kept);
-        r.kept_radius_m = (BrickCentre(active.coords[i], brick_m) - sensor_world).norm();
+        r.kept_radius_m = (BrickCentre(active.coords[i], brick_m) - focus).norm();
       } else {
         HostBricks one;
         Append(active, i, &one);
@@ -176,7 +190,7 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volu
     }
     active = std::move(kept);
     spdlog::warn("brick streaming: {} bricks within {} m are more than {:.0f} % of the {}-brick pool; the {} "
-                 "nearest (within {:.2f} m) stay on the device, {} farther wait on the host. Raise fusion.max_bricks "
+                 "nearest to the view (within {:.2f} m of it) stay on the device, {} farther wait on the host. Raise fusion.max_bricks "
                  "to keep more of the scene on the device.",
                  r.not_fitted + keep, radius, 100.0 * options_.high_water, capacity, keep, r.kept_radius_m,
                  r.not_fitted);

@@ -26,6 +26,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <cstdint>
 #include <unordered_map>
 
@@ -39,6 +40,7 @@ struct BrickStreamingOptions {
   float high_water = 0.75f;        // pass when more than this fraction of the pool is in use
   float low_water = 0.6f;          // an active set above both marks is cut to this fill, nearest first
   float reload_distance_m = 0.5f;  // pass after this much sensor motion while the store holds bricks
+  float focus_ahead_m = 2.0f;      // a cut keeps the bricks nearest this far along the optical axis
   // kInvalidArgument naming the field.
   Status Validate() const;
 };
@@ -61,6 +63,10 @@ class BrickStreamer {
 
   // See the header comment. Errors: kInvalidArgument (options, null volume), kDeviceError.
   Status Update(const Eigen::Vector3d& sensor_world, TsdfVolume* volume, BrickStreamReport* report);
+  // The same, with a cut (active set above both marks) ranked by distance to the point
+  // focus_ahead_m along the sensor's optical axis (+z), where the surface it sees lies, rather than
+  // to the sensor: bricks in view at 3 m stay before bricks behind it at 1 m.
+  Status Update(const Eigen::Isometry3d& world_T_sensor, TsdfVolume* volume, BrickStreamReport* report);
 
   // Runs a pass now, whatever the triggers say.
   Status Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volume, BrickStreamReport* report);
@@ -75,6 +81,8 @@ class BrickStreamer {
   HostBricks store_;
   std::unordered_map<int64_t, size_t> index_;  // BrickKey → brick index in store_
   Eigen::Vector3d last_pass_sensor_ = Eigen::Vector3d::Zero();
+  Eigen::Vector3d focus_ = Eigen::Vector3d::Zero();  // what a cut ranks by (the sensor, or ahead of it)
+  bool has_focus_ = false;
   bool passed_ = false;
 };
 

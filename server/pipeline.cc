@@ -80,11 +80,12 @@ Result<ScanOptions> ParseScanOptions(const ConfigNode& root, const calib::Rig& r
   }
   if (root.Has("streaming")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode st, root.Child("streaming"));
-    HOLOCAP_RETURN_IF_ERROR(st.CheckKnownKeys({"enabled", "active_radius_m", "high_water", "low_water", "reload_distance_m"}));
+    HOLOCAP_RETURN_IF_ERROR(st.CheckKnownKeys({"enabled", "active_radius_m", "high_water", "low_water", "reload_distance_m", "focus_ahead_m"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.streaming, st.GetOr<bool>("enabled", o.streaming));
     HOLOCAP_ASSIGN_OR_RETURN(o.stream.active_radius_m, st.GetOr<float>("active_radius_m", o.stream.active_radius_m));
     HOLOCAP_ASSIGN_OR_RETURN(o.stream.high_water, st.GetOr<float>("high_water", o.stream.high_water));
     HOLOCAP_ASSIGN_OR_RETURN(o.stream.low_water, st.GetOr<float>("low_water", o.stream.low_water));
+    HOLOCAP_ASSIGN_OR_RETURN(o.stream.focus_ahead_m, st.GetOr<float>("focus_ahead_m", o.stream.focus_ahead_m));
     HOLOCAP_ASSIGN_OR_RETURN(o.stream.reload_distance_m,
                              st.GetOr<float>("reload_distance_m", o.stream.reload_distance_m));
   }
@@ -168,7 +169,7 @@ Result<ScanFrameReport> Pipeline::ProcessScanFrame(const capture::FrameSet& fram
     spdlog::warn("frame {}: TSDF brick pool full, {} bricks not allocated ({} in use); raise fusion.max_bricks",
                  frame_set.index, report.integrate.dropped_bricks, report.integrate.bricks_in_use);
   if (options_.streaming) {
-    HOLOCAP_RETURN_IF_ERROR(streamer_.Update(pose.translation(), &volume_, &report.stream));
+    HOLOCAP_RETURN_IF_ERROR(streamer_.Update(pose, &volume_, &report.stream));
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("stream"));
     if (report.stream.ran)
       spdlog::info("frame {}: brick streaming: {} out, {} in, {} merged; {} on the device, {} on the host ({:.0f} ms)",

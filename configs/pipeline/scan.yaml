@@ -22,5 +22,6 @@ streaming:                       # unbounded scans with a bounded pool (fusion/b
   enabled: true
   active_radius_m: 4.0           # bricks farther from the sensor wait in host memory
   high_water: 0.75               # stream when the pool is fuller than this
-  low_water: 0.6                 # a room wholly within the radius: keep the nearest bricks up to this fill
+  low_water: 0.6                 # a room wholly within the radius: keep the bricks nearest the view up to this fill
+  focus_ahead_m: 2.0             # ... nearest the point this far along the optical axis
   reload_distance_m: 0.5         # ... or after this much motion while bricks wait on the host

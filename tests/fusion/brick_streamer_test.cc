@@ -183,6 +183,38 @@ TEST_F(BrickStreamerTest, ActiveSetLargerThanThePoolKeepsTheNearestAndLosesNothi
   for (const auto& [c, v] : expect) EXPECT_TRUE(SameVoxels(got.at(c), v)) << "brick " << c.transpose() << " changed";
 }
 
+// A cut ranked by the view: the sensor stands at brick 30 of a 60-brick corridor and looks down it
+// (+x); the 19 bricks kept are those nearest the point 2 m ahead, the far end of the corridor, not
+// the ones around the sensor (behind it as much as in front).
+TEST_F(BrickStreamerTest, ACutKeepsTheBricksNearestTheViewNotTheSensor) {
+  ASSERT_OK_AND_ASSIGN(TsdfVolume volume, TsdfVolume::Create(*registry_, {.max_bricks = 32}));
+  BrickStreamer streamer({.active_radius_m = 10.0f});
+  ASSERT_OK(streamer.Pass({100.0, 0, 0}, &volume, nullptr));  // nothing yet: a pass that stores nothing
+  const HostBricks corridor = Corridor(60, 9);
+  HostBricks first, second;
+  for (int i = 0; i < 60; ++i) {
+    HostBricks& h = i < 30 ? first : second;
+    h.coords.push_back(corridor.coords[i]);
+    h.voxels.insert(h.voxels.end(), corridor.voxels.begin() + i * kBrickVoxels,
+                    corridor.voxels.begin() + (i + 1) * kBrickVoxels);
+  }
+  ASSERT_OK(volume.Upload(first));
+  ASSERT_OK(streamer.Pass({100.0, 0, 0}, &volume, nullptr));  // the first half to the store
+  ASSERT_OK(volume.Upload(second));
+  Eigen::Isometry3d world_T_sensor = Eigen::Isometry3d::Identity();
+  world_T_sensor.linear() = Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitY()).toRotationMatrix();  // z → +x
+  world_T_sensor.translation() = Eigen::Vector3d(30.5 * 0.04, 0.02, 0.02);
+  BrickStreamReport r;
+  ASSERT_OK(streamer.Update(world_T_sensor, &volume, &r));
+  ASSERT_TRUE(r.ran);
+  EXPECT_EQ(r.device_bricks, 19);
+  EXPECT_EQ(r.not_fitted, 41);
+  ASSERT_OK_AND_ASSIGN(HostBricks device, volume.Download());
+  for (const Eigen::Vector3i& c : device.coords) EXPECT_GE(c.x(), 41) << "a brick away from the view was kept";
+  ASSERT_OK_AND_ASSIGN(HostBricks all, streamer.AllBricks(volume));
+  EXPECT_EQ(all.coords.size(), 60u);
+}
+
 TEST_F(BrickStreamerTest, RejectsBadOptions) {
   ASSERT_OK_AND_ASSIGN(TsdfVolume volume, TsdfVolume::Create(*registry_, {.max_bricks = 16}));
   BrickStreamer bad({.active_radius_m = -1.0f});

@@ -8,6 +8,7 @@
 
 #include <map>
 #include <random>
+#include <utility>
 
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/fusion_kernels.h"
@@ -42,6 +43,18 @@ HostBricks Corridor(int n, uint32_t seed) {
       h.voxels.push_back({t(rng), w(rng), static_cast<uint32_t>(0xff000000u | (rng() & 0xffffffu))});
   }
   return h;
+}
+
+// Bricks [0, n/2) and [n/2, n) of `all` as two sets.
+std::pair<HostBricks, HostBricks> Halves(const HostBricks& all) {
+  const size_t n = all.coords.size();
+  std::pair<HostBricks, HostBricks> out;
+  for (size_t i = 0; i < n; ++i) {
+    HostBricks& h = i < n / 2 ? out.first : out.second;
+    h.coords.push_back(all.coords[i]);
+    h.voxels.insert(h.voxels.end(), all.voxels.begin() + i * kBrickVoxels, all.voxels.begin() + (i + 1) * kBrickVoxels);
+  }
+  return out;
 }
 
 bool SameVoxels(const std::vector<Voxel>& a, const std::vector<Voxel>& b) {
@@ -151,13 +164,7 @@ TEST_F(BrickStreamerTest, TriggersHighWaterAndMotionOnly) {
 TEST_F(BrickStreamerTest, ActiveSetLargerThanThePoolKeepsTheNearestAndLosesNothing) {
   ASSERT_OK_AND_ASSIGN(TsdfVolume volume, TsdfVolume::Create(*registry_, {.max_bricks = 32}));
   const HostBricks corridor = Corridor(60, 5);
-  HostBricks first, second;
-  for (int i = 0; i < 60; ++i) {
-    HostBricks& h = i < 30 ? first : second;
-    h.coords.push_back(corridor.coords[i]);
-    h.voxels.insert(h.voxels.end(), corridor.voxels.begin() + i * kBrickVoxels,
-                    corridor.voxels.begin() + (i + 1) * kBrickVoxels);
-  }
+  const auto [first, second] = Halves(corridor);
   // One streamer whose radius (10 m) covers all 60 bricks seen from x = 0, but only 32 slots: above
   // high water (0.75 · 32 = 24), so the nearest 19 (low water, 0.6 · 32) stay on the device and
   // leave slots for new surface, the rest wait on the host.
@@ -191,13 +198,7 @@ TEST_F(BrickStreamerTest, ACutKeepsTheBricksNearestTheViewNotTheSensor) {
   BrickStreamer streamer({.active_radius_m = 10.0f});
   ASSERT_OK(streamer.Pass({100.0, 0, 0}, &volume, nullptr));  // nothing yet: a pass that stores nothing
   const HostBricks corridor = Corridor(60, 9);
-  HostBricks first, second;
-  for (int i = 0; i < 60; ++i) {
-    HostBricks& h = i < 30 ? first : second;
-    h.coords.push_back(corridor.coords[i]);
-    h.voxels.insert(h.voxels.end(), corridor.voxels.begin() + i * kBrickVoxels,
-                    corridor.voxels.begin() + (i + 1) * kBrickVoxels);
-  }
+  const auto [first, second] = Halves(corridor);
   ASSERT_OK(volume.Upload(first));
   ASSERT_OK(streamer.Pass({100.0, 0, 0}, &volume, nullptr));  // the first half to the store
   ASSERT_OK(volume.Upload(second));

@@ -28,8 +28,8 @@
 // the walk and leaves out bricks that only odd pixels' bands clip at a corner (about 11 % of the
 // bricks of an 8-view subject, none of its surface: MultiViewAccuracyTest.
 // StridedAllocationKeepsTheSurfaceOfEveryPixelsWalk). Open3D's VoxelBlockGrid samples every 4th
-// pixel at 4 points of the band. Stride 1 walks every pixel: at 320×288 depth (8 mm pixels at
-// 2 m) stride 2 lost 0.7 points of completeness on the demo take, so holocap reconstruct uses 1.
+// pixel at 4 points of the band. Stride 1 walks every pixel; holocap reconstruct uses it (at
+// 320×288 depth stride 2 scored within the run-to-run spread of the demo take, not better).
 // Only bricks touched by a band this frame are updated: bricks allocated earlier and now wholly in
 // free space are not carved (as in voxel hashing).
 #pragma once

@@ -93,9 +93,10 @@ struct ReconstructOptions {
   // with the TSDF's own cap the vertex colour of CesiumMan's walk fell from 28.6 to 24.0 dB on
   // held-out views over 10 frames, the key's colour averaging misaligned frames (docs/benchmarks.md).
   fusion::TsdfVolumeOptions volume{.color_max_weight = 0.5f, .max_bricks = 16384};
-  // Every pixel's band: on the small rig's 320×288 depth (8 mm pixels at 2 m) every 2nd pixel lost
-  // 0.7 points of completeness on the demo take (90.38 against 91.09 %); on the full rig it changes
-  // nothing (docs/benchmarks.md, "fusion").
+  // Every pixel's band. On the small rig's 320×288 depth (8 mm pixels at 2 m) every 2nd pixel scored
+  // within the run-to-run spread of the demo take (completeness 90.38–90.80 % against 90.46–91.09 %,
+  // mean 1.746–1.765 against 1.711–1.742 mm) but not better, so the pipeline keeps the exact walk
+  // (docs/benchmarks.md, "fusion").
   fusion::IntegrateOptions integrate{.allocation_stride = 1};
   fusion::WarpFusionOptions warp;
   fusion::ExtractMeshOptions mesh;

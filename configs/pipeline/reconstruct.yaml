@@ -7,7 +7,7 @@ fusion:
   max_weight: 128                # running-average cap
   color_max_weight: 0.5          # colour's old value weighs min(W, this): colour follows the last frame
   max_bricks: 16384              # per volume: 16384 × 512 voxels × 12 B = 96 MiB (key and data)
-  allocation_stride: 1           # every pixel's band (2: every 2nd pixel, which loses surface at 320×288)
+  allocation_stride: 1           # every pixel's band (2: every 2nd pixel, faster, no better at 320×288)
 views:
   bilateral: true                # 5×5 bilateral, σ_d 2 cm, σ_s 2 px (§2.1)
   use_masks: true                # depth outside the foreground masks is dropped

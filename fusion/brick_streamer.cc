@@ -73,6 +73,17 @@ void MergeBrick(const Voxel* b, float max_weight, Voxel* a) {
 }
 
 Status BrickStreamer::Update(const Eigen::Vector3d& sensor_world, TsdfVolume* volume, BrickStreamReport* report) {
+  return Update(sensor_world, sensor_world, volume, report);
+}
+
+Status BrickStreamer::Update(const Eigen::Isometry3d& world_T_sensor, TsdfVolume* volume,
+                             BrickStreamReport* report) {
+  return Update(world_T_sensor.translation(), world_T_sensor * Eigen::Vector3d(0, 0, options_.focus_ahead_m), volume,
+                report);
+}
+
+Status BrickStreamer::Update(const Eigen::Vector3d& sensor_world, const Eigen::Vector3d& focus_world,
+                             TsdfVolume* volume, BrickStreamReport* report) {
   HOLOCAP_RETURN_IF_ERROR(options_.Validate());
   if (volume == nullptr) return InvalidArgumentError("BrickStreamer::Update: null volume");
   BrickStreamReport scratch;
@@ -87,19 +98,15 @@ Status BrickStreamer::Update(const Eigen::Vector3d& sensor_world, TsdfVolume* vo
     r.host_bricks = host_bricks();
     return OkStatus();
   }
-  return Pass(sensor_world, volume, &r);
-}
-
-Status BrickStreamer::Update(const Eigen::Isometry3d& world_T_sensor, TsdfVolume* volume,
-                             BrickStreamReport* report) {
-  focus_ = world_T_sensor * Eigen::Vector3d(0, 0, options_.focus_ahead_m);
-  has_focus_ = true;
-  const Status s = Update(Eigen::Vector3d(world_T_sensor.translation()), volume, report);
-  has_focus_ = false;
-  return s;
+  return Pass(sensor_world, focus_world, volume, &r);
 }
 
 Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volume, BrickStreamReport* report) {
+  return Pass(sensor_world, sensor_world, volume, report);
+}
+
+Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, const Eigen::Vector3d& focus, TsdfVolume* volume,
+                           BrickStreamReport* report) {
   HOLOCAP_RETURN_IF_ERROR(options_.Validate());
   if (volume == nullptr) return InvalidArgumentError("BrickStreamer::Pass: null volume");
   BrickStreamReport scratch;
@@ -160,7 +167,6 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, TsdfVolume* volu
     // Keep the nearest bricks on the device.
     std::vector<size_t> order(active.coords.size());
     for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-    const Eigen::Vector3d focus = has_focus_ ? focus_ : sensor_world;
     std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
       return (BrickCentre(active.coords[a], brick_m) - focus).squaredNorm() <
              (BrickCentre(active.coords[b], brick_m) - focus).squaredNorm();

@@ -77,12 +77,16 @@ class BrickStreamer {
   int64_t host_bricks() const { return static_cast<int64_t>(store_.coords.size()); }
 
  private:
+  // `focus_world`: the point a cut ranks the active bricks by (the sensor, or ahead of it).
+  Status Update(const Eigen::Vector3d& sensor_world, const Eigen::Vector3d& focus_world, TsdfVolume* volume,
+                BrickStreamReport* report);
+  Status Pass(const Eigen::Vector3d& sensor_world, const Eigen::Vector3d& focus_world, TsdfVolume* volume,
+              BrickStreamReport* report);
+
   BrickStreamingOptions options_;
   HostBricks store_;
   std::unordered_map<int64_t, size_t> index_;  // BrickKey → brick index in store_
   Eigen::Vector3d last_pass_sensor_ = Eigen::Vector3d::Zero();
-  Eigen::Vector3d focus_ = Eigen::Vector3d::Zero();  // what a cut ranks by (the sensor, or ahead of it)
-  bool has_focus_ = false;
   bool passed_ = false;
 };
 

@@ -1,6 +1,7 @@
 #include "calib/rig_io.h"
 
 #include "core/file_io.h"
+#include "core/se3.h"
 
 #include <fmt/format.h>
 #include <unistd.h>
@@ -177,14 +178,6 @@ Result<std::string> ReadText(const std::string& path) {
   ss << in.rdbuf();
   if (in.bad()) return DataLossError(fmt::format("{}: read error", path));
   return ss.str();
-}
-
-// Projects a nearly orthonormal matrix onto SO(3) (the closest rotation in Frobenius norm).
-Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m) {
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
-  d(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
-  return svd.matrixU() * d * svd.matrixV().transpose();
 }
 
 // An OpenCV FileStorage matrix node {rows, cols, dt, data}; `expected` lists the accepted shapes.

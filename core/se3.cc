@@ -1,5 +1,6 @@
 #include "core/se3.h"
 
+#include <Eigen/SVD>
 #include <cmath>
 
 namespace holocap {
@@ -74,6 +75,13 @@ bool IsRigid(const Eigen::Matrix4d& m, double tolerance) {
 
 double RotationAngleBetween(const Transform& a, const Transform& b) {
   return So3Log(a.linear().transpose() * b.linear()).norm();
+}
+
+Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m) {
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
+  d(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
+  return svd.matrixU() * d * svd.matrixV().transpose();
 }
 
 double TranslationDistance(const Transform& a, const Transform& b) {

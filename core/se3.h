@@ -27,6 +27,9 @@ std::array<double, 16> TransformToRowMajor(const Transform& t);
 // True when the rotation block is orthonormal with det +1 (within `tolerance`) and the last row is
 // [0 0 0 1].
 bool IsRigid(const Eigen::Matrix4d& m, double tolerance = 1e-6);
+// The closest rotation (Frobenius norm, via SVD, det +1) to a nearly orthonormal matrix, e.g. a
+// rotation read from a file with a few digits.
+Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m);
 
 // Rotation angle (radians) and translation distance between two transforms.
 double RotationAngleBetween(const Transform& a, const Transform& b);

@@ -164,7 +164,7 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, const Eigen::Vec
   const size_t high = static_cast<size_t>(static_cast<double>(options_.high_water) * capacity);
   const size_t keep = std::max<size_t>(1, static_cast<size_t>(static_cast<double>(options_.low_water) * capacity));
   if (active.coords.size() > high && active.coords.size() > keep) {
-    // Keep the nearest bricks on the device.
+    // Keep the bricks nearest the focus on the device.
     std::vector<size_t> order(active.coords.size());
     for (size_t i = 0; i < order.size(); ++i) order[i] = i;
     std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
@@ -176,7 +176,6 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, const Eigen::Vec
       const size_t i = order[k];
       if (k < keep) {
         Append(active, i, &kept);
-        r.kept_radius_m = (BrickCentre(active.coords[i], brick_m) - focus).norm();
       } else {
         HostBricks one;
         Append(active, i, &one);
@@ -194,10 +193,11 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, const Eigen::Vec
         ++r.not_fitted;
       }
     }
+    r.kept_radius_m = (BrickCentre(active.coords[order[keep - 1]], brick_m) - focus).norm();
     active = std::move(kept);
     spdlog::warn("brick streaming: {} bricks within {} m are more than {:.0f} % of the {}-brick pool; the {} "
-                 "nearest to the view (within {:.2f} m of it) stay on the device, {} farther wait on the host. Raise fusion.max_bricks "
-                 "to keep more of the scene on the device.",
+                 "nearest to the view (within {:.2f} m of it) stay on the device, {} farther wait on the host. "
+                 "Raise fusion.max_bricks to keep more of the scene on the device.",
                  r.not_fitted + keep, radius, 100.0 * options_.high_water, capacity, keep, r.kept_radius_m,
                  r.not_fitted);
   }

@@ -3,7 +3,6 @@
 #include <fmt/format.h>
 
 #include <Eigen/LU>
-#include <Eigen/SVD>
 #include <charconv>
 #include <cmath>
 #include <fstream>
@@ -32,13 +31,6 @@ Result<std::vector<double>> ReadNumberFile(const std::filesystem::path& path) {
   }
   if (in.bad()) return DataLossError(fmt::format("{}: read error", path.string()));
   return values;
-}
-
-Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m) {
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
-  d(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
-  return svd.matrixU() * d * svd.matrixV().transpose();
 }
 
 }  // namespace holocap::capture::internal

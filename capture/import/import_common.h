@@ -35,8 +35,6 @@ namespace internal {
 // All whitespace-separated numbers of a text file (lines starting with '#' skipped).
 // kNotFound: missing file; kInvalidArgument naming the line and the token that is not a number.
 Result<std::vector<double>> ReadNumberFile(const std::filesystem::path& path);
-// The closest rotation (Frobenius norm, via SVD) to a nearly orthonormal matrix.
-Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m);
 
 }  // namespace internal
 }  // namespace holocap::capture

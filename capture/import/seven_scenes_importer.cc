@@ -30,7 +30,7 @@ Result<Transform> ReadPose(const fs::path& path) {
   if (!IsRigid(m, 1e-2))
     return InvalidArgumentError(fmt::format("{}: not a rigid camera-to-world transform", path.string()));
   Transform t = Transform::Identity();
-  t.linear() = internal::NearestRotation(m.topLeftCorner<3, 3>());
+  t.linear() = NearestRotation(m.topLeftCorner<3, 3>());
   t.translation() = m.topRightCorner<3, 1>();
   return t;
 }

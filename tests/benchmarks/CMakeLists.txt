@@ -20,7 +20,7 @@ if(Open3D_FOUND)
   set_target_properties(fusion_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
   # The peer of `holocap scan` on 7-Scenes: Open3D's own frame-to-model tracker, TUM trajectory out.
   add_executable(open3d_slam_peer open3d_slam_peer.cc)
-  target_link_libraries(open3d_slam_peer PRIVATE Open3D::Open3D fmt::fmt Eigen3::Eigen)
+  target_link_libraries(open3d_slam_peer PRIVATE holocap::core Open3D::Open3D fmt::fmt)
   set_target_properties(open3d_slam_peer PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
 endif()
 # Non-rigid solve: holocap (device PCG, host CHOLMOD) vs Ceres 2.1 SPARSE_NORMAL_CHOLESKY on the same

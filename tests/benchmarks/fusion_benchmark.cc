@@ -11,13 +11,13 @@
 #include <open3d/Open3D.h>
 #include <opencv2/imgcodecs.hpp>
 
-#include <Eigen/SVD>
 #include <filesystem>
 #include <fstream>
 
 #include <sys/resource.h>
 
 #include "core/check.h"
+#include "core/se3.h"
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/extract_mesh.h"
 #include "fusion/fusion_kernels.h"
@@ -60,8 +60,7 @@ const std::vector<Frame>& Frames() {
         for (int c = 0; c < 4; ++c) pose >> f.world_T_camera(r, c);
       HOLOCAP_CHECK_MSG(static_cast<bool>(pose), "cannot read " + stem.string() + ".pose.txt");
       // 7-Scenes rotations are orthonormal to ~1e-5 only: project onto SO(3) (both libraries get the same pose).
-      Eigen::JacobiSVD<Eigen::Matrix3d> svd(f.world_T_camera.topLeftCorner<3, 3>(), Eigen::ComputeFullU | Eigen::ComputeFullV);
-      f.world_T_camera.topLeftCorner<3, 3>() = svd.matrixU() * svd.matrixV().transpose();
+      f.world_T_camera.topLeftCorner<3, 3>() = NearestRotation(f.world_T_camera.topLeftCorner<3, 3>());
       f.world_T_camera.row(3) << 0, 0, 0, 1;
       out.push_back(std::move(f));
     }

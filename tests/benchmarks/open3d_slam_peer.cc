@@ -14,13 +14,14 @@
 #include <open3d/Open3D.h>
 
 #include <Eigen/Geometry>
-#include <Eigen/SVD>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <limits>
 #include <vector>
+
+#include "core/se3.h"
 #include <string>
 
 namespace {
@@ -43,8 +44,7 @@ Eigen::Matrix4d ReadPose(const std::filesystem::path& p) {
     for (int c = 0; c < 4; ++c) in >> m(r, c);
   if (!in) throw std::runtime_error("cannot read 16 numbers from " + p.string());
   // 7-Scenes rotations are orthonormal to ~1e-4 only: project onto SO(3), as the importer does.
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(m.topLeftCorner<3, 3>(), Eigen::ComputeFullU | Eigen::ComputeFullV);
-  m.topLeftCorner<3, 3>() = svd.matrixU() * svd.matrixV().transpose();
+  m.topLeftCorner<3, 3>() = holocap::NearestRotation(m.topLeftCorner<3, 3>());
   m.row(3) << 0, 0, 0, 1;
   return m;
 }

@@ -2,7 +2,11 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
+#include <span>
+#include <tuple>
+#include <vector>
 
 #include "core/cl/buffer.h"
 #include "core/cl/cl_status.h"
@@ -43,13 +47,26 @@ Result<TriangleMesh> ExtractMesh(cl::ProgramRegistry& registry, const TsdfVolume
                                   min_weight, info.get(), counts.get()));
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueNDRangeKernel(classify, ::cl::NullRange, ::cl::NDRange(voxels), ::cl::NDRange(kGroup))));
 
-  // Host prefix sums over bricks: the only round trip (2 ints per brick back, 4 per non-empty one out).
+  // Host prefix sums over bricks: the only round trip (2 ints per brick and its coordinates back,
+  // 4 ints per non-empty brick out). The non-empty bricks are ordered by brick coordinate (z, y, x),
+  // not by pool slot: slots come from atomic_inc in whatever order the allocating work-items ran,
+  // so slot order would make the mesh's vertex order (and everything built on it) differ run to run.
   HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_int> c, counts.Download(ctx));
+  std::vector<cl_int> coords(4 * static_cast<size_t>(n));
+  HOLOCAP_RETURN_IF_ERROR(volume.brick_coords().Read(ctx, std::span<cl_int>(coords)));
+  std::vector<cl_int> slots;
+  for (int s = 0; s < n; ++s)
+    if (c[2 * s] != 0 || c[2 * s + 1] != 0) slots.push_back(s);
+  std::sort(slots.begin(), slots.end(), [&coords](cl_int a, cl_int b) {
+    const cl_int* pa = &coords[4 * static_cast<size_t>(a)];
+    const cl_int* pb = &coords[4 * static_cast<size_t>(b)];
+    return std::tie(pa[2], pa[1], pa[0]) < std::tie(pb[2], pb[1], pb[0]);
+  });
   std::vector<cl_int> active;
+  active.reserve(4 * slots.size());
   int64_t total_v = 0;
   int64_t total_t = 0;
-  for (int s = 0; s < n; ++s) {
-    if (c[2 * s] == 0 && c[2 * s + 1] == 0) continue;
+  for (const cl_int s : slots) {
     active.insert(active.end(), {s, static_cast<cl_int>(total_v), static_cast<cl_int>(total_t), 0});
     total_v += c[2 * s];
     total_t += c[2 * s + 1];

@@ -16,8 +16,9 @@
 //
 // Passes: classify (cube cases, used edges marked with atomic_or) → count per brick → host
 // exclusive prefix sum over bricks (one read of 2 ints per brick, one write of 4 ints per
-// non-empty brick) → emit vertices and triangles (in-brick work-group scans, so the output order
-// is deterministic: bricks in pool-slot order, voxels x fastest). OpenMesh output is left to the
+// non-empty brick) → emit vertices and triangles (in-brick work-group scans). The output order is
+// deterministic: bricks by coordinate (z, then y, then x), voxels x fastest within a brick, so the
+// same volume gives the same mesh byte for byte whatever order its bricks were allocated in. OpenMesh output is left to the
 // caller (TriangleMesh converts directly); the binary PLY goes through core/ply_io.h.
 #pragma once
 

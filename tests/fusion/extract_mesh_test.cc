@@ -196,6 +196,41 @@ TEST_F(ExtractMeshTest, SphereSeenByEightCamerasIsWithinOneMillimetre) {
   EXPECT_EQ(back.triangles, mesh.triangles);
 }
 
+// The same bricks in another pool-slot order (on the device, slots come from atomic_inc in
+// whatever order the allocating work-items ran) give the same mesh, byte for byte: what makes a
+// re-processed take reproduce its meshes and everything built on their vertex order.
+TEST_F(ExtractMeshTest, OutputOrderDoesNotDependOnPoolSlotOrder) {
+  const HostBricks bricks = Sphere();
+  HostBricks shuffled;
+  std::vector<size_t> order(bricks.coords.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::shuffle(order.begin(), order.end(), std::mt19937(7));
+  for (const size_t i : order) {
+    shuffled.coords.push_back(bricks.coords[i]);
+    shuffled.voxels.insert(shuffled.voxels.end(), bricks.voxels.begin() + i * kBrickVoxels,
+                           bricks.voxels.begin() + (i + 1) * kBrickVoxels);
+  }
+  ASSERT_OK_AND_ASSIGN(TsdfVolume a, TsdfVolume::Create(*registry_, {.max_bricks = 4096}));
+  ASSERT_OK_AND_ASSIGN(TsdfVolume b, TsdfVolume::Create(*registry_, {.max_bricks = 4096}));
+  ASSERT_OK(a.Upload(bricks));
+  ASSERT_OK(b.Upload(shuffled));
+  // The pools really differ in slot order (else this test could not fail).
+  ASSERT_OK_AND_ASSIGN(HostBricks da, a.Download());
+  ASSERT_OK_AND_ASSIGN(HostBricks db, b.Download());
+  ASSERT_EQ(da.coords.size(), db.coords.size());
+  ASSERT_NE(da.coords, db.coords);
+  ASSERT_OK_AND_ASSIGN(TriangleMesh ma, ExtractMesh(*registry_, a));
+  ASSERT_OK_AND_ASSIGN(TriangleMesh mb, ExtractMesh(*registry_, b));
+  ASSERT_GT(ma.triangles.size(), 5000u);
+  EXPECT_EQ(ma.vertices, mb.vertices);
+  EXPECT_EQ(ma.normals, mb.normals);
+  EXPECT_EQ(ma.triangles, mb.triangles);
+  ASSERT_EQ(ma.colors.size(), mb.colors.size());
+  for (size_t i = 0; i < ma.colors.size(); ++i)
+    ASSERT_TRUE(ma.colors[i].r == mb.colors[i].r && ma.colors[i].g == mb.colors[i].g && ma.colors[i].b == mb.colors[i].b)
+        << "colour of vertex " << i;
+}
+
 TEST_F(ExtractMeshTest, EmptyVolumeGivesEmptyMeshAndBadOptionsAreRejected) {
   ASSERT_OK_AND_ASSIGN(TsdfVolume volume, TsdfVolume::Create(*registry_, {.max_bricks = 64}));
   ASSERT_OK_AND_ASSIGN(TriangleMesh mesh, ExtractMesh(*registry_, volume));

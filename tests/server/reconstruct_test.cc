@@ -78,6 +78,17 @@ TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {
   }
   EXPECT_GT(report["frames"][2]["solver"]["iterations"].get<int>(), 0);
 
+  // Re-processing the take gives the same meshes, byte for byte (brick slots are allocated in
+  // whatever order the device's work-items ran; nothing downstream may depend on it).
+  const std::string again = (dir / "again").string();
+  ASSERT_EQ(Holocap("-q reconstruct --sequence " + seq + " --out " + again, &err), 0) << err;
+  for (int f = 0; f < 3; ++f) {
+    const std::string name = fmt::format("mesh/{:06d}.ply", f);
+    const std::string a = testing::ReadFile(fs::path(out) / name), b = testing::ReadFile(fs::path(again) / name);
+    EXPECT_GT(a.size(), 100000u) << name;
+    EXPECT_TRUE(a == b) << name << " differs between two runs (" << a.size() << " vs " << b.size() << " bytes)";
+  }
+
   // Accuracy against the ground truth of each frame (the eval command's metric).
   ASSERT_OK_AND_ASSIGN(auto reader, capture::SequenceReader::Open(seq));
   for (int f = 0; f < 3; ++f) {

@@ -164,13 +164,16 @@ Status BrickStreamer::Pass(const Eigen::Vector3d& sensor_world, const Eigen::Vec
   const size_t high = static_cast<size_t>(static_cast<double>(options_.high_water) * capacity);
   const size_t keep = std::max<size_t>(1, static_cast<size_t>(static_cast<double>(options_.low_water) * capacity));
   if (active.coords.size() > high && active.coords.size() > keep) {
-    // Keep the bricks nearest the focus on the device.
+    // Keep the bricks nearest the focus on the device: a partial selection (only the keep-th
+    // nearest needs to be in place), ties broken by brick key so that the cut does not depend on
+    // the order the device handed the bricks over in.
+    std::vector<std::pair<double, int64_t>> rank(active.coords.size());
+    for (size_t i = 0; i < rank.size(); ++i)
+      rank[i] = {(BrickCentre(active.coords[i], brick_m) - focus).squaredNorm(), BrickKey(active.coords[i])};
     std::vector<size_t> order(active.coords.size());
     for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
-      return (BrickCentre(active.coords[a], brick_m) - focus).squaredNorm() <
-             (BrickCentre(active.coords[b], brick_m) - focus).squaredNorm();
-    });
+    std::nth_element(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(keep - 1), order.end(),
+                     [&rank](size_t a, size_t b) { return rank[a] < rank[b]; });
     HostBricks kept;
     for (size_t k = 0; k < order.size(); ++k) {
       const size_t i = order[k];

@@ -479,7 +479,8 @@ __constant float kTetSign[6] = {1.0f, -1.0f, -1.0f, 1.0f, 1.0f, -1.0f};
 //           touches (data pool, counters) and append the row's used cubes to `cubes` with one
 //           atomic_add (cube_count[0] counts them);
 //   mode 1: one work-item per listed cube: atom_min(votes[j], (bits of |tsdf| << 32) | cube id):
-//           the smaller |d| wins, ties the smaller cube id (independent of work-item order);
+//           the smaller |d| wins, ties the smaller cube id, packed from the key voxel's coordinate
+//           (independent of work-item order and of pool-slot order);
 //   mode 2: the same cubes: the winner writes its value into the data voxel, weight × weight_scale.
 // The cube at key voxel i (pool index): mode 0 returns 1 when the cube is used (its data bricks
 // inserted), modes 1 and 2 vote and write; see warp_cubes.
@@ -552,7 +553,12 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
           insert_brick(dkeys, dvalues, dcoords, dcounters, dvp->capacity, dvp->hash_mask, (int3)(bx, by, bz));
     return 1;
   }
-  const uint cube_id = (uint)i;
+  // The tie-break id: the cube's key voxel coordinate, not its pool index (pool slots follow the
+  // order the allocating work-items ran in, so a pool-index tie-break would make the data volume
+  // differ run to run wherever two cubes give the same |tsdf|, e.g. both truncated at 1). 11 + 11 +
+  // 10 bits of x, y, z: unique among the cubes that reach one data voxel unless two of them lie a
+  // multiple of 2048 (x, y) or 1024 (z) voxels apart in the key volume (10 m / 5 m at 5 mm).
+  const uint cube_id = ((uint)g.x & 0x7FFu) | (((uint)g.y & 0x7FFu) << 11) | (((uint)g.z & 0x3FFu) << 22);
   for (int jz = j0.z; jz <= j1.z; ++jz) {
     for (int jy = j0.y; jy <= j1.y; ++jy) {
       for (int jx = j0.x; jx <= j1.x; ++jx) {

@@ -11,7 +11,8 @@
 //   - §11 the volume warp: each key cube (8 observed, warped corners, one in the band) is dropped
 //     when distorted (edge outside [0.5, 2] voxels, a flipped tetrahedron), else rasterised into the
 //     data lattice through its 6-tetrahedron split; collisions keep the smaller |d| by a 64-bit
-//     atomic min on (|d| bits, cube id), so the result does not depend on work-item order.
+//     atomic min on (|d| bits, cube id), the id packed from the cube's key voxel coordinate, so the
+//     result depends neither on work-item order nor on the pool slots the key bricks occupy.
 // The caller then blends the current depth into the data volume (VolumeIntegrator) and meshes it.
 //
 // Key-volume bricks do not grow while a key is in use: new surface enters through the data

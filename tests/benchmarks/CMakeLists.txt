@@ -23,6 +23,10 @@ if(Open3D_FOUND)
   target_link_libraries(open3d_slam_peer PRIVATE holocap::core Open3D::Open3D fmt::fmt)
   set_target_properties(open3d_slam_peer PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
 endif()
+# Which trajectory the 7-Scenes depth frames agree with, pair by pair (the scan's reference check).
+add_executable(trajectory_depth_check trajectory_depth_check.cc)
+target_link_libraries(trajectory_depth_check PRIVATE holocap::core opencv_imgcodecs fmt::fmt)
+set_target_properties(trajectory_depth_check PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
 # Non-rigid solve: holocap (device PCG, host CHOLMOD) vs Ceres 2.1 SPARSE_NORMAL_CHOLESKY on the same
 # fixed-association energy, and per-iteration times at 1k/2k/4k nodes (libceres-dev).
 find_package(Ceres QUIET)

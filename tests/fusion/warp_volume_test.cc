@@ -386,6 +386,60 @@ TEST_F(WarpVolumeTest, VolumeWarpMatchesReferenceAndLandsOnTheMovedSphere) {
   }
 }
 
+// The key's bricks in another pool-slot order (on the device, atomic allocation hands slots out in
+// whatever order the work-items ran) give the same data volume, voxel for voxel: which data bricks
+// exist, which cube wins each lattice point and what it writes. This sphere has no exact |tsdf| tie
+// between cubes that write different values (a pool-index tie-break passes it too); such a tie
+// showed once in the 60-frame demo take (one vertex normal 1 ulp apart between two runs), and the
+// coordinate tie-break removed it (docs/benchmarks.md, "fusion").
+TEST_F(WarpVolumeTest, VolumeWarpDoesNotDependOnTheKeysPoolSlotOrder) {
+  Scene s = MakeScene(/*bend=*/false);
+  Prepare(s);
+  const DeviceViews none;
+  ASSERT_OK(fusion_->SkinPixels(none, wv_, wn_, static_cast<int>(s.vertices.size()), vn_, vw_));
+  ASSERT_OK(fusion_->FuseKey(none, &*key_, nullptr));
+  ASSERT_OK_AND_ASSIGN(HostBricks key, key_->Download());
+  // The same key, its bricks uploaded in reverse order into a second volume with its own fusion.
+  HostBricks reversed;
+  for (size_t i = key.coords.size(); i-- > 0;) {
+    reversed.coords.push_back(key.coords[i]);
+    reversed.voxels.insert(reversed.voxels.end(), key.voxels.begin() + i * kBrickVoxels,
+                           key.voxels.begin() + (i + 1) * kBrickVoxels);
+  }
+  ASSERT_OK_AND_ASSIGN(TsdfVolume key2, TsdfVolume::Create(*registry_, key_->options()));
+  ASSERT_OK_AND_ASSIGN(TsdfVolume data2, TsdfVolume::Create(*registry_, data_->options()));
+  ASSERT_OK(key2.Upload(reversed));
+  ASSERT_OK_AND_ASSIGN(HostBricks key2_back, key2.Download());
+  ASSERT_NE(key2_back.coords, key.coords) << "the two keys must differ in slot order for this test to mean anything";
+  ASSERT_OK_AND_ASSIGN(WarpFusion fusion2, WarpFusion::Create(*registry_, key2, data2, {}));
+  ASSERT_OK(fusion2.SetKey(s.graph, key2));
+  ASSERT_OK(fusion2.SetWarp(s.graph, s.warp, {}));
+  ASSERT_OK(fusion2.SkinPixels(none, wv_, wn_, static_cast<int>(s.vertices.size()), vn_, vw_));
+  ASSERT_OK(fusion2.FuseKey(none, &key2, nullptr));
+
+  ASSERT_OK(fusion_->WarpToData(*key_, &*data_, nullptr));
+  ASSERT_OK(fusion2.WarpToData(key2, &data2, nullptr));
+  ASSERT_OK_AND_ASSIGN(HostBricks a, data_->Download());
+  ASSERT_OK_AND_ASSIGN(HostBricks b, data2.Download());
+  ASSERT_EQ(a.coords.size(), b.coords.size());
+  std::map<Eigen::Vector3i, size_t, reference::Vec3iLess> slot;
+  for (size_t i = 0; i < b.coords.size(); ++i) slot[b.coords[i]] = i;
+  int written = 0;
+  for (size_t i = 0; i < a.coords.size(); ++i) {
+    const auto it = slot.find(a.coords[i]);
+    ASSERT_TRUE(it != slot.end()) << "data brick " << a.coords[i].transpose() << " only in the first volume";
+    for (int lv = 0; lv < kBrickVoxels; ++lv) {
+      const Voxel& x = a.voxels[i * kBrickVoxels + lv];
+      const Voxel& y = b.voxels[it->second * kBrickVoxels + lv];
+      ASSERT_EQ(x.tsdf, y.tsdf) << a.coords[i].transpose() << " voxel " << lv;
+      ASSERT_EQ(x.weight, y.weight) << a.coords[i].transpose() << " voxel " << lv;
+      ASSERT_EQ(x.color, y.color) << a.coords[i].transpose() << " voxel " << lv;
+      written += x.weight > 0;
+    }
+  }
+  EXPECT_GT(written, 50000);
+}
+
 TEST_F(WarpVolumeTest, OptionsAreValidated) {
   WarpFusionOptions o;
   o.same_surface_min = 1.5f;

@@ -13,7 +13,8 @@ set(SERVER_CLI_SOURCES
   pipeline.cc
   pipeline_reconstruct.cc
   output_stage.cc
-  cli/export_command.cc)
+  cli/export_command.cc
+  cli/merge_command.cc)
 # The gateway (issue #8): Draco mesh stream over WebSocket (Boost.Beast, header-only), the HCM1
 # header, /status and /metrics (prometheus-cpp core), and `holocap serve`.
 find_package(draco REQUIRED)

@@ -42,6 +42,7 @@ std::unique_ptr<Command> AddCaptureCommand(CLI::App& app);
 std::unique_ptr<Command> AddDevicesCommand(CLI::App& app);
 std::unique_ptr<Command> AddEvalCommand(CLI::App& app);
 std::unique_ptr<Command> AddExportCommand(CLI::App& app);
+std::unique_ptr<Command> AddMergeCommand(CLI::App& app);
 std::unique_ptr<Command> AddSequenceCommand(CLI::App& app);
 std::unique_ptr<Command> AddSimulateCommand(CLI::App& app);
 std::unique_ptr<Command> AddReconstructCommand(CLI::App& app);

@@ -57,6 +57,7 @@ int main(int argc, char** argv) {
   commands.push_back(server::AddCaptureCommand(app));
   commands.push_back(server::AddReconstructCommand(app));
   commands.push_back(server::AddExportCommand(app));
+  commands.push_back(server::AddMergeCommand(app));
   commands.push_back(server::AddServeCommand(app));
   commands.push_back(server::AddTrainCommand(app));
   commands.push_back(server::AddSuperviseCommand(app));

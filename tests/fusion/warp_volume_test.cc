@@ -150,6 +150,14 @@ class WarpVolumeTest : public ::testing::Test {
 
   void KeyFusionMatchesReference(float color_max_weight);
 
+  // FuseKey with no views: only the key voxels' warped positions are computed (the volume warp's
+  // input), the key's TSDF is unchanged.
+  void WarpKeyVoxelsWithoutViews(const Scene& s, WarpFusion* fusion, TsdfVolume* key) {
+    const DeviceViews none;
+    ASSERT_OK(fusion->SkinPixels(none, wv_, wn_, static_cast<int>(s.vertices.size()), vn_, vw_));
+    ASSERT_OK(fusion->FuseKey(none, key, nullptr));
+  }
+
   std::unique_ptr<cl::ProgramRegistry> registry_;
   std::optional<TsdfVolume> key_, data_;
   std::optional<WarpFusion> fusion_;
@@ -312,9 +320,7 @@ TEST_F(WarpVolumeTest, VolumeWarpMatchesReferenceAndLandsOnTheMovedSphere) {
   Prepare(s);
   // No views: FuseKey only warps the key voxels, so the data volume must be the exactly sampled
   // sphere moved (projective fusion of coarse views would change the key; that is tested above).
-  const DeviceViews none;
-  ASSERT_OK(fusion_->SkinPixels(none, wv_, wn_, static_cast<int>(s.vertices.size()), vn_, vw_));
-  ASSERT_OK(fusion_->FuseKey(none, &*key_, nullptr));
+  WarpKeyVoxelsWithoutViews(s, &*fusion_, &*key_);
   ASSERT_OK_AND_ASSIGN(HostBricks key, key_->Download());
   ASSERT_OK_AND_ASSIGN(auto warped, fusion_->voxel_warped().Download(ctx()));
   WarpFusionReport report;
@@ -395,9 +401,7 @@ TEST_F(WarpVolumeTest, VolumeWarpMatchesReferenceAndLandsOnTheMovedSphere) {
 TEST_F(WarpVolumeTest, VolumeWarpDoesNotDependOnTheKeysPoolSlotOrder) {
   Scene s = MakeScene(/*bend=*/false);
   Prepare(s);
-  const DeviceViews none;
-  ASSERT_OK(fusion_->SkinPixels(none, wv_, wn_, static_cast<int>(s.vertices.size()), vn_, vw_));
-  ASSERT_OK(fusion_->FuseKey(none, &*key_, nullptr));
+  WarpKeyVoxelsWithoutViews(s, &*fusion_, &*key_);
   ASSERT_OK_AND_ASSIGN(HostBricks key, key_->Download());
   // The same key, its bricks uploaded in reverse order into a second volume with its own fusion.
   HostBricks reversed;
@@ -414,8 +418,7 @@ TEST_F(WarpVolumeTest, VolumeWarpDoesNotDependOnTheKeysPoolSlotOrder) {
   ASSERT_OK_AND_ASSIGN(WarpFusion fusion2, WarpFusion::Create(*registry_, key2, data2, {}));
   ASSERT_OK(fusion2.SetKey(s.graph, key2));
   ASSERT_OK(fusion2.SetWarp(s.graph, s.warp, {}));
-  ASSERT_OK(fusion2.SkinPixels(none, wv_, wn_, static_cast<int>(s.vertices.size()), vn_, vw_));
-  ASSERT_OK(fusion2.FuseKey(none, &key2, nullptr));
+  WarpKeyVoxelsWithoutViews(s, &fusion2, &key2);
 
   ASSERT_OK(fusion_->WarpToData(*key_, &*data_, nullptr));
   ASSERT_OK(fusion2.WarpToData(key2, &data2, nullptr));

@@ -18,8 +18,9 @@
 // exclusive prefix sum over bricks (one read of 2 ints per brick, one write of 4 ints per
 // non-empty brick) → emit vertices and triangles (in-brick work-group scans). The output order is
 // deterministic: bricks by coordinate (z, then y, then x), voxels x fastest within a brick, so the
-// same volume gives the same mesh byte for byte whatever order its bricks were allocated in. OpenMesh output is left to the
-// caller (TriangleMesh converts directly); the binary PLY goes through core/ply_io.h.
+// same volume gives the same mesh byte for byte whatever order its bricks were allocated in.
+// OpenMesh output is left to the caller (TriangleMesh converts directly); the binary PLY
+// goes through core/ply_io.h.
 #pragma once
 
 #include "core/cl/program_registry.h"

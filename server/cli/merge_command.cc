@@ -17,9 +17,11 @@
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <sstream>
 
 #include "core/file_io.h"
 #include "core/mesh_manifest.h"
@@ -69,21 +71,37 @@ Status PlaceFile(const fs::path& src, const fs::path& dst) {
   return OkStatus();
 }
 
+// The per-frame counts of a reconstruct report, summed over the parts.
+constexpr const char* kCountKeys[] = {"frames_processed", "frames_ok",     "frames_degraded", "frames_lost",
+                                      "frames_reinit",    "frames_skipped", "key_frames"};
+
 Result<json> ReadReport(const fs::path& path) {
-  std::FILE* f = std::fopen(path.c_str(), "rb");
-  if (f == nullptr) return NotFoundError(fmt::format("{}: cannot open", path.string()));
-  std::string text;
-  char buf[65536];
-  size_t n = 0;
-  while ((n = std::fread(buf, 1, sizeof(buf), f)) > 0) text.append(buf, n);
-  std::fclose(f);
-  json j = json::parse(text, nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded() || !j.is_object())
-    return InvalidArgumentError(fmt::format("{}: not a JSON object (re-run holocap reconstruct for this part)", path.string()));
-  if (j.value("format", std::string()) != "holocap-reconstruct-report")
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return NotFoundError(fmt::format("{}: cannot open", path.string()));
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string text = ss.str();
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::parse_error& e) {
+    const size_t byte = std::min<size_t>(e.byte > 0 ? e.byte - 1 : 0, text.size());
+    const int line = 1 + static_cast<int>(std::count(text.begin(), text.begin() + byte, '\n'));
+    return InvalidArgumentError(fmt::format("{}:{}: malformed JSON ({}); re-run holocap reconstruct for this part",
+                                            path.string(), line, e.what()));
+  }
+  if (!j.is_object() || j.value("format", std::string()) != "holocap-reconstruct-report")
     return InvalidArgumentError(fmt::format("{}: format: expected \"holocap-reconstruct-report\"", path.string()));
   if (!j.contains("frames") || !j["frames"].is_array())
     return InvalidArgumentError(fmt::format("{}: frames: expected an array", path.string()));
+  for (const char* key : kCountKeys)
+    if (j.contains(key) && !j[key].is_number_integer())
+      return InvalidArgumentError(fmt::format("{}: {}: expected an integer, found {}", path.string(), key, j[key].dump()));
+  if (j.contains("peak_rss_mb") && !j["peak_rss_mb"].is_number())
+    return InvalidArgumentError(fmt::format("{}: peak_rss_mb: expected a number", path.string()));
+  for (size_t i = 0; i < j["frames"].size(); ++i)
+    if (!j["frames"][i].is_object() || !j["frames"][i].contains("frame") || !j["frames"][i]["frame"].is_number_integer())
+      return InvalidArgumentError(fmt::format("{}: frames[{}].frame: expected an integer", path.string(), i));
   return j;
 }
 
@@ -165,19 +183,15 @@ class MergeCommand final : public Command {
     if (!reports.empty() && reports.size() == parts_.size()) {
       json r = reports[0];
       json all = json::array();
-      for (const char* key : {"frames_processed", "frames_ok", "frames_degraded", "frames_lost", "frames_reinit",
-                              "frames_skipped", "key_frames"})
-        r[key] = 0;
+      for (const char* key : kCountKeys) r[key] = 0;
       double peak = 0;
       for (const json& p : reports) {
-        for (const char* key : {"frames_processed", "frames_ok", "frames_degraded", "frames_lost", "frames_reinit",
-                                "frames_skipped", "key_frames"})
-          r[key] = r[key].get<int64_t>() + p.value(key, int64_t{0});
+        for (const char* key : kCountKeys) r[key] = r[key].get<int64_t>() + p.value(key, int64_t{0});
         peak = std::max(peak, p.value("peak_rss_mb", 0.0));
         for (const json& f : p["frames"]) all.push_back(f);
       }
       std::stable_sort(all.begin(), all.end(),
-                       [](const json& a, const json& b) { return a.value("frame", int64_t{0}) < b.value("frame", int64_t{0}); });
+                       [](const json& a, const json& b) { return a["frame"].get<int64_t>() < b["frame"].get<int64_t>(); });
       r["peak_rss_mb"] = peak;
       r["frames"] = std::move(all);
       json parts = json::array();

@@ -112,6 +112,21 @@ TEST(MergeCommandTest, OverlappingOrMismatchedPartsAreRefusedAndNothingIsListed)
   EXPECT_THAT(r.err, HasSubstr("a/manifest.json: frames[1].file"));
   EXPECT_THAT(r.err, HasSubstr("does not exist"));
 
+  // A report that is not JSON, or whose counts are not integers.
+  MakePart(dir / "broken", 30, 1);
+  testing::WriteFile(dir / "broken/report.json", "{\n  \"format\": \"holocap-reconstruct-report\",\n  \"frames\": [\n");
+  r = testing::RunHolocap("merge --out " + out + " " + (dir / "broken").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_THAT(r.err, HasSubstr("broken/report.json:4: malformed JSON"));
+  MakePart(dir / "typed", 40, 1);
+  nlohmann::json typed = nlohmann::json::parse(testing::ReadFile(dir / "typed/report.json"));
+  typed["frames_ok"] = "one";
+  testing::WriteFile(dir / "typed/report.json", typed.dump());
+  r = testing::RunHolocap("merge --out " + out + " " + (dir / "typed").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_THAT(r.err, HasSubstr("typed/report.json: frames_ok: expected an integer"));
+  EXPECT_FALSE(fs::exists(dir / "out/manifest.json"));
+
   // The output may not be one of the parts.
   r = testing::RunHolocap("merge --out " + (dir / "overlap").string() + " " + (dir / "overlap").string());
   EXPECT_EQ(r.exit_code, 1);

@@ -97,6 +97,8 @@ Result<json> ReadReport(const fs::path& path) {
   for (const char* key : kCountKeys)
     if (j.contains(key) && !j[key].is_number_integer())
       return InvalidArgumentError(fmt::format("{}: {}: expected an integer, found {}", path.string(), key, j[key].dump()));
+  if (j.contains("sequence") && !j["sequence"].is_string())
+    return InvalidArgumentError(fmt::format("{}: sequence: expected a string", path.string()));
   if (j.contains("peak_rss_mb") && !j["peak_rss_mb"].is_number())
     return InvalidArgumentError(fmt::format("{}: peak_rss_mb: expected a number", path.string()));
   for (size_t i = 0; i < j["frames"].size(); ++i)
@@ -153,13 +155,16 @@ class MergeCommand final : public Command {
 
     // Reports: merged when every part has one.
     std::vector<json> reports;
+    fs::path first_report;
     for (const std::string& p : parts_) {
       const fs::path rp = fs::path(p) / "report.json";
       if (!fs::exists(rp)) continue;
       HOLOCAP_ASSIGN_OR_RETURN(json r, ReadReport(rp));
-      if (!reports.empty() && r.value("sequence", std::string()) != reports[0].value("sequence", std::string()))
-        return InvalidArgumentError(fmt::format("{}: sequence: {} but {}/report.json has {}; merge parts of one take",
-                                                rp.string(), r.value("sequence", std::string()), parts_[0],
+      const std::string sequence = r.value("sequence", std::string());
+      if (reports.empty()) first_report = rp;
+      else if (sequence != reports[0].value("sequence", std::string()))
+        return InvalidArgumentError(fmt::format("{}: sequence: {} but {} has {}; merge parts of one take", rp.string(),
+                                                sequence, first_report.string(),
                                                 reports[0].value("sequence", std::string())));
       reports.push_back(std::move(r));
     }
@@ -180,7 +185,9 @@ class MergeCommand final : public Command {
       merged.frames.push_back(e.frame);
     }
     HOLOCAP_RETURN_IF_ERROR(WriteMeshManifest(merged, (out / "manifest.json").string()));
-    if (!reports.empty() && reports.size() == parts_.size()) {
+    if (reports.empty() || reports.size() != parts_.size()) {
+      fs::remove(out / "report.json", ec);  // a stale one from an earlier merge into DIR would mislead
+    } else {
       json r = reports[0];
       json all = json::array();
       for (const char* key : kCountKeys) r[key] = 0;

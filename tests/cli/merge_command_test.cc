@@ -99,7 +99,8 @@ TEST(MergeCommandTest, OverlappingOrMismatchedPartsAreRefusedAndNothingIsListed)
 
   r = testing::RunHolocap("merge --out " + out + " " + (dir / "a").string() + " " + (dir / "other").string());
   EXPECT_EQ(r.exit_code, 1);
-  EXPECT_THAT(r.err, HasSubstr("other/report.json: sequence: /takes/b"));
+  EXPECT_THAT(r.err, HasSubstr("other/report.json: sequence: /takes/b but"));
+  EXPECT_THAT(r.err, HasSubstr("a/report.json has /takes/a"));
   EXPECT_FALSE(fs::exists(dir / "out/manifest.json"));
 
   // A part that is not an output folder, and a manifest that lists a missing mesh.
@@ -142,6 +143,10 @@ TEST(MergeCommandTest, PartsWithoutReportsMergeMeshesOnly) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   ASSERT_OK_AND_ASSIGN(MeshManifest m, ReadMeshManifest((dir / "out/manifest.json").string()));
   EXPECT_EQ(m.frames.size(), 4u);
+  EXPECT_FALSE(fs::exists(dir / "out/report.json"));
+  // Merging again into a folder that holds an earlier merge's report drops that stale report.
+  testing::WriteFile(dir / "out/report.json", "{}");
+  ASSERT_EQ(testing::RunHolocap("merge --out " + (dir / "out").string() + " " + (dir / "a").string()).exit_code, 0);
   EXPECT_FALSE(fs::exists(dir / "out/report.json"));
 }
 

@@ -15,8 +15,13 @@ target_link_libraries(calib_cli_test PRIVATE holocap_test_support holocap::calib
                       nlohmann_json::nlohmann_json GTest::gtest GTest::gmock GTest::gtest_main)
 set_target_properties(calib_cli_test PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
 add_dependencies(calib_cli_test holocap)
-# The rig solve end to end is `heavy` (holocap_add_test): the asan-ubsan preset leaves it out.
+# The rig solves end to end (simulate a ChArUco take, then `holocap calibrate rig`) are `heavy`
+# (holocap_add_test): the asan-ubsan preset leaves them out. Their host code runs under ASan in
+# the smaller tests of calib_test (RigCalibrationTest.*: poses, depth scale, depth-to-colour from
+# exact board planes) and BoardSubjectTest.TextureMatchesTheBoardFrame. Under ASan they took 284 s
+# (depth-to-colour) and 71 s (simulate board take); the rig solve was left out before.
+set(CALIB_CLI_HEAVY "CalibrateCommandTest.RigRecoversSimulatedBarsAndDepthScale:CalibrateCommandTest.RigFitsDepthToColourFromTheBoardPlane:BoardSubjectTest.SimulateWritesABoardTakeThatCalibrates")
 gtest_discover_tests(calib_cli_test WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} DISCOVERY_TIMEOUT 60
-  TEST_FILTER "-CalibrateCommandTest.RigRecoversSimulatedBarsAndDepthScale")
+  TEST_FILTER "-${CALIB_CLI_HEAVY}")
 gtest_discover_tests(calib_cli_test WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} DISCOVERY_TIMEOUT 60
-  TEST_FILTER "CalibrateCommandTest.RigRecoversSimulatedBarsAndDepthScale" PROPERTIES LABELS heavy)
+  TEST_FILTER "${CALIB_CLI_HEAVY}" PROPERTIES LABELS heavy)

@@ -15,4 +15,5 @@ set(FUSION_ACCURACY_TESTS
 holocap_add_test(fusion ${FUSION_VIEWS_TESTS} ${FUSION_VOLUME_TESTS} ${FUSION_RAYCAST_TESTS} ${FUSION_WARP_TESTS} ${FUSION_DETAIL_TESTS}
   ${FUSION_ACCURACY_TESTS}
   DEPS holocap::fusion
-  HEAVY WarpVolumeTest.VolumeWarpMatchesReferenceAndLandsOnTheMovedSphere)
+  HEAVY WarpVolumeTest.VolumeWarpMatchesReferenceAndLandsOnTheMovedSphere
+        MultiViewAccuracyTest.StridedAllocationKeepsTheSurfaceOfEveryPixelsWalk)  # host code: IntegrateVolumeTest.Strided…

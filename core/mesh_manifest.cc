@@ -6,10 +6,8 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <nlohmann/json.hpp>
 #include <set>
-#include <sstream>
 
 namespace holocap {
 namespace {
@@ -59,18 +57,12 @@ Result<MeshManifest> ReadMeshManifest(const std::string& path) {
   std::error_code ec;
   if (!fs::exists(path, ec))
     return NotFoundError(fmt::format("{}: no such manifest (a reconstruction output folder holds manifest.json)", path));
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return NotFoundError(fmt::format("{}: cannot open", path));
-  std::stringstream ss;
-  ss << in.rdbuf();
-  const std::string text = ss.str();
+  HOLOCAP_ASSIGN_OR_RETURN(const std::string text, ReadFileToString(path));
   json j;
   try {
     j = json::parse(text);
   } catch (const json::parse_error& e) {
-    // e.byte is 1-based; turn it into a line number.
-    const size_t byte = std::min<size_t>(e.byte > 0 ? e.byte - 1 : 0, text.size());
-    const int line = 1 + static_cast<int>(std::count(text.begin(), text.begin() + byte, '\n'));
+    const int line = LineOfOffset(text, e.byte > 0 ? e.byte - 1 : 0);  // e.byte is 1-based
     return InvalidArgumentError(fmt::format("{}:{}: malformed JSON: {}", path, line, e.what()));
   }
   auto error = [&](const std::string& field, const std::string& what) {

@@ -17,11 +17,9 @@
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
-#include <sstream>
 
 #include "core/file_io.h"
 #include "core/mesh_manifest.h"
@@ -76,17 +74,12 @@ constexpr const char* kCountKeys[] = {"frames_processed", "frames_ok",     "fram
                                       "frames_reinit",    "frames_skipped", "key_frames"};
 
 Result<json> ReadReport(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return NotFoundError(fmt::format("{}: cannot open", path.string()));
-  std::stringstream ss;
-  ss << in.rdbuf();
-  const std::string text = ss.str();
+  HOLOCAP_ASSIGN_OR_RETURN(const std::string text, ReadFileToString(path.string()));
   json j;
   try {
     j = json::parse(text);
   } catch (const json::parse_error& e) {
-    const size_t byte = std::min<size_t>(e.byte > 0 ? e.byte - 1 : 0, text.size());
-    const int line = 1 + static_cast<int>(std::count(text.begin(), text.begin() + byte, '\n'));
+    const int line = LineOfOffset(text, e.byte > 0 ? e.byte - 1 : 0);  // e.byte is 1-based
     return InvalidArgumentError(fmt::format("{}:{}: malformed JSON ({}); re-run holocap reconstruct for this part",
                                             path.string(), line, e.what()));
   }

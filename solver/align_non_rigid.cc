@@ -251,6 +251,7 @@ Status SolveNonRigidOnHost(const NonRigidProblem& problem, const BlockSparseStru
                         report->termination == SolveTermination::kNoProgress;
     report->final = energy;
     *warp = x;
+    if (report->iterations > 0) report->next_mu = mu;
   }
   report->ms = MillisecondsSince(t0);
   return OkStatus();

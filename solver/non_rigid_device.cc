@@ -31,7 +31,7 @@ constexpr int kAssembleGroup = 64;  // NR_WG: nr_assemble's work-group, one per 
 constexpr int kReduceGroup = 256;   // NR_REDUCE
 constexpr int kGroup = 64;          // 1-D launches
 constexpr int kLmSize = 16, kStStride = 8;
-constexpr int kLmTermination = 5, kLmIterations = 6;  // LM_* in the kernel file
+constexpr int kLmMu = 1, kLmTermination = 5, kLmIterations = 6;  // LM_* in the kernel file
 
 struct NrParams {
   cl_float data_weight, corr_tau, reg_tau, min_depth_m, gate2, normal_gate, rel_tol, initial_mu;
@@ -564,6 +564,7 @@ Status NonRigidDevice::Solve(const NonRigidProblem& problem, const fusion::Devic
   HOLOCAP_ASSIGN_OR_RETURN(std::vector<double> costs, d.costs.Read(ctx));
   report->initial = report->final = Energies(costs, 0);
   report->iterations = static_cast<int>(state[kLmIterations]);
+  report->next_mu = report->iterations > 0 ? state[kLmMu] : 0.0;
   report->per_iteration.clear();
   for (int it = 0; it < report->iterations; ++it) {
     const double* st = stats.data() + kStStride * it;

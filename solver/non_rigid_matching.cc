@@ -49,6 +49,16 @@ void BlendKeySurface(std::span<const Eigen::Vector3f> vertices, std::span<const 
 
 void AddIterations(const SolveReport& r, MatchingReport* report) { report->iterations += r.iterations; }
 
+// The damping of the next one-iteration call of a re-associating pass (forward with a refreshed
+// source, backward). After an accepted step the warp and so the pairs are new: a new energy, started
+// from initial_mu (what these passes always did). After a rejected step nothing changed, so the call
+// continues the LM run from the damping the rejection left; restarting at initial_mu would repeat
+// the same rejected step on every later call and the pass would never move.
+double NextCallMu(const SolveReport& r, double initial_mu) {
+  const bool rejected = !r.per_iteration.empty() && !r.per_iteration.back().accepted;
+  return rejected && r.next_mu > 0 ? r.next_mu : initial_mu;
+}
+
 }  // namespace
 
 Status MatchingOptions::Validate() const {
@@ -320,6 +330,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
       }
       SolveReport r;
       HOLOCAP_RETURN_IF_ERROR(align(source_pairs, o, warp, &r));
+      o.initial_mu = NextCallMu(r, options.solve.initial_mu);
       // One report for the pass: the first call's start, the last call's end, every iteration.
       if (call == 0) {
         report->forward = r;
@@ -358,6 +369,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
               : ReverseBackwardMatches(m, data, options.backward_confidence);
       SolveReport r;
       HOLOCAP_RETURN_IF_ERROR(align(pairs, o, &backward_warp, &r));
+      o.initial_mu = NextCallMu(r, options.solve.initial_mu);
       AddIterations(r, report);
       const bool failed = !r.failure.empty();
       report->backward.push_back(std::move(r));

@@ -11,6 +11,9 @@
 //   3. forward:  `schedule.forward` LM iterations of the key→data solve (data + source pairs + ARAP);
 //                with a source and refresh_source, one iteration per call and the source re-queried
 //                at each new estimate (non-rigid ICP), so closest-point pairs follow the surface.
+//                After an accepted step the next call starts from initial_mu (new pairs, a new
+//                energy); after a rejected one from the damping it left (SolveReport::next_mu), so
+//                the step is retried with more damping instead of repeated unchanged.
 //                C_f: each key vertex's projective data match after convergence (the §5.1 gates of
 //                AssociateData; of its views, the data point nearest to ṽ). Its target is the foot of
 //                ṽ on the data tangent plane, ṽ + n_d n_dᵀ(p − ṽ): the point-to-plane match made a
@@ -19,7 +22,8 @@
 //                data point q to its closest warped key vertex r (k-d tree, distance and normal
 //                gates), then one LM iteration that pulls each r to the mean of its q (the reversed
 //                pairs, weight backward_data_weight on the key→data data term, 0 by default so the
-//                pass is data→reference only). C_b: the association after the last iteration.
+//                pass is data→reference only; damping carried over a rejection as in forward).
+//                C_b: the association after the last iteration.
 //   5. final:    `schedule.final` LM iterations from the forward warp with C_f and reversed C_b
 //                (r_n → mean q_n) as point-to-point pairs, plus data and ARAP.
 // *warp receives the final estimate.

@@ -108,6 +108,10 @@ struct SolveReport {
   std::vector<SolveIteration> per_iteration;
   double ms = 0;           // wall time of the call
   std::string failure;     // why the solve failed or was not run; empty otherwise
+  // The damping the next LM step would use (μ after the last step's update: shrunk after an accepted
+  // step, grown after a rejected one); 0 when no step ran. TrackNonRigid's re-associating passes,
+  // one LM iteration per call, start the call after a rejected step from it.
+  double next_mu = 0;
 };
 
 const char* ToString(SolveTermination termination);

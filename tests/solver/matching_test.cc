@@ -320,6 +320,55 @@ TEST_F(MatchingTest, PredictionSourceFindsNearbyCompatibleDataPoints) {
   EXPECT_FALSE(source->Find({key_.vertices, key_.normals, &graph_, nullptr, &data, &index}, &pairs).ok());
 }
 
+// The re-associating passes (forward with a source re-queried per step, backward) split one LM run
+// into one-iteration calls. After an accepted step the pairs are new and the next call starts from
+// initial_mu, as before; after a rejected step nothing changed (same warp, same pairs), so the next
+// call continues from the damping the rejection left (SolveReport::next_mu, ×2). Restarting at
+// initial_mu there repeated the rejected step unchanged on every later call: the fast armadillo
+// swing with learned pairs rejected 3 of 3 forward steps (docs/benchmarks.md). The bent cylinder
+// with the "none" source (no pairs; one-iteration calls all the same) rejects a step on both
+// backends.
+TEST_F(MatchingTest, ARejectedStepIsRetriedWithMoreDamping) {
+  UseBentCylinder();
+  Render(gt_, 6);
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> source, MakeCorrespondenceSource("none"));
+  for (const NonRigidBackend backend : {NonRigidBackend::kHostCholmod, NonRigidBackend::kDevicePcg}) {
+    MatchingOptions options;
+    options.schedule = {6, 3, 1};
+    options.solve.backend = backend;
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    MatchingReport report;
+    ASSERT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, source.get(), options, &warp,
+                            &report));
+    Print(backend == NonRigidBackend::kHostCholmod ? "host" : "device", report);
+    ASSERT_TRUE(report.failure.empty()) << report.failure;
+    const std::vector<SolveIteration>& f = report.forward.per_iteration;
+    ASSERT_EQ(f.size(), 6u);  // one iteration per call
+    const double mu0 = options.solve.initial_mu;
+    EXPECT_NEAR(f[0].mu, mu0, 1e-6 * mu0);
+    int retried = 0;
+    for (size_t i = 1; i < f.size(); ++i) {
+      std::printf("    forward %zu: mu %.3g, E %.6g, %s\n", i - 1, f[i - 1].mu, f[i - 1].energy.total,
+                  f[i - 1].accepted ? "accepted" : "rejected");
+      if (f[i - 1].accepted) {
+        EXPECT_NEAR(f[i].mu, mu0, 1e-6 * mu0) << "step " << i;
+      } else {
+        EXPECT_NEAR(f[i].mu, 2 * f[i - 1].mu, 1e-6 * f[i].mu) << "step " << i << ": ×ν, ν = 2";
+        EXPECT_NE(f[i].energy.total, f[i - 1].energy.total) << "step " << i << " repeats the rejected step";
+        ++retried;
+      }
+    }
+    EXPECT_GE(retried, 1) << "the scene no longer rejects a forward step: the retry is untested";
+    // The backward pass likewise: a call after a rejected one starts from its next_mu.
+    ASSERT_EQ(report.backward.size(), 3u);
+    for (size_t b = 1; b < report.backward.size(); ++b) {
+      const SolveReport& prev = report.backward[b - 1];
+      const double expected = prev.per_iteration.at(0).accepted ? mu0 : prev.next_mu;
+      EXPECT_NEAR(report.backward[b].per_iteration.at(0).mu, expected, 1e-6 * expected) << "backward " << b;
+    }
+  }
+}
+
 // The rigid pre-alignment recovers a rigid motion (5.4 cm, 10°) of the bent cylinder (no rotational
 // symmetry, unlike the straight one) on its own.
 TEST_F(MatchingTest, RigidPreAlignmentRecoversARigidMotion) {

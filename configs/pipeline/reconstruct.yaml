@@ -16,7 +16,7 @@ graph:
   max_nodes: 4000                # above it the spacing doubles (F4D ED_NODES_NUM_MAX)
   heat_skinning: true            # §9 heat-diffusion skinning of the key mesh
 tracking:
-  correspondences: none          # none | prediction (learned: issue #11)
+  correspondences: none          # none | prediction | learned (configs/models/corr.bin, issue #11)
   forward: 3                     # LM iterations per pass (§7: 3 forward, 2 backward, 2 final)
   backward: 2
   final: 2

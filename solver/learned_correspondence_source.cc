@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdlib>
 #include <filesystem>
 #include <limits>
@@ -40,7 +41,8 @@ class LearnedSource final : public CorrespondenceSource {
       kp[i] = fusion::WarpPoint(g, *q.predicted, g.vertex_nodes[v], g.vertex_weights[v], q.key_vertices[v]);
       kn[i] = fusion::WarpNormal(*q.predicted, g.vertex_nodes[v], g.vertex_weights[v], q.key_normals[v]);
     }
-    const EmbeddedSamples data = EmbedSurface(state->model, q.data->points, q.data->normals);
+    const std::shared_ptr<const DataState> data_state = DataSamples(state, *q.data);
+    const EmbeddedSamples& data = data_state->samples;
     std::vector<LearnedMatch> matches;
     MatchEmbeddings(kp, kn, key.embedding, data.samples.points, data.samples.normals, data.embedding, options_, &matches);
     for (const LearnedMatch& m : matches)
@@ -74,10 +76,48 @@ class LearnedSource final : public CorrespondenceSource {
     return key_;
   }
 
+  // The data side's samples and embedding, which depend only on the data cloud and the key's model:
+  // TrackNonRigid re-queries the source before every forward iteration with the same cloud and a
+  // new predicted warp, so all but the first query of a frame reuse them. Keyed by the cloud's
+  // content (FNV-1a over its points and normals), not its address, and by the key state.
+  struct DataState {
+    const KeyState* key = nullptr;
+    uint64_t hash = 0;
+    size_t size = 0;
+    EmbeddedSamples samples;
+  };
+  std::shared_ptr<const DataState> DataSamples(const std::shared_ptr<const KeyState>& key, const DataCloud& cloud) const {
+    const uint64_t hash = ContentHash(cloud);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (data_ != nullptr && data_->key == key.get() && data_->hash == hash && data_->size == cloud.points.size())
+        return data_;
+    }
+    auto state = std::make_shared<DataState>();
+    state->key = key.get();
+    state->hash = hash;
+    state->size = cloud.points.size();
+    state->samples = EmbedSurface(key->model, cloud.points, cloud.normals);
+    std::lock_guard<std::mutex> lock(mutex_);
+    data_ = state;
+    return state;
+  }
+  static uint64_t ContentHash(const DataCloud& cloud) {
+    uint64_t h = 1469598103934665603ull;
+    auto mix = [&h](const void* bytes, size_t n) {
+      const unsigned char* p = static_cast<const unsigned char*>(bytes);
+      for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ull;
+    };
+    mix(cloud.points.data(), cloud.points.size() * sizeof(Eigen::Vector3f));
+    mix(cloud.normals.data(), cloud.normals.size() * sizeof(Eigen::Vector3f));
+    return h;
+  }
+
   LearnedEmbeddingModel model_;
   LearnedMatchOptions options_;
   mutable std::mutex mutex_;
   mutable std::shared_ptr<const KeyState> key_;
+  mutable std::shared_ptr<const DataState> data_;
   mutable const Eigen::Vector3f* cached_data_ = nullptr;
   mutable size_t cached_size_ = 0;
   mutable Eigen::Vector3f cached_first_ = Eigen::Vector3f::Zero(), cached_last_ = Eigen::Vector3f::Zero();
@@ -132,6 +172,26 @@ void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<cons
   const int nk = static_cast<int>(key_points.size()), nd = static_cast<int>(data_points.size());
   if (nk == 0 || nd == 0) return;
   const LearnedPointGrid data_grid(data_points, o.gate_m);
+  // One sample's embedding contiguous (a column of the transposes; the rows of the column-major
+  // matrices are strided). The squared distance is summed in index order (as Eigen's reduction of a
+  // strided row did, so the matches are bit for bit those of the plain search) with a partial
+  // distance search: once the running sum exceeds `bound` the candidate cannot become the nearest or
+  // second-nearest (adding non-negative terms never lowers a rounded sum) and the rest is skipped,
+  // returning +inf.
+  const Eigen::MatrixXf key_t = key_embedding.transpose(), data_t = data_embedding.transpose();
+  const int dim = static_cast<int>(key_t.rows());
+  constexpr int kChunk = 8;
+  const auto distance = [&](int k, int d, float bound) {
+    const float* a = key_t.col(k).data();
+    const float* b = data_t.col(d).data();
+    float s = 0;
+    for (int i = 0; i < dim; ++i) {
+      const float t = a[i] - b[i];
+      s += t * t;
+      if ((i + 1) % kChunk == 0 && s > bound) return kInf;
+    }
+    return s;
+  };
   std::vector<int> near;
   // Key → data: nearest and second-nearest in embedding space among the gated candidates.
   std::vector<int> best_data(nk, -1);
@@ -143,7 +203,7 @@ void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<cons
     int b = -1;
     for (int d : near) {
       if (!(key_normals[k].dot(data_normals[d]) > o.normal_gate)) continue;
-      const float e = (key_embedding.row(k) - data_embedding.row(d)).squaredNorm();
+      const float e = distance(k, d, d2);
       if (e < d1 || (e == d1 && d < b)) {
         d2 = d1;
         d1 = e;
@@ -156,16 +216,21 @@ void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<cons
     ratio[k] = std::isfinite(d2) ? (d2 > 0 ? std::sqrt(d1 / d2) : 1.0f) : 0.0f;
     if (ratio[k] < o.ratio) best_data[k] = b;
   }
-  // Data → key, over the same gates, for the mutual check.
+  // Data → key, over the same gates, for the mutual check: only for the data samples some key
+  // sample chose (the others' best key is never read).
   std::vector<int> best_key(nd, -1);
   if (o.mutual) {
     const LearnedPointGrid key_grid(key_points, o.gate_m);
     std::vector<float> best_e(nd, kInf);
+    std::vector<char> chosen(nd, 0);
+    for (int k = 0; k < nk; ++k)
+      if (best_data[k] >= 0) chosen[best_data[k]] = 1;
     for (int d = 0; d < nd; ++d) {
+      if (!chosen[d]) continue;
       key_grid.Radius(data_points[d], o.gate_m, &near);
       for (int k : near) {
         if (!(key_normals[k].dot(data_normals[d]) > o.normal_gate)) continue;
-        const float e = (key_embedding.row(k) - data_embedding.row(d)).squaredNorm();
+        const float e = distance(k, d, best_e[d]);
         if (e < best_e[d] || (e == best_e[d] && k < best_key[d])) {
           best_e[d] = e;
           best_key[d] = k;

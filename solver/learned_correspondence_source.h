@@ -11,7 +11,9 @@
 //     pass the same gates (mutual nearest neighbours).
 // Confidence = 1 − (that distance ratio). The key samples' embedding depends only on the key
 // surface and is cached between calls with the same key vertices; so is, for a model with
-// fit_on_key, the per-key refit of its weights (EmbedKeySurface).
+// fit_on_key, the per-key refit of its weights (EmbedKeySurface). The data samples' embedding is
+// cached by the data cloud's content (TrackNonRigid re-queries the source before each forward
+// iteration with the same cloud and a new predicted warp).
 //
 // Example usage:
 //   HOLOCAP_ASSIGN_OR_RETURN(auto source, MakeLearnedCorrespondenceSource({.model_path = DefaultLearnedModelPath()}));
@@ -65,7 +67,9 @@ struct LearnedMatch {
   float ratio = 0;     // nearest / second-nearest embedding distance (0 when alone)
 };
 // Matching of key samples (at their predicted world positions/normals) against data samples; see
-// the file comment. Deterministic.
+// the file comment. Deterministic. A partial distance search (a candidate is dropped once its
+// running squared distance exceeds the second-nearest so far) and a data→key pass only over the
+// data samples some key sample chose give exactly the matches of the plain all-pairs search.
 void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<const Eigen::Vector3f> key_normals,
                      const Eigen::MatrixXf& key_embedding, std::span<const Eigen::Vector3f> data_points,
                      std::span<const Eigen::Vector3f> data_normals, const Eigen::MatrixXf& data_embedding,

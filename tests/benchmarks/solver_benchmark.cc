@@ -2,6 +2,11 @@
 // analytic textured scene: spheres in a room corner sampled into a 1 cm TSDF (TsdfVolume::Upload),
 // the live frame rendered 2 cm / 2° away and run through BuildViews. Kernels are built by WarmUp()
 // outside the timed loops; each iteration ends with the queue's Finish().
+//
+// The learned correspondence source's stages (issue #11) with the shipped model
+// (configs/models/corr.bin) on a data-cloud-sized surface (136k oriented points of a bumpy 1.7 m
+// capsule, about what 8 views of a person give at stride 2): the data side's resampling +
+// descriptors + embedding on the host and with the device kernels, and one embedding-space match.
 #include <benchmark/benchmark.h>
 
 #include <Eigen/Geometry>
@@ -14,6 +19,8 @@
 #include "fusion/raycast.h"
 #include "reference/analytic_tsdf.h"
 #include "solver/align_rigid.h"
+#include "solver/learned_correspondence_source.h"
+#include "solver/learned_embedding_device.h"
 #include "solver/solver_kernels.h"
 
 namespace holocap {
@@ -146,6 +153,81 @@ void BM_AlignRigid3Levels640x480(benchmark::State& state) {
   state.counters["r_err_deg"] = RotationAngleBetween(estimate, f.pose_b) * 180 / std::numbers::pi;
 }
 BENCHMARK(BM_AlignRigid3Levels640x480)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// A bumpy capsule (radius 0.15 m, height 1.7 m) sampled every ~5.5 mm: 136k points with normals.
+struct LearnedFixture {
+  LearnedFixture() {
+    auto m = solver::LoadLearnedEmbeddingModel(solver::DefaultLearnedModelPath());
+    HOLOCAP_CHECK_OK(m.status());
+    model = std::move(m).value();
+    auto ctx = cl::Context::Create();
+    HOLOCAP_CHECK_OK(ctx.status());
+    auto reg = cl::ProgramRegistry::Create(*ctx, {core_cl::EmbeddedKernels(), solver::EmbeddedKernels()});
+    HOLOCAP_CHECK_OK(reg.status());
+    registry = std::move(reg).value();
+    HOLOCAP_CHECK_OK(registry->WarmUp());
+    for (int i = 0; i < 310; ++i) {
+      const double y = 1.7 * i / 309.0;
+      for (int j = 0; j < 440; ++j) {
+        const double a = 2 * std::numbers::pi * j / 440.0;
+        const double r = 0.15 + 0.02 * std::sin(9 * a) * std::cos(11 * y) + 0.01 * std::sin(23 * y + 3 * a);
+        const Eigen::Vector3d n(std::cos(a), 0.1 * std::sin(11 * y), std::sin(a));
+        points.push_back(Eigen::Vector3f(r * std::cos(a), y, r * std::sin(a)));
+        normals.push_back(n.normalized().cast<float>());
+      }
+    }
+  }
+  std::unique_ptr<cl::ProgramRegistry> registry;
+  solver::LearnedEmbeddingModel model;
+  std::vector<Eigen::Vector3f> points, normals;
+};
+LearnedFixture& Learned() {
+  static LearnedFixture f;
+  return f;
+}
+
+void BM_LearnedEmbedHost(benchmark::State& state) {
+  LearnedFixture& f = Learned();
+  size_t samples = 0;
+  for (auto _ : state) {
+    const solver::EmbeddedSamples e = solver::EmbedSurface(f.model, f.points, f.normals);
+    samples = e.samples.points.size();
+    benchmark::DoNotOptimize(e.embedding.data());
+  }
+  state.counters["samples"] = static_cast<double>(samples);
+}
+BENCHMARK(BM_LearnedEmbedHost)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_LearnedEmbedDevice(benchmark::State& state) {
+  LearnedFixture& f = Learned();
+  size_t samples = 0;
+  for (auto _ : state) {
+    const solver::OrientedSamples s = solver::VoxelSample(f.points, f.normals, f.model.features.voxel_m);
+    Eigen::MatrixXf embedding;
+    HOLOCAP_CHECK_OK(solver::EmbedSamplesOnDevice(*f.registry, f.model, s, nullptr, &embedding));
+    samples = s.points.size();
+    benchmark::DoNotOptimize(embedding.data());
+  }
+  state.counters["samples"] = static_cast<double>(samples);
+}
+BENCHMARK(BM_LearnedEmbedDevice)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Key = the same surface's samples moved 3 cm (the predicted positions), data = the samples.
+void BM_LearnedMatch(benchmark::State& state) {
+  LearnedFixture& f = Learned();
+  static const solver::EmbeddedSamples e = solver::EmbedSurface(f.model, f.points, f.normals);
+  std::vector<Eigen::Vector3f> moved = e.samples.points;
+  for (Eigen::Vector3f& p : moved) p += Eigen::Vector3f(0.03f, 0, 0);
+  std::vector<solver::LearnedMatch> matches;
+  for (auto _ : state) {
+    solver::MatchEmbeddings(moved, e.samples.normals, e.embedding, e.samples.points, e.samples.normals, e.embedding, {},
+                            &matches);
+    benchmark::DoNotOptimize(matches.data());
+  }
+  state.counters["samples"] = static_cast<double>(e.samples.points.size());
+  state.counters["matches"] = static_cast<double>(matches.size());
+}
+BENCHMARK(BM_LearnedMatch)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace holocap

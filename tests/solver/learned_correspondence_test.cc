@@ -260,12 +260,82 @@ TEST(LearnedMatchTest, MutualGatedNearestNeighboursInEmbeddingSpace) {
   EXPECT_TRUE(m.empty());
 }
 
+// The pruned search (partial distances, data→key pass only for chosen data samples) against a plain
+// all-pairs search in double precision, on random points, normals and 40-dimensional embeddings
+// with clusters of near neighbours: the same matches and ratios.
+TEST(LearnedMatchTest, PrunedSearchEqualsAnAllPairsSearch) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> u(0.0f, 0.6f), s(-1.0f, 1.0f);
+  std::normal_distribution<float> g(0.0f, 1.0f);
+  const int nk = 900, nd = 1100, dim = 40;
+  std::vector<Eigen::Vector3f> kp(nk), kn(nk), dp(nd), dn(nd);
+  Eigen::MatrixXf ke(nk, dim), de(nd, dim);
+  Eigen::MatrixXf centres(30, dim);
+  for (int c = 0; c < 30; ++c)
+    for (int j = 0; j < dim; ++j) centres(c, j) = g(rng);
+  auto fill = [&](std::vector<Eigen::Vector3f>& p, std::vector<Eigen::Vector3f>& n, Eigen::MatrixXf& e) {
+    for (size_t i = 0; i < p.size(); ++i) {
+      p[i] = Eigen::Vector3f(u(rng), u(rng), u(rng));
+      n[i] = Eigen::Vector3f(s(rng), s(rng), s(rng)).normalized();
+      const int c = static_cast<int>(rng() % 30);
+      for (int j = 0; j < dim; ++j) e(static_cast<int>(i), j) = centres(c, j) + 0.3f * g(rng);
+    }
+  };
+  fill(kp, kn, ke);
+  fill(dp, dn, de);
+  const LearnedMatchOptions o{.gate_m = 0.15f, .normal_gate = 0.0f, .ratio = 0.9f};
+  std::vector<LearnedMatch> pruned;
+  MatchEmbeddings(kp, kn, ke, dp, dn, de, o, &pruned);
+
+  auto gated = [&](int k, int d) {
+    return (kp[k] - dp[d]).norm() <= o.gate_m && kn[k].dot(dn[d]) > o.normal_gate;
+  };
+  auto dist = [&](int k, int d) { return (ke.row(k).cast<double>() - de.row(d).cast<double>()).squaredNorm(); };
+  std::vector<LearnedMatch> reference;
+  for (int k = 0; k < nk; ++k) {
+    double d1 = INFINITY, d2 = INFINITY;
+    int b = -1;
+    for (int d = 0; d < nd; ++d) {
+      if (!gated(k, d)) continue;
+      const double e = dist(k, d);
+      if (e < d1) {
+        d2 = d1;
+        d1 = e;
+        b = d;
+      } else if (e < d2) {
+        d2 = e;
+      }
+    }
+    if (b < 0) continue;
+    const double ratio = std::isfinite(d2) ? std::sqrt(d1 / d2) : 0.0;
+    if (!(ratio < o.ratio)) continue;
+    int back = -1;
+    double be = INFINITY;
+    for (int k2 = 0; k2 < nk; ++k2) {
+      if (!gated(k2, b)) continue;
+      const double e = dist(k2, b);
+      if (e < be) {
+        be = e;
+        back = k2;
+      }
+    }
+    if (back == k) reference.push_back({k, b, static_cast<float>(ratio)});
+  }
+  std::printf("  %zu matches (pruned), %zu (all pairs)\n", pruned.size(), reference.size());
+  ASSERT_GT(reference.size(), 100u);
+  ASSERT_EQ(pruned.size(), reference.size());
+  for (size_t i = 0; i < pruned.size(); ++i) {
+    EXPECT_EQ(pruned[i].key, reference[i].key);
+    EXPECT_EQ(pruned[i].data, reference[i].data);
+    EXPECT_NEAR(pruned[i].ratio, reference[i].ratio, 1e-5f);
+  }
+}
+
 TEST(LearnedSourceTest, BeatsClosestPointAfterARigidMove) {
   const TriangleMesh blob = BumpyBlob();
   const std::string path = (std::filesystem::temp_directory_path() / ("learned_src_" + std::to_string(::getpid()) + ".bin")).string();
   ASSERT_OK(SaveLearnedEmbeddingModel(TrainOnBlob(blob, LearnedModelKind::kFourier), path));
   ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> source, MakeLearnedCorrespondenceSource({.model_path = path}));
-  std::filesystem::remove(path);
   ASSERT_OK_AND_ASSIGN(fusion::DeformationGraph graph, BuildDeformationGraph(blob, {}));
   const fusion::WarpField identity = fusion::WarpField::Identity(graph.num_nodes());
   // The data: the blob turned by 0.15 rad about y and moved 6 cm, points on a 1.5 cm jittered subset.
@@ -303,11 +373,29 @@ TEST(LearnedSourceTest, BeatsClosestPointAfterARigidMove) {
   // either; what holds is a clear gain over closest-point association at this displacement.
   EXPECT_GE(pairs.size(), 200u);
   EXPECT_GT(precision, 1.5 * closest_precision);
-  // The key embedding is cached: a second call gives the same pairs.
+  // The key and data embeddings are cached: a second call gives the same pairs.
   Correspondences again;
   ASSERT_OK(source->Find(q, &again));
   ASSERT_EQ(again.size(), pairs.size());
-  for (size_t i = 0; i < pairs.size(); ++i) EXPECT_EQ(again[i].vertex, pairs[i].vertex);
+  for (size_t i = 0; i < pairs.size(); ++i) {
+    EXPECT_EQ(again[i].vertex, pairs[i].vertex);
+    EXPECT_EQ(again[i].target, pairs[i].target);
+  }
+  // The data cache is keyed by the cloud's content, not its address: the same DataCloud object
+  // moved 1 cm gives the pairs a fresh source finds for it, targets on the moved points.
+  for (Eigen::Vector3f& p : data.points) p += Eigen::Vector3f(0.01f, 0, 0);
+  const PointIndex moved_index(data.points);
+  const CorrespondenceQuery moved{blob.vertices, blob.normals, &graph, &identity, &data, &moved_index};
+  Correspondences cached, fresh;
+  ASSERT_OK(source->Find(moved, &cached));
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> other, MakeLearnedCorrespondenceSource({.model_path = path}));
+  ASSERT_OK(other->Find(moved, &fresh));
+  ASSERT_EQ(cached.size(), fresh.size());
+  for (size_t i = 0; i < cached.size(); ++i) {
+    EXPECT_EQ(cached[i].vertex, fresh[i].vertex);
+    EXPECT_EQ(cached[i].target, fresh[i].target);
+  }
+  std::filesystem::remove(path);
 }
 
 }  // namespace

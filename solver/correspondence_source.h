@@ -25,6 +25,7 @@
 #include <span>
 #include <string_view>
 
+#include "core/cl/program_registry.h"
 #include "core/status.h"
 #include "fusion/deformation_graph.h"
 #include "fusion/warp_field.h"
@@ -42,6 +43,9 @@ struct CorrespondenceQuery {
   const fusion::WarpField* predicted = nullptr;   // the warp the pairs are predicted with
   const DataCloud* data = nullptr;                // world frame
   const PointIndex* data_index = nullptr;         // over data->points
+  // Optional: the device a source with kernels runs them on (the learned source's data-side
+  // descriptors and embedding); null runs everything on the host. Holds solver::EmbeddedKernels().
+  cl::ProgramRegistry* registry = nullptr;
 };
 
 class CorrespondenceSource {

@@ -11,6 +11,7 @@
 #include <limits>
 #include <mutex>
 
+#include "solver/learned_embedding_device.h"
 #include "solver/learned_point_grid.h"
 #include "solver/spectral_embedding.h"
 
@@ -41,7 +42,7 @@ class LearnedSource final : public CorrespondenceSource {
       kp[i] = fusion::WarpPoint(g, *q.predicted, g.vertex_nodes[v], g.vertex_weights[v], q.key_vertices[v]);
       kn[i] = fusion::WarpNormal(*q.predicted, g.vertex_nodes[v], g.vertex_weights[v], q.key_normals[v]);
     }
-    const std::shared_ptr<const DataState> data_state = DataSamples(state, *q.data);
+    HOLOCAP_ASSIGN_OR_RETURN(const std::shared_ptr<const DataState> data_state, DataSamples(state, *q.data, q.registry));
     const EmbeddedSamples& data = data_state->samples;
     std::vector<LearnedMatch> matches;
     MatchEmbeddings(kp, kn, key.embedding, data.samples.points, data.samples.normals, data.embedding, options_, &matches);
@@ -84,23 +85,35 @@ class LearnedSource final : public CorrespondenceSource {
     const KeyState* key = nullptr;
     uint64_t hash = 0;
     size_t size = 0;
+    bool device = false;
     EmbeddedSamples samples;
   };
-  std::shared_ptr<const DataState> DataSamples(const std::shared_ptr<const KeyState>& key, const DataCloud& cloud) const {
+  // With a registry the descriptors and embedding run on the device (EmbedSamplesOnDevice: the same
+  // arithmetic as the host's to float rounding), the voxel resampling on the host.
+  Result<std::shared_ptr<const DataState>> DataSamples(const std::shared_ptr<const KeyState>& key, const DataCloud& cloud,
+                                                       cl::ProgramRegistry* registry) const {
     const uint64_t hash = ContentHash(cloud);
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      if (data_ != nullptr && data_->key == key.get() && data_->hash == hash && data_->size == cloud.points.size())
-        return data_;
+      if (data_ != nullptr && data_->key == key.get() && data_->hash == hash && data_->size == cloud.points.size() &&
+          data_->device == (registry != nullptr))
+        return std::shared_ptr<const DataState>(data_);
     }
     auto state = std::make_shared<DataState>();
     state->key = key.get();
     state->hash = hash;
     state->size = cloud.points.size();
-    state->samples = EmbedSurface(key->model, cloud.points, cloud.normals);
+    state->device = registry != nullptr;
+    if (registry != nullptr) {
+      state->samples.samples = VoxelSample(cloud.points, cloud.normals, key->model.features.voxel_m);
+      HOLOCAP_RETURN_IF_ERROR(
+          EmbedSamplesOnDevice(*registry, key->model, state->samples.samples, nullptr, &state->samples.embedding));
+    } else {
+      state->samples = EmbedSurface(key->model, cloud.points, cloud.normals);
+    }
     std::lock_guard<std::mutex> lock(mutex_);
     data_ = state;
-    return state;
+    return std::shared_ptr<const DataState>(state);
   }
   static uint64_t ContentHash(const DataCloud& cloud) {
     uint64_t h = 1469598103934665603ull;

@@ -312,7 +312,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   // 2. Source pairs at the pre-aligned warp.
   Correspondences source_pairs;
   if (source != nullptr) {
-    const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index};
+    const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index, &registry};
     HOLOCAP_RETURN_IF_ERROR(source->Find(query, &source_pairs));
   }
   report->source_pairs = static_cast<int>(source_pairs.size());
@@ -325,7 +325,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     const int calls = refresh ? options.schedule.forward : 1;
     for (int call = 0; call < calls; ++call) {
       if (call > 0) {
-        const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index};
+        const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index, &registry};
         HOLOCAP_RETURN_IF_ERROR(source->Find(query, &source_pairs));
       }
       SolveReport r;

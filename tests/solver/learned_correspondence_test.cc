@@ -395,6 +395,29 @@ TEST(LearnedSourceTest, BeatsClosestPointAfterARigidMove) {
     EXPECT_EQ(cached[i].vertex, fresh[i].vertex);
     EXPECT_EQ(cached[i].target, fresh[i].target);
   }
+  // With a registry the data side runs on the device kernels: the same descriptors and embedding up
+  // to float rounding (LearnedDeviceTest), which moves some ratios across the 0.7 threshold (575 of
+  // 627 pairs the same when written, precision 0.623 against 0.622): the same precision, most pairs.
+  ASSERT_OK_AND_ASSIGN(cl::Context ctx, cl::Context::Create());
+  ASSERT_OK_AND_ASSIGN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(), EmbeddedKernels()}));
+  CorrespondenceQuery on_device = q;
+  on_device.registry = registry.get();
+  for (Eigen::Vector3f& p : data.points) p -= Eigen::Vector3f(0.01f, 0, 0);  // back to q's cloud
+  Correspondences device_pairs;
+  ASSERT_OK(source->Find(on_device, &device_pairs));
+  std::set<std::pair<int, int>> host_set;
+  for (const Correspondence& c : pairs) host_set.insert({c.vertex, static_cast<int>(std::lround(1e4f * c.target.x()))});
+  int same = 0, device_correct = 0;
+  for (const Correspondence& c : device_pairs) {
+    same += host_set.count({c.vertex, static_cast<int>(std::lround(1e4f * c.target.x()))}) > 0;
+    if ((c.target - truth(c.vertex)).norm() < 0.03f) ++device_correct;
+  }
+  const double device_precision = device_pairs.empty() ? 0.0 : static_cast<double>(device_correct) / device_pairs.size();
+  std::printf("device data side: %zu pairs (%d as on the host), precision %.3f\n", device_pairs.size(), same,
+              device_precision);
+  EXPECT_GE(same, static_cast<int>(0.85 * pairs.size()));
+  EXPECT_NEAR(static_cast<double>(device_pairs.size()), static_cast<double>(pairs.size()), 0.05 * pairs.size());
+  EXPECT_NEAR(device_precision, precision, 0.02);
   std::filesystem::remove(path);
 }
 

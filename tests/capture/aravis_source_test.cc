@@ -5,6 +5,7 @@
 #include <gmock/gmock.h>
 #include <fmt/format.h>
 #include <gtest/gtest.h>
+#include <cstdlib>
 #include <sched.h>
 #include <signal.h>
 #include <sys/resource.h>
@@ -61,7 +62,12 @@ class FakeCameras {
       if (::sched_setscheduler(0, SCHED_FIFO, &sp) != 0 && ::setpriority(PRIO_PROCESS, 0, -10) != 0) {}
       const std::string addr = "127.0.0." + std::to_string(2 + i), serial = "BAR" + std::to_string(i);
       std::freopen("/dev/null", "w", stdout);
-      std::freopen("/dev/null", "w", stderr);
+      // HOLOCAP_FAKE_LOG_DIR: keep each fake's stderr (with ARV_DEBUG=device:2,stream-thread:2 its
+      // "Send frame" times; capture/README.md uses them to show the fake's own 100 ms stalls).
+      if (const char* dir = std::getenv("HOLOCAP_FAKE_LOG_DIR"))
+        std::freopen((std::string(dir) + "/fake" + std::to_string(i) + ".log").c_str(), "a", stderr);
+      else
+        std::freopen("/dev/null", "w", stderr);
       ::execlp("arv-fake-gv-camera-0.8", "arv-fake-gv-camera-0.8", "-i", addr.c_str(), "-s", serial.c_str(), nullptr);
       ::_exit(127);
     }
@@ -265,9 +271,9 @@ TEST(AravisSourceTest, EightFakeCamerasRecord300SetsLosingNoFrameTheyNumbered) {
   // no frame-id gaps. (While the eight cameras and streams are still starting, before any set is
   // complete, a few frames can be lost on these 2 cores: 8 and 3 in 2 of 16 quiet runs, 0 in the
   // recorded window of all 16; they are printed above, and not part of the recording.) A fake
-  // camera that is descheduled skips periods without numbering them (it renders one frame per
-  // wake-up); on this shared 2-core box that happens a few times per run (stamp gaps), and those
-  // cells are missing or excluded; so are frames it stamped more than 1/4 period late (it stamps
+  // camera skips periods without numbering them when Aravis 0.8's pacing loop stalls 100 ms (an
+  // unsigned wrap in its poll timeout, AravisProject/aravis PR #1089; capture/README.md) or when it
+  // is descheduled: a few times per run here (stamp gaps), and those cells are missing or excluded; so are frames it stamped more than 1/4 period late (it stamps
   // at wake-up, not at the period boundary). Every missing or excluded cell must be a skipped
   // period, an off-slot frame, a frame that arrived too late for its set, or an in-slot frame of a
   // bar that lost sync (3 off-slot frames in a row) and is not yet re-admitted (recover_frames - 1
@@ -428,7 +434,7 @@ TEST(AravisSourceTest, KilledCameraIsDetectedWithinThreePeriodsAndReconnectsWith
   EXPECT_LE(f.at("max_detect_ms"), 4.0 * period_ms);
   EXPECT_LE(f.at("max_reconnect_ms"), 1000.0);
   // The other bars lose nothing their cameras numbered; cells they miss are periods their fake
-  // camera skipped while descheduled, frames it stamped more than 1/4 period late (it stamps at
+  // camera skipped (its 100 ms pacing stall, or descheduled), frames it stamped more than 1/4 period late (it stamps at
   // wake-up, not at the period boundary), frames that arrived too late, or in-slot frames of a bar
   // re-proving its sync (see the test above).
   EXPECT_EQ(f.at("others_gaps"), 0);

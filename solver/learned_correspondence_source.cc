@@ -82,7 +82,7 @@ class LearnedSource final : public CorrespondenceSource {
   // new predicted warp, so all but the first query of a frame reuse them. Keyed by the cloud's
   // content (FNV-1a over its points and normals), not its address, and by the key state.
   struct DataState {
-    const KeyState* key = nullptr;
+    std::shared_ptr<const KeyState> key;  // held, so a later key state cannot reuse its address
     uint64_t hash = 0;
     size_t size = 0;
     bool device = false;
@@ -95,12 +95,12 @@ class LearnedSource final : public CorrespondenceSource {
     const uint64_t hash = ContentHash(cloud);
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      if (data_ != nullptr && data_->key == key.get() && data_->hash == hash && data_->size == cloud.points.size() &&
+      if (data_ != nullptr && data_->key == key && data_->hash == hash && data_->size == cloud.points.size() &&
           data_->device == (registry != nullptr))
         return std::shared_ptr<const DataState>(data_);
     }
     auto state = std::make_shared<DataState>();
-    state->key = key.get();
+    state->key = key;
     state->hash = hash;
     state->size = cloud.points.size();
     state->device = registry != nullptr;

@@ -108,7 +108,7 @@ Status RenderMeshColors(const TriangleMesh& mesh, const CameraModel& camera, con
     for (int x = 0; x < k.width; ++x) {
       // Coverage: the pixel centre's sub-sample, as with one sample per pixel.
       if (buffer.triangle[buffer.index(s * x + centre, s * y + centre)] < 0) continue;
-      Eigen::Vector3f vc, tc;
+      Eigen::Vector3f vc = Eigen::Vector3f::Zero(), tc = Eigen::Vector3f::Zero();
       Eigen::Vector3f vsum = Eigen::Vector3f::Zero(), tsum = Eigen::Vector3f::Zero();
       int n = 0;
       for (int j = 0; j < s; ++j)

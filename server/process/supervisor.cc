@@ -86,7 +86,7 @@ struct Child {
   std::string name;  // "reconstruct", "gateway" or "capture"
   std::vector<std::string> args;
   std::vector<std::string> env;
-  RestartPolicy policy;
+  RestartPolicy policy{RestartPolicyOptions{}};
   ChildState state = ChildState::kBackoff;
   pid_t pid = 0;
   uint64_t spawned_ns = 0, ready_ns = 0, restart_at_ns = 0;

@@ -93,7 +93,7 @@ TEST(SubjectTest, AnisotropicFootprintFiltersOnlyAlongItsLongAxis) {
   EXPECT_LE(worst_aniso, 1e-3);
   EXPECT_GT(worst_iso, 20.0);  // what the isotropic filter got wrong (random rows: ~100 levels)
   // A round footprint is the isotropic lookup; one under a texel is the bilinear one.
-  for (const Eigen::Vector2f uv : {Eigen::Vector2f(0.3f, 0.7f), Eigen::Vector2f(0.61f, 0.12f)}) {
+  for (const Eigen::Vector2f& uv : {Eigen::Vector2f(0.3f, 0.7f), Eigen::Vector2f(0.61f, 0.12f)}) {
     EXPECT_EQ(square->SampleTexture(uv, Eigen::Vector2f(0, 4), Eigen::Vector2f(4, 0)), square->SampleTexture(uv, 4.0f));
     EXPECT_EQ(square->SampleTexture(uv, Eigen::Vector2f(0.5f, 0), Eigen::Vector2f(0, 0.7f)), square->SampleTexture(uv));
   }

@@ -120,8 +120,11 @@ TEST(FrameSynchronizerTest, DriftingClockIsExcludedWithin100MsOfPassingAQuarterP
   std::printf("drift 20000 ppm: excluded %.1f ms after its offset passed a quarter period\n", latency_ms);
   EXPECT_GE(latency_ms, 0.0);
   EXPECT_LE(latency_ms, 100.0);
-  for (const SyncedSet& s : run.sets)
-    if (s.set.rig_time_ns > run.events[0].rig_ns) EXPECT_EQ(s.set.ForSensor(5), nullptr);
+  for (const SyncedSet& s : run.sets) {
+    if (s.set.rig_time_ns > run.events[0].rig_ns) {
+      EXPECT_EQ(s.set.ForSensor(5), nullptr);
+    }
+  }
 }
 
 TEST(FrameSynchronizerTest, WatchdogFlagsASilentBarWithinThreePeriodsAndItReturns) {
@@ -144,8 +147,11 @@ TEST(FrameSynchronizerTest, WatchdogFlagsASilentBarWithinThreePeriodsAndItReturn
     EXPECT_EQ(run.sets[f].set.frames.size(), (f < 20 || f >= 40) ? 8u : 7u) << f;
   }
   // The 7 others lost nothing.
-  for (int b = 0; b < 8; ++b)
-    if (b != 2) EXPECT_EQ(sync->status(b).in_sets, 60);
+  for (int b = 0; b < 8; ++b) {
+    if (b != 2) {
+      EXPECT_EQ(sync->status(b).in_sets, 60);
+    }
+  }
 }
 
 TEST(FrameSynchronizerTest, LatePollKeepsTheFramesOfBarsThatWentQuietAfterDeliveringThem) {

@@ -145,7 +145,9 @@ TEST(RecorderTest, KillNineTrialsKeepEveryAcknowledgedSetExactlyOnce) {
       continue;
     }
     ASSERT_OK_AND_ASSIGN(RebuildIndexReport rebuilt, RebuildSequenceIndex(take));
-    if (!acks.empty()) EXPECT_FALSE(rebuilt.from_files) << "trial " << t;  // the header is written before any ack
+    if (!acks.empty()) {
+      EXPECT_FALSE(rebuilt.from_files) << "trial " << t;  // the header is written before any ack
+    }
     before_first_ack += acks.empty();
     ASSERT_OK_AND_ASSIGN(auto reader, SequenceReader::Open(take));
     const SequenceReader::CheckReport check = reader->Check({});
@@ -157,7 +159,9 @@ TEST(RecorderTest, KillNineTrialsKeepEveryAcknowledgedSetExactlyOnce) {
     // None duplicated: row f holds set f's stamps, so stamps are strictly increasing.
     for (int64_t f = 0; f < rows; ++f) {
       EXPECT_EQ(reader->rows()[f].time_ns, TestSet(reader->rig(), f).rig_time_ns) << "trial " << t;
-      if (f > 0) EXPECT_GT(reader->rows()[f].time_ns, reader->rows()[f - 1].time_ns);
+      if (f > 0) {
+        EXPECT_GT(reader->rows()[f].time_ns, reader->rows()[f - 1].time_ns);
+      }
     }
     for (int64_t f = 0; f < static_cast<int64_t>(acks.size()); ++f) ExpectSetMatches(*reader, f);
     acked_total += static_cast<int64_t>(acks.size());

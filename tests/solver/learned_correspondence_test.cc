@@ -252,7 +252,9 @@ TEST(LearnedMatchTest, MutualGatedNearestNeighboursInEmbeddingSpace) {
   ASSERT_GT(m.size(), 30u);
   for (const LearnedMatch& x : m) {
     EXPECT_NE(x.data, 7);
-    if (x.key != 7) EXPECT_EQ(x.key, x.data);
+    if (x.key != 7) {
+      EXPECT_EQ(x.key, x.data);
+    }
     EXPECT_LT(x.ratio, 0.9f);
   }
   // A gate smaller than the move leaves nothing.

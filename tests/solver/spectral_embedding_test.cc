@@ -47,8 +47,9 @@ TEST(SpectralEmbeddingTest, SubspaceIterationMatchesDenseEigensolver) {
     // The gap to the neighbours bounds the eigenvector error (Davis–Kahan): require a real gap.
     const double gap = std::min(i > 0 ? dense.eigenvalues()(i) - dense.eigenvalues()(i - 1) : 1.0,
                                 dense.eigenvalues()(i + 1) - dense.eigenvalues()(i));
-    if (gap > 1e-4)
+    if (gap > 1e-4) {
       EXPECT_GT(std::abs(pairs.vectors.col(i).dot(dense.eigenvectors().col(i))), 1.0 - 1e-6) << "eigenvector " << i;
+    }
   }
   EXPECT_NEAR(pairs.values(0), 0.0, 1e-9);  // the constant (connected graph)
   EXPECT_GT(dense.eigenvalues()(1), 1e-6);  // connected: a single zero eigenvalue
@@ -68,7 +69,9 @@ TEST(SpectralEmbeddingTest, EmbeddingSolvesTheGeneralisedProblemWithUnitRmsAndPo
     EXPECT_LT(r.norm() / (d.asDiagonal() * y).norm(), 1e-5) << "column " << c;
     EXPECT_NEAR(std::sqrt(y.squaredNorm() / y.size()), 1.0, 1e-5);
     EXPECT_GT(y.array().cube().sum(), 0.0);
-    if (c > 0) EXPECT_GE(e.eigenvalues(c), e.eigenvalues(c - 1));
+    if (c > 0) {
+      EXPECT_GE(e.eigenvalues(c), e.eigenvalues(c - 1));
+    }
   }
   EXPECT_GT(e.eigenvalues(0), 0.0);
 }

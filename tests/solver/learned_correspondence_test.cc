@@ -385,6 +385,7 @@ TEST(LearnedSourceTest, BeatsClosestPointAfterARigidMove) {
   }
   // The data cache is keyed by the cloud's content, not its address: the same DataCloud object
   // moved 1 cm gives the pairs a fresh source finds for it, targets on the moved points.
+  const std::vector<Eigen::Vector3f> unmoved = data.points;
   for (Eigen::Vector3f& p : data.points) p += Eigen::Vector3f(0.01f, 0, 0);
   const PointIndex moved_index(data.points);
   const CorrespondenceQuery moved{blob.vertices, blob.normals, &graph, &identity, &data, &moved_index};
@@ -404,7 +405,7 @@ TEST(LearnedSourceTest, BeatsClosestPointAfterARigidMove) {
   ASSERT_OK_AND_ASSIGN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(), EmbeddedKernels()}));
   CorrespondenceQuery on_device = q;
   on_device.registry = registry.get();
-  for (Eigen::Vector3f& p : data.points) p -= Eigen::Vector3f(0.01f, 0, 0);  // back to q's cloud
+  data.points = unmoved;  // exactly q's cloud again
   Correspondences device_pairs;
   ASSERT_OK(source->Find(on_device, &device_pairs));
   std::set<std::pair<int, int>> host_set;

@@ -399,8 +399,8 @@ TEST(LearnedSourceTest, BeatsClosestPointAfterARigidMove) {
     EXPECT_EQ(cached[i].target, fresh[i].target);
   }
   // With a registry the data side runs on the device kernels: the same descriptors and embedding up
-  // to float rounding (LearnedDeviceTest), which moves some ratios across the 0.7 threshold (575 of
-  // 627 pairs the same when written, precision 0.623 against 0.622): the same precision, most pairs.
+  // to float rounding (LearnedDeviceTest), which can move a ratio across the 0.7 threshold. On this
+  // blob all 627 pairs were the same when written; the bounds leave room for such flips.
   ASSERT_OK_AND_ASSIGN(cl::Context ctx, cl::Context::Create());
   ASSERT_OK_AND_ASSIGN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(), EmbeddedKernels()}));
   CorrespondenceQuery on_device = q;

@@ -49,6 +49,7 @@
 #include "server/output_stage.h"
 #include "solver/align_rigid.h"
 #include "solver/build_graph.h"
+#include "solver/learned_correspondence_source.h"
 #include "solver/non_rigid_matching.h"
 
 namespace holocap::server {
@@ -102,8 +103,13 @@ struct ReconstructOptions {
   fusion::ExtractMeshOptions mesh;
   solver::BuildGraphOptions graph;
   bool heat_skinning = true;          // §9; false: Euclidean skinning only
-  solver::MatchingOptions matching;
+  // The source's pairs weigh source_weight × their confidence (the learned source's 1 − ratio,
+  // 0.39 on average at ratio 0.7) × corr_weight. 3, with the learned source's ratio test at 0.85
+  // instead of the 0.7 its training tool scores precision at: on the full-rig fast take the mean
+  // and p95 error fall by 37 % against no source, against 14 % at 1 and 0.7 (docs/benchmarks.md).
+  solver::MatchingOptions matching{.source_weight = 3.0f};
   std::string correspondences = "none";  // solver::MakeCorrespondenceSource
+  solver::LearnedMatchOptions learned{.ratio = 0.85f};  // the "learned" source's gates and ratio test
   int solver_vertex_stride = 6;       // every n-th key-mesh vertex enters the solve (docs/benchmarks.md)
   // Key-frame policy (§10.1 [proposal]): fraction of the observed warped key vertices whose §8
   // residual reaches warp.replace_residual.

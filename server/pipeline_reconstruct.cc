@@ -82,6 +82,7 @@ Status ReconstructOptions::Validate() const {
   HOLOCAP_RETURN_IF_ERROR(warp.Validate());
   HOLOCAP_RETURN_IF_ERROR(graph.Validate());
   HOLOCAP_RETURN_IF_ERROR(matching.Validate());
+  HOLOCAP_RETURN_IF_ERROR(learned.Validate());
   if (solver_vertex_stride < 1)
     return InvalidArgumentError(fmt::format("reconstruct: solver_vertex_stride = {}: must be >= 1", solver_vertex_stride));
   if (!(rekey_error > 0 && rekey_error <= 1) || !(lost_error > 0 && lost_error <= 1))
@@ -129,8 +130,8 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
   if (root.Has("tracking")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode t, root.Child("tracking"));
     HOLOCAP_RETURN_IF_ERROR(t.CheckKnownKeys({"correspondences", "forward", "backward", "final", "solver_vertex_stride",
-                                              "data_stride_px", "reg_weight", "data_weight", "rigid_iterations",
-                                              "pcg_iterations"}));
+                                              "data_stride_px", "reg_weight", "data_weight", "source_weight", "learned",
+                                              "rigid_iterations", "pcg_iterations"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.correspondences, t.GetOr<std::string>("correspondences", o.correspondences));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.forward, t.GetOr<int>("forward", o.matching.schedule.forward));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.backward, t.GetOr<int>("backward", o.matching.schedule.backward));
@@ -139,6 +140,17 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.data_stride_px, t.GetOr<int>("data_stride_px", o.matching.data_stride_px));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.reg_weight, t.GetOr<float>("reg_weight", o.matching.solve.reg_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.data_weight, t.GetOr<float>("data_weight", o.matching.solve.data_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.source_weight,
+                             t.GetOr<float>("source_weight", o.matching.source_weight));
+    if (t.Has("learned")) {
+      HOLOCAP_ASSIGN_OR_RETURN(ConfigNode l, t.Child("learned"));
+      HOLOCAP_RETURN_IF_ERROR(l.CheckKnownKeys({"gate_m", "normal_gate", "ratio", "mutual"}));
+      HOLOCAP_ASSIGN_OR_RETURN(o.learned.gate_m, l.GetOr<float>("gate_m", o.learned.gate_m));
+      HOLOCAP_ASSIGN_OR_RETURN(o.learned.normal_gate, l.GetOr<float>("normal_gate", o.learned.normal_gate));
+      HOLOCAP_ASSIGN_OR_RETURN(o.learned.ratio, l.GetOr<float>("ratio", o.learned.ratio));
+      HOLOCAP_ASSIGN_OR_RETURN(o.learned.mutual, l.GetOr<bool>("mutual", o.learned.mutual));
+      if (Status s = o.learned.Validate(); !s.ok()) return l.Error(s.message(), s.code());
+    }
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.rigid_iterations, t.GetOr<int>("rigid_iterations", o.matching.rigid_iterations));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.pcg_iterations,
                              t.GetOr<int>("pcg_iterations", o.matching.solve.pcg_iterations));
@@ -227,8 +239,13 @@ Result<std::unique_ptr<Pipeline>> Pipeline::CreateReconstruct(cl::ProgramRegistr
   HOLOCAP_ASSIGN_OR_RETURN(fusion::TsdfVolume data, fusion::TsdfVolume::Create(registry, options.volume));
   HOLOCAP_ASSIGN_OR_RETURN(fusion::VolumeIntegrator integrator, fusion::VolumeIntegrator::Create(registry, key));
   HOLOCAP_ASSIGN_OR_RETURN(fusion::WarpFusion wf, fusion::WarpFusion::Create(registry, key, data, options.warp));
-  HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<solver::CorrespondenceSource> source,
-                           solver::MakeCorrespondenceSource(options.correspondences));
+  std::unique_ptr<solver::CorrespondenceSource> source;
+  if (options.correspondences == "learned") {
+    HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeLearnedCorrespondenceSource(
+                                         {.model_path = solver::DefaultLearnedModelPath(), .match = options.learned}));
+  } else {
+    HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeCorrespondenceSource(options.correspondences));
+  }
   std::unique_ptr<Pipeline> p(new Pipeline(registry, rig, scan, std::move(key), std::move(integrator)));
   p->nonrigid_ = std::make_unique<NonRigidState>(
       NonRigidState{.options = options, .data = std::move(data), .fusion = std::move(wf), .source = std::move(source)});

@@ -86,6 +86,9 @@ Status MatchingOptions::Validate() const {
   if (!(forward_confidence >= 0) || !(backward_confidence >= 0) || !std::isfinite(forward_confidence) ||
       !std::isfinite(backward_confidence))
     return InvalidArgumentError("MatchingOptions.forward_confidence and backward_confidence must be finite and >= 0");
+  if (!(source_weight >= 0) || !std::isfinite(source_weight))
+    return InvalidArgumentError(
+        fmt::format("MatchingOptions.source_weight = {}: must be finite and >= 0", source_weight));
   if (!(backward_data_weight >= 0) || !std::isfinite(backward_data_weight))
     return InvalidArgumentError("MatchingOptions.backward_data_weight must be finite and >= 0");
   return OkStatus();
@@ -218,6 +221,11 @@ BackwardMatches MatchBackward(const NonRigidProblem& problem, const fusion::Warp
   return m;
 }
 
+void ScaleConfidence(float scale, Correspondences* pairs) {
+  if (scale == 1.0f) return;
+  for (Correspondence& c : *pairs) c.confidence *= scale;
+}
+
 Correspondences ReverseBackwardMatches(const BackwardMatches& matches, const DataCloud& data, float confidence) {
   int num_vertices = 0;
   for (int32_t v : matches.vertex) num_vertices = std::max(num_vertices, v + 1);
@@ -314,6 +322,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   if (source != nullptr) {
     const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index, &registry};
     HOLOCAP_RETURN_IF_ERROR(source->Find(query, &source_pairs));
+    ScaleConfidence(options.source_weight, &source_pairs);
   }
   report->source_pairs = static_cast<int>(source_pairs.size());
 
@@ -327,6 +336,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
       if (call > 0) {
         const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index, &registry};
         HOLOCAP_RETURN_IF_ERROR(source->Find(query, &source_pairs));
+        ScaleConfidence(options.source_weight, &source_pairs);
       }
       SolveReport r;
       HOLOCAP_RETURN_IF_ERROR(align(source_pairs, o, warp, &r));

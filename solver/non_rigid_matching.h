@@ -97,6 +97,9 @@ struct MatchingOptions {
   // Re-query the CorrespondenceSource before every forward LM iteration (non-rigid ICP: the
   // forward pass becomes `forward` one-iteration solves); false: once, at the pre-aligned warp.
   bool refresh_source = true;
+  // Multiplies the confidence of every source pair: the source's weight against the data term
+  // (a pair weighs source_weight · confidence · corr_weight).
+  float source_weight = 1.0f;
   // C_f
   float forward_confidence = 1.0f;
 

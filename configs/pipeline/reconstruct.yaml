@@ -17,6 +17,12 @@ graph:
   heat_skinning: true            # §9 heat-diffusion skinning of the key mesh
 tracking:
   correspondences: none          # none | prediction | learned (configs/models/corr.bin, issue #11)
+  source_weight: 3               # the source's pairs weigh this × their confidence × the data weight
+  learned:                       # the learned source's run-time matching (solver/learned_correspondence_source.h)
+    ratio: 0.85                  # nearest / second-nearest embedding distance below this (training scores at 0.7)
+    gate_m: 0.20                 # data within this distance of the predicted key position
+    normal_gate: 0.5             # ñ·n_d above this
+    mutual: true                 # mutual nearest neighbours only
   forward: 3                     # LM iterations per pass (§7: 3 forward, 2 backward, 2 final)
   backward: 2
   final: 2

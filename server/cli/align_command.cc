@@ -21,9 +21,11 @@
 #include "fusion/device_views.h"
 #include "fusion/fusion_kernels.h"
 #include "server/cli/command.h"
+#include "server/pipeline.h"
 #include "solver/build_graph.h"
 #include "solver/correspondence_source.h"
 #include "solver/heat_skinning.h"
+#include "solver/learned_correspondence_source.h"
 #include "solver/non_rigid_matching.h"
 #include "solver/solver_kernels.h"
 
@@ -103,7 +105,7 @@ json SolveJson(const solver::SolveReport& r) {
 
 // --set NAME=VALUE: one MatchingOptions / NonRigidOptions field (see solver/non_rigid_matching.h and
 // solver/non_rigid_options.h for meanings and defaults).
-Status ApplySetting(const std::string& setting, solver::MatchingOptions* o) {
+Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solver::LearnedMatchOptions* learned) {
   const size_t eq = setting.find('=');
   if (eq == std::string::npos)
     return InvalidArgumentError(fmt::format("--set {}: expected NAME=VALUE, e.g. --set reg_weight=4000", setting));
@@ -126,11 +128,15 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o) {
   else if (name == "backward_data_weight") floats = &o->backward_data_weight;
   else if (name == "backward_point_to_plane") bools = &o->backward_point_to_plane;
   else if (name == "refresh_source") bools = &o->refresh_source;
+  else if (name == "source_weight") floats = &o->source_weight;
+  else if (name == "learned_ratio") floats = &learned->ratio;
+  else if (name == "learned_gate_m") floats = &learned->gate_m;
   else
     return InvalidArgumentError(fmt::format(
         "--set {}: unknown name '{}' (data_weight, corr_weight, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
-        "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source)", setting, name));
+        "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
+        "learned_ratio, learned_gate_m)", setting, name));
   try {
     size_t used = 0;
     if (floats) *floats = std::stof(value, &used);
@@ -205,16 +211,26 @@ class AlignCommand final : public Command {
     if (!target.ok()) return target.status().WithContext(fmt::format("--to {}: ground-truth mesh", to_));
     if (key->normals.size() != key->vertices.size()) key->normals = VertexNormals(*key);
 
+    // The source's weight and the learned source's gates are reconstruct's (server/pipeline.h).
+    const ReconstructOptions defaults;
     solver::MatchingOptions options;
+    options.source_weight = defaults.matching.source_weight;
+    solver::LearnedMatchOptions learned = defaults.learned;
     options.solve.backend =
         backend_ == "host" ? solver::NonRigidBackend::kHostCholmod : solver::NonRigidBackend::kDevicePcg;
     if (!schedule_.empty()) options.schedule = {schedule_[0], schedule_[1], schedule_[2]};
-    for (const std::string& setting : settings_) HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options));
+    for (const std::string& setting : settings_) HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options, &learned));
     if (Status s = options.Validate(); !s.ok()) return s.WithContext("--schedule / --set");
+    if (Status s = learned.Validate(); !s.ok()) return s.WithContext("--set");
     if (track_ && to_ <= frame_)
       return InvalidArgumentError(fmt::format("--track: --to ({}) must come after --frame ({})", to_, frame_));
-    HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<solver::CorrespondenceSource> source,
-                             solver::MakeCorrespondenceSource(correspondences_));
+    std::unique_ptr<solver::CorrespondenceSource> source;
+    if (correspondences_ == "learned") {
+      HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeLearnedCorrespondenceSource(
+                                           {.model_path = solver::DefaultLearnedModelPath(), .match = learned}));
+    } else {
+      HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeCorrespondenceSource(correspondences_));
+    }
 
     // Graph and skinning of the key mesh.
     const auto t_graph = std::chrono::steady_clock::now();

@@ -27,7 +27,9 @@
 #include "core/ply_io.h"
 #include "core/surface_metrics.h"
 #include "core/part_metrics.h"
+#include "core/config.h"
 #include "core/winding_number.h"
+#include "server/pipeline.h"
 #include "support/test_env.h"
 
 namespace holocap {
@@ -57,6 +59,46 @@ void ExpectValidOutput(const fs::path& out, size_t* frames) {
   EXPECT_EQ(report["format"], "holocap-reconstruct-report");
   EXPECT_GT(report["peak_rss_mb"].get<double>(), 0.0);
   *frames = m.frames.size();
+}
+
+// The shipped configs/pipeline/reconstruct.yaml states the defaults: parsed, the tracking keys
+// (the source's weight and the learned source's run-time matching) equal ReconstructOptions{}.
+// Overrides reach the options; a value out of range or an unknown key is an error that names it.
+TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
+  ASSERT_OK_AND_ASSIGN(Config config, Config::Load((testing::SourceDir() / "configs/pipeline/reconstruct.yaml").string()));
+  ASSERT_OK_AND_ASSIGN(server::ReconstructOptions parsed, server::ParseReconstructOptions(config.root()));
+  const server::ReconstructOptions defaults;
+  EXPECT_EQ(parsed.correspondences, defaults.correspondences);
+  EXPECT_EQ(parsed.matching.source_weight, defaults.matching.source_weight);
+  EXPECT_EQ(parsed.learned.ratio, defaults.learned.ratio);
+  EXPECT_EQ(parsed.learned.gate_m, defaults.learned.gate_m);
+  EXPECT_EQ(parsed.learned.normal_gate, defaults.learned.normal_gate);
+  EXPECT_EQ(parsed.learned.mutual, defaults.learned.mutual);
+  EXPECT_EQ(parsed.matching.schedule.forward, defaults.matching.schedule.forward);
+  EXPECT_EQ(parsed.matching.solve.pcg_iterations, defaults.matching.solve.pcg_iterations);
+
+  ASSERT_OK(config.ApplyOverride("tracking.source_weight=5"));
+  ASSERT_OK(config.ApplyOverride("tracking.learned.ratio=0.8"));
+  ASSERT_OK(config.ApplyOverride("tracking.learned.mutual=false"));
+  ASSERT_OK_AND_ASSIGN(parsed, server::ParseReconstructOptions(config.root()));
+  EXPECT_EQ(parsed.matching.source_weight, 5.0f);
+  EXPECT_EQ(parsed.learned.ratio, 0.8f);
+  EXPECT_FALSE(parsed.learned.mutual);
+
+  ASSERT_OK(config.ApplyOverride("tracking.learned.ratio=1.5"));
+  Result<server::ReconstructOptions> bad = server::ParseReconstructOptions(config.root());
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("ratio")) << bad.status().message();
+  ASSERT_OK(config.ApplyOverride("tracking.learned.ratio=0.8"));
+  ASSERT_OK(config.ApplyOverride("tracking.source_weight=-1"));
+  bad = server::ParseReconstructOptions(config.root());
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("source_weight")) << bad.status().message();
+  ASSERT_OK(config.ApplyOverride("tracking.source_weight=1"));
+  ASSERT_OK(config.ApplyOverride("tracking.learned.radius=0.1"));
+  bad = server::ParseReconstructOptions(config.root());
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("radius")) << bad.status().message();
 }
 
 TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {

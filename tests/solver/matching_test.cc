@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 
 #include "core/mesh_distance.h"
 #include "core/se3.h"
@@ -367,6 +368,74 @@ TEST_F(MatchingTest, ARejectedStepIsRetriedWithMoreDamping) {
       EXPECT_NEAR(report.backward[b].per_iteration.at(0).mu, expected, 1e-6 * expected) << "backward " << b;
     }
   }
+}
+
+// A source that returns another source's pairs with their confidences multiplied by `scale`.
+class ScaledSource final : public CorrespondenceSource {
+ public:
+  ScaledSource(const CorrespondenceSource* inner, float scale) : inner_(inner), scale_(scale) {}
+  std::string_view name() const override { return "scaled"; }
+  Status Find(const CorrespondenceQuery& query, Correspondences* out) const override {
+    HOLOCAP_RETURN_IF_ERROR(inner_->Find(query, out));
+    for (Correspondence& c : *out) c.confidence *= scale_;
+    return OkStatus();
+  }
+
+ private:
+  const CorrespondenceSource* inner_;
+  float scale_;
+};
+
+// MatchingOptions::source_weight (reconstruct's tracking.source_weight) weighs the source's
+// pairs against the data term: tracking with it at 2 is bit for bit tracking with a source whose
+// confidences are twice as large, at 0 it is tracking with no pairs, and a negative or non-finite
+// value is refused. From the identity with 3 forward steps, the prediction source's pairs at a
+// larger weight move the bent cylinder further (they pull each vertex to its nearest data point,
+// so the first steps differ).
+TEST_F(MatchingTest, SourceConfidenceWeighsTheSourcePairs) {
+  UseBentCylinder();
+  Render(gt_, 6);
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> prediction, MakeCorrespondenceSource("prediction"));
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> none, MakeCorrespondenceSource("none"));
+  const ScaledSource doubled(prediction.get(), 2.0f);
+  const ScaledSource zeroed(prediction.get(), 0.0f);
+  auto track = [&](const CorrespondenceSource* source, float weight, MatchingReport* report) {
+    MatchingOptions options;
+    options.schedule = {3, 2, 2};
+    options.source_weight = weight;
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    EXPECT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, source, options, &warp, report));
+    EXPECT_TRUE(report->failure.empty()) << report->failure;
+    return warp;
+  };
+  MatchingReport r_weighted, r_doubled, r_zero, r_zeroed, r_none, r_one;
+  const WarpField weighted = track(prediction.get(), 2.0f, &r_weighted);
+  const WarpField by_source = track(&doubled, 1.0f, &r_doubled);
+  const WarpField zero = track(prediction.get(), 0.0f, &r_zero);
+  const WarpField by_zeroed = track(&zeroed, 1.0f, &r_zeroed);
+  const WarpField one = track(prediction.get(), 1.0f, &r_one);
+  ASSERT_GT(r_weighted.source_pairs, 1000);
+  EXPECT_EQ(r_weighted.source_pairs, r_doubled.source_pairs);
+  int differ_from_one = 0;
+  for (int k = 0; k < graph_.num_nodes(); ++k) {
+    EXPECT_EQ(weighted.node_translations[k], by_source.node_translations[k]) << "node " << k;
+    EXPECT_EQ(weighted.node_rotations[k], by_source.node_rotations[k]) << "node " << k;
+    EXPECT_EQ(zero.node_translations[k], by_zeroed.node_translations[k]) << "node " << k;
+    if (weighted.node_translations[k] != one.node_translations[k]) ++differ_from_one;
+  }
+  EXPECT_GT(differ_from_one, graph_.num_nodes() / 2) << "the weight changed nothing";
+  // Weight 0 contributes nothing: the energy of every forward step is that of no source at all.
+  const WarpField no_pairs = track(none.get(), 1.0f, &r_none);
+  ASSERT_EQ(r_zero.forward.per_iteration.size(), r_none.forward.per_iteration.size());
+  for (size_t i = 0; i < r_zero.forward.per_iteration.size(); ++i)
+    EXPECT_DOUBLE_EQ(r_zero.forward.per_iteration[i].energy.total, r_none.forward.per_iteration[i].energy.total) << i;
+  for (int k = 0; k < graph_.num_nodes(); ++k) EXPECT_EQ(zero.node_translations[k], no_pairs.node_translations[k]) << k;
+
+  MatchingOptions bad;
+  bad.source_weight = -1.0f;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad.source_weight = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_FALSE(bad.Validate().ok());
 }
 
 // The rigid pre-alignment recovers a rigid motion (5.4 cm, 10°) of the bent cylinder (no rotational

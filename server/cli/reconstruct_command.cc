@@ -110,6 +110,7 @@ json FrameJson(const FrameReport& r) {
                    {"energy_forward", m.forward.final.total},
                    {"energy_final", m.final.final.total},
                    {"rigid_rms_mm", 1e3 * m.rigid.rms_m},
+                   {"pairs_source", m.source_pairs},
                    {"pairs_forward", m.forward_pairs},
                    {"pairs_backward", m.backward_pairs},
                    {"data_points", m.data_points}};

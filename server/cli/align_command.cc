@@ -1,4 +1,4 @@
-// `holocap align --sequence SEQ --frame A --to B [--correspondences none|prediction|learned] [--json]
+// `holocap align --sequence SEQ --frame A --to B [--correspondences none|prediction|learned|gt] [--json]
 // [--backend device|host] [--schedule F,B,FINAL]`: warps the ground-truth mesh of frame A onto the
 // views of frame B with solver::TrackNonRigid (rigid pre-alignment, forward, backward and final
 // matching; algorithm.md §7) and scores the warped mesh against frame B's ground truth
@@ -115,6 +115,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   bool* bools = nullptr;
   if (name == "data_weight") floats = &o->solve.data_weight;
   else if (name == "corr_weight") floats = &o->solve.corr_weight;
+  else if (name == "corr_tau_m") floats = &o->solve.corr_tau_m;
   else if (name == "reg_weight") floats = &o->solve.reg_weight;
   else if (name == "distance_gate_m") floats = &o->solve.distance_gate_m;
   else if (name == "normal_gate") floats = &o->solve.normal_gate;
@@ -133,7 +134,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "learned_gate_m") floats = &learned->gate_m;
   else
     return InvalidArgumentError(fmt::format(
-        "--set {}: unknown name '{}' (data_weight, corr_weight, reg_weight, distance_gate_m, normal_gate, data_level, "
+        "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
         "learned_ratio, learned_gate_m)", setting, name));
@@ -154,6 +155,36 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   return OkStatus();
 }
 
+// --correspondences gt: the ground truth's own correspondences, for an upper bound on what any
+// source could give. Simulated takes keep the vertex order across frames, so key vertex v (frame
+// A's GT) belongs at vertex v of the tracked frame's GT; a pair is returned, with confidence 1,
+// for every vertex whose true position has a data point within `observed_m` (the rig sees it).
+// Not a capture-time source: it needs the answer.
+class GroundTruthSource final : public solver::CorrespondenceSource {
+ public:
+  static constexpr float kObservedM = 0.015f;
+  std::string_view name() const override { return "gt"; }
+  void SetTarget(const TriangleMesh* target) { target_ = target; }
+  Status Find(const solver::CorrespondenceQuery& query, solver::Correspondences* out) const override {
+    HOLOCAP_RETURN_IF_ERROR(solver::CheckCorrespondenceQuery(query, out));
+    out->clear();
+    if (target_ == nullptr || target_->vertices.size() != query.key_vertices.size())
+      return InvalidArgumentError(fmt::format(
+          "--correspondences gt: the tracked frame's ground truth has {} vertices, the key {}: the take does not "
+          "keep one vertex order across frames",
+          target_ == nullptr ? 0 : target_->vertices.size(), query.key_vertices.size()));
+    for (size_t v = 0; v < query.key_vertices.size(); ++v) {
+      const Eigen::Vector3f& x = target_->vertices[v];
+      if (query.data_index->Nearest(x, kObservedM).index < 0) continue;
+      out->push_back({static_cast<int32_t>(v), x, 1.0f});
+    }
+    return OkStatus();
+  }
+
+ private:
+  const TriangleMesh* target_ = nullptr;
+};
+
 class AlignCommand final : public Command {
  public:
   explicit AlignCommand(CLI::App& app)
@@ -165,14 +196,16 @@ class AlignCommand final : public Command {
         ->required()
         ->check(CLI::NonNegativeNumber);
     subcommand_->add_option("--to", to_, "Target frame B: its views are the data")->required()->check(CLI::NonNegativeNumber);
-    subcommand_->add_option("--correspondences", correspondences_, "Correspondence source: none, prediction or learned")
+    subcommand_->add_option("--correspondences", correspondences_,
+                            "Correspondence source: none, prediction, learned, or gt (the ground truth's own: an "
+                            "upper bound)")
         ->capture_default_str()
         ->check(CLI::Validator(
             [](std::string& v) -> std::string {
-              if (v == "none" || v == "prediction" || v == "learned") return "";
-              return "'" + v + "' is not a correspondence source; use none, prediction or learned";
+              if (v == "none" || v == "prediction" || v == "learned" || v == "gt") return "";
+              return "'" + v + "' is not a correspondence source; use none, prediction, learned or gt";
             },
-            "none|prediction|learned"));
+            "none|prediction|learned|gt"));
     subcommand_->add_option("--backend", backend_, "Linear solver: device (PCG on the OpenCL device) or host (CHOLMOD)")
         ->capture_default_str()
         ->check(CLI::IsMember({"device", "host"}));
@@ -225,7 +258,12 @@ class AlignCommand final : public Command {
     if (track_ && to_ <= frame_)
       return InvalidArgumentError(fmt::format("--track: --to ({}) must come after --frame ({})", to_, frame_));
     std::unique_ptr<solver::CorrespondenceSource> source;
-    if (correspondences_ == "learned") {
+    GroundTruthSource* gt_source = nullptr;
+    if (correspondences_ == "gt") {
+      auto gt = std::make_unique<GroundTruthSource>();
+      gt_source = gt.get();
+      source = std::move(gt);
+    } else if (correspondences_ == "learned") {
       HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeLearnedCorrespondenceSource(
                                            {.model_path = solver::DefaultLearnedModelPath(), .match = learned}));
     } else {
@@ -260,6 +298,17 @@ class AlignCommand final : public Command {
       HOLOCAP_RETURN_IF_ERROR(fusion::BuildViews(*registry, *set, reader->rig(), {}, &views));
       HOLOCAP_RETURN_IF_ERROR(registry->context().Finish());
       views_ms = MillisecondsSince(t_views);
+      TriangleMesh frame_gt;  // --correspondences gt: the tracked frame's ground truth
+      if (gt_source != nullptr) {
+        if (f == to_) {
+          gt_source->SetTarget(&*target);
+        } else {
+          Result<TriangleMesh> m = reader->ReadGroundTruthMesh(f);
+          if (!m.ok()) return m.status().WithContext(fmt::format("frame {}: ground-truth mesh", f));
+          frame_gt = std::move(*m);
+          gt_source->SetTarget(&frame_gt);
+        }
+      }
       HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(*registry, key->vertices, key->normals, *graph, views,
                                                     source.get(), options, &warp, &report));
       tracked_ms += report.ms;

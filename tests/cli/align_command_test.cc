@@ -71,6 +71,26 @@ TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
   }
 }
 
+// --correspondences gt pairs every observed vertex with its true position (the take's shared vertex
+// order): with only those pairs (no data term, no rigid pre-alignment) the solve drives the warped
+// key toward the target, and "tracking" through frame 1 (--track) reads frame 1's ground truth.
+TEST_F(AlignCommandTest, GroundTruthCorrespondencesPullTheKeyOntoTheTarget) {
+  for (const char* mode : {"", " --track"}) {
+    SCOPED_TRACE(mode);
+    const CommandRun r = RunHolocap("-q align --sequence " + sequence_ + " --frame 0 --to 2 --json --samples 8000 " +
+                                    "--correspondences gt --schedule 6,0,0 --set data_weight=0 --set rigid_iterations=0" +
+                                    mode);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const json j = json::parse(r.out);
+    EXPECT_EQ(j["correspondences"], "gt");
+    EXPECT_GT(j["pairs"]["source"].get<int>(), 1000);  // CesiumMan's GT: 3 273 vertices
+    const double before = j["before"]["vertex_mean_mm"].get<double>(), after = j["after"]["vertex_mean_mm"].get<double>();
+    std::printf("  gt%s: per-vertex mean %.2f -> %.2f mm, surface mean %.2f mm, %d pairs\n", mode, before, after,
+                j["mean_mm"].get<double>(), j["pairs"]["source"].get<int>());
+    EXPECT_LT(after, 0.5 * before);
+  }
+}
+
 TEST_F(AlignCommandTest, HumanSummaryByDefault) {
   const CommandRun r = RunHolocap("-q align --sequence " + sequence_ + " --frame 1 --to 2 --correspondences prediction "
                                   "--schedule 2,1,1 --samples 4000");
@@ -88,6 +108,9 @@ TEST_F(AlignCommandTest, BadArgumentsAreUsageOrRuntimeErrors) {
   EXPECT_EQ(learned.exit_code, 1);
   EXPECT_THAT(learned.err, HasSubstr("/nonexistent/corr.bin"));
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --correspondences magic").exit_code, 2);
+  const CommandRun bad_set = RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --set learned_ratio=2");
+  EXPECT_EQ(bad_set.exit_code, 1);
+  EXPECT_THAT(bad_set.err, HasSubstr("ratio"));
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0").exit_code, 2);  // --to missing
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --backend gpu").exit_code, 2);
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --schedule 3,2").exit_code, 2);

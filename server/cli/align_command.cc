@@ -216,6 +216,9 @@ class AlignCommand final : public Command {
     subcommand_->add_option("--skinning", skinning_, "Vertex skinning: heat (heat diffusion, §9) or euclidean")
         ->capture_default_str()
         ->check(CLI::IsMember({"heat", "euclidean"}));
+    subcommand_->add_option("--node-spacing", node_spacing_m_, "ED node spacing in metres (reconstruct's graph.node_spacing_m)")
+        ->check(CLI::Range(0.005, 1.0))
+        ->capture_default_str();
     subcommand_->add_option("--samples", samples_, "Points sampled on each mesh for the distances")
         ->check(CLI::PositiveNumber)
         ->capture_default_str();
@@ -272,7 +275,9 @@ class AlignCommand final : public Command {
 
     // Graph and skinning of the key mesh.
     const auto t_graph = std::chrono::steady_clock::now();
-    Result<fusion::DeformationGraph> graph = solver::BuildDeformationGraph(*key);
+    solver::BuildGraphOptions graph_options = defaults.graph;
+    graph_options.node_spacing_m = node_spacing_m_;
+    Result<fusion::DeformationGraph> graph = solver::BuildDeformationGraph(*key, graph_options);
     if (!graph.ok()) return graph.status().WithContext(fmt::format("--frame {}: deformation graph", frame_));
     if (skinning_ == "heat") {
       if (Status s = solver::ComputeHeatSkinning(*key, {}, &*graph); !s.ok())
@@ -388,6 +393,7 @@ class AlignCommand final : public Command {
   std::vector<int> schedule_;
   std::string skinning_ = "heat";
   int samples_ = 20000;
+  float node_spacing_m_ = ReconstructOptions{}.graph.node_spacing_m;
   std::vector<std::string> settings_;
   bool track_ = false;
   std::string save_mesh_;

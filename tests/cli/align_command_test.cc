@@ -113,6 +113,7 @@ TEST_F(AlignCommandTest, BadArgumentsAreUsageOrRuntimeErrors) {
   EXPECT_THAT(bad_set.err, HasSubstr("ratio"));
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0").exit_code, 2);  // --to missing
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --backend gpu").exit_code, 2);
+  EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --node-spacing 0").exit_code, 2);
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --schedule 3,2").exit_code, 2);
   const CommandRun out_of_range = RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 7");
   EXPECT_EQ(out_of_range.exit_code, 1);

@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cstdio>
 #include <stdexcept>
+#include <unordered_map>
 #include <vector>
 
 #include "capture/sequence.h"
@@ -36,6 +37,37 @@ using nlohmann::json;
 
 double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// One 1-to-4 midpoint subdivision: every edge gets its midpoint (colour of its first end), every
+// triangle four. The surface is unchanged (the new vertices lie on the old triangles) and the new
+// vertices are numbered by first use in triangle order, so two meshes with the same triangles
+// (a simulated take's GT frames) keep one vertex order. Normals are recomputed by the caller.
+// Written by hand: OpenMesh's uniform subdividers (Loop, √3, …) move the vertices.
+TriangleMesh SubdivideMidpoints(const TriangleMesh& mesh) {
+  TriangleMesh out;
+  out.vertices = mesh.vertices;
+  if (mesh.colors.size() == mesh.vertices.size()) out.colors = mesh.colors;
+  std::unordered_map<uint64_t, int> midpoint;
+  midpoint.reserve(mesh.triangles.size() * 2);
+  auto mid = [&](int a, int b) {
+    const uint64_t key = (static_cast<uint64_t>(std::min(a, b)) << 32) | static_cast<uint32_t>(std::max(a, b));
+    auto [it, inserted] = midpoint.try_emplace(key, static_cast<int>(out.vertices.size()));
+    if (inserted) {
+      out.vertices.push_back(0.5f * (mesh.vertices[a] + mesh.vertices[b]));
+      if (!out.colors.empty()) out.colors.push_back(mesh.colors[a]);
+    }
+    return it->second;
+  };
+  out.triangles.reserve(4 * mesh.triangles.size());
+  for (const Eigen::Vector3i& t : mesh.triangles) {
+    const int ab = mid(t[0], t[1]), bc = mid(t[1], t[2]), ca = mid(t[2], t[0]);
+    out.triangles.emplace_back(t[0], ab, ca);
+    out.triangles.emplace_back(ab, t[1], bc);
+    out.triangles.emplace_back(ca, bc, t[2]);
+    out.triangles.emplace_back(ab, bc, ca);
+  }
+  return out;
 }
 
 // Area-weighted vertex normals (a vertex without a non-degenerate triangle keeps +y).
@@ -216,6 +248,11 @@ class AlignCommand final : public Command {
     subcommand_->add_option("--skinning", skinning_, "Vertex skinning: heat (heat diffusion, §9) or euclidean")
         ->capture_default_str()
         ->check(CLI::IsMember({"heat", "euclidean"}));
+    subcommand_->add_option("--subdivide", subdivide_,
+                            "Midpoint-subdivide the ground-truth meshes N times (1-to-4, same surface, one vertex "
+                            "order): a key as dense as reconstruct's for the ED graph")
+        ->check(CLI::Range(0, 4))
+        ->capture_default_str();
     subcommand_->add_option("--node-spacing", node_spacing_m_, "ED node spacing in metres (reconstruct's graph.node_spacing_m)")
         ->check(CLI::Range(0.005, 1.0))
         ->capture_default_str();
@@ -245,7 +282,11 @@ class AlignCommand final : public Command {
     if (!key.ok()) return key.status().WithContext(fmt::format("--frame {}: ground-truth mesh", frame_));
     Result<TriangleMesh> target = reader->ReadGroundTruthMesh(to_);
     if (!target.ok()) return target.status().WithContext(fmt::format("--to {}: ground-truth mesh", to_));
-    if (key->normals.size() != key->vertices.size()) key->normals = VertexNormals(*key);
+    for (int i = 0; i < subdivide_; ++i) {
+      *key = SubdivideMidpoints(*key);
+      *target = SubdivideMidpoints(*target);
+    }
+    if (subdivide_ > 0 || key->normals.size() != key->vertices.size()) key->normals = VertexNormals(*key);
 
     // The source's weight and the learned source's gates are reconstruct's (server/pipeline.h).
     const ReconstructOptions defaults;
@@ -311,6 +352,7 @@ class AlignCommand final : public Command {
           Result<TriangleMesh> m = reader->ReadGroundTruthMesh(f);
           if (!m.ok()) return m.status().WithContext(fmt::format("frame {}: ground-truth mesh", f));
           frame_gt = std::move(*m);
+          for (int i = 0; i < subdivide_; ++i) frame_gt = SubdivideMidpoints(frame_gt);
           gt_source->SetTarget(&frame_gt);
         }
       }
@@ -394,6 +436,7 @@ class AlignCommand final : public Command {
   std::string skinning_ = "heat";
   int samples_ = 20000;
   float node_spacing_m_ = ReconstructOptions{}.graph.node_spacing_m;
+  int subdivide_ = 0;
   std::vector<std::string> settings_;
   bool track_ = false;
   std::string save_mesh_;

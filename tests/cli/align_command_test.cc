@@ -91,6 +91,34 @@ TEST_F(AlignCommandTest, GroundTruthCorrespondencesPullTheKeyOntoTheTarget) {
   }
 }
 
+// --subdivide N keeps the surface and the vertex order: the key grows 4× per step (plus the
+// edge midpoints), the error of the unwarped key against the target is the same surface distance,
+// and the denser key gets a denser ED graph (more 4 cm cubes hold 5 vertices).
+TEST_F(AlignCommandTest, SubdivisionKeepsTheSurfaceAndDensifiesTheGraph) {
+  auto run = [&](const std::string& extra) {
+    const CommandRun r = RunHolocap("-q align --sequence " + sequence_ +
+                                    " --frame 0 --to 1 --json --samples 8000 --schedule 1,0,0 " + extra);
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    return r.exit_code == 0 ? json::parse(r.out) : json::object();
+  };
+  const json plain = run(""), dense = run("--subdivide 1");
+  ASSERT_TRUE(plain.contains("graph") && dense.contains("graph"));
+  const int v0 = plain["graph"]["vertices"].get<int>(), v1 = dense["graph"]["vertices"].get<int>();
+  EXPECT_GT(v1, 3 * v0);  // V + E, E ≈ 1.5 F ≈ 3 V on a closed mesh
+  EXPECT_GT(dense["graph"]["nodes"].get<int>(), plain["graph"]["nodes"].get<int>());
+  // Before any warp both keys are the same surface: the sampled surface distance agrees closely and
+  // the per-vertex distance (same vertex order in key and target) exists for both.
+  const double s0 = plain["before"]["mean_mm"].get<double>(), s1 = dense["before"]["mean_mm"].get<double>();
+  std::printf("  subdivide 0 / 1: %d / %d vertices, %d / %d nodes, unwarped surface mean %.3f / %.3f mm\n", v0, v1,
+              plain["graph"]["nodes"].get<int>(), dense["graph"]["nodes"].get<int>(), s0, s1);
+  EXPECT_NEAR(s1, s0, 0.05 * s0);
+  // Key and target subdivide alike: a midpoint moves by the mean of its ends' motions, so the
+  // per-vertex distance stays of the plain key's size (a scrambled order would give decimetres).
+  ASSERT_TRUE(dense["before"].contains("vertex_mean_mm"));
+  EXPECT_LT(dense["before"]["vertex_mean_mm"].get<double>(), 2.0 * plain["before"]["vertex_mean_mm"].get<double>());
+  EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --subdivide 9").exit_code, 2);
+}
+
 TEST_F(AlignCommandTest, HumanSummaryByDefault) {
   const CommandRun r = RunHolocap("-q align --sequence " + sequence_ + " --frame 1 --to 2 --correspondences prediction "
                                   "--schedule 2,1,1 --samples 4000");

@@ -1,7 +1,7 @@
 // `holocap align --sequence SEQ --frame A --to B [--correspondences none|prediction|learned|gt] [--json]
-// [--backend device|host] [--schedule F,B,FINAL]`: warps the ground-truth mesh of frame A onto the
-// views of frame B with solver::TrackNonRigid (rigid pre-alignment, forward, backward and final
-// matching; algorithm.md §7) and scores the warped mesh against frame B's ground truth
+// [--backend device|host] [--schedule F,B,FINAL] [--subdivide N] [--node-spacing M] [--set K=V]`:
+// warps the ground-truth mesh of frame A onto the views of frame B with solver::TrackNonRigid
+// (rigid pre-alignment, forward, backward and final matching; algorithm.md §7) and scores the warped mesh against frame B's ground truth
 // (core/surface_metrics: points sampled on the warped mesh → GT surface). docs/formats.md
 // describes the JSON.
 #include <CLI/CLI.hpp>
@@ -190,7 +190,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
 // --correspondences gt: the ground truth's own correspondences, for an upper bound on what any
 // source could give. Simulated takes keep the vertex order across frames, so key vertex v (frame
 // A's GT) belongs at vertex v of the tracked frame's GT; a pair is returned, with confidence 1,
-// for every vertex whose true position has a data point within `observed_m` (the rig sees it).
+// for every vertex whose true position has a data point within kObservedM (the rig sees it).
 // Not a capture-time source: it needs the answer.
 class GroundTruthSource final : public solver::CorrespondenceSource {
  public:

@@ -104,7 +104,7 @@ struct ReconstructOptions {
   solver::BuildGraphOptions graph;
   bool heat_skinning = true;          // §9; false: Euclidean skinning only
   // The source's pairs weigh source_weight × their confidence (the learned source's 1 − ratio,
-  // 0.39 on average at ratio 0.7) × corr_weight. 3, with the learned source's ratio test at 0.85
+  // 0.38 on average at ratio 0.7 on the fast take) × corr_weight. 3, with the learned source's ratio test at 0.85
   // instead of the 0.7 its training tool scores precision at: on the full-rig fast take the mean
   // and p95 error fall by 37 % against no source, against 14 % at 1 and 0.7 (docs/benchmarks.md).
   solver::MatchingOptions matching{.source_weight = 3.0f};

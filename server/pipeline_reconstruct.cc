@@ -239,13 +239,8 @@ Result<std::unique_ptr<Pipeline>> Pipeline::CreateReconstruct(cl::ProgramRegistr
   HOLOCAP_ASSIGN_OR_RETURN(fusion::TsdfVolume data, fusion::TsdfVolume::Create(registry, options.volume));
   HOLOCAP_ASSIGN_OR_RETURN(fusion::VolumeIntegrator integrator, fusion::VolumeIntegrator::Create(registry, key));
   HOLOCAP_ASSIGN_OR_RETURN(fusion::WarpFusion wf, fusion::WarpFusion::Create(registry, key, data, options.warp));
-  std::unique_ptr<solver::CorrespondenceSource> source;
-  if (options.correspondences == "learned") {
-    HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeLearnedCorrespondenceSource(
-                                         {.model_path = solver::DefaultLearnedModelPath(), .match = options.learned}));
-  } else {
-    HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeCorrespondenceSource(options.correspondences));
-  }
+  HOLOCAP_ASSIGN_OR_RETURN(std::unique_ptr<solver::CorrespondenceSource> source,
+                           solver::MakeCorrespondenceSource(options.correspondences, options.learned));
   std::unique_ptr<Pipeline> p(new Pipeline(registry, rig, scan, std::move(key), std::move(integrator)));
   p->nonrigid_ = std::make_unique<NonRigidState>(
       NonRigidState{.options = options, .data = std::move(data), .fusion = std::move(wf), .source = std::move(source)});

@@ -89,11 +89,16 @@ Result<std::unique_ptr<CorrespondenceSource>> MakePredictionCorrespondenceSource
 }
 
 Result<std::unique_ptr<CorrespondenceSource>> MakeCorrespondenceSource(std::string_view name) {
+  return MakeCorrespondenceSource(name, LearnedMatchOptions{});
+}
+
+Result<std::unique_ptr<CorrespondenceSource>> MakeCorrespondenceSource(std::string_view name,
+                                                                       const LearnedMatchOptions& learned_match) {
   if (name == "none") return MakeNoCorrespondenceSource();
   if (name == "prediction") return MakePredictionCorrespondenceSource();
   if (name == "learned") {
     Result<std::unique_ptr<CorrespondenceSource>> learned =
-        MakeLearnedCorrespondenceSource({.model_path = DefaultLearnedModelPath()});
+        MakeLearnedCorrespondenceSource({.model_path = DefaultLearnedModelPath(), .match = learned_match});
     if (!learned.ok())
       return learned.status().WithContext("correspondence source 'learned' (set HOLOCAP_CORR_MODEL to another corr.bin)");
     return learned;

@@ -71,9 +71,12 @@ Status CheckCorrespondenceQuery(const CorrespondenceQuery& query, Correspondence
 std::unique_ptr<CorrespondenceSource> MakeNoCorrespondenceSource();
 Result<std::unique_ptr<CorrespondenceSource>> MakePredictionCorrespondenceSource(const PredictionSourceOptions& options = {});
 
-// By name: "none", "prediction" (default options), "learned" (the model at DefaultLearnedModelPath();
-// its kNotFound / kDataLoss when it is missing or bad). kInvalidArgument for any other name, listing
-// the choices.
+// By name: "none", "prediction" (default options), "learned" (the model at DefaultLearnedModelPath(),
+// matching with `learned`; its kNotFound / kDataLoss when it is missing or bad). kInvalidArgument for
+// any other name, listing the choices.
+struct LearnedMatchOptions;  // solver/learned_correspondence_source.h
 Result<std::unique_ptr<CorrespondenceSource>> MakeCorrespondenceSource(std::string_view name);
+Result<std::unique_ptr<CorrespondenceSource>> MakeCorrespondenceSource(std::string_view name,
+                                                                       const LearnedMatchOptions& learned);
 
 }  // namespace holocap::solver

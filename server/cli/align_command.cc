@@ -307,11 +307,8 @@ class AlignCommand final : public Command {
       auto gt = std::make_unique<GroundTruthSource>();
       gt_source = gt.get();
       source = std::move(gt);
-    } else if (correspondences_ == "learned") {
-      HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeLearnedCorrespondenceSource(
-                                           {.model_path = solver::DefaultLearnedModelPath(), .match = learned}));
     } else {
-      HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeCorrespondenceSource(correspondences_));
+      HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeCorrespondenceSource(correspondences_, learned));
     }
 
     // Graph and skinning of the key mesh.

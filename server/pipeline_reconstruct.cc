@@ -130,8 +130,8 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
   if (root.Has("tracking")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode t, root.Child("tracking"));
     HOLOCAP_RETURN_IF_ERROR(t.CheckKnownKeys({"correspondences", "forward", "backward", "final", "solver_vertex_stride",
-                                              "data_stride_px", "reg_weight", "data_weight", "source_weight", "learned",
-                                              "rigid_iterations", "pcg_iterations"}));
+                                              "data_stride_px", "reg_weight", "data_weight", "source_weight", "refresh_source",
+                                              "learned", "rigid_iterations", "pcg_iterations"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.correspondences, t.GetOr<std::string>("correspondences", o.correspondences));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.forward, t.GetOr<int>("forward", o.matching.schedule.forward));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.backward, t.GetOr<int>("backward", o.matching.schedule.backward));
@@ -142,13 +142,21 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.data_weight, t.GetOr<float>("data_weight", o.matching.solve.data_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.source_weight,
                              t.GetOr<float>("source_weight", o.matching.source_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.refresh_source, t.GetOr<bool>("refresh_source", o.matching.refresh_source));
     if (t.Has("learned")) {
       HOLOCAP_ASSIGN_OR_RETURN(ConfigNode l, t.Child("learned"));
-      HOLOCAP_RETURN_IF_ERROR(l.CheckKnownKeys({"gate_m", "normal_gate", "ratio", "mutual"}));
+      HOLOCAP_RETURN_IF_ERROR(l.CheckKnownKeys({"gate_m", "normal_gate", "ratio", "mutual", "consistency_radius_m",
+                                                "consistency_tol_m", "consistency_rel", "consistency_support"}));
       HOLOCAP_ASSIGN_OR_RETURN(o.learned.gate_m, l.GetOr<float>("gate_m", o.learned.gate_m));
       HOLOCAP_ASSIGN_OR_RETURN(o.learned.normal_gate, l.GetOr<float>("normal_gate", o.learned.normal_gate));
       HOLOCAP_ASSIGN_OR_RETURN(o.learned.ratio, l.GetOr<float>("ratio", o.learned.ratio));
       HOLOCAP_ASSIGN_OR_RETURN(o.learned.mutual, l.GetOr<bool>("mutual", o.learned.mutual));
+      HOLOCAP_ASSIGN_OR_RETURN(o.learned.consistency_radius_m,
+                               l.GetOr<float>("consistency_radius_m", o.learned.consistency_radius_m));
+      HOLOCAP_ASSIGN_OR_RETURN(o.learned.consistency_tol_m, l.GetOr<float>("consistency_tol_m", o.learned.consistency_tol_m));
+      HOLOCAP_ASSIGN_OR_RETURN(o.learned.consistency_rel, l.GetOr<float>("consistency_rel", o.learned.consistency_rel));
+      HOLOCAP_ASSIGN_OR_RETURN(o.learned.consistency_support,
+                               l.GetOr<int>("consistency_support", o.learned.consistency_support));
       if (Status s = o.learned.Validate(); !s.ok()) return l.Error(s.message(), s.code());
     }
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.rigid_iterations, t.GetOr<int>("rigid_iterations", o.matching.rigid_iterations));

@@ -145,6 +145,18 @@ Status LearnedMatchOptions::Validate() const {
     return InvalidArgumentError(fmt::format("LearnedMatchOptions.normal_gate = {}: a cosine in [-1, 1]", normal_gate));
   if (!(ratio > 0.0f && ratio <= 1.0f))
     return InvalidArgumentError(fmt::format("LearnedMatchOptions.ratio = {}: must be in (0, 1]", ratio));
+  if (!(consistency_radius_m >= 0) || !std::isfinite(consistency_radius_m))
+    return InvalidArgumentError(fmt::format(
+        "LearnedMatchOptions.consistency_radius_m = {}: a length in metres, or 0 to turn the filter off",
+        consistency_radius_m));
+  if (!(consistency_tol_m >= 0) || !std::isfinite(consistency_tol_m))
+    return InvalidArgumentError(
+        fmt::format("LearnedMatchOptions.consistency_tol_m = {}: must be a length ≥ 0 in metres", consistency_tol_m));
+  if (!(consistency_rel >= 0 && consistency_rel < 1))
+    return InvalidArgumentError(fmt::format("LearnedMatchOptions.consistency_rel = {}: must be in [0, 1)", consistency_rel));
+  if (consistency_support < 1)
+    return InvalidArgumentError(
+        fmt::format("LearnedMatchOptions.consistency_support = {}: must be at least 1", consistency_support));
   return OkStatus();
 }
 
@@ -256,6 +268,58 @@ void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<cons
     if (d < 0 || (o.mutual && best_key[d] != k)) continue;
     out->push_back({k, d, ratio[k]});
   }
+  FilterConsistentMatches(key_points, data_points, o, out);
+}
+
+void FilterConsistentMatches(std::span<const Eigen::Vector3f> key_points, std::span<const Eigen::Vector3f> data_points,
+                             const LearnedMatchOptions& o, std::vector<LearnedMatch>* matches) {
+  const float radius = o.consistency_radius_m;
+  if (!(radius > 0) || matches->empty()) return;
+  const int n = static_cast<int>(matches->size());
+  std::vector<Eigen::Vector3f> p(n), q(n);
+  for (int i = 0; i < n; ++i) {
+    p[i] = key_points[(*matches)[i].key];
+    q[i] = data_points[(*matches)[i].data];
+  }
+  // Neighbour lists once, with whether each neighbour agrees (both fixed; only who is alive changes).
+  const LearnedPointGrid grid(p, radius);
+  std::vector<int> offset(n + 1, 0), near;
+  std::vector<int> neighbour;
+  std::vector<char> agrees;
+  for (int i = 0; i < n; ++i) {
+    grid.Radius(p[i], radius, &near);
+    for (int j : near) {
+      if (j == i) continue;
+      const float dp = (p[i] - p[j]).norm(), dq = (q[i] - q[j]).norm();
+      neighbour.push_back(j);
+      agrees.push_back(std::abs(dp - dq) <= o.consistency_tol_m + o.consistency_rel * dp);
+    }
+    offset[i + 1] = static_cast<int>(neighbour.size());
+  }
+  std::vector<char> alive(n, 1), next(n, 1);
+  for (int round = 0; round < 4; ++round) {
+    bool changed = false;
+    for (int i = 0; i < n; ++i) {
+      next[i] = alive[i];
+      if (!alive[i]) continue;
+      int total = 0, support = 0;
+      for (int e = offset[i]; e < offset[i + 1]; ++e) {
+        if (!alive[neighbour[e]]) continue;
+        ++total;
+        support += agrees[e];
+      }
+      if (support < o.consistency_support || 2 * support < total) {
+        next[i] = 0;
+        changed = true;
+      }
+    }
+    alive.swap(next);
+    if (!changed) break;
+  }
+  int kept = 0;
+  for (int i = 0; i < n; ++i)
+    if (alive[i]) (*matches)[kept++] = (*matches)[i];
+  matches->resize(kept);
 }
 
 std::string DefaultLearnedModelPath() {

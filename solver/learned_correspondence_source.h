@@ -8,7 +8,10 @@
 //   - it is the key sample's nearest neighbour in embedding space among those candidates, and the
 //     ratio of the nearest to the second-nearest embedding distance is below `ratio`;
 //   - the key sample is, in turn, the data sample's nearest neighbour among the key samples that
-//     pass the same gates (mutual nearest neighbours).
+//     pass the same gates (mutual nearest neighbours);
+//   - when consistency_radius_m > 0, the pair agrees with its neighbouring pairs
+//     (FilterConsistentMatches): a near-isometric motion keeps the distance between two nearby
+//     key points close to the distance between their data points.
 // Confidence = 1 − (that distance ratio). The key samples' embedding depends only on the key
 // surface and is cached between calls with the same key vertices; so is, for a model with
 // fit_on_key, the per-key refit of its weights (EmbedKeySurface). The data samples' embedding is
@@ -38,6 +41,11 @@ struct LearnedMatchOptions {
   float normal_gate = 0.5f;   // ñ·n_d must exceed this
   float ratio = 0.7f;         // nearest / second-nearest embedding distance must be below this
   bool mutual = true;
+  // Pairwise consistency (FilterConsistentMatches); 0 turns it off.
+  float consistency_radius_m = 0.0f;  // pairs whose key points lie this close are neighbours
+  float consistency_tol_m = 0.02f;    // | |p_i − p_j| − |q_i − q_j| | allowed, plus consistency_rel × |p_i − p_j|
+  float consistency_rel = 0.1f;
+  int consistency_support = 2;        // agreeing neighbours a pair needs (and at least half of them)
   Status Validate() const;    // kInvalidArgument naming the field
 };
 
@@ -74,6 +82,18 @@ void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<cons
                      const Eigen::MatrixXf& key_embedding, std::span<const Eigen::Vector3f> data_points,
                      std::span<const Eigen::Vector3f> data_normals, const Eigen::MatrixXf& data_embedding,
                      const LearnedMatchOptions& options, std::vector<LearnedMatch>* out);
+
+// Geometric verification of matches (an outlier filter; no learned part). Pair i = (p_i, q_i) with
+// p_i = key_points[key], q_i = data_points[data]. Its neighbours are the pairs j with
+// |p_i − p_j| ≤ consistency_radius_m; j agrees with i when the distance is preserved,
+// | |p_i − p_j| − |q_i − q_j| | ≤ consistency_tol_m + consistency_rel·|p_i − p_j| (local
+// near-isometry: articulated and cloth motion bend at a larger scale than the radius). A pair is
+// kept when at least consistency_support neighbours agree and they are at least half of its
+// neighbours. Rounds repeat over the survivors (all pairs decided from the same set each round, so
+// the result does not depend on the order) until nothing changes, at most 4. Keeps the survivors'
+// order. Does nothing when consistency_radius_m is 0.
+void FilterConsistentMatches(std::span<const Eigen::Vector3f> key_points, std::span<const Eigen::Vector3f> data_points,
+                             const LearnedMatchOptions& options, std::vector<LearnedMatch>* matches);
 
 // $HOLOCAP_CORR_MODEL if set, else configs/models/corr.bin under the current directory if it
 // exists, else under the source tree this build was configured from.

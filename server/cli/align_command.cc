@@ -164,12 +164,17 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "source_weight") floats = &o->source_weight;
   else if (name == "learned_ratio") floats = &learned->ratio;
   else if (name == "learned_gate_m") floats = &learned->gate_m;
+  else if (name == "learned_consistency_radius_m") floats = &learned->consistency_radius_m;
+  else if (name == "learned_consistency_tol_m") floats = &learned->consistency_tol_m;
+  else if (name == "learned_consistency_rel") floats = &learned->consistency_rel;
+  else if (name == "learned_consistency_support") ints = &learned->consistency_support;
   else
     return InvalidArgumentError(fmt::format(
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
-        "learned_ratio, learned_gate_m)", setting, name));
+        "learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
+        "learned_consistency_rel, learned_consistency_support)", setting, name));
   try {
     size_t used = 0;
     if (floats) *floats = std::stof(value, &used);

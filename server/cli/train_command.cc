@@ -202,8 +202,13 @@ struct Candidate {
 constexpr double kCorrectM = 0.03;    // a pair within 3 cm of the true match is correct
 constexpr double kVisibleM = 0.015;   // a key vertex is visible when a data point lies this close
 
+struct EvalPair {
+  float ratio = 0;
+  bool correct = false;
+  Eigen::Vector3f key, data;  // the key sample's (predicted) position and the data sample's
+};
 struct EvalCounts {
-  std::vector<std::pair<float, bool>> pairs;  // ratio, correct
+  std::vector<std::vector<EvalPair>> pairs;  // per frame pair: every mutual pair (ratio < 1)
   int64_t visible = 0;
   int64_t closest_pairs = 0, closest_correct = 0;
   int frames = 0, keys = 0;
@@ -218,12 +223,23 @@ class TrainCommand final : public Command {
     subcommand_ = train->add_subcommand(
         "correspondences", "Train the learned spectral-embedding correspondence model on simulated takes");
     subcommand_->add_option("--train", train_, "Training takes (holocap simulate folders), comma-separated")
-        ->required()
         ->delimiter(',');
     subcommand_->add_option("--heldout", heldout_, "Held-out takes for the measurement and the choice, comma-separated")
         ->required()
         ->delimiter(',');
-    subcommand_->add_option("--out", out_, "Model file to write (configs/models/corr.bin)")->required();
+    subcommand_->add_option("--out", out_, "Model file to write (configs/models/corr.bin)");
+    subcommand_->add_option("--evaluate", evaluate_,
+                            "Measure this model file on the held-out takes instead of training (no --train, --out)");
+    subcommand_->add_option("--consistency-radius", match_.consistency_radius_m,
+                            "Measure with the pairwise-consistency filter at this radius in metres (0: off)")
+        ->check(CLI::Range(0.0, 1.0))
+        ->capture_default_str();
+    subcommand_->add_option("--consistency-tol", match_.consistency_tol_m, "Its distance tolerance in metres")
+        ->capture_default_str();
+    subcommand_->add_option("--consistency-rel", match_.consistency_rel, "Its tolerance per metre of distance")
+        ->capture_default_str();
+    subcommand_->add_option("--consistency-support", match_.consistency_support, "Agreeing neighbours it needs")
+        ->capture_default_str();
     subcommand_->add_option("--seed", seed_, "Seed of the sample subsets and the random features")->capture_default_str();
     subcommand_->add_option("--frames-per-take", frames_per_take_, "Training frames per take, evenly spaced")
         ->check(CLI::Range(1, 1000))
@@ -250,6 +266,11 @@ class TrainCommand final : public Command {
 
   Status Run(const GlobalOptions& global) override {
     const auto t_start = std::chrono::steady_clock::now();
+    if (evaluate_.empty() && (train_.empty() || out_.empty()))
+      return InvalidArgumentError("train correspondences: give --train and --out, or --evaluate MODEL to measure one");
+    if (!evaluate_.empty() && (!train_.empty() || !out_.empty()))
+      return InvalidArgumentError("train correspondences: --evaluate measures a model and writes none; drop --train and --out");
+    HOLOCAP_RETURN_IF_ERROR(match_.Validate());
     HOLOCAP_ASSIGN_OR_RETURN(cl::Context ctx, cl::Context::Create({.device_index = global.device}));
     HOLOCAP_ASSIGN_OR_RETURN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(),
                                                                                fusion::EmbeddedKernels(),
@@ -257,13 +278,32 @@ class TrainCommand final : public Command {
     solver::LearnedFeatureOptions features;
     features.radius_m = radius_m_;
     HOLOCAP_RETURN_IF_ERROR(features.Validate());
+    std::vector<Candidate> candidates;
+    json takes = json::array();
+    size_t samples = 0;
+    if (!evaluate_.empty()) {
+      HOLOCAP_ASSIGN_OR_RETURN(solver::LearnedEmbeddingModel m, solver::LoadLearnedEmbeddingModel(evaluate_));
+      features = m.features;
+      candidates.push_back({.name = std::filesystem::path(evaluate_).filename().string(), .model = std::move(m)});
+    } else {
+      HOLOCAP_RETURN_IF_ERROR(FitCandidates(global, *registry, features, &candidates, &takes, &samples));
+    }
+    return MeasureAndWrite(global, *registry, features, t_start, takes, samples, &candidates);
+  }
+
+ private:
+  // 1. and 2.: samples and targets from the training takes, then every candidate fitted.
+  Status FitCandidates(const GlobalOptions& global, cl::ProgramRegistry& registry_ref,
+                       const solver::LearnedFeatureOptions& features, std::vector<Candidate>* candidates_out,
+                       json* takes_out, size_t* samples_out) {
+    cl::ProgramRegistry* registry = &registry_ref;
     const int dim = solver::FeatureDimension(features);
     std::mt19937_64 rng(seed_);
     std::vector<Eigen::VectorXf> xs, ys;
-    json takes = json::array();
+    json& takes = *takes_out;
     // 1. Samples and targets.
     for (const std::string& path : train_) {
-      HOLOCAP_ASSIGN_OR_RETURN(Take take, Take::Open(path, registry.get()));
+      HOLOCAP_ASSIGN_OR_RETURN(Take take, Take::Open(path, registry));
       HOLOCAP_ASSIGN_OR_RETURN(TriangleMesh ref, take.Mesh(0));
       const DenseSurface dense = DenseSurface::Build(ref, 0.5f * features.voxel_m);
       std::vector<Eigen::Vector3f> dp, dn;
@@ -333,7 +373,8 @@ class TrainCommand final : public Command {
     }
 
     // 2. Candidates.
-    std::vector<Candidate> candidates;
+    std::vector<Candidate>& candidates = *candidates_out;
+    *samples_out = xs.size();
     if (model_ != "fourier") candidates.push_back({"linear", {.kind = solver::LearnedModelKind::kLinear, .seed = seed_}});
     if (model_ != "linear") {
       for (float bw : {2.0f, 4.0f})
@@ -382,11 +423,19 @@ class TrainCommand final : public Command {
       HOLOCAP_RETURN_IF_ERROR(c.model.Validate());
       candidates.push_back(std::move(c));
     }
+    return OkStatus();
+  }
 
+  // 3. and 4.: the candidates measured on the held-out takes; when training, the best written.
+  Status MeasureAndWrite(const GlobalOptions& global, cl::ProgramRegistry& registry_ref,
+                         const solver::LearnedFeatureOptions& features, std::chrono::steady_clock::time_point t_start,
+                         const json& takes, size_t samples, std::vector<Candidate>* candidates_in) {
+    cl::ProgramRegistry* registry = &registry_ref;
+    std::vector<Candidate>& candidates = *candidates_in;
     // 3. Held-out measurement.
     std::vector<std::vector<EvalCounts>> counts(candidates.size(), std::vector<EvalCounts>(heldout_.size()));
     for (size_t h = 0; h < heldout_.size(); ++h) {
-      HOLOCAP_ASSIGN_OR_RETURN(Take take, Take::Open(heldout_[h], registry.get()));
+      HOLOCAP_ASSIGN_OR_RETURN(Take take, Take::Open(heldout_[h], registry));
       for (int k = 0; k + 15 < take.frames(); k += 8) {
         HOLOCAP_ASSIGN_OR_RETURN(TriangleMesh key_mesh, take.Mesh(k));
         const DenseSurface dense = DenseSurface::Build(key_mesh, 0.5f * features.voxel_m);
@@ -412,14 +461,17 @@ class TrainCommand final : public Command {
             const auto t_embed = std::chrono::steady_clock::now();
             const solver::EmbeddedSamples ds = solver::EmbedSurface(fitted[c], cloud.points, cloud.normals);
             e.embed_ms += MsSince(t_embed);
-            solver::LearnedMatchOptions o;
-            o.ratio = 1.0f;  // every mutual pair; the ratio sweep below filters
+            solver::LearnedMatchOptions o = match_;
+            o.ratio = 1.0f;                  // every mutual pair; the ratio sweep below filters
+            o.consistency_radius_m = 0.0f;   // and then the consistency filter, over each ratio's pairs
             std::vector<solver::LearnedMatch> matches;
             solver::MatchEmbeddings(ks.samples.points, ks.samples.normals, ks.embedding, ds.samples.points,
                                     ds.samples.normals, ds.embedding, o, &matches);
+            std::vector<EvalPair>& frame_pairs = e.pairs.emplace_back();
             for (const solver::LearnedMatch& m : matches) {
               const Eigen::Vector3f truth = gt.vertices[ks.samples.source[m.key]];
-              e.pairs.push_back({m.ratio, (ds.samples.points[m.data] - truth).norm() < kCorrectM});
+              const Eigen::Vector3f q = ds.samples.points[m.data];
+              frame_pairs.push_back({m.ratio, (q - truth).norm() < kCorrectM, ks.samples.points[m.key], q});
             }
             std::vector<int> near;
             for (size_t i = 0; i < ks.samples.points.size(); ++i) {
@@ -459,8 +511,24 @@ class TrainCommand final : public Command {
         json table = json::array();
         for (float r : ratios) {
           int64_t n = 0, good = 0;
-          for (const auto& [ratio, correct] : e.pairs)
-            if (ratio < r || r >= 1.0f) ++n, good += correct;
+          std::vector<Eigen::Vector3f> kp, dp;
+          std::vector<solver::LearnedMatch> kept;
+          for (const std::vector<EvalPair>& frame : e.pairs) {
+            kp.clear();
+            dp.clear();
+            kept.clear();
+            for (size_t i = 0; i < frame.size(); ++i)
+              if (frame[i].ratio < r || r >= 1.0f) {
+                kept.push_back({static_cast<int>(i), static_cast<int>(kp.size()), frame[i].ratio});
+                kp.push_back(frame[i].key);
+                dp.push_back(frame[i].data);
+              }
+            // FilterConsistentMatches reads key_points[m.key]: index the subset, not the frame.
+            std::vector<solver::LearnedMatch> local(kept.size());
+            for (size_t i = 0; i < kept.size(); ++i) local[i] = {static_cast<int>(i), static_cast<int>(i), kept[i].ratio};
+            solver::FilterConsistentMatches(kp, dp, match_, &local);
+            for (const solver::LearnedMatch& m : local) ++n, good += frame[kept[m.key].key].correct;
+          }
           const double precision = n > 0 ? static_cast<double>(good) / n : 0.0;
           const double recall = e.visible > 0 ? static_cast<double>(good) / e.visible : 0.0;
           table.push_back({{"ratio", r}, {"pairs_per_frame", static_cast<double>(n) / std::max(1, e.frames)},
@@ -502,15 +570,20 @@ class TrainCommand final : public Command {
                     row["pairs"].get<int>(), row["epe3d_median_mm"].get<double>(), row["epe3d_mean_mm"].get<double>(),
                     row["epe2d_median_px"].get<double>(), row["within_3cm"].get<double>());
     }
-    if (!std::filesystem::path(out_).parent_path().empty())
-      std::filesystem::create_directories(std::filesystem::path(out_).parent_path());
-    HOLOCAP_RETURN_IF_ERROR(solver::SaveLearnedEmbeddingModel(candidates[chosen].model, out_));
+    if (!out_.empty()) {
+      if (!std::filesystem::path(out_).parent_path().empty())
+        std::filesystem::create_directories(std::filesystem::path(out_).parent_path());
+      HOLOCAP_RETURN_IF_ERROR(solver::SaveLearnedEmbeddingModel(candidates[chosen].model, out_));
+    }
 
     json report = {{"format", "holocap-train-correspondences"}, {"version", 1}, {"seed", seed_},
-                   {"train", takes}, {"heldout", heldout_}, {"samples", xs.size()},
-                   {"feature_dim", dim}, {"dimensions", dimensions_}, {"chosen", candidates[chosen].name},
-                   {"default_ratio", default_ratio}, {"out", out_},
-                   {"out_bytes", std::filesystem::file_size(out_)}, {"total_ms", MsSince(t_start)},
+                   {"train", takes}, {"heldout", heldout_}, {"samples", samples},
+                   {"feature_dim", solver::FeatureDimension(features)}, {"dimensions", dimensions_},
+                   {"chosen", candidates[chosen].name}, {"default_ratio", default_ratio}, {"out", out_},
+                   {"evaluated", evaluate_},
+                   {"consistency", {{"radius_m", match_.consistency_radius_m}, {"tol_m", match_.consistency_tol_m},
+                                    {"rel", match_.consistency_rel}, {"support", match_.consistency_support}}},
+                   {"out_bytes", out_.empty() ? 0 : std::filesystem::file_size(out_)}, {"total_ms", MsSince(t_start)},
                    {"deepdeform", deepdeform}};
     for (const Candidate& c : candidates)
       report["candidates"].push_back({{"name", c.name}, {"fit_ms", c.fit_ms}, {"precision", c.precision},
@@ -529,8 +602,11 @@ class TrainCommand final : public Command {
                       t["closest_point_baseline"]["precision"].get<double>());
       }
     }
-    std::printf("train: wrote %s (%s, %ju bytes), %.1f s\n", out_.c_str(), candidates[chosen].name.c_str(),
-                static_cast<uintmax_t>(std::filesystem::file_size(out_)), MsSince(t_start) / 1e3);
+    if (!out_.empty())
+      std::printf("train: wrote %s (%s, %ju bytes), %.1f s\n", out_.c_str(), candidates[chosen].name.c_str(),
+                  static_cast<uintmax_t>(std::filesystem::file_size(out_)), MsSince(t_start) / 1e3);
+    else
+      std::printf("train: measured %s, %.1f s\n", evaluate_.c_str(), MsSince(t_start) / 1e3);
     if (!report_.empty()) {
       std::ofstream f(report_);
       f << report.dump(2) << "\n";
@@ -539,7 +615,6 @@ class TrainCommand final : public Command {
     return OkStatus();
   }
 
- private:
   // Matches from the first to the second depth frame of a DeepDeform sequence (identity
   // prediction, default gates), scored against the annotated scene flow (3D) and optical flow (2D).
   Result<json> EvaluateDeepDeform(const std::vector<Candidate>& candidates) const {
@@ -580,7 +655,7 @@ class TrainCommand final : public Command {
       solver::LearnedEmbeddingModel fitted;
       const solver::EmbeddedSamples ks = solver::EmbedKeySurface(base, src.points, src.normals, &fitted);
       const solver::EmbeddedSamples ds = solver::EmbedSurface(fitted, dst.points, dst.normals);
-      const solver::LearnedMatchOptions o;
+      const solver::LearnedMatchOptions o = match_;  // the default gates and ratio, the measurement's filter
       std::vector<std::pair<int, int>> pairs;  // key sample, data sample
       if (c != nullptr) {
         std::vector<solver::LearnedMatch> m;
@@ -634,7 +709,8 @@ class TrainCommand final : public Command {
   }
 
   std::vector<std::string> train_, heldout_;
-  std::string out_;
+  std::string out_, evaluate_;
+  solver::LearnedMatchOptions match_;  // the measurement's consistency filter (ratio and gates: defaults)
   uint64_t seed_ = 1;
   int frames_per_take_ = 6;
   int samples_per_frame_ = 3000;

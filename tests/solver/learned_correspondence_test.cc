@@ -6,6 +6,8 @@
 // more correct pairs than closest-point association after a rigid move of ~10 cm.
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
+
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -331,6 +333,71 @@ TEST(LearnedMatchTest, PrunedSearchEqualsAnAllPairsSearch) {
     EXPECT_EQ(pruned[i].data, reference[i].data);
     EXPECT_NEAR(pruned[i].ratio, reference[i].ratio, 1e-5f);
   }
+}
+
+// The pairwise-consistency filter on a bent, moved sheet: a 0.6 × 0.4 m grid of key points at
+// 2.5 cm, whose data points are the sheet folded by 35° about a hinge, rotated 25° and moved 12 cm
+// (a near-isometric motion), with 20 % of the pairs pointing at the data point of another key point
+// 6–30 cm away on the same sheet (wrong surface positions like the learned source's outliers).
+// The filter must keep nearly every true pair, across the fold too, and drop nearly every wrong
+// one; it does not depend on the order of the pairs; radius 0 keeps all.
+TEST(LearnedMatchTest, ConsistencyFilterKeepsANearIsometricMotionAndDropsOutliers) {
+  std::vector<Eigen::Vector3f> kp, dp;
+  const Eigen::Matrix3f r = Eigen::AngleAxisf(25.0f * 3.14159265f / 180.0f, Eigen::Vector3f(0.3f, 1, 0.2f).normalized())
+                                .toRotationMatrix();
+  const Eigen::Matrix3f fold = Eigen::AngleAxisf(35.0f * 3.14159265f / 180.0f, Eigen::Vector3f::UnitY()).toRotationMatrix();
+  for (int y = 0; y < 17; ++y)
+    for (int x = 0; x < 25; ++x) {
+      const Eigen::Vector3f p(0.025f * x, 0.025f * y, 0.0f);
+      kp.push_back(p);
+      const Eigen::Vector3f hinge(0.3f, 0, 0);
+      const Eigen::Vector3f bent = p.x() > hinge.x() ? Eigen::Vector3f(hinge + fold * (p - hinge)) : p;
+      dp.push_back(r * bent + Eigen::Vector3f(0.12f, -0.05f, 0.04f));
+    }
+  const int n = static_cast<int>(kp.size());
+  std::mt19937 rng(11);
+  std::vector<LearnedMatch> matches;
+  std::vector<char> wrong(n, 0);
+  for (int i = 0; i < n; ++i) {
+    int d = i;
+    if (rng() % 5 == 0) {
+      do d = static_cast<int>(rng() % n);
+      while ((kp[d] - kp[i]).norm() < 0.06f || (kp[d] - kp[i]).norm() > 0.30f);
+      wrong[i] = 1;
+    }
+    matches.push_back({i, d, 0.5f});
+  }
+  const LearnedMatchOptions o{.consistency_radius_m = 0.15f, .consistency_tol_m = 0.015f, .consistency_rel = 0.05f};
+  ASSERT_TRUE(o.Validate().ok());
+  std::vector<LearnedMatch> kept = matches;
+  FilterConsistentMatches(kp, dp, o, &kept);
+  int true_in = 0, true_kept = 0, wrong_in = 0, wrong_kept = 0;
+  for (int i = 0; i < n; ++i) (wrong[i] ? wrong_in : true_in) += 1;
+  std::set<int> kept_keys;
+  for (const LearnedMatch& m : kept) {
+    kept_keys.insert(m.key);
+    (wrong[m.key] ? wrong_kept : true_kept) += 1;
+  }
+  std::printf("  true pairs kept %d / %d, wrong pairs kept %d / %d\n", true_kept, true_in, wrong_kept, wrong_in);
+  ASSERT_GT(wrong_in, 50);
+  EXPECT_GE(true_kept, 0.97 * true_in);
+  EXPECT_LE(wrong_kept, 0.03 * wrong_in);
+  // Order independence: the same pairs reversed keep the same set.
+  std::vector<LearnedMatch> reversed(matches.rbegin(), matches.rend());
+  FilterConsistentMatches(kp, dp, o, &reversed);
+  std::set<int> reversed_keys;
+  for (const LearnedMatch& m : reversed) reversed_keys.insert(m.key);
+  EXPECT_EQ(reversed_keys, kept_keys);
+  // Off: everything stays.
+  std::vector<LearnedMatch> all = matches;
+  FilterConsistentMatches(kp, dp, LearnedMatchOptions{.consistency_radius_m = 0.0f}, &all);
+  EXPECT_EQ(all.size(), matches.size());
+  // Bad settings name the field.
+  const Status bad = LearnedMatchOptions{.consistency_radius_m = -0.1f}.Validate();
+  EXPECT_FALSE(bad.ok());
+  EXPECT_NE(bad.message().find("consistency_radius_m"), std::string::npos) << bad.message();
+  EXPECT_NE(LearnedMatchOptions{.consistency_support = 0}.Validate().message().find("consistency_support"),
+            std::string::npos);
 }
 
 TEST(LearnedSourceTest, BeatsClosestPointAfterARigidMove) {

@@ -11,6 +11,7 @@
 #include <limits>
 #include <mutex>
 
+#include "core/parallel_for.h"
 #include "solver/learned_embedding_device.h"
 #include "solver/learned_point_grid.h"
 #include "solver/spectral_embedding.h"
@@ -217,12 +218,15 @@ void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<cons
     }
     return s;
   };
-  std::vector<int> near;
-  // Key → data: nearest and second-nearest in embedding space among the gated candidates.
+  // Key → data: nearest and second-nearest in embedding space among the gated candidates. Each
+  // key sample (and below, each data sample) writes only its own slots, so the threads of
+  // ParallelFor give the same result as one.
   std::vector<int> best_data(nk, -1);
   std::vector<float> ratio(nk, 1.0f);
-  for (int k = 0; k < nk; ++k) {
-    if (!key_points[k].allFinite() || !key_normals[k].allFinite()) continue;
+  ParallelFor(static_cast<size_t>(nk), [&](size_t ki) {
+    const int k = static_cast<int>(ki);
+    thread_local std::vector<int> near;
+    if (!key_points[k].allFinite() || !key_normals[k].allFinite()) return;
     data_grid.Radius(key_points[k], o.gate_m, &near);
     float d1 = kInf, d2 = kInf;
     int b = -1;
@@ -237,10 +241,10 @@ void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<cons
         d2 = e;
       }
     }
-    if (b < 0) continue;
+    if (b < 0) return;
     ratio[k] = std::isfinite(d2) ? (d2 > 0 ? std::sqrt(d1 / d2) : 1.0f) : 0.0f;
     if (ratio[k] < o.ratio) best_data[k] = b;
-  }
+  });
   // Data → key, over the same gates, for the mutual check: only for the data samples some key
   // sample chose (the others' best key is never read).
   std::vector<int> best_key(nd, -1);
@@ -250,8 +254,10 @@ void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<cons
     std::vector<char> chosen(nd, 0);
     for (int k = 0; k < nk; ++k)
       if (best_data[k] >= 0) chosen[best_data[k]] = 1;
-    for (int d = 0; d < nd; ++d) {
-      if (!chosen[d]) continue;
+    ParallelFor(static_cast<size_t>(nd), [&](size_t di) {
+      const int d = static_cast<int>(di);
+      thread_local std::vector<int> near;
+      if (!chosen[d]) return;
       key_grid.Radius(data_points[d], o.gate_m, &near);
       for (int k : near) {
         if (!(key_normals[k].dot(data_normals[d]) > o.normal_gate)) continue;
@@ -261,7 +267,7 @@ void MatchEmbeddings(std::span<const Eigen::Vector3f> key_points, std::span<cons
           best_key[d] = k;
         }
       }
-    }
+    });
   }
   for (int k = 0; k < nk; ++k) {
     const int d = best_data[k];

@@ -16,13 +16,18 @@ graph:
   max_nodes: 4000                # above it the spacing doubles (F4D ED_NODES_NUM_MAX)
   heat_skinning: true            # §9 heat-diffusion skinning of the key mesh
 tracking:
-  correspondences: none          # none | prediction | learned (configs/models/corr.bin, issue #11)
+  correspondences: learned       # none | prediction | learned (configs/models/corr.bin, issue #11)
   source_weight: 3               # the source's pairs weigh this × their confidence × the data weight
+  refresh_source: false          # true: re-query the source before each forward iteration
   learned:                       # the learned source's run-time matching (solver/learned_correspondence_source.h)
-    ratio: 0.85                  # nearest / second-nearest embedding distance below this (training scores at 0.7)
+    ratio: 0.95                  # nearest / second-nearest embedding distance below this (training scores at 0.7)
     gate_m: 0.20                 # data within this distance of the predicted key position
     normal_gate: 0.5             # ñ·n_d above this
     mutual: true                 # mutual nearest neighbours only
+    consistency_radius_m: 0.15   # pairwise-consistency filter (0: off): pairs whose key points lie this close
+    consistency_tol_m: 0.015     #   must keep their distance to within this
+    consistency_rel: 0.05        #   plus 5 % of it
+    consistency_support: 2       #   agreeing neighbours a pair needs (and at least half of them)
   forward: 3                     # LM iterations per pass (§7: 3 forward, 2 backward, 2 final)
   backward: 2
   final: 2

@@ -297,6 +297,7 @@ class AlignCommand final : public Command {
     const ReconstructOptions defaults;
     solver::MatchingOptions options;
     options.source_weight = defaults.matching.source_weight;
+    options.refresh_source = defaults.matching.refresh_source;
     solver::LearnedMatchOptions learned = defaults.learned;
     options.solve.backend =
         backend_ == "host" ? solver::NonRigidBackend::kHostCholmod : solver::NonRigidBackend::kDevicePcg;
@@ -432,7 +433,7 @@ class AlignCommand final : public Command {
   std::string sequence_;
   int64_t frame_ = 0;
   int64_t to_ = 0;
-  std::string correspondences_ = "none";
+  std::string correspondences_ = ReconstructOptions{}.correspondences;
   std::string backend_ = "device";
   std::vector<int> schedule_;
   std::string skinning_ = "heat";

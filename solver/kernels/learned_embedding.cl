@@ -2,9 +2,10 @@
 //   learned_features  one work-item per sample: the rotation-invariant shell histograms of
 //                     solver/learned_features.h over the sample's neighbours (CSR lists built on
 //                     the host from the same grid, so the visiting order matches the host).
-//   learned_embed     one work-item per sample: y = W [lift(x̂); 1], x̂ = (x − mean) ⊙ inv_std,
-//                     lift = √(2/D) cos(Ω x̂ + b) (kind 2, fourier) or x̂ (kind 1, linear),
-//                     then descriptor_weight · x̂ when descriptor_weight > 0 (match_dim columns).
+//   learned_embed     one work-item per sample: y = W lift(x̂) + bias, x̂ = (x − mean) ⊙ inv_std,
+//                     lift = √(2/D) cos(Ω x̂ + b) (kind 2, fourier; float8 blocks) or x̂ (kind 1,
+//                     linear), then descriptor_weight · x̂ when descriptor_weight > 0 (match_dim
+//                     columns). The host lays Ω and W out for it (solver/learned_embedding_device.cc).
 // LEARNED_MAX_FEATURES bounds shells · (3 · bins + 1); LEARNED_MAX_OUT the embedding dimension.
 #pragma OPENCL FP_CONTRACT OFF
 #define LEARNED_MAX_FEATURES 64
@@ -57,29 +58,34 @@ __kernel void learned_features(__global const float4* points, __global const flo
 
 __kernel void learned_embed(__global const float* features, int n, int in_dim, int kind, int lifted_dim,
                             int out_dim, __global const float* mean, __global const float* inv_std,
-                            __global const float* omega, __global const float* phase,
-                            __global const float* weights, float descriptor_weight, int match_dim,
-                            __global float* embedding) {
+                            __global const float* omega_t, __global const float* phase,
+                            __global const float* weights, __global const float* bias, float scale,
+                            float descriptor_weight, int match_dim, __global float* embedding) {
   const int i = get_global_id(0);
   if (i >= n) return;
   float xs[LEARNED_MAX_FEATURES];
   float y[LEARNED_MAX_OUT];
   for (int k = 0; k < in_dim; ++k) xs[k] = (features[(size_t)i * in_dim + k] - mean[k]) * inv_std[k];
-  for (int o = 0; o < out_dim; ++o) y[o] = 0.0f;
-  const float scale = sqrt(2.0f / (float)lifted_dim);
-  for (int j = 0; j < lifted_dim; ++j) {
-    float z;
-    if (kind == 2) {
-      float a = phase[j];
-      for (int k = 0; k < in_dim; ++k) a += omega[(size_t)j * in_dim + k] * xs[k];
-      z = scale * cos(a);
-    } else {
-      z = xs[j];
+  for (int o = 0; o < out_dim; ++o) y[o] = bias[o];
+  if (kind == 2) {
+    // Eight lifted features at a time as float8 (lifted_dim is padded to a multiple of 8 with zero
+    // weights): omega_t is in_dim × lifted_dim, weights out_dim × lifted_dim, both row-major, so
+    // each block is one aligned vload8 and the SIMD lanes do the eight dot products and cosines.
+    const int blocks = lifted_dim / 8;
+    for (int b = 0; b < blocks; ++b) {
+      float8 a = vload8(b, phase);
+      for (int k = 0; k < in_dim; ++k) a += vload8((size_t)k * blocks + b, omega_t) * xs[k];
+      const float8 z = scale * cos(a);
+      for (int o = 0; o < out_dim; ++o) {
+        const float8 w = vload8((size_t)o * blocks + b, weights);
+        y[o] += dot(w.lo, z.lo) + dot(w.hi, z.hi);
+      }
     }
-    for (int o = 0; o < out_dim; ++o) y[o] += weights[(size_t)o * (lifted_dim + 1) + j] * z;
+  } else {
+    for (int j = 0; j < lifted_dim; ++j)
+      for (int o = 0; o < out_dim; ++o) y[o] += weights[(size_t)o * lifted_dim + j] * xs[j];
   }
-  for (int o = 0; o < out_dim; ++o)
-    embedding[(size_t)i * match_dim + o] = y[o] + weights[(size_t)o * (lifted_dim + 1) + lifted_dim];
+  for (int o = 0; o < out_dim; ++o) embedding[(size_t)i * match_dim + o] = y[o];
   if (descriptor_weight > 0.0f)
     for (int k = 0; k < in_dim; ++k) embedding[(size_t)i * match_dim + out_dim + k] = descriptor_weight * xs[k];
 }

@@ -74,6 +74,11 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   EXPECT_EQ(parsed.learned.gate_m, defaults.learned.gate_m);
   EXPECT_EQ(parsed.learned.normal_gate, defaults.learned.normal_gate);
   EXPECT_EQ(parsed.learned.mutual, defaults.learned.mutual);
+  EXPECT_EQ(parsed.learned.consistency_radius_m, defaults.learned.consistency_radius_m);
+  EXPECT_EQ(parsed.learned.consistency_tol_m, defaults.learned.consistency_tol_m);
+  EXPECT_EQ(parsed.learned.consistency_rel, defaults.learned.consistency_rel);
+  EXPECT_EQ(parsed.learned.consistency_support, defaults.learned.consistency_support);
+  EXPECT_EQ(parsed.matching.refresh_source, defaults.matching.refresh_source);
   EXPECT_EQ(parsed.matching.schedule.forward, defaults.matching.schedule.forward);
   EXPECT_EQ(parsed.matching.solve.pcg_iterations, defaults.matching.solve.pcg_iterations);
 
@@ -95,6 +100,11 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   ASSERT_FALSE(bad.ok());
   EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("source_weight")) << bad.status().message();
   ASSERT_OK(config.ApplyOverride("tracking.source_weight=1"));
+  ASSERT_OK(config.ApplyOverride("tracking.learned.consistency_radius_m=-0.1"));
+  bad = server::ParseReconstructOptions(config.root());
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("consistency_radius_m")) << bad.status().message();
+  ASSERT_OK(config.ApplyOverride("tracking.learned.consistency_radius_m=0"));
   ASSERT_OK(config.ApplyOverride("tracking.learned.radius=0.1"));
   bad = server::ParseReconstructOptions(config.root());
   ASSERT_FALSE(bad.ok());

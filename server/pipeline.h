@@ -105,19 +105,18 @@ struct ReconstructOptions {
   bool heat_skinning = true;          // §9; false: Euclidean skinning only
   // The source's pairs weigh source_weight × their confidence (the learned source's 1 − ratio,
   // 0.38 on average at ratio 0.7 on the fast take) × corr_weight. 3, with the learned source's ratio
-  // test at 0.95 (the pairwise-consistency filter below removes what a loose ratio lets through)
-  // instead of the 0.7 its training tool scores precision at: on the full-rig fast take the mean
-  // and p95 error fall by 41 % against no source, against 14 % at weight 1, ratio 0.7 and no
-  // filter (docs/benchmarks.md).
+  // test at 0.85 instead of the 0.7 its training tool scores precision at: on the full-rig fast
+  // take the mean and p95 error fall by 39 % against no source, against 14 % at weight 1, ratio 0.7
+  // and no filter. 0.95 gains 2 % more there but costs the slow CesiumMan walk 3 % (docs/benchmarks.md).
   // The source is queried once per frame (refresh_source off): re-querying before each forward
   // iteration cost two more matches and changed nothing on the fast takes (docs/benchmarks.md).
   solver::MatchingOptions matching{.refresh_source = false, .source_weight = 3.0f};
   // The learned source by default (issue #11), its matches through the pairwise-consistency filter
-  // (radius 15 cm, 1.5 cm + 5 %): held-out precision at ratio 0.95 0.94 / 0.91 at 1 779 / 412 pairs
-  // per frame (armadillo fast swing / Fox) against 0.67 / 0.60 without it (docs/benchmarks.md,
+  // (radius 15 cm, 1.5 cm + 5 %): held-out precision at ratio 0.85 0.935 / 0.911 at 1 084 / 218 pairs
+  // per frame (armadillo fast swing / Fox) against 0.721 / 0.656 without it (docs/benchmarks.md,
   // "learned correspondences").
   std::string correspondences = "learned";  // solver::MakeCorrespondenceSource
-  solver::LearnedMatchOptions learned{.ratio = 0.95f,
+  solver::LearnedMatchOptions learned{.ratio = 0.85f,
                                       .consistency_radius_m = 0.15f,
                                       .consistency_tol_m = 0.015f,
                                       .consistency_rel = 0.05f};

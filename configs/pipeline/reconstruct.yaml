@@ -20,7 +20,7 @@ tracking:
   source_weight: 3               # the source's pairs weigh this × their confidence × the data weight
   refresh_source: false          # true: re-query the source before each forward iteration
   learned:                       # the learned source's run-time matching (solver/learned_correspondence_source.h)
-    ratio: 0.95                  # nearest / second-nearest embedding distance below this (training scores at 0.7)
+    ratio: 0.85                  # nearest / second-nearest embedding distance below this (training scores at 0.7)
     gate_m: 0.20                 # data within this distance of the predicted key position
     normal_gate: 0.5             # ñ·n_d above this
     mutual: true                 # mutual nearest neighbours only

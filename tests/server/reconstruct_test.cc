@@ -129,7 +129,7 @@ TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {
     EXPECT_TRUE(f["ms"].contains("views"));
   }
   EXPECT_GT(report["frames"][2]["solver"]["iterations"].get<int>(), 0);
-  EXPECT_EQ(report["frames"][2]["solver"]["pairs_source"].get<int>(), 0);  // the default source: none
+  EXPECT_GT(report["frames"][2]["solver"]["pairs_source"].get<int>(), 100);  // the default source: learned
   EXPECT_GT(report["frames"][2]["solver"]["pairs_forward"].get<int>(), 1000);
 
   // Re-processing the take gives the same meshes, byte for byte (brick slots are allocated in

@@ -222,14 +222,18 @@ class TrainCommand final : public Command {
     train->require_subcommand(1);
     subcommand_ = train->add_subcommand(
         "correspondences", "Train the learned spectral-embedding correspondence model on simulated takes");
-    subcommand_->add_option("--train", train_, "Training takes (holocap simulate folders), comma-separated")
-        ->delimiter(',');
+    CLI::Option* train_opt =
+        subcommand_->add_option("--train", train_, "Training takes (holocap simulate folders), comma-separated")
+            ->delimiter(',');
     subcommand_->add_option("--heldout", heldout_, "Held-out takes for the measurement and the choice, comma-separated")
         ->required()
         ->delimiter(',');
-    subcommand_->add_option("--out", out_, "Model file to write (configs/models/corr.bin)");
-    subcommand_->add_option("--evaluate", evaluate_,
-                            "Measure this model file on the held-out takes instead of training (no --train, --out)");
+    CLI::Option* out_opt = subcommand_->add_option("--out", out_, "Model file to write (configs/models/corr.bin)");
+    subcommand_
+        ->add_option("--evaluate", evaluate_,
+                     "Measure this model file on the held-out takes instead of training (no --train, --out)")
+        ->excludes(train_opt)
+        ->excludes(out_opt);
     subcommand_->add_option("--consistency-radius", match_.consistency_radius_m,
                             "Measure with the pairwise-consistency filter at this radius in metres (0: off)")
         ->check(CLI::Range(0.0, 1.0))
@@ -268,8 +272,6 @@ class TrainCommand final : public Command {
     const auto t_start = std::chrono::steady_clock::now();
     if (evaluate_.empty() && (train_.empty() || out_.empty()))
       return InvalidArgumentError("train correspondences: give --train and --out, or --evaluate MODEL to measure one");
-    if (!evaluate_.empty() && (!train_.empty() || !out_.empty()))
-      return InvalidArgumentError("train correspondences: --evaluate measures a model and writes none; drop --train and --out");
     HOLOCAP_RETURN_IF_ERROR(match_.Validate());
     HOLOCAP_ASSIGN_OR_RETURN(cl::Context ctx, cl::Context::Create({.device_index = global.device}));
     HOLOCAP_ASSIGN_OR_RETURN(auto registry, cl::ProgramRegistry::Create(ctx, {core_cl::EmbeddedKernels(),

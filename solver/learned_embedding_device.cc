@@ -17,12 +17,6 @@
 namespace holocap::solver {
 namespace {
 
-std::vector<float> RowMajor(const Eigen::MatrixXf& m) {
-  std::vector<float> v(static_cast<size_t>(m.size()));
-  Eigen::Map<Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(v.data(), m.rows(), m.cols()) = m;
-  return v;
-}
-
 template <class T>
 Result<cl::Buffer<T>> Upload(const cl::Context& ctx, std::span<const T> data) {
   HOLOCAP_ASSIGN_OR_RETURN(auto b, cl::Buffer<T>::Create(ctx, std::max<size_t>(1, data.size()), CL_MEM_READ_ONLY));

@@ -514,22 +514,23 @@ class TrainCommand final : public Command {
         for (float r : ratios) {
           int64_t n = 0, good = 0;
           std::vector<Eigen::Vector3f> kp, dp;
-          std::vector<solver::LearnedMatch> kept;
+          std::vector<int> subset;  // the frame's pairs under this ratio
+          std::vector<solver::LearnedMatch> pairs;  // pair i of the subset: key i, data i
           for (const std::vector<EvalPair>& frame : e.pairs) {
             kp.clear();
             dp.clear();
-            kept.clear();
+            subset.clear();
+            pairs.clear();
             for (size_t i = 0; i < frame.size(); ++i)
               if (frame[i].ratio < r || r >= 1.0f) {
-                kept.push_back({static_cast<int>(i), static_cast<int>(kp.size()), frame[i].ratio});
+                const int at = static_cast<int>(subset.size());
+                pairs.push_back({at, at, frame[i].ratio});
+                subset.push_back(static_cast<int>(i));
                 kp.push_back(frame[i].key);
                 dp.push_back(frame[i].data);
               }
-            // FilterConsistentMatches reads key_points[m.key]: index the subset, not the frame.
-            std::vector<solver::LearnedMatch> local(kept.size());
-            for (size_t i = 0; i < kept.size(); ++i) local[i] = {static_cast<int>(i), static_cast<int>(i), kept[i].ratio};
-            solver::FilterConsistentMatches(kp, dp, match_, &local);
-            for (const solver::LearnedMatch& m : local) ++n, good += frame[kept[m.key].key].correct;
+            solver::FilterConsistentMatches(kp, dp, match_, &pairs);
+            for (const solver::LearnedMatch& m : pairs) ++n, good += frame[subset[m.key]].correct;
           }
           const double precision = n > 0 ? static_cast<double>(good) / n : 0.0;
           const double recall = e.visible > 0 ? static_cast<double>(good) / e.visible : 0.0;

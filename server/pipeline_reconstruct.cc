@@ -131,7 +131,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode t, root.Child("tracking"));
     HOLOCAP_RETURN_IF_ERROR(t.CheckKnownKeys({"correspondences", "forward", "backward", "final", "solver_vertex_stride",
                                               "data_stride_px", "reg_weight", "data_weight", "source_weight", "refresh_source",
-                                              "learned", "rigid_iterations", "pcg_iterations"}));
+                                              "learned", "recovery", "rigid_iterations", "pcg_iterations"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.correspondences, t.GetOr<std::string>("correspondences", o.correspondences));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.forward, t.GetOr<int>("forward", o.matching.schedule.forward));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.backward, t.GetOr<int>("backward", o.matching.schedule.backward));
@@ -143,6 +143,20 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.source_weight,
                              t.GetOr<float>("source_weight", o.matching.source_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.refresh_source, t.GetOr<bool>("refresh_source", o.matching.refresh_source));
+    if (t.Has("recovery")) {
+      HOLOCAP_ASSIGN_OR_RETURN(ConfigNode r, t.Child("recovery"));
+      HOLOCAP_RETURN_IF_ERROR(
+          r.CheckKnownKeys({"min_fit", "fit_gate_m", "margin", "source_weight", "forward", "backward", "final"}));
+      solver::MatchingOptions& m = o.matching;
+      HOLOCAP_ASSIGN_OR_RETURN(m.recovery_min_fit, r.GetOr<float>("min_fit", m.recovery_min_fit));
+      HOLOCAP_ASSIGN_OR_RETURN(m.fit_gate_m, r.GetOr<float>("fit_gate_m", m.fit_gate_m));
+      HOLOCAP_ASSIGN_OR_RETURN(m.recovery_margin, r.GetOr<float>("margin", m.recovery_margin));
+      HOLOCAP_ASSIGN_OR_RETURN(m.recovery_source_weight, r.GetOr<float>("source_weight", m.recovery_source_weight));
+      HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.forward, r.GetOr<int>("forward", m.recovery_schedule.forward));
+      HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.backward, r.GetOr<int>("backward", m.recovery_schedule.backward));
+      HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.final, r.GetOr<int>("final", m.recovery_schedule.final));
+      if (Status s = m.Validate(); !s.ok()) return r.Error(s.message(), s.code());
+    }
     if (t.Has("learned")) {
       HOLOCAP_ASSIGN_OR_RETURN(ConfigNode l, t.Child("learned"));
       HOLOCAP_RETURN_IF_ERROR(l.CheckKnownKeys({"gate_m", "normal_gate", "ratio", "mutual", "consistency_radius_m",

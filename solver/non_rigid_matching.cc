@@ -59,15 +59,22 @@ double NextCallMu(const SolveReport& r, double initial_mu) {
   return rejected && r.next_mu > 0 ? r.next_mu : initial_mu;
 }
 
+Status CheckSchedule(const MatchingSchedule& schedule, const char* field) {
+  if (schedule.forward < 0 || schedule.backward < 0 || schedule.final < 0 || schedule.forward > 1000 ||
+      schedule.backward > 1000 || schedule.final > 1000)
+    return InvalidArgumentError(fmt::format("MatchingOptions.{} = {{forward {}, backward {}, final {}}}: each must be "
+                                            "in [0, 1000]", field, schedule.forward, schedule.backward, schedule.final));
+  if (schedule.forward + schedule.final == 0)
+    return InvalidArgumentError(
+        fmt::format("MatchingOptions.{}: forward and final are both 0, so nothing would be solved", field));
+  return OkStatus();
+}
+
 }  // namespace
 
 Status MatchingOptions::Validate() const {
-  if (schedule.forward < 0 || schedule.backward < 0 || schedule.final < 0 || schedule.forward > 1000 ||
-      schedule.backward > 1000 || schedule.final > 1000)
-    return InvalidArgumentError(fmt::format("MatchingOptions.schedule = {{forward {}, backward {}, final {}}}: each "
-                                            "must be in [0, 1000]", schedule.forward, schedule.backward, schedule.final));
-  if (schedule.forward + schedule.final == 0)
-    return InvalidArgumentError("MatchingOptions.schedule: forward and final are both 0, so nothing would be solved");
+  HOLOCAP_RETURN_IF_ERROR(CheckSchedule(schedule, "schedule"));
+  if (recovery_min_fit > 0) HOLOCAP_RETURN_IF_ERROR(CheckSchedule(recovery_schedule, "recovery_schedule"));
   HOLOCAP_RETURN_IF_ERROR(solve.Validate());
   if (data_stride_px < 1 || data_stride_px > 64)
     return InvalidArgumentError(fmt::format("MatchingOptions.data_stride_px = {}: must be in [1, 64]", data_stride_px));
@@ -83,6 +90,16 @@ Status MatchingOptions::Validate() const {
     return InvalidArgumentError(fmt::format("MatchingOptions.rigid_vertex_stride = {}: must be >= 1", rigid_vertex_stride));
   if (!FiniteLength(backward_distance_gate_m))
     return InvalidArgumentError("MatchingOptions.backward_distance_gate_m must be a positive length in metres");
+  if (!FiniteLength(fit_gate_m))
+    return InvalidArgumentError("MatchingOptions.fit_gate_m must be a positive length in metres");
+  if (!(recovery_min_fit >= 0 && recovery_min_fit <= 1))
+    return InvalidArgumentError(fmt::format("MatchingOptions.recovery_min_fit = {}: a fraction in [0, 1] (0 disables)",
+                                            recovery_min_fit));
+  if (!(recovery_margin >= 0 && recovery_margin < 1))
+    return InvalidArgumentError(fmt::format("MatchingOptions.recovery_margin = {}: a fraction in [0, 1)", recovery_margin));
+  if (!(recovery_source_weight >= 0) || !std::isfinite(recovery_source_weight))
+    return InvalidArgumentError(fmt::format("MatchingOptions.recovery_source_weight = {}: must be finite and >= 0",
+                                            recovery_source_weight));
   if (!(forward_confidence >= 0) || !(backward_confidence >= 0) || !std::isfinite(forward_confidence) ||
       !std::isfinite(backward_confidence))
     return InvalidArgumentError("MatchingOptions.forward_confidence and backward_confidence must be finite and >= 0");
@@ -221,6 +238,21 @@ BackwardMatches MatchBackward(const NonRigidProblem& problem, const fusion::Warp
   return m;
 }
 
+double DataFit(const NonRigidProblem& problem, const fusion::WarpField& warp, const DataCloud& data,
+               const MatchingOptions& options) {
+  if (data.size() == 0) return 0;
+  std::vector<Eigen::Vector3f> warped, warped_n;
+  WarpKeySurface(problem, warp, &warped, &warped_n);
+  const PointIndex index(warped);
+  int explained = 0;
+  for (int i = 0; i < data.size(); ++i) {
+    const PointIndex::Neighbour nb = index.Nearest(data.points[i], options.backward_distance_gate_m);
+    if (nb.index < 0 || !(data.normals[i].dot(warped_n[nb.index]) > options.backward_normal_gate)) continue;
+    if (std::abs(warped_n[nb.index].dot(data.points[i] - warped[nb.index])) <= options.fit_gate_m) ++explained;
+  }
+  return static_cast<double>(explained) / data.size();
+}
+
 void ScaleConfidence(float scale, Correspondences* pairs) {
   if (scale == 1.0f) return;
   for (Correspondence& c : *pairs) c.confidence *= scale;
@@ -317,91 +349,135 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   HOLOCAP_RETURN_IF_ERROR(
       PreAlignRigid(key_vertices, key_normals, graph, data, data_index, options, warp, &report->rigid));
 
-  // 2. Source pairs at the pre-aligned warp.
+  // 2. Source pairs at the pre-aligned warp (unscaled: each run below weighs them).
   Correspondences source_pairs;
   if (source != nullptr) {
     const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index, &registry};
     HOLOCAP_RETURN_IF_ERROR(source->Find(query, &source_pairs));
-    ScaleConfidence(options.source_weight, &source_pairs);
   }
   report->source_pairs = static_cast<int>(source_pairs.size());
+  const fusion::WarpField pre_aligned = *warp;
 
-  // 3. Forward.
-  if (options.schedule.forward > 0) {
-    NonRigidOptions o = options.solve;
-    const bool refresh = source != nullptr && options.refresh_source && options.schedule.forward > 1;
-    o.max_iterations = refresh ? 1 : options.schedule.forward;
-    const int calls = refresh ? options.schedule.forward : 1;
-    for (int call = 0; call < calls; ++call) {
-      if (call > 0) {
-        const CorrespondenceQuery query{key_vertices, key_normals, &graph, warp, &data, &data_index, &registry};
-        HOLOCAP_RETURN_IF_ERROR(source->Find(query, &source_pairs));
-        ScaleConfidence(options.source_weight, &source_pairs);
+  // Steps 3–5 from *w with one schedule and source weight; the passes' fields of *rep, and the
+  // failure (empty on success) in *failure.
+  auto run_passes = [&](const MatchingSchedule& schedule, float source_weight, fusion::WarpField* w,
+                        MatchingReport* rep, std::string* failure) -> Status {
+    Correspondences weighted = source_pairs;
+    ScaleConfidence(source_weight, &weighted);
+    // 3. Forward.
+    if (schedule.forward > 0) {
+      NonRigidOptions o = options.solve;
+      const bool refresh = source != nullptr && options.refresh_source && schedule.forward > 1;
+      o.max_iterations = refresh ? 1 : schedule.forward;
+      const int calls = refresh ? schedule.forward : 1;
+      for (int call = 0; call < calls; ++call) {
+        if (call > 0) {
+          const CorrespondenceQuery query{key_vertices, key_normals, &graph, w, &data, &data_index, &registry};
+          HOLOCAP_RETURN_IF_ERROR(source->Find(query, &weighted));
+          ScaleConfidence(source_weight, &weighted);
+        }
+        SolveReport r;
+        HOLOCAP_RETURN_IF_ERROR(align(weighted, o, w, &r));
+        o.initial_mu = NextCallMu(r, options.solve.initial_mu);
+        // One report for the pass: the first call's start, the last call's end, every iteration.
+        if (call == 0) {
+          rep->forward = r;
+        } else {
+          rep->forward.per_iteration.insert(rep->forward.per_iteration.end(), r.per_iteration.begin(),
+                                            r.per_iteration.end());
+          rep->forward.iterations += r.iterations;
+          rep->forward.final = r.final;
+          rep->forward.termination = r.termination;
+          rep->forward.converged = r.converged;
+          rep->forward.failure = r.failure;
+          rep->forward.ms += r.ms;
+        }
+        if (!r.failure.empty()) break;
       }
-      SolveReport r;
-      HOLOCAP_RETURN_IF_ERROR(align(source_pairs, o, warp, &r));
-      o.initial_mu = NextCallMu(r, options.solve.initial_mu);
-      // One report for the pass: the first call's start, the last call's end, every iteration.
-      if (call == 0) {
-        report->forward = r;
-      } else {
-        report->forward.per_iteration.insert(report->forward.per_iteration.end(), r.per_iteration.begin(),
-                                             r.per_iteration.end());
-        report->forward.iterations += r.iterations;
-        report->forward.final = r.final;
-        report->forward.termination = r.termination;
-        report->forward.converged = r.converged;
-        report->forward.failure = r.failure;
-        report->forward.ms += r.ms;
+      AddIterations(rep->forward, rep);
+      rep->converged = rep->forward.converged;
+      if (!rep->forward.failure.empty()) {
+        *failure = "forward: " + rep->forward.failure;
+        return OkStatus();
       }
-      if (!r.failure.empty()) break;
     }
-    AddIterations(report->forward, report);
-    report->converged = report->forward.converged;
-    if (!report->forward.failure.empty()) return finish("forward: " + report->forward.failure);
-  }
-  if (options.schedule.final == 0) return finish("");
-  const Correspondences forward_pairs = ForwardCorrespondences(problem, *warp, options.forward_confidence);
-  report->forward_pairs = static_cast<int>(forward_pairs.size());
+    if (schedule.final == 0) return OkStatus();
+    const Correspondences forward_pairs = ForwardCorrespondences(problem, *w, options.forward_confidence);
+    rep->forward_pairs = static_cast<int>(forward_pairs.size());
 
-  // 4. Backward, on a copy of the forward warp.
-  Correspondences reversed;
-  if (options.schedule.backward > 0) {
-    fusion::WarpField backward_warp = *warp;
-    NonRigidOptions o = options.solve;
-    o.max_iterations = 1;
-    o.data_weight = options.backward_data_weight;
-    for (int it = 0; it < options.schedule.backward; ++it) {
+    // 4. Backward, on a copy of the forward warp.
+    Correspondences reversed;
+    if (schedule.backward > 0) {
+      fusion::WarpField backward_warp = *w;
+      NonRigidOptions o = options.solve;
+      o.max_iterations = 1;
+      o.data_weight = options.backward_data_weight;
+      for (int it = 0; it < schedule.backward; ++it) {
+        const BackwardMatches m = MatchBackward(problem, backward_warp, data, options);
+        const Correspondences pairs =
+            options.backward_point_to_plane
+                ? ReverseBackwardMatchesToPlane(problem, backward_warp, m, data, options.backward_confidence)
+                : ReverseBackwardMatches(m, data, options.backward_confidence);
+        SolveReport r;
+        HOLOCAP_RETURN_IF_ERROR(align(pairs, o, &backward_warp, &r));
+        o.initial_mu = NextCallMu(r, options.solve.initial_mu);
+        AddIterations(r, rep);
+        const bool failed = !r.failure.empty();
+        rep->backward.push_back(std::move(r));
+        if (failed) break;  // not fatal: C_b from the last good backward warp
+      }
       const BackwardMatches m = MatchBackward(problem, backward_warp, data, options);
-      const Correspondences pairs =
-          options.backward_point_to_plane
-              ? ReverseBackwardMatchesToPlane(problem, backward_warp, m, data, options.backward_confidence)
-              : ReverseBackwardMatches(m, data, options.backward_confidence);
-      SolveReport r;
-      HOLOCAP_RETURN_IF_ERROR(align(pairs, o, &backward_warp, &r));
-      o.initial_mu = NextCallMu(r, options.solve.initial_mu);
-      AddIterations(r, report);
-      const bool failed = !r.failure.empty();
-      report->backward.push_back(std::move(r));
-      if (failed) break;  // not fatal: C_b from the last good backward warp
+      rep->backward_pairs = m.matched;
+      reversed = options.backward_point_to_plane
+                     ? ReverseBackwardMatchesToPlane(problem, backward_warp, m, data, options.backward_confidence)
+                     : ReverseBackwardMatches(m, data, options.backward_confidence);
+      rep->backward_vertices = static_cast<int>(reversed.size());
     }
-    const BackwardMatches m = MatchBackward(problem, backward_warp, data, options);
-    report->backward_pairs = m.matched;
-    reversed = options.backward_point_to_plane
-                   ? ReverseBackwardMatchesToPlane(problem, backward_warp, m, data, options.backward_confidence)
-                   : ReverseBackwardMatches(m, data, options.backward_confidence);
-    report->backward_vertices = static_cast<int>(reversed.size());
-  }
 
-  // 5. Final, from the forward warp.
-  Correspondences final_pairs = forward_pairs;
-  final_pairs.insert(final_pairs.end(), reversed.begin(), reversed.end());
-  NonRigidOptions o = options.solve;
-  o.max_iterations = options.schedule.final;
-  HOLOCAP_RETURN_IF_ERROR(align(final_pairs, o, warp, &report->final));
-  AddIterations(report->final, report);
-  report->converged = report->final.converged;
-  if (!report->final.failure.empty()) return finish("final: " + report->final.failure);
+    // 5. Final, from the forward warp.
+    Correspondences final_pairs = forward_pairs;
+    final_pairs.insert(final_pairs.end(), reversed.begin(), reversed.end());
+    NonRigidOptions o = options.solve;
+    o.max_iterations = schedule.final;
+    HOLOCAP_RETURN_IF_ERROR(align(final_pairs, o, w, &rep->final));
+    AddIterations(rep->final, rep);
+    rep->converged = rep->final.converged;
+    if (!rep->final.failure.empty()) *failure = "final: " + rep->final.failure;
+    return OkStatus();
+  };
+
+  std::string failure;
+  HOLOCAP_RETURN_IF_ERROR(run_passes(options.schedule, options.source_weight, warp, report, &failure));
+  if (!failure.empty()) return finish(failure);
+  report->data_fit = DataFit(problem, *warp, data, options);
+
+  // 6. Recovery: a poor fit is solved again from the pre-aligned warp with the recovery schedule and
+  // source weight; the result that explains more data (by more than recovery_margin) is kept.
+  if (options.recovery_min_fit > 0 && report->data_fit < options.recovery_min_fit) {
+    const auto tr = std::chrono::steady_clock::now();
+    fusion::WarpField retry_warp = pre_aligned;
+    MatchingReport retry;
+    std::string retry_failure;
+    HOLOCAP_RETURN_IF_ERROR(
+        run_passes(options.recovery_schedule, options.recovery_source_weight, &retry_warp, &retry, &retry_failure));
+    report->recovery_tried = true;
+    report->recovery_ms = MillisecondsSince(tr);
+    report->iterations += retry.iterations;
+    if (retry_failure.empty()) {
+      report->recovery_fit = DataFit(problem, retry_warp, data, options);
+      if (report->recovery_fit > report->data_fit + options.recovery_margin) {
+        report->recovered = true;
+        report->forward = std::move(retry.forward);
+        report->forward_pairs = retry.forward_pairs;
+        report->backward = std::move(retry.backward);
+        report->backward_pairs = retry.backward_pairs;
+        report->backward_vertices = retry.backward_vertices;
+        report->final = std::move(retry.final);
+        report->converged = retry.converged;
+        *warp = retry_warp;
+      }
+    }
+  }
   return finish("");
 }
 

@@ -26,6 +26,13 @@
 //                C_b: the association after the last iteration.
 //   5. final:    `schedule.final` LM iterations from the forward warp with C_f and reversed C_b
 //                (r_n → mean q_n) as point-to-point pairs, plus data and ARAP.
+//   6. recovery: the fit of the result (data_fit: the share of data points within fit_gate_m of a
+//                warped key vertex, normal-gated) is measured; below recovery_min_fit, steps 3–5 run
+//                again from the pre-aligned warp with a longer forward pass and the source pairs
+//                weighed harder (recovery_schedule, recovery_source_weight), and the result with the
+//                higher fit is kept. Large motion leaves limbs in a local minimum of the data term
+//                that only the source pairs pull out of; on small motion the default run fits as
+//                well or better, and costs a third less (docs/benchmarks.md, "#5 recovery").
 // *warp receives the final estimate.
 //
 // Versus the paper / §7's proposal: the backward pass uses the data cloud, not a marching-cubes
@@ -114,6 +121,19 @@ struct MatchingOptions {
   // r's cell is observed).
   bool backward_point_to_plane = false;
 
+  // --- Fit of the result (MatchingReport::data_fit) ---
+  float fit_gate_m = 0.01f;  // a data point is explained within this of a warped key vertex's plane
+
+  // --- Recovery from a poor fit (step 6: large motion) ---
+  // When the result explains less than recovery_min_fit of the data (MatchingReport::data_fit), the
+  // passes run again from the pre-aligned warp with recovery_schedule and the source pairs weighed
+  // by recovery_source_weight, and that result is kept if its fit is higher by more than
+  // recovery_margin. 0 disables (the library default; reconstruct and align enable it).
+  float recovery_min_fit = 0.0f;
+  MatchingSchedule recovery_schedule{6, 2, 2};
+  float recovery_source_weight = 10.0f;
+  float recovery_margin = 0.002f;
+
   // kInvalidArgument naming the field.
   Status Validate() const;
 };
@@ -138,6 +158,15 @@ struct MatchingReport {
   SolveReport final;
   int iterations = 0;                   // LM iterations of every pass
   bool converged = false;               // the final solve's (or forward's when final is 0) flag
+  // The observed fit of steps 3–5's warp (DataFit): the share of data points within fit_gate_m of
+  // the warped key surface; -1 if not reached.
+  double data_fit = -1;
+  bool recovery_tried = false;          // step 6 ran (data_fit was below recovery_min_fit)
+  bool recovered = false;               // and its warp was kept (the passes' fields are the retry's)
+  double recovery_fit = -1;             // the retry's DataFit
+  double recovery_ms = 0;               // wall time of the retry
+  // The fit of *warp: recovery_fit when recovered, otherwise data_fit.
+  double fit() const { return recovered ? recovery_fit : data_fit; }
   double ms = 0;                        // wall time of TrackNonRigid
   std::string failure;                  // why tracking failed; empty otherwise
 };
@@ -162,6 +191,12 @@ BackwardMatches MatchBackward(const NonRigidProblem& problem, const fusion::Warp
                               const MatchingOptions& options);
 // The reversed pairs: for each key vertex claimed by ≥ 1 data point, target = the mean of its points,
 // or with `plane` (MatchingOptions::backward_point_to_plane) the foot at `warp`.
+// MatchingReport::data_fit of `warp`: the share of data points whose closest warped key vertex
+// lies within backward_distance_gate_m, faces the same way (backward_normal_gate) and has the point
+// within fit_gate_m of its tangent plane (so the share does not depend on the vertex spacing);
+// 0 for an empty cloud.
+double DataFit(const NonRigidProblem& problem, const fusion::WarpField& warp, const DataCloud& data,
+               const MatchingOptions& options);
 Correspondences ReverseBackwardMatches(const BackwardMatches& matches, const DataCloud& data, float confidence);
 Correspondences ReverseBackwardMatchesToPlane(const NonRigidProblem& problem, const fusion::WarpField& warp,
                                               const BackwardMatches& matches, const DataCloud& data, float confidence);

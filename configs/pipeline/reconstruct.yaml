@@ -28,6 +28,16 @@ tracking:
     consistency_tol_m: 0.015     #   must keep their distance to within this
     consistency_rel: 0.05        #   plus 5 % of it
     consistency_support: 2       #   agreeing neighbours a pair needs (and at least half of them)
+  recovery:                      # retry a poorly fitting solve (solver/non_rigid_matching.h, step 6)
+    min_fit: 0                   # retry below this share of data within fit_gate_m (0: off; holocap
+                                 #   align uses 0.975: on the fast take always-on gained 1.4 % for
+                                 #   1.8× the track time, so tracking leaves it off)
+    fit_gate_m: 0.01             # a data point is explained within this of the warped surface
+    margin: 0.002                # the retry is kept if its fit is higher by more than this
+    source_weight: 10            # the retry's weight on the source pairs
+    forward: 6                   # the retry's schedule
+    backward: 2
+    final: 2
   forward: 3                     # LM iterations per pass (§7: 3 forward, 2 backward, 2 final)
   backward: 2
   final: 2

@@ -162,6 +162,13 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "backward_point_to_plane") bools = &o->backward_point_to_plane;
   else if (name == "refresh_source") bools = &o->refresh_source;
   else if (name == "source_weight") floats = &o->source_weight;
+  else if (name == "fit_gate_m") floats = &o->fit_gate_m;
+  else if (name == "recovery_min_fit") floats = &o->recovery_min_fit;
+  else if (name == "recovery_source_weight") floats = &o->recovery_source_weight;
+  else if (name == "recovery_margin") floats = &o->recovery_margin;
+  else if (name == "recovery_forward") ints = &o->recovery_schedule.forward;
+  else if (name == "recovery_backward") ints = &o->recovery_schedule.backward;
+  else if (name == "recovery_final") ints = &o->recovery_schedule.final;
   else if (name == "learned_ratio") floats = &learned->ratio;
   else if (name == "learned_gate_m") floats = &learned->gate_m;
   else if (name == "learned_consistency_radius_m") floats = &learned->consistency_radius_m;
@@ -173,7 +180,8 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
-        "learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
+        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_forward, recovery_backward, "
+        "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
         "learned_consistency_rel, learned_consistency_support)", setting, name));
   try {
     size_t used = 0;
@@ -298,6 +306,18 @@ class AlignCommand final : public Command {
     solver::MatchingOptions options;
     options.source_weight = defaults.matching.source_weight;
     options.refresh_source = defaults.matching.refresh_source;
+    options.fit_gate_m = defaults.matching.fit_gate_m;
+    // Recovery (step 6 of TrackNonRigid) is on here, unlike in reconstruct: align solves one pair
+    // from the identity, where motion of several frames leaves limbs in a local minimum that a
+    // retry with a 10-iteration forward pass and the source pairs at weight 10 gets out of. On the
+    // full-rig CesiumMan walk (dense key) a good fit is 0.977–0.982 and every fit below 0.975 was
+    // improved by the retry (docs/benchmarks.md, "#5 recovery"). reconstruct's fit sits lower
+    // (a reconstructed key at solver stride 6: 0.96 on the fast take), so one absolute threshold
+    // does not serve both.
+    options.recovery_min_fit = 0.975f;
+    options.recovery_schedule = {10, 2, 2};
+    options.recovery_source_weight = 10.0f;
+    options.recovery_margin = defaults.matching.recovery_margin;
     solver::LearnedMatchOptions learned = defaults.learned;
     options.solve.backend =
         backend_ == "host" ? solver::NonRigidBackend::kHostCholmod : solver::NonRigidBackend::kDevicePcg;
@@ -393,6 +413,9 @@ class AlignCommand final : public Command {
                 {"p95_mm", after.surface.accuracy_p95_mm},
                 {"iterations", report.iterations},
                 {"converged", report.converged},
+                {"data_fit", report.data_fit},
+                {"recovery", {{"tried", report.recovery_tried}, {"kept", report.recovered},
+                              {"fit", report.recovery_fit}, {"ms", report.recovery_ms}}},
                 {"ms", report.ms},
                 {"failure", report.failure},
                 {"after", ErrorsJson(after)},
@@ -423,6 +446,12 @@ class AlignCommand final : public Command {
                   report.converged ? "converged" : "not converged", report.ms);
       std::printf("align: pairs: source %d, forward %d, backward %d (on %d vertices)\n", report.source_pairs,
                   report.forward_pairs, report.backward_pairs, report.backward_vertices);
+      if (report.recovery_tried)
+        std::printf("align: data fit %.4f < %.3f: recovery fit %.4f, %s (%.0f ms)\n", report.data_fit,
+                    options.recovery_min_fit, report.recovery_fit, report.recovered ? "kept" : "not kept",
+                    report.recovery_ms);
+      else
+        std::printf("align: data fit %.4f\n", report.data_fit);
     }
     std::fflush(stdout);
     if (!report.failure.empty()) return UnavailableError(fmt::format("alignment failed: {}", report.failure));

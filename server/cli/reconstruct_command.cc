@@ -113,7 +113,10 @@ json FrameJson(const FrameReport& r) {
                    {"pairs_source", m.source_pairs},
                    {"pairs_forward", m.forward_pairs},
                    {"pairs_backward", m.backward_pairs},
-                   {"data_points", m.data_points}};
+                   {"data_points", m.data_points},
+                   {"data_fit", m.data_fit}};
+    if (m.recovery_tried)
+      j["solver"]["recovery"] = {{"kept", m.recovered}, {"fit", m.recovery_fit}, {"ms", m.recovery_ms}};
     double backward_ms = 0;
     for (const solver::SolveReport& b : m.backward) backward_ms += b.ms;
     j["solver"]["ms"] = {{"total", m.ms}, {"forward", m.forward.ms}, {"backward", backward_ms}, {"final", m.final.ms}};

@@ -1,5 +1,6 @@
 // Runs the real `holocap align` on a tiny simulated CesiumMan take (the demo's small studio, 3
-// frames, sensor noise on): the JSON has the documented fields, the warped key mesh of frame 0
+// frames, sensor noise on): the JSON has the documented fields (the data fit and the recovery
+// retry's outcome among them), the warped key mesh of frame 0
 // lands within the #5 targets (2 mm mean / 5 mm p95) of frame 1's ground truth on both backends,
 // and bad arguments give exit 2 (usage) or 1 (runtime) with a message naming the option.
 #include <gmock/gmock.h>
@@ -56,7 +57,16 @@ TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
     EXPECT_TRUE(j["converged"].is_boolean());
     const int iterations = j["iterations"].get<int>();
     EXPECT_GT(iterations, 0);
-    EXPECT_LE(iterations, 3 + 2 + 2);
+    // The default schedule, plus align's recovery retry (10 + 2 + 2) when the fit is below 0.975:
+    // on this sparse GT key (3 273 vertices) the fit reads ~0.92, the retry runs and is kept only
+    // if it fits better.
+    const json& recovery = j["recovery"];
+    const double fit = j["data_fit"].get<double>();
+    EXPECT_GT(fit, 0.5);
+    EXPECT_LE(fit, 1.0);
+    EXPECT_EQ(recovery["tried"].get<bool>(), fit < 0.975);
+    EXPECT_LE(iterations, 3 + 2 + 2 + (recovery["tried"].get<bool>() ? 10 + 2 + 2 : 0));
+    if (recovery["kept"].get<bool>()) EXPECT_GT(recovery["fit"].get<double>(), fit);
     EXPECT_GT(j["ms"].get<double>(), 0.0);
     EXPECT_EQ(j["failure"], "");
     const double mean = j["mean_mm"].get<double>(), p95 = j["p95_mm"].get<double>();

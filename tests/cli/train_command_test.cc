@@ -10,7 +10,6 @@
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
-#include <fstream>
 
 #include "support/test_env.h"
 
@@ -21,11 +20,6 @@ using ::testing::HasSubstr;
 using nlohmann::json;
 using testing::CommandRun;
 using testing::RunHolocap;
-
-json ReadJson(const std::filesystem::path& p) {
-  std::ifstream f(p);
-  return json::parse(f);
-}
 
 class TrainCommandTest : public ::testing::Test {
  protected:
@@ -56,7 +50,7 @@ TEST_F(TrainCommandTest, TheWrittenModelMeasuresAsTrainedAndTheFilterRaisesPreci
                             Dir("train.json"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   ASSERT_TRUE(std::filesystem::exists(model));
-  const json train = ReadJson(Dir("train.json"));
+  const json train = json::parse(testing::ReadFile(Dir("train.json")));
   const std::string chosen = train["chosen"];
   json chosen_table;
   for (const json& c : train["candidates"])
@@ -67,7 +61,7 @@ TEST_F(TrainCommandTest, TheWrittenModelMeasuresAsTrainedAndTheFilterRaisesPreci
                  Dir("eval.json"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_FALSE(std::filesystem::exists(Dir("eval.bin")));
-  const json plain = ReadJson(Dir("eval.json"));
+  const json plain = json::parse(testing::ReadFile(Dir("eval.json")));
   ASSERT_EQ(plain["candidates"].size(), 1u);
   const json& table = plain["candidates"][0]["heldout"]["takes"][0]["table"];
   ASSERT_EQ(table.size(), chosen_table.size());
@@ -80,7 +74,7 @@ TEST_F(TrainCommandTest, TheWrittenModelMeasuresAsTrainedAndTheFilterRaisesPreci
                  " --consistency-radius 0.15 --consistency-tol 0.015 --consistency-rel 0.05 --report " +
                  Dir("filtered.json"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const json filtered = ReadJson(Dir("filtered.json"));
+  const json filtered = json::parse(testing::ReadFile(Dir("filtered.json")));
   EXPECT_EQ(filtered["consistency"]["radius_m"].get<double>(), 0.15f);
   const json& ft = filtered["candidates"][0]["heldout"]["takes"][0]["table"];
   ASSERT_EQ(ft.size(), table.size());

@@ -80,6 +80,13 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   EXPECT_EQ(parsed.learned.consistency_support, defaults.learned.consistency_support);
   EXPECT_EQ(parsed.matching.refresh_source, defaults.matching.refresh_source);
   EXPECT_EQ(parsed.matching.schedule.forward, defaults.matching.schedule.forward);
+  EXPECT_EQ(parsed.matching.recovery_min_fit, defaults.matching.recovery_min_fit);
+  EXPECT_EQ(parsed.matching.fit_gate_m, defaults.matching.fit_gate_m);
+  EXPECT_EQ(parsed.matching.recovery_margin, defaults.matching.recovery_margin);
+  EXPECT_EQ(parsed.matching.recovery_source_weight, defaults.matching.recovery_source_weight);
+  EXPECT_EQ(parsed.matching.recovery_schedule.forward, defaults.matching.recovery_schedule.forward);
+  EXPECT_EQ(parsed.matching.recovery_schedule.backward, defaults.matching.recovery_schedule.backward);
+  EXPECT_EQ(parsed.matching.recovery_schedule.final, defaults.matching.recovery_schedule.final);
   EXPECT_EQ(parsed.matching.solve.pcg_iterations, defaults.matching.solve.pcg_iterations);
 
   ASSERT_OK(config.ApplyOverride("tracking.source_weight=5"));
@@ -105,6 +112,16 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   ASSERT_FALSE(bad.ok());
   EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("consistency_radius_m")) << bad.status().message();
   ASSERT_OK(config.ApplyOverride("tracking.learned.consistency_radius_m=0"));
+  ASSERT_OK(config.ApplyOverride("tracking.recovery.min_fit=0.95"));
+  ASSERT_OK(config.ApplyOverride("tracking.recovery.forward=10"));
+  ASSERT_OK_AND_ASSIGN(parsed, server::ParseReconstructOptions(config.root()));
+  EXPECT_EQ(parsed.matching.recovery_min_fit, 0.95f);
+  EXPECT_EQ(parsed.matching.recovery_schedule.forward, 10);
+  ASSERT_OK(config.ApplyOverride("tracking.recovery.min_fit=2"));
+  bad = server::ParseReconstructOptions(config.root());
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("recovery_min_fit")) << bad.status().message();
+  ASSERT_OK(config.ApplyOverride("tracking.recovery.min_fit=0"));
   ASSERT_OK(config.ApplyOverride("tracking.learned.radius=0.1"));
   bad = server::ParseReconstructOptions(config.root());
   ASSERT_FALSE(bad.ok());

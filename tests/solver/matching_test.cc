@@ -2,7 +2,8 @@
 // correspondence sources on synthetic scenes rendered exactly into a ring of depth cameras
 // (non_rigid_test_scenes.h): the schedule runs as configured and lands the bent cylinder within
 // the #5 targets; backward matches agree with the known deformation; reversed backward pairs pull a
-// part that separated from its neighbour towards where the data shows it.
+// part that separated from its neighbour towards where the data shows it; the data fit counts what
+// a brute-force search counts, and the recovery retry is kept only when it fits better.
 #include "solver/non_rigid_matching.h"
 
 #include <gtest/gtest.h>
@@ -465,6 +466,123 @@ TEST_F(MatchingTest, RigidPreAlignmentRecoversARigidMotion) {
   std::printf("  %d iterations, %d inliers, rms %.2f mm; worst vertex %.2f mm\n", report.iterations, report.inliers,
               1e3 * report.rms_m, 1e3 * worst);
   EXPECT_LT(worst, 0.002);
+}
+
+// DataFit (MatchingReport::data_fit) against a brute-force count over every warped vertex: the
+// same share at the bend's own warp and at the identity, and that share separates the two (most
+// data lies on the bent surface, much less on the straight one).
+TEST_F(MatchingTest, DataFitCountsTheDataOnTheWarpedSurface) {
+  UseBentCylinder();
+  Render(gt_, 6);
+  MatchingOptions options;
+  const NonRigidProblem problem = Problem(options);
+  const DataCloud data = ExtractDataCloud(problem.views, options.data_stride_px);
+  ASSERT_GT(data.size(), 1000);
+  // The cylinder's rim vertices are duplicated (side and cap normals), so the nearest vertex can be
+  // a tie: [lower, upper] counts a point when all / any of its tied nearest vertices pass.
+  auto brute_force = [&](const WarpField& warp) {
+    std::vector<Eigen::Vector3f> p, n;
+    WarpKeySurface(problem, warp, &p, &n);
+    int lower = 0, upper = 0;
+    for (int i = 0; i < data.size(); ++i) {
+      float best_d = std::numeric_limits<float>::max();
+      for (size_t v = 0; v < p.size(); ++v) best_d = std::min(best_d, (data.points[i] - p[v]).norm());
+      if (best_d > options.backward_distance_gate_m) continue;
+      int tied = 0, pass = 0;
+      for (size_t v = 0; v < p.size(); ++v) {
+        if ((data.points[i] - p[v]).norm() > best_d * (1 + 1e-5f)) continue;
+        ++tied;
+        if (data.normals[i].dot(n[v]) > options.backward_normal_gate &&
+            std::abs(n[v].dot(data.points[i] - p[v])) <= options.fit_gate_m)
+          ++pass;
+      }
+      lower += pass == tied;
+      upper += pass > 0;
+    }
+    return std::pair<double, double>(static_cast<double>(lower) / data.size(), static_cast<double>(upper) / data.size());
+  };
+  const WarpField bend = BendWarp(), identity = WarpField::Identity(graph_.num_nodes());
+  const double at_bend = DataFit(problem, bend, data, options);
+  const double at_identity = DataFit(problem, identity, data, options);
+  std::printf("  data fit: bend %.4f, identity %.4f\n", at_bend, at_identity);
+  for (const auto& [fit, bounds] : {std::pair(at_bend, brute_force(bend)), std::pair(at_identity, brute_force(identity))}) {
+    EXPECT_GE(fit, bounds.first);
+    EXPECT_LE(fit, bounds.second);
+    EXPECT_LT(bounds.second - bounds.first, 0.03);  // ties: points nearest the rim (1.9 % at the identity)
+  }
+  EXPECT_GT(at_bend, 0.98);  // measured 0.992
+  EXPECT_LT(at_identity, 0.9);  // measured 0.844
+}
+
+// Step 6: a retry that fits better replaces the default run's warp, and it is then exactly what
+// tracking with the recovery schedule gives; a retry that fits worse leaves the default run's warp
+// untouched. Below recovery_min_fit only: at 0 no retry runs.
+TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
+  UseBentCylinder();
+  gt_ = testing::Bend{.kappa = 3 * 1.745}.Apply(key_);  // 90° over 30 cm: one forward step is not enough
+  Render(gt_, 6);
+  ASSERT_OK_AND_ASSIGN(MeshDistance gt, MeshDistance::Build(gt_));
+  auto track = [&](const MatchingOptions& options, MatchingReport* report) {
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    EXPECT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, nullptr, options, &warp, report));
+    EXPECT_TRUE(report->failure.empty()) << report->failure;
+    return warp;
+  };
+  MatchingOptions short_run;
+  short_run.schedule = {1, 0, 1};
+  MatchingOptions long_run;
+  long_run.schedule = {12, 2, 4};
+  MatchingReport r_short, r_long, r_recovered, r_kept;
+  const WarpField w_short = track(short_run, &r_short);
+  const WarpField w_long = track(long_run, &r_long);
+  EXPECT_FALSE(r_short.recovery_tried);
+  EXPECT_DOUBLE_EQ(r_short.fit(), r_short.data_fit);
+  {
+    const Errors a = SurfaceErrors(key_, graph_, w_short, gt), b = SurfaceErrors(key_, graph_, w_long, gt);
+    std::printf("  short fit %.4f mean %.2f p95 %.2f; long fit %.4f mean %.2f p95 %.2f\n", r_short.data_fit, a.mean_mm,
+                a.p95_mm, r_long.data_fit, b.mean_mm, b.p95_mm);
+  }
+  ASSERT_GT(r_long.data_fit, r_short.data_fit + 0.01) << "the scene does not separate the two schedules";
+
+  MatchingOptions recover = short_run;
+  recover.recovery_min_fit = 1.0f;  // always retry
+  recover.recovery_schedule = long_run.schedule;
+  const WarpField w_recovered = track(recover, &r_recovered);
+  EXPECT_TRUE(r_recovered.recovery_tried);
+  EXPECT_TRUE(r_recovered.recovered);
+  EXPECT_DOUBLE_EQ(r_recovered.data_fit, r_short.data_fit);
+  EXPECT_NEAR(r_recovered.recovery_fit, r_long.data_fit, 1e-6);
+  EXPECT_DOUBLE_EQ(r_recovered.fit(), r_recovered.recovery_fit);
+  EXPECT_EQ(r_recovered.final.iterations, r_long.final.iterations);
+  EXPECT_EQ(r_recovered.iterations, r_short.iterations + r_long.iterations);
+  for (int k = 0; k < graph_.num_nodes(); ++k)
+    EXPECT_LT((w_recovered.node_translations[k] - w_long.node_translations[k]).norm(), 1e-5f) << "node " << k;
+  const Errors e_short = SurfaceErrors(key_, graph_, w_short, gt), e_recovered = SurfaceErrors(key_, graph_, w_recovered, gt);
+  std::printf("  fit %.4f → %.4f; mean %.2f → %.2f mm, p95 %.2f → %.2f mm\n", r_short.data_fit, r_recovered.fit(),
+              e_short.mean_mm, e_recovered.mean_mm, e_short.p95_mm, e_recovered.p95_mm);
+  EXPECT_LT(e_recovered.mean_mm, e_short.mean_mm);
+
+  // The other way round: the long run retried with the short schedule keeps its own warp.
+  MatchingOptions keep = long_run;
+  keep.recovery_min_fit = 1.0f;
+  keep.recovery_schedule = short_run.schedule;
+  const WarpField w_kept = track(keep, &r_kept);
+  EXPECT_TRUE(r_kept.recovery_tried);
+  EXPECT_FALSE(r_kept.recovered);
+  EXPECT_DOUBLE_EQ(r_kept.fit(), r_long.data_fit);
+  for (int k = 0; k < graph_.num_nodes(); ++k) EXPECT_EQ(w_kept.node_translations[k], w_long.node_translations[k]) << k;
+
+  MatchingOptions bad;
+  bad.recovery_min_fit = 1.5f;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad.recovery_min_fit = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_FALSE(bad.Validate().ok());
+  bad.recovery_min_fit = 0.9f;
+  bad.recovery_schedule = {0, 2, 0};
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = {};
+  bad.fit_gate_m = 0;
+  EXPECT_FALSE(bad.Validate().ok());
 }
 
 TEST_F(MatchingTest, InvalidOptionsAndEmptyDataAreReported) {

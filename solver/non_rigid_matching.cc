@@ -360,14 +360,14 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
 
   // Steps 3–5 from *w with one schedule and source weight; the passes' fields of *rep, and the
   // failure (empty on success) in *failure.
-  auto run_passes = [&](const MatchingSchedule& schedule, float source_weight, fusion::WarpField* w,
-                        MatchingReport* rep, std::string* failure) -> Status {
+  auto run_passes = [&](const MatchingSchedule& schedule, float source_weight, bool refresh_source,
+                        fusion::WarpField* w, MatchingReport* rep, std::string* failure) -> Status {
     Correspondences weighted = source_pairs;
     ScaleConfidence(source_weight, &weighted);
     // 3. Forward.
     if (schedule.forward > 0) {
       NonRigidOptions o = options.solve;
-      const bool refresh = source != nullptr && options.refresh_source && schedule.forward > 1;
+      const bool refresh = source != nullptr && refresh_source && schedule.forward > 1;
       o.max_iterations = refresh ? 1 : schedule.forward;
       const int calls = refresh ? schedule.forward : 1;
       for (int call = 0; call < calls; ++call) {
@@ -447,7 +447,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   };
 
   std::string failure;
-  HOLOCAP_RETURN_IF_ERROR(run_passes(options.schedule, options.source_weight, warp, report, &failure));
+  HOLOCAP_RETURN_IF_ERROR(run_passes(options.schedule, options.source_weight, options.refresh_source, warp, report, &failure));
   if (!failure.empty()) return finish(failure);
   report->data_fit = DataFit(problem, *warp, data, options);
 
@@ -455,11 +455,12 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   // source weight; the result that explains more data (by more than recovery_margin) is kept.
   if (options.recovery_min_fit > 0 && report->data_fit < options.recovery_min_fit) {
     const auto tr = std::chrono::steady_clock::now();
-    fusion::WarpField retry_warp = pre_aligned;
+    fusion::WarpField retry_warp = options.recovery_continue ? *warp : pre_aligned;
     MatchingReport retry;
     std::string retry_failure;
     HOLOCAP_RETURN_IF_ERROR(
-        run_passes(options.recovery_schedule, options.recovery_source_weight, &retry_warp, &retry, &retry_failure));
+        run_passes(options.recovery_schedule, options.recovery_source_weight, options.recovery_refresh_source,
+                   &retry_warp, &retry, &retry_failure));
     report->recovery_tried = true;
     report->recovery_ms = MillisecondsSince(tr);
     report->iterations += retry.iterations;

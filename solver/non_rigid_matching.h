@@ -27,12 +27,14 @@
 //   5. final:    `schedule.final` LM iterations from the forward warp with C_f and reversed C_b
 //                (r_n → mean q_n) as point-to-point pairs, plus data and ARAP.
 //   6. recovery: the fit of the result (data_fit: the share of data points within fit_gate_m of a
-//                warped key vertex, normal-gated) is measured; below recovery_min_fit, steps 3–5 run
-//                again from the pre-aligned warp with a longer forward pass and the source pairs
-//                weighed harder (recovery_schedule, recovery_source_weight), and the result with the
-//                higher fit is kept. Large motion leaves limbs in a local minimum of the data term
-//                that only the source pairs pull out of; on small motion the default run fits as
-//                well or better, and costs a third less (docs/benchmarks.md, "#5 recovery").
+//                warped key vertex's plane, normal-gated) is measured; below recovery_min_fit, steps
+//                3–5 run again, from the pre-aligned warp or (recovery_continue) from the result,
+//                with a longer forward pass, the source pairs weighed harder and optionally
+//                re-queried (recovery_schedule, recovery_source_weight, recovery_refresh_source),
+//                and the result with the higher fit is kept. Large motion leaves limbs in a local
+//                minimum of the data term that only the source pairs pull out of; on small motion
+//                the default run fits as well or better at half the cost (docs/benchmarks.md,
+//                "#5 recovery").
 // *warp receives the final estimate.
 //
 // Versus the paper / §7's proposal: the backward pass uses the data cloud, not a marching-cubes
@@ -126,12 +128,16 @@ struct MatchingOptions {
 
   // --- Recovery from a poor fit (step 6: large motion) ---
   // When the result explains less than recovery_min_fit of the data (MatchingReport::data_fit), the
-  // passes run again from the pre-aligned warp with recovery_schedule and the source pairs weighed
-  // by recovery_source_weight, and that result is kept if its fit is higher by more than
-  // recovery_margin. 0 disables (the library default; reconstruct and align enable it).
+  // passes run again (from the pre-aligned warp, or with recovery_continue from the result) with
+  // recovery_schedule, the source pairs weighed by recovery_source_weight and, with
+  // recovery_refresh_source, re-queried before each forward iteration; the retry's warp is kept if
+  // its fit is higher by more than recovery_margin. 0 disables (the library's and reconstruct's
+  // default; holocap align enables it).
   float recovery_min_fit = 0.0f;
   MatchingSchedule recovery_schedule{6, 2, 2};
   float recovery_source_weight = 10.0f;
+  bool recovery_refresh_source = false;
+  bool recovery_continue = false;
   float recovery_margin = 0.002f;
 
   // kInvalidArgument naming the field.

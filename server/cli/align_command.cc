@@ -166,6 +166,8 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "recovery_min_fit") floats = &o->recovery_min_fit;
   else if (name == "recovery_source_weight") floats = &o->recovery_source_weight;
   else if (name == "recovery_margin") floats = &o->recovery_margin;
+  else if (name == "recovery_refresh_source") bools = &o->recovery_refresh_source;
+  else if (name == "recovery_continue") bools = &o->recovery_continue;
   else if (name == "recovery_forward") ints = &o->recovery_schedule.forward;
   else if (name == "recovery_backward") ints = &o->recovery_schedule.backward;
   else if (name == "recovery_final") ints = &o->recovery_schedule.final;
@@ -180,7 +182,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
-        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_forward, recovery_backward, "
+        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_refresh_source, recovery_continue, recovery_forward, recovery_backward, "
         "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
         "learned_consistency_rel, learned_consistency_support)", setting, name));
   try {
@@ -309,14 +311,16 @@ class AlignCommand final : public Command {
     options.fit_gate_m = defaults.matching.fit_gate_m;
     // Recovery (step 6 of TrackNonRigid) is on here, unlike in reconstruct: align solves one pair
     // from the identity, where motion of several frames leaves limbs in a local minimum that a
-    // retry with a 10-iteration forward pass and the source pairs at weight 10 gets out of. On the
-    // full-rig CesiumMan walk (dense key) a good fit is 0.977–0.982 and every fit below 0.975 was
-    // improved by the retry (docs/benchmarks.md, "#5 recovery"). reconstruct's fit sits lower
-    // (a reconstructed key at solver stride 6: 0.96 on the fast take), so one absolute threshold
-    // does not serve both.
+    // retry gets out of: from the default passes' warp, 10 forward iterations with the source
+    // re-queried at each and its pairs at weight 10. On the full-rig CesiumMan walk (dense key) a
+    // good fit is 0.977–0.982 and every fit below 0.975 was improved by the retry
+    // (docs/benchmarks.md, "#5 recovery"). reconstruct's fit sits lower (a reconstructed key at
+    // solver stride 6: 0.96 on the fast take), so one absolute threshold does not serve both.
     options.recovery_min_fit = 0.975f;
     options.recovery_schedule = {10, 2, 2};
     options.recovery_source_weight = 10.0f;
+    options.recovery_refresh_source = true;
+    options.recovery_continue = true;
     options.recovery_margin = defaults.matching.recovery_margin;
     solver::LearnedMatchOptions learned = defaults.learned;
     options.solve.backend =

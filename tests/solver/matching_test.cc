@@ -572,6 +572,28 @@ TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
   EXPECT_DOUBLE_EQ(r_kept.fit(), r_long.data_fit);
   for (int k = 0; k < graph_.num_nodes(); ++k) EXPECT_EQ(w_kept.node_translations[k], w_long.node_translations[k]) << k;
 
+  // recovery_continue: the retry starts from the default run's warp, so (without a rigid step, which
+  // would move the start) it is exactly tracking with the recovery schedule from that warp.
+  MatchingOptions cont = short_run;
+  cont.rigid_iterations = 0;
+  cont.recovery_min_fit = 1.0f;
+  cont.recovery_schedule = long_run.schedule;
+  cont.recovery_continue = true;
+  MatchingOptions plain = short_run;
+  plain.rigid_iterations = 0;
+  MatchingReport r_cont, r_plain, r_from;
+  const WarpField w_plain = track(plain, &r_plain);
+  const WarpField w_cont = track(cont, &r_cont);
+  MatchingOptions from = long_run;
+  from.rigid_iterations = 0;
+  WarpField w_from = w_plain;
+  ASSERT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, nullptr, from, &w_from, &r_from));
+  EXPECT_TRUE(r_cont.recovery_tried);
+  EXPECT_NEAR(r_cont.recovery_fit, r_from.data_fit, 1e-6);
+  EXPECT_TRUE(r_cont.recovered);
+  for (int k = 0; k < graph_.num_nodes(); ++k)
+    EXPECT_LT((w_cont.node_translations[k] - w_from.node_translations[k]).norm(), 1e-5f) << "node " << k;
+
   MatchingOptions bad;
   bad.recovery_min_fit = 1.5f;
   EXPECT_FALSE(bad.Validate().ok());

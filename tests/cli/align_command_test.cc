@@ -10,6 +10,7 @@
 
 #include <cstdlib>
 #include <memory>
+#include <string>
 
 #include "support/test_env.h"
 
@@ -45,9 +46,11 @@ std::string AlignCommandTest::sequence_;
 TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
   for (const char* backend : {"device", "host"}) {
     SCOPED_TRACE(backend);
-    const CommandRun r = RunHolocap(
-        "-q align --sequence " + sequence_ + " --frame 0 --to 1 --json --samples 8000 --backend " +
-                                 backend);
+    // The host backend runs with the retry off (`--set recovery_min_fit=0`): the switch is tested,
+    // and the CHOLMOD solves stay few under AddressSanitizer.
+    const bool host = std::string(backend) == "host";
+    const CommandRun r = RunHolocap("-q align --sequence " + sequence_ + " --frame 0 --to 1 --json --samples 8000 --backend " +
+                                    backend + (host ? " --set recovery_min_fit=0" : ""));
     ASSERT_EQ(r.exit_code, 0) << r.err;
     const json j = json::parse(r.out);  // one object, nothing else on stdout
     for (const char* field : {"mean_mm", "p95_mm", "iterations", "converged", "ms", "before", "after", "passes"})
@@ -64,9 +67,11 @@ TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
     const double fit = j["data_fit"].get<double>();
     EXPECT_GT(fit, 0.5);
     EXPECT_LE(fit, 1.0);
-    EXPECT_EQ(recovery["tried"].get<bool>(), fit < 0.975);
+    EXPECT_EQ(recovery["tried"].get<bool>(), !host && fit < 0.975);
     EXPECT_LE(iterations, 3 + 2 + 2 + (recovery["tried"].get<bool>() ? 10 + 2 + 2 : 0));
-    if (recovery["kept"].get<bool>()) EXPECT_GT(recovery["fit"].get<double>(), fit);
+    if (recovery["kept"].get<bool>()) {
+      EXPECT_GT(recovery["fit"].get<double>(), fit);
+    }
     EXPECT_GT(j["ms"].get<double>(), 0.0);
     EXPECT_EQ(j["failure"], "");
     const double mean = j["mean_mm"].get<double>(), p95 = j["p95_mm"].get<double>();

@@ -91,20 +91,21 @@ TEST_F(TrainCommandTest, TheWrittenModelMeasuresAsTrainedAndTheFilterRaisesPreci
   }
 }
 
-TEST_F(TrainCommandTest, BadCombinationsAreUsageErrorsAndAMissingModelIsNamed) {
-  EXPECT_EQ(RunHolocap("train correspondences --evaluate x.bin --train " + Dir("cm") + " --heldout " + Dir("fox"))
-                .exit_code,
-            2);
-  EXPECT_EQ(RunHolocap("train correspondences --evaluate x.bin --out y.bin --heldout " + Dir("fox")).exit_code, 2);
-  const CommandRun neither = RunHolocap("train correspondences --heldout " + Dir("fox"));
+// The option checks come before any take is read, so these need no simulated takes (and stay
+// cheap under AddressSanitizer, where the trained run above is `heavy`).
+TEST(TrainCommandOptionsTest, BadCombinationsAreUsageErrorsAndAMissingModelIsNamed) {
+  testing::ScratchDir dir("holocap-train-options");
+  const std::string takes = " --heldout " + (dir / "fox").string();
+  EXPECT_EQ(RunHolocap("train correspondences --evaluate x.bin --train " + (dir / "cm").string() + takes).exit_code, 2);
+  EXPECT_EQ(RunHolocap("train correspondences --evaluate x.bin --out y.bin" + takes).exit_code, 2);
+  const CommandRun neither = RunHolocap("train correspondences" + takes);
   EXPECT_EQ(neither.exit_code, 1);
   EXPECT_THAT(neither.err, HasSubstr("--evaluate"));
-  const CommandRun missing =
-      RunHolocap("train correspondences --evaluate " + Dir("missing.bin") + " --heldout " + Dir("fox"));
+  const std::string missing_model = (dir / "missing.bin").string();
+  const CommandRun missing = RunHolocap("train correspondences --evaluate " + missing_model + takes);
   EXPECT_EQ(missing.exit_code, 1);
   EXPECT_THAT(missing.err, HasSubstr("missing.bin"));
-  const CommandRun bad = RunHolocap("train correspondences --evaluate " + Dir("missing.bin") + " --heldout " +
-                                    Dir("fox") + " --consistency-support 0");
+  const CommandRun bad = RunHolocap("train correspondences --evaluate " + missing_model + takes + " --consistency-support 0");
   EXPECT_EQ(bad.exit_code, 1);
   EXPECT_THAT(bad.err, HasSubstr("consistency_support"));
 }

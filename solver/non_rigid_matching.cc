@@ -298,7 +298,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
                      std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
                      const fusion::DeviceViews& views, const CorrespondenceSource* source,
                      const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report,
-                     std::unique_ptr<NonRigidSolver>* solver_cache) {
+                     std::unique_ptr<NonRigidSolver>* solver_cache, const CorrespondenceSource* recovery_source) {
   const auto t0 = std::chrono::steady_clock::now();
   HOLOCAP_RETURN_IF_ERROR(options.Validate());
   if (report == nullptr) return InvalidArgumentError("TrackNonRigid: report must not be null");
@@ -360,20 +360,28 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
 
   // Steps 3–5 from *w with one schedule and source weight; the passes' fields of *rep, and the
   // failure (empty on success) in *failure.
+  // `src` null: the pairs queried at step 2; otherwise that source, queried at *w first.
   auto run_passes = [&](const MatchingSchedule& schedule, float source_weight, bool refresh_source,
-                        fusion::WarpField* w, MatchingReport* rep, std::string* failure) -> Status {
+                        const CorrespondenceSource* src, fusion::WarpField* w, MatchingReport* rep,
+                        std::string* failure) -> Status {
     Correspondences weighted = source_pairs;
+    if (src != nullptr) {
+      const CorrespondenceQuery query{key_vertices, key_normals, &graph, w, &data, &data_index, &registry};
+      HOLOCAP_RETURN_IF_ERROR(src->Find(query, &weighted));
+    } else {
+      src = source;
+    }
     ScaleConfidence(source_weight, &weighted);
     // 3. Forward.
     if (schedule.forward > 0) {
       NonRigidOptions o = options.solve;
-      const bool refresh = source != nullptr && refresh_source && schedule.forward > 1;
+      const bool refresh = src != nullptr && refresh_source && schedule.forward > 1;
       o.max_iterations = refresh ? 1 : schedule.forward;
       const int calls = refresh ? schedule.forward : 1;
       for (int call = 0; call < calls; ++call) {
         if (call > 0) {
           const CorrespondenceQuery query{key_vertices, key_normals, &graph, w, &data, &data_index, &registry};
-          HOLOCAP_RETURN_IF_ERROR(source->Find(query, &weighted));
+          HOLOCAP_RETURN_IF_ERROR(src->Find(query, &weighted));
           ScaleConfidence(source_weight, &weighted);
         }
         SolveReport r;
@@ -447,7 +455,8 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   };
 
   std::string failure;
-  HOLOCAP_RETURN_IF_ERROR(run_passes(options.schedule, options.source_weight, options.refresh_source, warp, report, &failure));
+  HOLOCAP_RETURN_IF_ERROR(run_passes(options.schedule, options.source_weight, options.refresh_source, nullptr, warp, report,
+                                     &failure));
   if (!failure.empty()) return finish(failure);
   report->data_fit = DataFit(problem, *warp, data, options);
 
@@ -460,7 +469,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     std::string retry_failure;
     HOLOCAP_RETURN_IF_ERROR(
         run_passes(options.recovery_schedule, options.recovery_source_weight, options.recovery_refresh_source,
-                   &retry_warp, &retry, &retry_failure));
+                   recovery_source, &retry_warp, &retry, &retry_failure));
     report->recovery_tried = true;
     report->recovery_ms = MillisecondsSince(tr);
     report->iterations += retry.iterations;

@@ -213,11 +213,14 @@ Correspondences ReverseBackwardMatchesToPlane(const NonRigidProblem& problem, co
 // null inside, one is created there and kept; otherwise it is reused, so a tracker calling once per
 // frame builds and uploads the key's block structure once per key instead of once per frame. The
 // caller resets it when the key surface or graph changes (one whose vertex or node count differs
-// is replaced here).
+// is replaced here). `recovery_source` (optional) gives step 6's pairs: queried at the retry's
+// start and, with recovery_refresh_source, before each of its forward iterations; null: the
+// retry reuses step 2's pairs of `source` (and re-queries `source`).
 [[nodiscard]] Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vector3f> key_vertices,
                                    std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
                                    const fusion::DeviceViews& views, const CorrespondenceSource* source,
                                    const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report,
-                                   std::unique_ptr<NonRigidSolver>* solver_cache = nullptr);
+                                   std::unique_ptr<NonRigidSolver>* solver_cache = nullptr,
+                                   const CorrespondenceSource* recovery_source = nullptr);
 
 }  // namespace holocap::solver

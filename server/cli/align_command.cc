@@ -137,7 +137,8 @@ json SolveJson(const solver::SolveReport& r) {
 
 // --set NAME=VALUE: one MatchingOptions / NonRigidOptions field (see solver/non_rigid_matching.h and
 // solver/non_rigid_options.h for meanings and defaults).
-Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solver::LearnedMatchOptions* learned) {
+Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solver::LearnedMatchOptions* learned,
+                    float* recovery_learned_ratio) {
   const size_t eq = setting.find('=');
   if (eq == std::string::npos)
     return InvalidArgumentError(fmt::format("--set {}: expected NAME=VALUE, e.g. --set reg_weight=4000", setting));
@@ -171,6 +172,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "recovery_forward") ints = &o->recovery_schedule.forward;
   else if (name == "recovery_backward") ints = &o->recovery_schedule.backward;
   else if (name == "recovery_final") ints = &o->recovery_schedule.final;
+  else if (name == "recovery_learned_ratio") floats = recovery_learned_ratio;
   else if (name == "learned_ratio") floats = &learned->ratio;
   else if (name == "learned_gate_m") floats = &learned->gate_m;
   else if (name == "learned_consistency_radius_m") floats = &learned->consistency_radius_m;
@@ -182,7 +184,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
-        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_refresh_source, recovery_continue, recovery_forward, recovery_backward, "
+        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_refresh_source, recovery_continue, recovery_learned_ratio, recovery_forward, recovery_backward, "
         "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
         "learned_consistency_rel, learned_consistency_support)", setting, name));
   try {
@@ -326,7 +328,11 @@ class AlignCommand final : public Command {
     options.solve.backend =
         backend_ == "host" ? solver::NonRigidBackend::kHostCholmod : solver::NonRigidBackend::kDevicePcg;
     if (!schedule_.empty()) options.schedule = {schedule_[0], schedule_[1], schedule_[2]};
-    for (const std::string& setting : settings_) HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options, &learned));
+    // The retry's learned source matches at a looser ratio test than the default solve's (0.85):
+    // more pairs, where the default ones left the limbs in the wrong basin (0 reuses the source).
+    float recovery_learned_ratio = 0.95f;
+    for (const std::string& setting : settings_)
+      HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options, &learned, &recovery_learned_ratio));
     if (Status s = options.Validate(); !s.ok()) return s.WithContext("--schedule / --set");
     if (Status s = learned.Validate(); !s.ok()) return s.WithContext("--set");
     if (track_ && to_ <= frame_)
@@ -339,6 +345,13 @@ class AlignCommand final : public Command {
       source = std::move(gt);
     } else {
       HOLOCAP_ASSIGN_OR_RETURN(source, solver::MakeCorrespondenceSource(correspondences_, learned));
+    }
+    std::unique_ptr<solver::CorrespondenceSource> recovery_source;
+    if (correspondences_ == "learned" && recovery_learned_ratio > 0 && options.recovery_min_fit > 0) {
+      solver::LearnedMatchOptions r = learned;
+      r.ratio = recovery_learned_ratio;
+      if (Status s = r.Validate(); !s.ok()) return s.WithContext("--set recovery_learned_ratio");
+      HOLOCAP_ASSIGN_OR_RETURN(recovery_source, solver::MakeCorrespondenceSource(correspondences_, r));
     }
 
     // Graph and skinning of the key mesh.
@@ -384,7 +397,8 @@ class AlignCommand final : public Command {
         }
       }
       HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(*registry, key->vertices, key->normals, *graph, views,
-                                                    source.get(), options, &warp, &report));
+                                                    source.get(), options, &warp, &report, nullptr,
+                                                    recovery_source.get()));
       tracked_ms += report.ms;
       tracked_iterations += report.iterations;
       spdlog::debug("align: frame {}: {} iterations, {:.0f} ms{}", f, report.iterations, report.ms,

@@ -594,6 +594,34 @@ TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
   for (int k = 0; k < graph_.num_nodes(); ++k)
     EXPECT_LT((w_cont.node_translations[k] - w_from.node_translations[k]).norm(), 1e-5f) << "node " << k;
 
+  // recovery_source: the retry's pairs come from it, queried at the retry's start. With no source
+  // for the default passes and the prediction source for the retry, the retry is exactly tracking
+  // with the prediction source under the recovery schedule and weight.
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> prediction, MakeCorrespondenceSource("prediction"));
+  MatchingOptions with_source = short_run;
+  with_source.refresh_source = false;
+  with_source.recovery_min_fit = 1.0f;
+  with_source.recovery_schedule = {3, 0, 1};
+  with_source.recovery_source_weight = 2.0f;
+  MatchingOptions direct = with_source;
+  direct.recovery_min_fit = 0;
+  direct.schedule = with_source.recovery_schedule;
+  direct.source_weight = with_source.recovery_source_weight;
+  MatchingReport r_src, r_direct;
+  WarpField w_src = WarpField::Identity(graph_.num_nodes()), w_direct = w_src;
+  ASSERT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, nullptr, with_source, &w_src, &r_src,
+                          nullptr, prediction.get()));
+  ASSERT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, prediction.get(), direct, &w_direct,
+                          &r_direct));
+  EXPECT_EQ(r_src.source_pairs, 0);  // the default passes had none
+  EXPECT_TRUE(r_src.recovery_tried);
+  EXPECT_NEAR(r_src.recovery_fit, r_direct.data_fit, 1e-6);
+  std::printf("  retry with the prediction source: fit %.4f → %.4f (%s)\n", r_src.data_fit, r_src.recovery_fit,
+              r_src.recovered ? "kept" : "not kept");
+  EXPECT_TRUE(r_src.recovered);
+  for (int k = 0; k < graph_.num_nodes(); ++k)
+    EXPECT_LT((w_src.node_translations[k] - w_direct.node_translations[k]).norm(), 1e-5f) << "node " << k;
+
   MatchingOptions bad;
   bad.recovery_min_fit = 1.5f;
   EXPECT_FALSE(bad.Validate().ok());

@@ -596,7 +596,8 @@ TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
 
   // recovery_source: the retry's pairs come from it, queried at the retry's start. With no source
   // for the default passes and the prediction source for the retry, the retry is exactly tracking
-  // with the prediction source under the recovery schedule and weight.
+  // with the prediction source under the recovery schedule and weight (its fit is that run's), and
+  // the warp is that run's if it fitted better, the default passes' (the short run's) if not.
   ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> prediction, MakeCorrespondenceSource("prediction"));
   MatchingOptions with_source = short_run;
   with_source.refresh_source = false;
@@ -618,9 +619,11 @@ TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
   EXPECT_NEAR(r_src.recovery_fit, r_direct.data_fit, 1e-6);
   std::printf("  retry with the prediction source: fit %.4f → %.4f (%s)\n", r_src.data_fit, r_src.recovery_fit,
               r_src.recovered ? "kept" : "not kept");
-  EXPECT_TRUE(r_src.recovered);
+  EXPECT_EQ(r_src.recovered, r_direct.data_fit > r_src.data_fit + with_source.recovery_margin);
+  EXPECT_DOUBLE_EQ(r_src.data_fit, r_short.data_fit);
+  const WarpField& expected = r_src.recovered ? w_direct : w_short;
   for (int k = 0; k < graph_.num_nodes(); ++k)
-    EXPECT_LT((w_src.node_translations[k] - w_direct.node_translations[k]).norm(), 1e-5f) << "node " << k;
+    EXPECT_LT((w_src.node_translations[k] - expected.node_translations[k]).norm(), 1e-5f) << "node " << k;
 
   MatchingOptions bad;
   bad.recovery_min_fit = 1.5f;

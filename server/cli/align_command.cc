@@ -313,8 +313,8 @@ class AlignCommand final : public Command {
     options.fit_gate_m = defaults.matching.fit_gate_m;
     // Recovery (step 6 of TrackNonRigid) is on here, unlike in reconstruct: align solves one pair
     // from the identity, where motion of several frames leaves limbs in a local minimum that a
-    // retry gets out of: from the default passes' warp, 10 forward iterations with the source
-    // re-queried at each and its pairs at weight 10. On the full-rig CesiumMan walk (dense key) a
+    // retry gets out of: from the default passes' warp, 10 forward iterations with a second
+    // learned source (ratio 0.95, below) re-queried at each and its pairs at weight 10. On the full-rig CesiumMan walk (dense key) a
     // good fit is 0.977–0.982 and every fit below 0.975 was improved by the retry
     // (docs/benchmarks.md, "#5 recovery"). reconstruct's fit sits lower (a reconstructed key at
     // solver stride 6: 0.96 on the fast take), so one absolute threshold does not serve both.

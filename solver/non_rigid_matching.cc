@@ -460,8 +460,9 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   if (!failure.empty()) return finish(failure);
   report->data_fit = DataFit(problem, *warp, data, options);
 
-  // 6. Recovery: a poor fit is solved again from the pre-aligned warp with the recovery schedule and
-  // source weight; the result that explains more data (by more than recovery_margin) is kept.
+  // 6. Recovery: a poor fit is solved again (from the pre-aligned warp, or from the result with
+  // recovery_continue) with the recovery schedule, source weight and, when given, recovery_source;
+  // the result that explains more data (by more than recovery_margin) is kept.
   if (options.recovery_min_fit > 0 && report->data_fit < options.recovery_min_fit) {
     const auto tr = std::chrono::steady_clock::now();
     fusion::WarpField retry_warp = options.recovery_continue ? *warp : pre_aligned;

@@ -97,35 +97,26 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   EXPECT_EQ(parsed.learned.ratio, 0.8f);
   EXPECT_FALSE(parsed.learned.mutual);
 
-  ASSERT_OK(config.ApplyOverride("tracking.learned.ratio=1.5"));
-  Result<server::ReconstructOptions> bad = server::ParseReconstructOptions(config.root());
-  ASSERT_FALSE(bad.ok());
-  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("ratio")) << bad.status().message();
-  ASSERT_OK(config.ApplyOverride("tracking.learned.ratio=0.8"));
-  ASSERT_OK(config.ApplyOverride("tracking.source_weight=-1"));
-  bad = server::ParseReconstructOptions(config.root());
-  ASSERT_FALSE(bad.ok());
-  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("source_weight")) << bad.status().message();
-  ASSERT_OK(config.ApplyOverride("tracking.source_weight=1"));
-  ASSERT_OK(config.ApplyOverride("tracking.learned.consistency_radius_m=-0.1"));
-  bad = server::ParseReconstructOptions(config.root());
-  ASSERT_FALSE(bad.ok());
-  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("consistency_radius_m")) << bad.status().message();
-  ASSERT_OK(config.ApplyOverride("tracking.learned.consistency_radius_m=0"));
+  // A bad value is refused naming its key; then the good value `reset` goes back.
+  auto expect_refused = [&](const std::string& bad_value, const std::string& named, const std::string& reset) {
+    SCOPED_TRACE(bad_value);
+    ASSERT_OK(config.ApplyOverride(bad_value));
+    const Result<server::ReconstructOptions> bad = server::ParseReconstructOptions(config.root());
+    ASSERT_FALSE(bad.ok());
+    EXPECT_THAT(bad.status().message(), ::testing::HasSubstr(named)) << bad.status().message();
+    if (!reset.empty()) ASSERT_OK(config.ApplyOverride(reset));
+  };
+  expect_refused("tracking.learned.ratio=1.5", "ratio", "tracking.learned.ratio=0.8");
+  expect_refused("tracking.source_weight=-1", "source_weight", "tracking.source_weight=1");
+  expect_refused("tracking.learned.consistency_radius_m=-0.1", "consistency_radius_m",
+                 "tracking.learned.consistency_radius_m=0");
   ASSERT_OK(config.ApplyOverride("tracking.recovery.min_fit=0.95"));
   ASSERT_OK(config.ApplyOverride("tracking.recovery.forward=10"));
   ASSERT_OK_AND_ASSIGN(parsed, server::ParseReconstructOptions(config.root()));
   EXPECT_EQ(parsed.matching.recovery_min_fit, 0.95f);
   EXPECT_EQ(parsed.matching.recovery_schedule.forward, 10);
-  ASSERT_OK(config.ApplyOverride("tracking.recovery.min_fit=2"));
-  bad = server::ParseReconstructOptions(config.root());
-  ASSERT_FALSE(bad.ok());
-  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("recovery_min_fit")) << bad.status().message();
-  ASSERT_OK(config.ApplyOverride("tracking.recovery.min_fit=0"));
-  ASSERT_OK(config.ApplyOverride("tracking.learned.radius=0.1"));
-  bad = server::ParseReconstructOptions(config.root());
-  ASSERT_FALSE(bad.ok());
-  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("radius")) << bad.status().message();
+  expect_refused("tracking.recovery.min_fit=2", "recovery_min_fit", "tracking.recovery.min_fit=0");
+  expect_refused("tracking.learned.radius=0.1", "radius", "");
 }
 
 TEST(ReconstructTest, ReconstructsASimulatedTakeAccurately) {

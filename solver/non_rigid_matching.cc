@@ -222,19 +222,29 @@ Correspondences ForwardCorrespondences(const NonRigidProblem& problem, const fus
   return out;
 }
 
+namespace {
+// Per data point, its closest warped key vertex within `gate_m` that faces the same way
+// (n_q·ñ_r > normal_gate), or −1.
+std::vector<int32_t> NearestFacingVertex(const std::vector<Eigen::Vector3f>& warped,
+                                         const std::vector<Eigen::Vector3f>& warped_n, const DataCloud& data,
+                                         float gate_m, float normal_gate) {
+  const PointIndex index(warped);
+  std::vector<int32_t> vertex(data.points.size(), -1);
+  for (int i = 0; i < data.size(); ++i) {
+    const PointIndex::Neighbour nb = index.Nearest(data.points[i], gate_m);
+    if (nb.index >= 0 && data.normals[i].dot(warped_n[nb.index]) > normal_gate) vertex[i] = nb.index;
+  }
+  return vertex;
+}
+}  // namespace
+
 BackwardMatches MatchBackward(const NonRigidProblem& problem, const fusion::WarpField& warp, const DataCloud& data,
                               const MatchingOptions& options) {
   std::vector<Eigen::Vector3f> warped, warped_n;
   WarpKeySurface(problem, warp, &warped, &warped_n);
-  const PointIndex index(warped);
   BackwardMatches m;
-  m.vertex.assign(data.points.size(), -1);
-  for (int i = 0; i < data.size(); ++i) {
-    const PointIndex::Neighbour nb = index.Nearest(data.points[i], options.backward_distance_gate_m);
-    if (nb.index < 0 || !(data.normals[i].dot(warped_n[nb.index]) > options.backward_normal_gate)) continue;
-    m.vertex[i] = nb.index;
-    ++m.matched;
-  }
+  m.vertex = NearestFacingVertex(warped, warped_n, data, options.backward_distance_gate_m, options.backward_normal_gate);
+  m.matched = static_cast<int>(std::count_if(m.vertex.begin(), m.vertex.end(), [](int32_t v) { return v >= 0; }));
   return m;
 }
 
@@ -243,12 +253,12 @@ double DataFit(const NonRigidProblem& problem, const fusion::WarpField& warp, co
   if (data.size() == 0) return 0;
   std::vector<Eigen::Vector3f> warped, warped_n;
   WarpKeySurface(problem, warp, &warped, &warped_n);
-  const PointIndex index(warped);
+  const std::vector<int32_t> vertex =
+      NearestFacingVertex(warped, warped_n, data, options.backward_distance_gate_m, options.backward_normal_gate);
   int explained = 0;
   for (int i = 0; i < data.size(); ++i) {
-    const PointIndex::Neighbour nb = index.Nearest(data.points[i], options.backward_distance_gate_m);
-    if (nb.index < 0 || !(data.normals[i].dot(warped_n[nb.index]) > options.backward_normal_gate)) continue;
-    if (std::abs(warped_n[nb.index].dot(data.points[i] - warped[nb.index])) <= options.fit_gate_m) ++explained;
+    const int32_t v = vertex[i];
+    if (v >= 0 && std::abs(warped_n[v].dot(data.points[i] - warped[v])) <= options.fit_gate_m) ++explained;
   }
   return static_cast<double>(explained) / data.size();
 }

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <queue>
 #include <utility>
 
 namespace holocap::solver {
@@ -128,9 +129,63 @@ void SkinOne(const KdTree& tree, int num_nodes, const Eigen::Vector3f& p, float 
   for (int s = 0; s < used; ++s) (*weights)[s] /= total;
 }
 
+// Drops the edges of `adjacency` (rows sorted, symmetric) whose nodes' vertices are farther apart
+// along the mesh's edges than max_geodesic_ratio times their Euclidean distance: one Dijkstra per
+// node over the vertex graph, stopped at the largest bound among that node's edges.
+void PruneByGeodesic(const TriangleMesh& mesh, const fusion::DeformationGraph& graph, float ratio,
+                     std::vector<std::vector<int32_t>>* adjacency) {
+  const int nv = static_cast<int>(mesh.vertices.size());
+  std::vector<std::vector<std::pair<int32_t, float>>> links(nv);
+  for (const Eigen::Vector3i& t : mesh.triangles)
+    for (int c = 0; c < 3; ++c) {
+      const int a = t[c], b = t[(c + 1) % 3];
+      const float len = (mesh.vertices[a] - mesh.vertices[b]).norm();
+      links[a].emplace_back(b, len);
+      links[b].emplace_back(a, len);
+    }
+  const int n = graph.num_nodes();
+  std::vector<float> dist(nv, std::numeric_limits<float>::infinity());
+  std::vector<int32_t> touched;
+  std::vector<std::vector<int32_t>> kept(n);
+  using Item = std::pair<float, int32_t>;
+  for (int i = 0; i < n; ++i) {
+    float bound = 0.0f;
+    for (int32_t j : (*adjacency)[i])
+      bound = std::max(bound, ratio * (graph.node_positions[j] - graph.node_positions[i]).norm());
+    std::priority_queue<Item, std::vector<Item>, std::greater<Item>> queue;
+    const int32_t source = graph.node_vertex[i];
+    dist[source] = 0.0f;
+    touched.push_back(source);
+    queue.emplace(0.0f, source);
+    while (!queue.empty()) {
+      const auto [d, v] = queue.top();
+      queue.pop();
+      if (d > dist[v] || d > bound) continue;
+      for (const auto& [w, len] : links[v]) {
+        const float nd = d + len;
+        if (nd < dist[w] && nd <= bound) {
+          if (!std::isfinite(dist[w])) touched.push_back(w);
+          dist[w] = nd;
+          queue.emplace(nd, w);
+        }
+      }
+    }
+    for (int32_t j : (*adjacency)[i])
+      if (dist[graph.node_vertex[j]] <= ratio * (graph.node_positions[j] - graph.node_positions[i]).norm())
+        kept[i].push_back(j);
+    for (int32_t v : touched) dist[v] = std::numeric_limits<float>::infinity();
+    touched.clear();
+  }
+  // Symmetric: an edge stays only if both ends kept it (path lengths are symmetric; this guards
+  // against float ties at the bound).
+  for (int i = 0; i < n; ++i)
+    std::erase_if(kept[i], [&](int32_t j) { return !std::binary_search(kept[j].begin(), kept[j].end(), i); });
+  *adjacency = std::move(kept);
+}
+
 // Symmetrised k-NN node graph as CSR (see the header).
 void BuildNodeGraph(const std::vector<Eigen::Vector3f>& nodes, const KdTree& tree, const BuildGraphOptions& o,
-                    fusion::DeformationGraph* graph) {
+                    const TriangleMesh& mesh, fusion::DeformationGraph* graph) {
   const int n = static_cast<int>(nodes.size());
   std::vector<std::vector<int32_t>> adjacency(n);
   const size_t k = std::min<size_t>(static_cast<size_t>(o.node_neighbours) + 1, static_cast<size_t>(n));
@@ -153,6 +208,8 @@ void BuildNodeGraph(const std::vector<Eigen::Vector3f>& nodes, const KdTree& tre
     std::sort(row.begin(), row.end());
     row.erase(std::unique(row.begin(), row.end()), row.end());
   }
+  if (o.max_geodesic_ratio > 0 && !mesh.triangles.empty())
+    PruneByGeodesic(mesh, *graph, o.max_geodesic_ratio, &adjacency);
   // Cap: a node over max_node_degree drops its farthest edges, from both ends.
   std::vector<std::pair<int32_t, int32_t>> dropped;
   for (int i = 0; i < n; ++i) {
@@ -171,12 +228,13 @@ void BuildNodeGraph(const std::vector<Eigen::Vector3f>& nodes, const KdTree& tre
         return std::binary_search(dropped.begin(), dropped.end(), std::make_pair(std::min(i, j), std::max(i, j)));
       });
     }
-    for (int i = 0; i < n; ++i) {
-      if (!adjacency[i].empty() || nearest[i] < 0) continue;
-      const int j = nearest[i];
-      adjacency[i].push_back(j);
-      adjacency[j].insert(std::upper_bound(adjacency[j].begin(), adjacency[j].end(), i), i);
-    }
+  }
+  // A node the cap or the pruning left without an edge gets its nearest node back.
+  for (int i = 0; i < n; ++i) {
+    if (!adjacency[i].empty() || nearest[i] < 0) continue;
+    const int j = nearest[i];
+    adjacency[i].push_back(j);
+    adjacency[j].insert(std::upper_bound(adjacency[j].begin(), adjacency[j].end(), i), i);
   }
   graph->edge_offsets.assign(1, 0);
   graph->edge_targets.clear();
@@ -213,6 +271,10 @@ Status BuildGraphOptions::Validate() const {
   if (!(skin_radius_sigmas > 0.0f) || !std::isfinite(skin_radius_sigmas))
     return InvalidArgumentError(
         fmt::format("BuildGraphOptions.skin_radius_sigmas = {} must be positive (default 3)", skin_radius_sigmas));
+  if (!(max_geodesic_ratio == 0.0f || max_geodesic_ratio >= 1.0f) || !std::isfinite(max_geodesic_ratio))
+    return InvalidArgumentError(fmt::format(
+        "BuildGraphOptions.max_geodesic_ratio = {} must be 0 (off) or ≥ 1 (a path is never shorter than the chord)",
+        max_geodesic_ratio));
   return OkStatus();
 }
 
@@ -305,7 +367,7 @@ Result<fusion::DeformationGraph> BuildDeformationGraph(const TriangleMesh& key_m
   PointsAdaptor adaptor{&graph.node_positions};
   KdTree tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(10));
   tree.buildIndex();
-  BuildNodeGraph(graph.node_positions, tree, options, &graph);
+  BuildNodeGraph(graph.node_positions, tree, options, key_mesh, &graph);
 
   const float radius = options.skin_radius_sigmas * graph.skin_sigma_m;
   graph.vertex_nodes.resize(vertices.size());

@@ -21,7 +21,11 @@
 // Node graph: each node's 8 nearest other nodes (`EDNODE_NN` [F4D]), symmetrised (j ∈ NN(i) ⇒ i and
 // j are neighbours of each other), capped at 100 neighbours per node by dropping the capped node's
 // farthest edges from both ends (a node left without any edge gets its nearest node back), stored
-// as CSR with each row sorted by node id.
+// as CSR with each row sorted by node id. With `max_geodesic_ratio` > 0, an edge is then dropped
+// when the shortest path between its nodes' vertices along the mesh's edges is longer than that
+// ratio times the chord (an arm node beside the torso; M2F and F4D use the Euclidean graph only;
+// written by hand, a bounded Dijkstra per node). A node left without an edge gets its nearest
+// node back.
 //
 // Skinning: each vertex takes its 4 nearest nodes (`NEIGHBOR_EDNODE_NUM` [F4D]) within 3σ, σ =
 // spacing / 2.5 (1.6 cm at 4 cm), weighted exp(−d²/(2σ²)) and normalised; slots are ordered by
@@ -57,6 +61,11 @@ struct BuildGraphOptions {
   int max_node_degree = 100;     // cap on a node's neighbours after symmetrisation [F4D]
   float sigma_divisor = 2.5f;    // σ = spacing / sigma_divisor [F4D]
   float skin_radius_sigmas = 3.0f;  // skinning radius in σ [F4D]
+  // Geodesic pruning (0: off). A node-graph edge is dropped when the shortest path between its
+  // nodes' vertices along the mesh's edges is longer than this many times their Euclidean
+  // distance (or there is none): an arm node then stops pulling the torso node it only passes
+  // near. A mesh without triangles keeps every edge.
+  float max_geodesic_ratio = 0.0f;
   // kInvalidArgument naming the field.
   Status Validate() const;
 };
@@ -64,7 +73,8 @@ struct BuildGraphOptions {
 // Samples the ED graph of `key_mesh` (positions in key-model space, metres; normals optional:
 // when `key_mesh.normals` is empty they are area-weighted triangle normals, and a vertex with no
 // non-degenerate triangle gets a zero normal) and fills every DeformationGraph field, with
-// vertex_nodes/vertex_weights for all #V vertices. Triangles are only used for normals.
+// vertex_nodes/vertex_weights for all #V vertices. Triangles are only used for normals and the
+// geodesic pruning.
 // Errors: kInvalidArgument for bad options, an empty mesh (no vertices), a non-finite vertex
 // (named by index), normals whose count differs from #V, a triangle index out of range, or an
 // extent too large for the cube grid; kResourceExhausted when even the coarsest spacing tried

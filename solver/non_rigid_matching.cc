@@ -97,6 +97,9 @@ Status MatchingOptions::Validate() const {
                                             recovery_min_fit));
   if (!(recovery_margin >= 0 && recovery_margin < 1))
     return InvalidArgumentError(fmt::format("MatchingOptions.recovery_margin = {}: a fraction in [0, 1)", recovery_margin));
+  if (!(recovery_reg_weight >= 0) || !std::isfinite(recovery_reg_weight))
+    return InvalidArgumentError(fmt::format(
+        "MatchingOptions.recovery_reg_weight = {}: must be finite and >= 0 (0: solve.reg_weight)", recovery_reg_weight));
   if (!(recovery_source_weight >= 0) || !std::isfinite(recovery_source_weight))
     return InvalidArgumentError(fmt::format("MatchingOptions.recovery_source_weight = {}: must be finite and >= 0",
                                             recovery_source_weight));
@@ -372,8 +375,8 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   // failure (empty on success) in *failure.
   // `src` null: the pairs queried at step 2; otherwise that source, queried at *w first.
   auto run_passes = [&](const MatchingSchedule& schedule, float source_weight, bool refresh_source,
-                        const CorrespondenceSource* src, fusion::WarpField* w, MatchingReport* rep,
-                        std::string* failure) -> Status {
+                        const CorrespondenceSource* src, const NonRigidOptions& solve, fusion::WarpField* w,
+                        MatchingReport* rep, std::string* failure) -> Status {
     Correspondences weighted = source_pairs;
     if (src != nullptr) {
       const CorrespondenceQuery query{key_vertices, key_normals, &graph, w, &data, &data_index, &registry};
@@ -384,7 +387,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     ScaleConfidence(source_weight, &weighted);
     // 3. Forward.
     if (schedule.forward > 0) {
-      NonRigidOptions o = options.solve;
+      NonRigidOptions o = solve;
       const bool refresh = src != nullptr && refresh_source && schedule.forward > 1;
       o.max_iterations = refresh ? 1 : schedule.forward;
       const int calls = refresh ? schedule.forward : 1;
@@ -396,7 +399,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
         }
         SolveReport r;
         HOLOCAP_RETURN_IF_ERROR(align(weighted, o, w, &r));
-        o.initial_mu = NextCallMu(r, options.solve.initial_mu);
+        o.initial_mu = NextCallMu(r, solve.initial_mu);
         // One report for the pass: the first call's start, the last call's end, every iteration.
         if (call == 0) {
           rep->forward = r;
@@ -427,7 +430,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     Correspondences reversed;
     if (schedule.backward > 0) {
       fusion::WarpField backward_warp = *w;
-      NonRigidOptions o = options.solve;
+      NonRigidOptions o = solve;
       o.max_iterations = 1;
       o.data_weight = options.backward_data_weight;
       for (int it = 0; it < schedule.backward; ++it) {
@@ -438,7 +441,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
                 : ReverseBackwardMatches(m, data, options.backward_confidence);
         SolveReport r;
         HOLOCAP_RETURN_IF_ERROR(align(pairs, o, &backward_warp, &r));
-        o.initial_mu = NextCallMu(r, options.solve.initial_mu);
+        o.initial_mu = NextCallMu(r, solve.initial_mu);
         AddIterations(r, rep);
         const bool failed = !r.failure.empty();
         rep->backward.push_back(std::move(r));
@@ -455,7 +458,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     // 5. Final, from the forward warp.
     Correspondences final_pairs = forward_pairs;
     final_pairs.insert(final_pairs.end(), reversed.begin(), reversed.end());
-    NonRigidOptions o = options.solve;
+    NonRigidOptions o = solve;
     o.max_iterations = schedule.final;
     HOLOCAP_RETURN_IF_ERROR(align(final_pairs, o, w, &rep->final));
     AddIterations(rep->final, rep);
@@ -465,8 +468,8 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   };
 
   std::string failure;
-  HOLOCAP_RETURN_IF_ERROR(run_passes(options.schedule, options.source_weight, options.refresh_source, nullptr, warp, report,
-                                     &failure));
+  HOLOCAP_RETURN_IF_ERROR(run_passes(options.schedule, options.source_weight, options.refresh_source, nullptr,
+                                     options.solve, warp, report, &failure));
   if (!failure.empty()) return finish(failure);
   report->data_fit = DataFit(problem, *warp, data, options);
 
@@ -478,9 +481,11 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     fusion::WarpField retry_warp = options.recovery_continue ? *warp : pre_aligned;
     MatchingReport retry;
     std::string retry_failure;
-    HOLOCAP_RETURN_IF_ERROR(
-        run_passes(options.recovery_schedule, options.recovery_source_weight, options.recovery_refresh_source,
-                   recovery_source, &retry_warp, &retry, &retry_failure));
+    NonRigidOptions retry_solve = options.solve;
+    if (options.recovery_reg_weight > 0) retry_solve.reg_weight = options.recovery_reg_weight;
+    HOLOCAP_RETURN_IF_ERROR(run_passes(options.recovery_schedule, options.recovery_source_weight,
+                                       options.recovery_refresh_source, recovery_source, retry_solve, &retry_warp,
+                                       &retry, &retry_failure));
     report->recovery_tried = true;
     report->recovery_ms = MillisecondsSince(tr);
     report->iterations += retry.iterations;

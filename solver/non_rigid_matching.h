@@ -139,6 +139,9 @@ struct MatchingOptions {
   bool recovery_refresh_source = false;
   bool recovery_continue = false;
   float recovery_margin = 0.002f;
+  // The retry's as-rigid-as-possible weight (solve.reg_weight when 0): a large step fits better
+  // with a softer graph (docs/benchmarks.md, "#5 recovery").
+  float recovery_reg_weight = 0.0f;
 
   // kInvalidArgument naming the field.
   Status Validate() const;

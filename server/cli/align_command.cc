@@ -138,7 +138,7 @@ json SolveJson(const solver::SolveReport& r) {
 // --set NAME=VALUE: one MatchingOptions / NonRigidOptions field (see solver/non_rigid_matching.h and
 // solver/non_rigid_options.h for meanings and defaults).
 Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solver::LearnedMatchOptions* learned,
-                    float* recovery_learned_ratio) {
+                    float* recovery_learned_ratio, float* geodesic_ratio) {
   const size_t eq = setting.find('=');
   if (eq == std::string::npos)
     return InvalidArgumentError(fmt::format("--set {}: expected NAME=VALUE, e.g. --set reg_weight=4000", setting));
@@ -167,12 +167,14 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "recovery_min_fit") floats = &o->recovery_min_fit;
   else if (name == "recovery_source_weight") floats = &o->recovery_source_weight;
   else if (name == "recovery_margin") floats = &o->recovery_margin;
+  else if (name == "recovery_reg_weight") floats = &o->recovery_reg_weight;
   else if (name == "recovery_refresh_source") bools = &o->recovery_refresh_source;
   else if (name == "recovery_continue") bools = &o->recovery_continue;
   else if (name == "recovery_forward") ints = &o->recovery_schedule.forward;
   else if (name == "recovery_backward") ints = &o->recovery_schedule.backward;
   else if (name == "recovery_final") ints = &o->recovery_schedule.final;
   else if (name == "recovery_learned_ratio") floats = recovery_learned_ratio;
+  else if (name == "geodesic_ratio") floats = geodesic_ratio;
   else if (name == "learned_ratio") floats = &learned->ratio;
   else if (name == "learned_gate_m") floats = &learned->gate_m;
   else if (name == "learned_consistency_radius_m") floats = &learned->consistency_radius_m;
@@ -184,7 +186,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
-        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_refresh_source, recovery_continue, recovery_learned_ratio, recovery_forward, recovery_backward, "
+        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_refresh_source, recovery_continue, recovery_learned_ratio, recovery_forward, recovery_backward, geodesic_ratio, "
         "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
         "learned_consistency_rel, learned_consistency_support)", setting, name));
   try {
@@ -331,8 +333,12 @@ class AlignCommand final : public Command {
     // The retry's learned source matches at a looser ratio test than the default solve's (0.85):
     // more pairs, where the default ones left the limbs in the wrong basin (0 reuses the source).
     float recovery_learned_ratio = 0.95f;
+    // The node graph drops edges between surfaces that only pass near each other (path along the
+    // mesh > 2× the chord): with the Euclidean graph an arm node beside the torso, or a foot beside
+    // the other shin, holds the limb back at k+4…k+5 (docs/benchmarks.md, "#5 geodesic graph").
+    float geodesic_ratio = 2.0f;
     for (const std::string& setting : settings_)
-      HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options, &learned, &recovery_learned_ratio));
+      HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options, &learned, &recovery_learned_ratio, &geodesic_ratio));
     if (Status s = options.Validate(); !s.ok()) return s.WithContext("--schedule / --set");
     if (Status s = learned.Validate(); !s.ok()) return s.WithContext("--set");
     if (track_ && to_ <= frame_)
@@ -358,6 +364,7 @@ class AlignCommand final : public Command {
     const auto t_graph = std::chrono::steady_clock::now();
     solver::BuildGraphOptions graph_options = defaults.graph;
     graph_options.node_spacing_m = node_spacing_m_;
+    graph_options.max_geodesic_ratio = geodesic_ratio;
     Result<fusion::DeformationGraph> graph = solver::BuildDeformationGraph(*key, graph_options);
     if (!graph.ok()) return graph.status().WithContext(fmt::format("--frame {}: deformation graph", frame_));
     if (skinning_ == "heat") {

@@ -11,6 +11,7 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <numbers>
 #include <random>
 #include <set>
 #include <tuple>
@@ -219,6 +220,114 @@ TEST(BuildDeformationGraphTest, NodeGraphContainsEveryNodesEightNearest) {
   }
 }
 
+// Shortest paths along the mesh's edges from `source` to every vertex: plain Dijkstra, unbounded.
+std::vector<double> EdgePathLengths(const TriangleMesh& mesh, int source) {
+  std::vector<std::vector<std::pair<int, double>>> links(mesh.vertices.size());
+  for (const Eigen::Vector3i& t : mesh.triangles)
+    for (int c = 0; c < 3; ++c) {
+      const int a = t[c], b = t[(c + 1) % 3];
+      const double len = (mesh.vertices[a].cast<double>() - mesh.vertices[b].cast<double>()).norm();
+      links[a].push_back({b, len});
+      links[b].push_back({a, len});
+    }
+  std::vector<double> dist(mesh.vertices.size(), std::numeric_limits<double>::infinity());
+  std::set<std::pair<double, int>> queue{{0.0, source}};
+  dist[source] = 0;
+  while (!queue.empty()) {
+    const auto [d, v] = *queue.begin();
+    queue.erase(queue.begin());
+    for (const auto& [w, len] : links[v])
+      if (d + len < dist[w]) {
+        queue.erase({dist[w], w});
+        dist[w] = d + len;
+        queue.insert({dist[w], w});
+      }
+  }
+  return dist;
+}
+
+// A strip folded into a hairpin: two 30 cm legs 1.5 cm apart, joined by a half-cylinder at x = 0.3;
+// one surface, 10 cm wide (y), vertices every ~4 mm along it.
+TriangleMesh MakeHairpin() {
+  const double leg = 0.3, r = 0.0075, pi = std::numbers::pi, length = 2 * leg + pi * r;
+  const int rows = 160, cols = 26;
+  TriangleMesh m;
+  for (int i = 0; i < rows; ++i) {
+    const double s = length * i / (rows - 1);
+    double x, z;
+    if (s < leg) {
+      x = s, z = 0;
+    } else if (s < leg + pi * r) {
+      const double t = (s - leg) / r;
+      x = leg + r * std::sin(t), z = r - r * std::cos(t);
+    } else {
+      x = leg - (s - leg - pi * r), z = 2 * r;
+    }
+    for (int j = 0; j < cols; ++j) m.vertices.emplace_back(float(x), float(0.1 * j / (cols - 1)), float(z));
+  }
+  for (int i = 0; i + 1 < rows; ++i)
+    for (int j = 0; j + 1 < cols; ++j) {
+      const int a = i * cols + j, b = a + cols;
+      m.triangles.emplace_back(a, b, b + 1);
+      m.triangles.emplace_back(a, b + 1, a + 1);
+    }
+  return m;
+}
+
+std::set<std::pair<int, int>> Edges(const DeformationGraph& g) {
+  std::set<std::pair<int, int>> edges;
+  for (int i = 0; i < g.num_nodes(); ++i)
+    for (int e = g.edge_offsets[i]; e < g.edge_offsets[i + 1]; ++e) edges.insert({i, g.edge_targets[e]});
+  return edges;
+}
+
+// Two parallel tubes 1.5 cm apart (an arm beside the torso, as separate surfaces), and a strip
+// folded into a hairpin (one surface whose legs pass 1.5 cm apart): geodesic pruning keeps exactly
+// the Euclidean graph's edges whose path along the mesh (an independent unbounded Dijkstra) is at
+// most the ratio times the chord.
+TEST(BuildDeformationGraphTest, GeodesicPruningDropsEdgesBetweenSurfacesThatOnlyPassNear) {
+  const TriangleMesh torso = testing::MakeTube(0.05f, 0.0f, 0.4f, 41, 32);
+  const TriangleMesh arm = testing::MakeTube(0.02f, 0.0f, 0.4f, 41, 16, Eigen::Vector3f(0.085f, 0, 0));
+  const TriangleMesh apart = testing::Concatenate(torso, arm);
+  BuildGraphOptions euclidean, pruned;
+  pruned.max_geodesic_ratio = 2.0f;
+  ASSERT_OK_AND_ASSIGN(DeformationGraph all, BuildDeformationGraph(apart, euclidean));
+  ASSERT_OK_AND_ASSIGN(DeformationGraph g, BuildDeformationGraph(apart, pruned));
+  ExpectValidGraph(g, apart);
+  ASSERT_EQ(g.node_vertex, all.node_vertex);  // pruning changes the edges only
+  const int torso_vertices = static_cast<int>(torso.vertices.size());
+  auto on_torso = [&](const DeformationGraph& d, int node) { return d.node_vertex[node] < torso_vertices; };
+  int crossing = 0;
+  for (const auto& [i, j] : Edges(all)) crossing += on_torso(all, i) != on_torso(all, j);
+  EXPECT_GT(crossing, 0) << "the Euclidean graph should join the tubes, or the test shows nothing";
+  for (const auto& [i, j] : Edges(g)) EXPECT_EQ(on_torso(g, i), on_torso(g, j)) << "edge " << i << "-" << j;
+
+  // The tubes, and one surface folded back on itself (a hairpin): every Euclidean edge against the
+  // reference path lengths.
+  for (const TriangleMesh& mesh : {apart, MakeHairpin()}) {
+    ASSERT_OK_AND_ASSIGN(DeformationGraph a, BuildDeformationGraph(mesh, euclidean));
+    ASSERT_OK_AND_ASSIGN(DeformationGraph p, BuildDeformationGraph(mesh, pruned));
+    const std::set<std::pair<int, int>> kept = Edges(p);
+    int dropped = 0;
+    for (const auto& [i, j] : Edges(a)) {
+      const std::vector<double> dist = EdgePathLengths(mesh, a.node_vertex[i]);
+      const double chord = (a.node_positions[j] - a.node_positions[i]).cast<double>().norm();
+      const double path = dist[a.node_vertex[j]];
+      // Ties at the bound (float against double) are not asserted.
+      if (std::abs(path - 2.0 * chord) < 1e-5) continue;
+      const bool expect_kept = path <= 2.0 * chord;
+      // A node left with no edge gets its nearest node back (ExpectValidGraph).
+      const bool isolated = p.edge_offsets[i + 1] - p.edge_offsets[i] == 1 || p.edge_offsets[j + 1] - p.edge_offsets[j] == 1;
+      if (!expect_kept && isolated && kept.count({i, j})) continue;
+      EXPECT_EQ(kept.count({i, j}) == 1, expect_kept) << "edge " << i << "-" << j << ": path " << path << " m, chord "
+                                                      << chord << " m";
+      dropped += !expect_kept;
+    }
+    EXPECT_GT(dropped, 0);
+    for (const auto& e : kept) EXPECT_TRUE(Edges(a).count(e)) << "pruning added an edge";
+  }
+}
+
 TEST(BuildDeformationGraphTest, SkinningTakesTheNearestNodesWithinThreeSigma) {
   const TriangleMesh tube = testing::MakeTube(0.1f, 0.0f, 0.5f, 60, 80);
   ASSERT_OK_AND_ASSIGN(DeformationGraph g, BuildDeformationGraph(tube, {}));
@@ -288,6 +397,13 @@ TEST(BuildDeformationGraphTest, RejectsBadInput) {
     const Status s = BuildDeformationGraph(mesh, o).status();
     EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
     EXPECT_NE(s.message().find("node_spacing_m"), std::string::npos) << s.message();
+  }
+  for (float ratio : {0.5f, -1.0f, std::numeric_limits<float>::infinity()}) {
+    BuildGraphOptions o;
+    o.max_geodesic_ratio = ratio;
+    const Status s = BuildDeformationGraph(mesh, o).status();
+    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(s.message().find("max_geodesic_ratio"), std::string::npos) << s.message();
   }
   TriangleMesh bad_index = mesh;
   bad_index.triangles[0][1] = static_cast<int>(mesh.vertices.size());

@@ -100,6 +100,9 @@ Status MatchingOptions::Validate() const {
   if (!(recovery_reg_weight >= 0) || !std::isfinite(recovery_reg_weight))
     return InvalidArgumentError(fmt::format(
         "MatchingOptions.recovery_reg_weight = {}: must be finite and >= 0 (0: solve.reg_weight)", recovery_reg_weight));
+  if (!(recovery_corr_tau_m >= 0) || !std::isfinite(recovery_corr_tau_m))
+    return InvalidArgumentError(fmt::format(
+        "MatchingOptions.recovery_corr_tau_m = {}: must be finite and >= 0 (0: solve.corr_tau_m)", recovery_corr_tau_m));
   if (!(recovery_source_weight >= 0) || !std::isfinite(recovery_source_weight))
     return InvalidArgumentError(fmt::format("MatchingOptions.recovery_source_weight = {}: must be finite and >= 0",
                                             recovery_source_weight));
@@ -483,6 +486,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     std::string retry_failure;
     NonRigidOptions retry_solve = options.solve;
     if (options.recovery_reg_weight > 0) retry_solve.reg_weight = options.recovery_reg_weight;
+    if (options.recovery_corr_tau_m > 0) retry_solve.corr_tau_m = options.recovery_corr_tau_m;
     HOLOCAP_RETURN_IF_ERROR(run_passes(options.recovery_schedule, options.recovery_source_weight,
                                        options.recovery_refresh_source, recovery_source, retry_solve, &retry_warp,
                                        &retry, &retry_failure));

@@ -142,6 +142,10 @@ struct MatchingOptions {
   // The retry's as-rigid-as-possible weight (solve.reg_weight when 0): a large step fits better
   // with a softer graph (docs/benchmarks.md, "#5 recovery").
   float recovery_reg_weight = 0.0f;
+  // The retry's correspondence kernel width τ_c (solve.corr_tau_m when 0): a wider kernel lets
+  // the source pairs on a limb that swung far pull it the whole way (docs/benchmarks.md, "#5
+  // geodesic graph").
+  float recovery_corr_tau_m = 0.0f;
 
   // kInvalidArgument naming the field.
   Status Validate() const;

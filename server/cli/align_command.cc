@@ -168,6 +168,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "recovery_source_weight") floats = &o->recovery_source_weight;
   else if (name == "recovery_margin") floats = &o->recovery_margin;
   else if (name == "recovery_reg_weight") floats = &o->recovery_reg_weight;
+  else if (name == "recovery_corr_tau_m") floats = &o->recovery_corr_tau_m;
   else if (name == "recovery_refresh_source") bools = &o->recovery_refresh_source;
   else if (name == "recovery_continue") bools = &o->recovery_continue;
   else if (name == "recovery_forward") ints = &o->recovery_schedule.forward;
@@ -186,7 +187,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
-        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_refresh_source, recovery_continue, recovery_learned_ratio, recovery_forward, recovery_backward, geodesic_ratio, "
+        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_corr_tau_m, recovery_refresh_source, recovery_continue, recovery_learned_ratio, recovery_forward, recovery_backward, geodesic_ratio, "
         "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
         "learned_consistency_rel, learned_consistency_support)", setting, name));
   try {

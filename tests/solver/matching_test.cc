@@ -596,8 +596,8 @@ TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
 
   // recovery_source: the retry's pairs come from it, queried at the retry's start. With no source
   // for the default passes and the prediction source for the retry, the retry is exactly tracking
-  // with the prediction source under the recovery schedule, source weight and ARAP weight
-  // (recovery_reg_weight; its fit is that run's), and
+  // with the prediction source under the recovery schedule, source weight, ARAP weight
+  // (recovery_reg_weight) and correspondence kernel (recovery_corr_tau_m); its fit is that run's, and
   // the warp is that run's if it fitted better, the default passes' (the short run's) if not.
   ASSERT_OK_AND_ASSIGN(std::unique_ptr<CorrespondenceSource> prediction, MakeCorrespondenceSource("prediction"));
   MatchingOptions with_source = short_run;
@@ -606,11 +606,13 @@ TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
   with_source.recovery_schedule = {3, 0, 1};
   with_source.recovery_source_weight = 2.0f;
   with_source.recovery_reg_weight = 0.5f * short_run.solve.reg_weight;  // the retry's own ARAP weight
+  with_source.recovery_corr_tau_m = 0.25f * short_run.solve.corr_tau_m;  // and its own τ_c
   MatchingOptions direct = with_source;
   direct.recovery_min_fit = 0;
   direct.schedule = with_source.recovery_schedule;
   direct.source_weight = with_source.recovery_source_weight;
   direct.solve.reg_weight = with_source.recovery_reg_weight;
+  direct.solve.corr_tau_m = with_source.recovery_corr_tau_m;
   MatchingReport r_src, r_direct;
   WarpField w_src = WarpField::Identity(graph_.num_nodes()), w_direct = w_src;
   ASSERT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, nullptr, with_source, &w_src, &r_src,
@@ -641,6 +643,9 @@ TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
   EXPECT_FALSE(bad.Validate().ok());
   bad = {};
   bad.recovery_reg_weight = -1;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = {};
+  bad.recovery_corr_tau_m = std::numeric_limits<float>::infinity();
   EXPECT_FALSE(bad.Validate().ok());
 }
 

@@ -122,10 +122,11 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
   }
   if (root.Has("graph")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode g, root.Child("graph"));
-    HOLOCAP_RETURN_IF_ERROR(g.CheckKnownKeys({"node_spacing_m", "max_nodes", "heat_skinning"}));
+    HOLOCAP_RETURN_IF_ERROR(g.CheckKnownKeys({"node_spacing_m", "max_nodes", "heat_skinning", "geodesic_ratio"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.graph.node_spacing_m, g.GetOr<float>("node_spacing_m", o.graph.node_spacing_m));
     HOLOCAP_ASSIGN_OR_RETURN(o.graph.max_nodes, g.GetOr<int>("max_nodes", o.graph.max_nodes));
     HOLOCAP_ASSIGN_OR_RETURN(o.heat_skinning, g.GetOr<bool>("heat_skinning", o.heat_skinning));
+    HOLOCAP_ASSIGN_OR_RETURN(o.graph.max_geodesic_ratio, g.GetOr<float>("geodesic_ratio", o.graph.max_geodesic_ratio));
   }
   if (root.Has("tracking")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode t, root.Child("tracking"));

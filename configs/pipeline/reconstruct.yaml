@@ -15,6 +15,8 @@ graph:
   node_spacing_m: 0.04           # ED node cubes (§3, F4D ed_nodes_res)
   max_nodes: 4000                # above it the spacing doubles (F4D ED_NODES_NUM_MAX)
   heat_skinning: true            # §9 heat-diffusion skinning of the key mesh
+  geodesic_ratio: 0              # ≥ 1: drop node edges whose path along the key mesh exceeds this × the chord
+                                 #   (align uses 2; in reconstruct mixed: docs/benchmarks.md, "#5 geodesic graph")
 tracking:
   correspondences: learned       # none | prediction | learned (configs/models/corr.bin, issue #11)
   source_weight: 3               # the source's pairs weigh this × their confidence × the data weight

@@ -88,6 +88,7 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   EXPECT_EQ(parsed.matching.recovery_schedule.backward, defaults.matching.recovery_schedule.backward);
   EXPECT_EQ(parsed.matching.recovery_schedule.final, defaults.matching.recovery_schedule.final);
   EXPECT_EQ(parsed.matching.solve.pcg_iterations, defaults.matching.solve.pcg_iterations);
+  EXPECT_EQ(parsed.graph.max_geodesic_ratio, defaults.graph.max_geodesic_ratio);
 
   ASSERT_OK(config.ApplyOverride("tracking.source_weight=5"));
   ASSERT_OK(config.ApplyOverride("tracking.learned.ratio=0.8"));
@@ -116,6 +117,10 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   EXPECT_EQ(parsed.matching.recovery_min_fit, 0.95f);
   EXPECT_EQ(parsed.matching.recovery_schedule.forward, 10);
   expect_refused("tracking.recovery.min_fit=2", "recovery_min_fit", "tracking.recovery.min_fit=0");
+  ASSERT_OK(config.ApplyOverride("graph.geodesic_ratio=2"));
+  ASSERT_OK_AND_ASSIGN(parsed, server::ParseReconstructOptions(config.root()));
+  EXPECT_EQ(parsed.graph.max_geodesic_ratio, 2.0f);
+  expect_refused("graph.geodesic_ratio=0.5", "max_geodesic_ratio", "graph.geodesic_ratio=0");
   expect_refused("tracking.learned.radius=0.1", "radius", "");
 }
 

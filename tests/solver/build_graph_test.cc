@@ -391,20 +391,20 @@ TEST(BuildDeformationGraphTest, RejectsBadInput) {
   EXPECT_EQ(nan.code(), StatusCode::kInvalidArgument);
   EXPECT_NE(nan.message().find("vertex 3"), std::string::npos) << nan.message();
   mesh = testing::MakeUvSphere(0.1f, 10, 20);
-  for (float spacing : {0.0f, -0.04f, std::numeric_limits<float>::quiet_NaN()}) {
-    BuildGraphOptions o;
-    o.node_spacing_m = spacing;
-    const Status s = BuildDeformationGraph(mesh, o).status();
-    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
-    EXPECT_NE(s.message().find("node_spacing_m"), std::string::npos) << s.message();
-  }
-  for (float ratio : {0.5f, -1.0f, std::numeric_limits<float>::infinity()}) {
-    BuildGraphOptions o;
-    o.max_geodesic_ratio = ratio;
-    const Status s = BuildDeformationGraph(mesh, o).status();
-    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
-    EXPECT_NE(s.message().find("max_geodesic_ratio"), std::string::npos) << s.message();
-  }
+  // Each bad value of `field` is refused, and the message names the field.
+  auto expect_refused = [&](float BuildGraphOptions::*field, const char* name, std::initializer_list<float> values) {
+    for (float value : values) {
+      BuildGraphOptions o;
+      o.*field = value;
+      const Status s = BuildDeformationGraph(mesh, o).status();
+      EXPECT_EQ(s.code(), StatusCode::kInvalidArgument) << name << " = " << value;
+      EXPECT_NE(s.message().find(name), std::string::npos) << s.message();
+    }
+  };
+  expect_refused(&BuildGraphOptions::node_spacing_m, "node_spacing_m",
+                 {0.0f, -0.04f, std::numeric_limits<float>::quiet_NaN()});
+  expect_refused(&BuildGraphOptions::max_geodesic_ratio, "max_geodesic_ratio",
+                 {0.5f, -1.0f, std::numeric_limits<float>::infinity()});
   TriangleMesh bad_index = mesh;
   bad_index.triangles[0][1] = static_cast<int>(mesh.vertices.size());
   EXPECT_EQ(BuildDeformationGraph(bad_index, {}).status().code(), StatusCode::kInvalidArgument);

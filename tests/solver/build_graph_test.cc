@@ -308,9 +308,9 @@ TEST(BuildDeformationGraphTest, GeodesicPruningDropsEdgesBetweenSurfacesThatOnly
   for (const TriangleMesh& mesh : {apart, MakeHairpin()}) {
     ASSERT_OK_AND_ASSIGN(DeformationGraph a, BuildDeformationGraph(mesh, euclidean));
     ASSERT_OK_AND_ASSIGN(DeformationGraph p, BuildDeformationGraph(mesh, pruned));
-    const std::set<std::pair<int, int>> kept = Edges(p);
+    const std::set<std::pair<int, int>> kept = Edges(p), before = Edges(a);
     int dropped = 0;
-    for (const auto& [i, j] : Edges(a)) {
+    for (const auto& [i, j] : before) {
       const std::vector<double> dist = EdgePathLengths(mesh, a.node_vertex[i]);
       const double chord = (a.node_positions[j] - a.node_positions[i]).cast<double>().norm();
       const double path = dist[a.node_vertex[j]];
@@ -325,7 +325,7 @@ TEST(BuildDeformationGraphTest, GeodesicPruningDropsEdgesBetweenSurfacesThatOnly
       dropped += !expect_kept;
     }
     EXPECT_GT(dropped, 0);
-    for (const auto& e : kept) EXPECT_TRUE(Edges(a).count(e)) << "pruning added an edge";
+    for (const auto& e : kept) EXPECT_TRUE(before.count(e)) << "pruning added an edge";
   }
 }
 

@@ -143,6 +143,12 @@ void PruneByGeodesic(const TriangleMesh& mesh, const fusion::DeformationGraph& g
       links[a].emplace_back(b, len);
       links[b].emplace_back(a, len);
     }
+  // An interior edge comes from both of its triangles: keep it once.
+  for (auto& row : links) {
+    std::sort(row.begin(), row.end());
+    row.erase(std::unique(row.begin(), row.end(), [](const auto& x, const auto& y) { return x.first == y.first; }),
+              row.end());
+  }
   const int n = graph.num_nodes();
   std::vector<float> dist(nv, std::numeric_limits<float>::infinity());
   std::vector<int32_t> touched;

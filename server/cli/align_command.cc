@@ -138,7 +138,7 @@ json SolveJson(const solver::SolveReport& r) {
 // --set NAME=VALUE: one MatchingOptions / NonRigidOptions field (see solver/non_rigid_matching.h and
 // solver/non_rigid_options.h for meanings and defaults).
 Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solver::LearnedMatchOptions* learned,
-                    float* recovery_learned_ratio, float* geodesic_ratio) {
+                    solver::BuildGraphOptions* graph, float* recovery_learned_ratio) {
   const size_t eq = setting.find('=');
   if (eq == std::string::npos)
     return InvalidArgumentError(fmt::format("--set {}: expected NAME=VALUE, e.g. --set reg_weight=4000", setting));
@@ -175,7 +175,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "recovery_backward") ints = &o->recovery_schedule.backward;
   else if (name == "recovery_final") ints = &o->recovery_schedule.final;
   else if (name == "recovery_learned_ratio") floats = recovery_learned_ratio;
-  else if (name == "geodesic_ratio") floats = geodesic_ratio;
+  else if (name == "geodesic_ratio") floats = &graph->max_geodesic_ratio;
   else if (name == "learned_ratio") floats = &learned->ratio;
   else if (name == "learned_gate_m") floats = &learned->gate_m;
   else if (name == "learned_consistency_radius_m") floats = &learned->consistency_radius_m;
@@ -334,14 +334,17 @@ class AlignCommand final : public Command {
     // The retry's learned source matches at a looser ratio test than the default solve's (0.85):
     // more pairs, where the default ones left the limbs in the wrong basin (0 reuses the source).
     float recovery_learned_ratio = 0.95f;
+    solver::BuildGraphOptions graph_options = defaults.graph;
+    graph_options.node_spacing_m = node_spacing_m_;
     // The node graph drops edges between surfaces that only pass near each other (path along the
     // mesh > 2× the chord): with the Euclidean graph an arm node beside the torso, or a foot beside
     // the other shin, holds the limb back at k+4…k+5 (docs/benchmarks.md, "#5 geodesic graph").
-    float geodesic_ratio = 2.0f;
+    graph_options.max_geodesic_ratio = 2.0f;
     for (const std::string& setting : settings_)
-      HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options, &learned, &recovery_learned_ratio, &geodesic_ratio));
+      HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options, &learned, &graph_options, &recovery_learned_ratio));
     if (Status s = options.Validate(); !s.ok()) return s.WithContext("--schedule / --set");
     if (Status s = learned.Validate(); !s.ok()) return s.WithContext("--set");
+    if (Status s = graph_options.Validate(); !s.ok()) return s.WithContext("--node-spacing / --set");
     if (track_ && to_ <= frame_)
       return InvalidArgumentError(fmt::format("--track: --to ({}) must come after --frame ({})", to_, frame_));
     std::unique_ptr<solver::CorrespondenceSource> source;
@@ -363,9 +366,6 @@ class AlignCommand final : public Command {
 
     // Graph and skinning of the key mesh.
     const auto t_graph = std::chrono::steady_clock::now();
-    solver::BuildGraphOptions graph_options = defaults.graph;
-    graph_options.node_spacing_m = node_spacing_m_;
-    graph_options.max_geodesic_ratio = geodesic_ratio;
     Result<fusion::DeformationGraph> graph = solver::BuildDeformationGraph(*key, graph_options);
     if (!graph.ok()) return graph.status().WithContext(fmt::format("--frame {}: deformation graph", frame_));
     if (skinning_ == "heat") {

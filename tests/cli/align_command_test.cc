@@ -154,6 +154,10 @@ TEST_F(AlignCommandTest, BadArgumentsAreUsageOrRuntimeErrors) {
   const CommandRun bad_set = RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --set learned_ratio=2");
   EXPECT_EQ(bad_set.exit_code, 1);
   EXPECT_THAT(bad_set.err, HasSubstr("ratio"));
+  // A bad graph setting is refused as a --set error (before the graph is built), naming its option.
+  const CommandRun bad_graph = RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --set geodesic_ratio=0.5");
+  EXPECT_EQ(bad_graph.exit_code, 1);
+  EXPECT_THAT(bad_graph.err, HasSubstr("--set: BuildGraphOptions.max_geodesic_ratio = 0.5"));
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0").exit_code, 2);  // --to missing
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --backend gpu").exit_code, 2);
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --node-spacing 0").exit_code, 2);

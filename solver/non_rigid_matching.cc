@@ -92,6 +92,8 @@ Status MatchingOptions::Validate() const {
     return InvalidArgumentError("MatchingOptions.backward_distance_gate_m must be a positive length in metres");
   if (!FiniteLength(fit_gate_m))
     return InvalidArgumentError("MatchingOptions.fit_gate_m must be a positive length in metres");
+  if (!FiniteLength(fit_distance_gate_m))
+    return InvalidArgumentError("MatchingOptions.fit_distance_gate_m must be a positive length in metres");
   if (!(recovery_min_fit >= 0 && recovery_min_fit <= 1))
     return InvalidArgumentError(fmt::format("MatchingOptions.recovery_min_fit = {}: a fraction in [0, 1] (0 disables)",
                                             recovery_min_fit));
@@ -260,7 +262,7 @@ double DataFit(const NonRigidProblem& problem, const fusion::WarpField& warp, co
   std::vector<Eigen::Vector3f> warped, warped_n;
   WarpKeySurface(problem, warp, &warped, &warped_n);
   const std::vector<int32_t> vertex =
-      NearestFacingVertex(warped, warped_n, data, options.backward_distance_gate_m, options.backward_normal_gate);
+      NearestFacingVertex(warped, warped_n, data, options.fit_distance_gate_m, options.backward_normal_gate);
   int explained = 0;
   for (int i = 0; i < data.size(); ++i) {
     const int32_t v = vertex[i];

@@ -125,6 +125,9 @@ struct MatchingOptions {
 
   // --- Fit of the result (MatchingReport::data_fit) ---
   float fit_gate_m = 0.01f;  // a data point is explained within this of a warped key vertex's plane
+  // … when that vertex, its nearest, lies within this distance (the association's reach,
+  // backward_distance_gate_m, may be wider: the fit does not change with it).
+  float fit_distance_gate_m = 0.05f;
 
   // --- Recovery from a poor fit (step 6: large motion) ---
   // When the result explains less than recovery_min_fit of the data (MatchingReport::data_fit), the
@@ -205,7 +208,7 @@ BackwardMatches MatchBackward(const NonRigidProblem& problem, const fusion::Warp
 // The reversed pairs: for each key vertex claimed by ≥ 1 data point, target = the mean of its points,
 // or with `plane` (MatchingOptions::backward_point_to_plane) the foot at `warp`.
 // MatchingReport::data_fit of `warp`: the share of data points whose closest warped key vertex
-// lies within backward_distance_gate_m, faces the same way (backward_normal_gate) and has the point
+// lies within fit_distance_gate_m, faces the same way (backward_normal_gate) and has the point
 // within fit_gate_m of its tangent plane (so the share does not depend on the vertex spacing);
 // 0 for an empty cloud.
 double DataFit(const NonRigidProblem& problem, const fusion::WarpField& warp, const DataCloud& data,

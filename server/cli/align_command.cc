@@ -164,6 +164,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "refresh_source") bools = &o->refresh_source;
   else if (name == "source_weight") floats = &o->source_weight;
   else if (name == "fit_gate_m") floats = &o->fit_gate_m;
+  else if (name == "fit_distance_gate_m") floats = &o->fit_distance_gate_m;
   else if (name == "recovery_min_fit") floats = &o->recovery_min_fit;
   else if (name == "recovery_source_weight") floats = &o->recovery_source_weight;
   else if (name == "recovery_margin") floats = &o->recovery_margin;
@@ -187,7 +188,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
-        "fit_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_corr_tau_m, recovery_refresh_source, recovery_continue, recovery_learned_ratio, recovery_forward, recovery_backward, geodesic_ratio, "
+        "fit_gate_m, fit_distance_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_corr_tau_m, recovery_refresh_source, recovery_continue, recovery_learned_ratio, recovery_forward, recovery_backward, geodesic_ratio, "
         "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
         "learned_consistency_rel, learned_consistency_support)", setting, name));
   try {
@@ -317,16 +318,22 @@ class AlignCommand final : public Command {
     // Recovery (step 6 of TrackNonRigid) is on here, unlike in reconstruct: align solves one pair
     // from the identity, where motion of several frames leaves limbs in a local minimum that a
     // retry gets out of: from the default passes' warp, 10 forward iterations with a second
-    // learned source (ratio 0.95, below) re-queried at each and its pairs at weight 10. On the full-rig CesiumMan walk (dense key) a
+    // learned source (ratio 0.95, below) re-queried at each and its pairs at weight 10, then 16
+    // backward iterations (see the backward reach below). On the full-rig CesiumMan walk (dense key) a
     // good fit is 0.977–0.982 and every fit below 0.975 was improved by the retry
     // (docs/benchmarks.md, "#5 recovery"). reconstruct's fit sits lower (a reconstructed key at
     // solver stride 6: 0.96 on the fast take), so one absolute threshold does not serve both.
     options.recovery_min_fit = 0.975f;
-    options.recovery_schedule = {10, 2, 2};
+    options.recovery_schedule = {10, 16, 2};
     options.recovery_source_weight = 10.0f;
     options.recovery_refresh_source = true;
     options.recovery_continue = true;
     options.recovery_margin = defaults.matching.recovery_margin;
+    // The backward pass reaches 20 cm instead of 5 (data_fit keeps 5 cm): a limb that swung far
+    // is left 5–20 cm off its data, where no key vertex was close enough for its data points to
+    // claim; with the wider reach that data pulls the limb in, over the retry's 16 backward
+    // iterations (docs/benchmarks.md, "#5 backward reach").
+    options.backward_distance_gate_m = 0.20f;
     solver::LearnedMatchOptions learned = defaults.learned;
     options.solve.backend =
         backend_ == "host" ? solver::NonRigidBackend::kHostCholmod : solver::NonRigidBackend::kDevicePcg;

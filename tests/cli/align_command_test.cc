@@ -60,7 +60,7 @@ TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
     EXPECT_TRUE(j["converged"].is_boolean());
     const int iterations = j["iterations"].get<int>();
     EXPECT_GT(iterations, 0);
-    // The default schedule, plus align's recovery retry (10 + 2 + 2) when the fit is below 0.975:
+    // The default schedule, plus align's recovery retry (10 + 16 + 2) when the fit is below 0.975:
     // on this sparse GT key (3 273 vertices) the fit reads ~0.92, the retry runs and is kept only
     // if it fits better.
     const json& recovery = j["recovery"];
@@ -68,7 +68,7 @@ TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
     EXPECT_GT(fit, 0.5);
     EXPECT_LE(fit, 1.0);
     EXPECT_EQ(recovery["tried"].get<bool>(), !host && fit < 0.975);
-    EXPECT_LE(iterations, 3 + 2 + 2 + (recovery["tried"].get<bool>() ? 10 + 2 + 2 : 0));
+    EXPECT_LE(iterations, 3 + 2 + 2 + (recovery["tried"].get<bool>() ? 10 + 16 + 2 : 0));
     if (recovery["kept"].get<bool>()) {
       EXPECT_GT(recovery["fit"].get<double>(), fit);
     }

@@ -475,6 +475,10 @@ TEST_F(MatchingTest, DataFitCountsTheDataOnTheWarpedSurface) {
   UseBentCylinder();
   Render(gt_, 6);
   MatchingOptions options;
+  // The fit has its own distance gate: a wider backward association (as holocap align's) must not
+  // change what counts as explained.
+  options.backward_distance_gate_m = 0.20f;
+  ASSERT_LT(options.fit_distance_gate_m, options.backward_distance_gate_m);
   const NonRigidProblem problem = Problem(options);
   const DataCloud data = ExtractDataCloud(problem.views, options.data_stride_px);
   ASSERT_GT(data.size(), 1000);
@@ -487,7 +491,7 @@ TEST_F(MatchingTest, DataFitCountsTheDataOnTheWarpedSurface) {
     for (int i = 0; i < data.size(); ++i) {
       float best_d = std::numeric_limits<float>::max();
       for (size_t v = 0; v < p.size(); ++v) best_d = std::min(best_d, (data.points[i] - p[v]).norm());
-      if (best_d > options.backward_distance_gate_m) continue;
+      if (best_d > options.fit_distance_gate_m) continue;
       int tied = 0, pass = 0;
       for (size_t v = 0; v < p.size(); ++v) {
         if ((data.points[i] - p[v]).norm() > best_d * (1 + 1e-5f)) continue;
@@ -512,6 +516,20 @@ TEST_F(MatchingTest, DataFitCountsTheDataOnTheWarpedSurface) {
   }
   EXPECT_GT(at_bend, 0.98);  // measured 0.992
   EXPECT_LT(at_identity, 0.9);  // measured 0.844
+
+  // The bent key slid 8 cm along its axis: the data past its end is 5–8 cm from the rim vertices,
+  // beside their tangent planes. The backward association reaches it at the wider gate; the fit
+  // is the same at either gate (0.621 would be counted at 20 cm instead of 0.609).
+  WarpField slid = bend;
+  for (Eigen::Vector3f& t : slid.node_translations) t.y() += 0.08f;
+  MatchingOptions narrow = options;
+  narrow.backward_distance_gate_m = narrow.fit_distance_gate_m;
+  const int wide_matched = MatchBackward(problem, slid, data, options).matched;
+  const int narrow_matched = MatchBackward(problem, slid, data, narrow).matched;
+  std::printf("  slid 8 cm: backward matches %d (20 cm) / %d (5 cm), fit %.4f\n", wide_matched, narrow_matched,
+              DataFit(problem, slid, data, options));
+  EXPECT_GT(wide_matched, narrow_matched + data.size() / 20);
+  EXPECT_EQ(DataFit(problem, slid, data, options), DataFit(problem, slid, data, narrow));
 }
 
 // Step 6: a retry that fits better replaces the default run's warp, and it is then exactly what
@@ -640,6 +658,9 @@ TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
   EXPECT_FALSE(bad.Validate().ok());
   bad = {};
   bad.fit_gate_m = 0;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = {};
+  bad.fit_distance_gate_m = -0.05f;
   EXPECT_FALSE(bad.Validate().ok());
   bad = {};
   bad.recovery_reg_weight = -1;

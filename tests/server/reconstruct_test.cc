@@ -89,6 +89,7 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   EXPECT_EQ(parsed.matching.recovery_schedule.final, defaults.matching.recovery_schedule.final);
   EXPECT_EQ(parsed.matching.solve.pcg_iterations, defaults.matching.solve.pcg_iterations);
   EXPECT_EQ(parsed.graph.max_geodesic_ratio, defaults.graph.max_geodesic_ratio);
+  EXPECT_EQ(parsed.matching.backward_distance_gate_m, defaults.matching.backward_distance_gate_m);
 
   ASSERT_OK(config.ApplyOverride("tracking.source_weight=5"));
   ASSERT_OK(config.ApplyOverride("tracking.learned.ratio=0.8"));
@@ -109,6 +110,9 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   };
   expect_refused("tracking.learned.ratio=1.5", "ratio", "tracking.learned.ratio=0.8");
   expect_refused("tracking.source_weight=-1", "source_weight", "tracking.source_weight=1");
+  expect_refused("tracking.backward_gate_m=0", "backward_distance_gate_m", "tracking.backward_gate_m=0.2");
+  ASSERT_OK_AND_ASSIGN(parsed, server::ParseReconstructOptions(config.root()));
+  EXPECT_EQ(parsed.matching.backward_distance_gate_m, 0.2f);
   expect_refused("tracking.learned.consistency_radius_m=-0.1", "consistency_radius_m",
                  "tracking.learned.consistency_radius_m=0");
   ASSERT_OK(config.ApplyOverride("tracking.recovery.min_fit=0.95"));

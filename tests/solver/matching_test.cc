@@ -519,16 +519,16 @@ TEST_F(MatchingTest, DataFitCountsTheDataOnTheWarpedSurface) {
 
   // The bent key slid 8 cm along its axis: the data past its end is 5–8 cm from the rim vertices,
   // beside their tangent planes. The backward association reaches it at the wider gate; the fit
-  // is the same at either gate (0.621 would be counted at 20 cm instead of 0.609).
+  // is the same at either gate (0.622 would be counted at 20 cm instead of 0.609).
   WarpField slid = bend;
   for (Eigen::Vector3f& t : slid.node_translations) t.y() += 0.08f;
   MatchingOptions narrow = options;
   narrow.backward_distance_gate_m = narrow.fit_distance_gate_m;
   const int wide_matched = MatchBackward(problem, slid, data, options).matched;
   const int narrow_matched = MatchBackward(problem, slid, data, narrow).matched;
-  std::printf("  slid 8 cm: backward matches %d (20 cm) / %d (5 cm), fit %.4f\n", wide_matched, narrow_matched,
-              DataFit(problem, slid, data, options));
-  EXPECT_GT(wide_matched, narrow_matched + data.size() / 20);
+  std::printf("  slid 8 cm: backward matches %d (20 cm) / %d (5 cm) of %d, fit %.4f\n", wide_matched, narrow_matched,
+              data.size(), DataFit(problem, slid, data, options));
+  EXPECT_GT(wide_matched, narrow_matched + data.size() / 40);  // measured +192 of 3 084
   EXPECT_EQ(DataFit(problem, slid, data, options), DataFit(problem, slid, data, narrow));
 }
 

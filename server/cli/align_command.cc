@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <stdexcept>
 #include <unordered_map>
@@ -138,7 +139,7 @@ json SolveJson(const solver::SolveReport& r) {
 // --set NAME=VALUE: one MatchingOptions / NonRigidOptions field (see solver/non_rigid_matching.h and
 // solver/non_rigid_options.h for meanings and defaults).
 Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solver::LearnedMatchOptions* learned,
-                    solver::BuildGraphOptions* graph, float* recovery_learned_ratio) {
+                    solver::BuildGraphOptions* graph, float* recovery_learned_ratio, float* wide_reach_m) {
   const size_t eq = setting.find('=');
   if (eq == std::string::npos)
     return InvalidArgumentError(fmt::format("--set {}: expected NAME=VALUE, e.g. --set reg_weight=4000", setting));
@@ -176,6 +177,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "recovery_backward") ints = &o->recovery_schedule.backward;
   else if (name == "recovery_final") ints = &o->recovery_schedule.final;
   else if (name == "recovery_learned_ratio") floats = recovery_learned_ratio;
+  else if (name == "wide_reach_m") floats = wide_reach_m;
   else if (name == "geodesic_ratio") floats = &graph->max_geodesic_ratio;
   else if (name == "learned_ratio") floats = &learned->ratio;
   else if (name == "learned_gate_m") floats = &learned->gate_m;
@@ -188,7 +190,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
-        "fit_gate_m, fit_distance_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_corr_tau_m, recovery_refresh_source, recovery_continue, recovery_learned_ratio, recovery_forward, recovery_backward, geodesic_ratio, "
+        "fit_gate_m, fit_distance_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_corr_tau_m, recovery_refresh_source, recovery_continue, recovery_learned_ratio, wide_reach_m, recovery_forward, recovery_backward, geodesic_ratio, "
         "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
         "learned_consistency_rel, learned_consistency_support)", setting, name));
   try {
@@ -329,11 +331,13 @@ class AlignCommand final : public Command {
     options.recovery_refresh_source = true;
     options.recovery_continue = true;
     options.recovery_margin = defaults.matching.recovery_margin;
-    // The backward pass reaches 20 cm instead of 5 (data_fit keeps 5 cm): a limb that swung far
-    // is left 5–20 cm off its data, where no key vertex was close enough for its data points to
-    // claim; with the wider reach that data pulls the limb in, over the retry's 16 backward
-    // iterations (docs/benchmarks.md, "#5 backward reach").
-    options.backward_distance_gate_m = 0.20f;
+    // A second hypothesis when the fit stays below recovery_min_fit: the whole track again from
+    // the same start with the backward association reaching wide_reach_m instead of 5 cm
+    // (data_fit keeps 5 cm, so the two fits compare), and the warp that fits better is kept. A limb
+    // that swung far is left 5–20 cm off its data, where no key vertex is close enough for that
+    // data to claim; with the wider reach it pulls the limb in. Which of the two is right varies
+    // by step (docs/benchmarks.md, "#5 backward reach"), and the fit picks it.
+    float wide_reach_m = 0.20f;
     solver::LearnedMatchOptions learned = defaults.learned;
     options.solve.backend =
         backend_ == "host" ? solver::NonRigidBackend::kHostCholmod : solver::NonRigidBackend::kDevicePcg;
@@ -348,8 +352,14 @@ class AlignCommand final : public Command {
     // the other shin, holds the limb back at k+4…k+5 (docs/benchmarks.md, "#5 geodesic graph").
     graph_options.max_geodesic_ratio = 2.0f;
     for (const std::string& setting : settings_)
-      HOLOCAP_RETURN_IF_ERROR(ApplySetting(setting, &options, &learned, &graph_options, &recovery_learned_ratio));
+      HOLOCAP_RETURN_IF_ERROR(
+          ApplySetting(setting, &options, &learned, &graph_options, &recovery_learned_ratio, &wide_reach_m));
     if (Status s = options.Validate(); !s.ok()) return s.WithContext("--schedule / --set");
+    if (!(wide_reach_m >= 0) || !std::isfinite(wide_reach_m))
+      return InvalidArgumentError(
+          fmt::format("--set wide_reach_m={}: must be a finite length in metres, or 0 to turn the second "
+                      "hypothesis off",
+                      wide_reach_m));
     if (Status s = learned.Validate(); !s.ok()) return s.WithContext("--set");
     if (Status s = graph_options.Validate(); !s.ok()) return s.WithContext("--node-spacing / --set");
     if (track_ && to_ <= frame_)
@@ -391,6 +401,10 @@ class AlignCommand final : public Command {
     solver::MatchingReport report;
     fusion::DeviceViews views;
     double views_ms = 0, tracked_ms = 0;
+    struct {
+      bool tried = false, kept = false;
+      double first_fit = -1, fit = -1, ms = 0;  // fit(): the 5 cm run's, the wide run's; ms: the run not kept
+    } reach;
     int tracked_iterations = 0;
     for (int64_t f = track_ ? frame_ + 1 : to_; f <= to_; ++f) {
       Result<capture::FrameSet> set = reader->ReadFrameSet(f);
@@ -411,11 +425,32 @@ class AlignCommand final : public Command {
           gt_source->SetTarget(&frame_gt);
         }
       }
+      const fusion::WarpField start = warp;
       HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(*registry, key->vertices, key->normals, *graph, views,
                                                     source.get(), options, &warp, &report, nullptr,
                                                     recovery_source.get()));
       tracked_ms += report.ms;
       tracked_iterations += report.iterations;
+      reach = {};
+      if (wide_reach_m > 0 && options.recovery_min_fit > 0 && report.failure.empty() &&
+          report.fit() < options.recovery_min_fit) {
+        solver::MatchingOptions wide = options;
+        wide.backward_distance_gate_m = wide_reach_m;
+        fusion::WarpField wide_warp = start;
+        solver::MatchingReport wide_report;
+        HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(*registry, key->vertices, key->normals, *graph, views,
+                                                      source.get(), wide, &wide_warp, &wide_report, nullptr,
+                                                      recovery_source.get()));
+        tracked_ms += wide_report.ms;
+        tracked_iterations += wide_report.iterations;
+        reach = {.tried = true, .first_fit = report.fit(), .fit = wide_report.fit(), .ms = wide_report.ms};
+        if (wide_report.failure.empty() && wide_report.fit() > report.fit()) {
+          reach.kept = true;
+          reach.ms = report.ms;  // the other run's
+          warp = wide_warp;
+          report = std::move(wide_report);
+        }
+      }
       spdlog::debug("align: frame {}: {} iterations, {:.0f} ms{}", f, report.iterations, report.ms,
                     report.failure.empty() ? "" : ", failed: " + report.failure);
       if (!report.failure.empty()) break;
@@ -449,6 +484,8 @@ class AlignCommand final : public Command {
                 {"data_fit", report.data_fit},
                 {"recovery", {{"tried", report.recovery_tried}, {"kept", report.recovered},
                               {"fit", report.recovery_fit}, {"ms", report.recovery_ms}}},
+                {"reach", {{"tried", reach.tried}, {"kept", reach.kept}, {"gate_m", wide_reach_m},
+                           {"first_fit", reach.first_fit}, {"fit", reach.fit}, {"other_ms", reach.ms}}},
                 {"ms", report.ms},
                 {"failure", report.failure},
                 {"after", ErrorsJson(after)},
@@ -485,6 +522,9 @@ class AlignCommand final : public Command {
                     report.recovery_ms);
       else
         std::printf("align: data fit %.4f\n", report.data_fit);
+      if (reach.tried)
+        std::printf("align: fit %.4f < %.3f: with a %.0f cm backward reach %.4f, %s\n", reach.first_fit,
+                    options.recovery_min_fit, 100 * wide_reach_m, reach.fit, reach.kept ? "kept" : "not kept");
     }
     std::fflush(stdout);
     if (!report.failure.empty()) return UnavailableError(fmt::format("alignment failed: {}", report.failure));

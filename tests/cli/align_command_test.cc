@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <memory>
 #include <string>
@@ -72,12 +73,31 @@ TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
     if (recovery["kept"].get<bool>()) {
       EXPECT_GT(recovery["fit"].get<double>(), fit);
     }
+    // The second hypothesis (the backward association at 20 cm, the whole track again from the
+    // same start) runs exactly when the first one's fit stays below 0.975, and its warp is kept
+    // exactly when it fits better; the reported passes and fit are then its own.
+    const json& reach = j["reach"];
+    EXPECT_EQ(reach["gate_m"].get<double>(), 0.2f);
+    const double first_fit = reach["first_fit"].get<double>(), wide_fit = reach["fit"].get<double>();
+    const double kept_fit = recovery["kept"].get<bool>() ? recovery["fit"].get<double>() : fit;
+    if (reach["tried"].get<bool>()) {
+      EXPECT_FALSE(host);
+      EXPECT_LT(first_fit, 0.975);
+      EXPECT_EQ(reach["kept"].get<bool>(), wide_fit > first_fit);
+      EXPECT_DOUBLE_EQ(kept_fit, std::max(first_fit, wide_fit));
+      EXPECT_GT(reach["other_ms"].get<double>(), 0.0);
+    } else {
+      EXPECT_FALSE(reach["kept"].get<bool>());
+      EXPECT_TRUE(host || kept_fit >= 0.975) << kept_fit;
+    }
     EXPECT_GT(j["ms"].get<double>(), 0.0);
     EXPECT_EQ(j["failure"], "");
     const double mean = j["mean_mm"].get<double>(), p95 = j["p95_mm"].get<double>();
-    std::printf("  %s: before mean %.2f p95 %.2f mm; after mean %.2f p95 %.2f mm; %d iterations, %.0f ms\n", backend,
-                j["before"]["mean_mm"].get<double>(), j["before"]["p95_mm"].get<double>(), mean, p95, iterations,
-                j["ms"].get<double>());
+    std::printf("  %s: before mean %.2f p95 %.2f mm; after mean %.2f p95 %.2f mm; %d iterations, %.0f ms; fit %.4f, "
+                "20 cm reach %s (%.4f → %.4f, %s)\n",
+                backend, j["before"]["mean_mm"].get<double>(), j["before"]["p95_mm"].get<double>(), mean, p95,
+                iterations, j["ms"].get<double>(), kept_fit, reach["tried"].get<bool>() ? "tried" : "not tried",
+                first_fit, wide_fit, reach["kept"].get<bool>() ? "kept" : "not kept");
     EXPECT_LT(mean, 2.0) << "issue #5 target";
     EXPECT_LT(p95, 5.0) << "issue #5 target";
     EXPECT_LT(mean, j["before"]["mean_mm"].get<double>());
@@ -158,6 +178,9 @@ TEST_F(AlignCommandTest, BadArgumentsAreUsageOrRuntimeErrors) {
   const CommandRun bad_graph = RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --set geodesic_ratio=0.5");
   EXPECT_EQ(bad_graph.exit_code, 1);
   EXPECT_THAT(bad_graph.err, HasSubstr("--set: BuildGraphOptions.max_geodesic_ratio = 0.5"));
+  const CommandRun bad_reach = RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --set wide_reach_m=-0.2");
+  EXPECT_EQ(bad_reach.exit_code, 1);
+  EXPECT_THAT(bad_reach.err, HasSubstr("--set wide_reach_m=-0.2"));
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0").exit_code, 2);  // --to missing
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --backend gpu").exit_code, 2);
   EXPECT_EQ(RunHolocap("align --sequence " + sequence_ + " --frame 0 --to 1 --node-spacing 0").exit_code, 2);

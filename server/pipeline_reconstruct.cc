@@ -132,7 +132,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode t, root.Child("tracking"));
     HOLOCAP_RETURN_IF_ERROR(t.CheckKnownKeys({"correspondences", "forward", "backward", "final", "solver_vertex_stride",
                                               "data_stride_px", "reg_weight", "data_weight", "source_weight", "refresh_source",
-                                              "learned", "recovery", "rigid_iterations", "pcg_iterations", "backward_gate_m"}));
+                                              "learned", "recovery", "rigid_iterations", "pcg_iterations", "backward_distance_gate_m"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.correspondences, t.GetOr<std::string>("correspondences", o.correspondences));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.forward, t.GetOr<int>("forward", o.matching.schedule.forward));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.backward, t.GetOr<int>("backward", o.matching.schedule.backward));
@@ -145,7 +145,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
                              t.GetOr<float>("source_weight", o.matching.source_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.refresh_source, t.GetOr<bool>("refresh_source", o.matching.refresh_source));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.backward_distance_gate_m,
-                             t.GetOr<float>("backward_gate_m", o.matching.backward_distance_gate_m));
+                             t.GetOr<float>("backward_distance_gate_m", o.matching.backward_distance_gate_m));
     if (t.Has("recovery")) {
       HOLOCAP_ASSIGN_OR_RETURN(ConfigNode r, t.Child("recovery"));
       HOLOCAP_RETURN_IF_ERROR(

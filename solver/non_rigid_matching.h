@@ -142,12 +142,13 @@ struct MatchingOptions {
   bool recovery_refresh_source = false;
   bool recovery_continue = false;
   float recovery_margin = 0.002f;
-  // The retry's as-rigid-as-possible weight (solve.reg_weight when 0): a large step fits better
-  // with a softer graph (docs/benchmarks.md, "#5 recovery").
+  // The retry's as-rigid-as-possible weight (solve.reg_weight when 0). Measured softer on the
+  // CesiumMan walk's large steps, it did not help with the geodesic graph, so nothing sets it by
+  // default (docs/benchmarks.md, "#5 recovery", "#5 geodesic graph").
   float recovery_reg_weight = 0.0f;
-  // The retry's correspondence kernel width τ_c (solve.corr_tau_m when 0): a wider kernel lets
-  // the source pairs on a limb that swung far pull it the whole way (docs/benchmarks.md, "#5
-  // geodesic graph").
+  // The retry's correspondence kernel width τ_c (solve.corr_tau_m when 0). At 1 m it brought a
+  // swinging foot closer on some large steps and made others worse, so nothing sets it by default
+  // (docs/benchmarks.md, "#5 geodesic graph", "#5 backward reach").
   float recovery_corr_tau_m = 0.0f;
 
   // kInvalidArgument naming the field.

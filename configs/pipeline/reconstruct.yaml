@@ -49,9 +49,10 @@ tracking:
   rigid_iterations: 10           # multi-view rigid ICP before the non-rigid passes
   pcg_iterations: 30             # PCG iterations per LM step on the device (10 before 2026-12-23:
                                  #   30 solves CesiumMan as well or better for +40 ms per frame)
-  backward_gate_m: 0.05          # backward pass: a data point claims its nearest warped key vertex
-                                 #   within this (μ_align, §5.1; holocap align reaches 0.20: on the
-                                 #   fast take 0.20 gave 0.848 / 2.387 mm against 0.843 / 2.375)
+  backward_distance_gate_m: 0.05 # backward pass: a data point claims its nearest warped key vertex
+                                 #   within this (μ_align, §5.1; holocap align tries 0.20 as a second
+                                 #   hypothesis; here, on the fast take, 0.20 gave 0.848 / 2.387 mm
+                                 #   against 0.843 / 2.375)
 warp_fusion:
   same_surface_min: 0.8          # C of the same-surface test (§10.3, eq. 10)
   association_m: 0.010           # pixel ↔ warped key vertex association (§10.3, 10 mm)

@@ -110,7 +110,7 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   };
   expect_refused("tracking.learned.ratio=1.5", "ratio", "tracking.learned.ratio=0.8");
   expect_refused("tracking.source_weight=-1", "source_weight", "tracking.source_weight=1");
-  expect_refused("tracking.backward_gate_m=0", "backward_distance_gate_m", "tracking.backward_gate_m=0.2");
+  expect_refused("tracking.backward_distance_gate_m=0", "backward_distance_gate_m", "tracking.backward_distance_gate_m=0.2");
   ASSERT_OK_AND_ASSIGN(parsed, server::ParseReconstructOptions(config.root()));
   EXPECT_EQ(parsed.matching.backward_distance_gate_m, 0.2f);
   expect_refused("tracking.learned.consistency_radius_m=-0.1", "consistency_radius_m",

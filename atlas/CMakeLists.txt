@@ -6,15 +6,15 @@ find_package(draco REQUIRED)
 find_package(OpenMesh REQUIRED)
 find_package(TinyGLTF REQUIRED)
 set(ATLAS_BAKE_SOURCES
-  atlas_layout.cc atlas_baker.cc)
+  atlas_layout.cc atlas_views.cc atlas_baker.cc photometric_refine.cc)
 set(ATLAS_BAKE_KERNELS
-  kernels/bake_atlas.cl)
+  kernels/bake_atlas.cl kernels/photometric_refine.cl)
 set(ATLAS_WRITER_SOURCES
   glb_writer.cc obj_writer.cc obj_reader.cc simplify_mesh.cc mesh_renderer.cc)
 holocap_add_module(atlas
   SOURCES ${ATLAS_BAKE_SOURCES} ${ATLAS_WRITER_SOURCES}
   KERNELS ${ATLAS_BAKE_KERNELS}
-  KERNEL_HEADERS core/cl/kernels/common.clh core/cl/kernels/camera.clh
+  KERNEL_HEADERS core/cl/kernels/common.clh core/cl/kernels/camera.clh atlas/kernels/atlas_view.clh
   DEPS holocap::fusion holocap::core
   PRIVATE_DEPS TinyGLTF::TinyGLTF draco::draco OpenMeshCore OpenMeshTools opencv_core opencv_imgcodecs opencv_imgproc fmt::fmt)
 # libdraco.so exports the tinygltf it bundles (117 symbols, `nm -D`). With Debian's default

@@ -20,6 +20,7 @@
 #pragma once
 
 #include "atlas/atlas_layout.h"
+#include "atlas/atlas_views.h"
 #include "calib/rig.h"
 #include "core/cl/buffer.h"
 #include "core/cl/program_registry.h"
@@ -80,10 +81,9 @@ class AtlasBaker {
   cl::Buffer<cl_float4> vertices_, normals_;
   cl::Buffer<cl_int> triangles_;
   cl::Buffer<cl_uint> colors_;
-  cl::Buffer<cl_float> weights_buffer_, depth_;
-  cl::Buffer<cl_uchar4> rgba_;  // every view's colour as RGBA words (pack_rgba)
+  cl::Buffer<cl_float> weights_buffer_;
   cl::Buffer<cl_uchar> atlas_;
-  cl::Buffer<cl_uchar> views_buffer_;  // AtlasView[], as bytes
+  PackedAtlasViews packed_;
 };
 
 }  // namespace holocap::atlas

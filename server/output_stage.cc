@@ -11,6 +11,7 @@ namespace holocap::server {
 Status OutputOptions::Validate() const {
   if (max_triangles != 0 && max_triangles < 4)
     return InvalidArgumentError(fmt::format("output.max_triangles = {}: must be 0 (off) or >= 4", max_triangles));
+  HOLOCAP_RETURN_IF_ERROR(refine.Validate());
   return atlas.Validate();
 }
 
@@ -23,15 +24,23 @@ Result<OutputStage> OutputStage::Create(cl::ProgramRegistry& registry, const Out
     HOLOCAP_ASSIGN_OR_RETURN(atlas::AtlasBaker baker, atlas::AtlasBaker::Create(registry, options.atlas));
     s.baker_ = std::move(baker);
   }
+  if (options.refine.enabled) {
+    HOLOCAP_ASSIGN_OR_RETURN(atlas::PhotometricRefiner refiner, atlas::PhotometricRefiner::Create(registry, options.refine));
+    s.refiner_ = std::move(refiner);
+  }
   return s;
 }
 
 Status OutputStage::Run(const fusion::DeviceViews& views, const calib::Rig& rig, TriangleMesh* mesh,
-                        std::map<std::string, double>* stage_ms) {
+                        std::map<std::string, double>* stage_ms, atlas::RefineReport* refine) {
   if (mesh == nullptr) return InvalidArgumentError("OutputStage::Run: `mesh` is null");
   if (mesh->triangles.empty()) return OkStatus();
   std::map<std::string, double> local;
   StageTimer timer(*context_, stage_ms != nullptr ? stage_ms : &local);
+  if (refiner_) {
+    HOLOCAP_RETURN_IF_ERROR(refiner_->Refine(views, rig, mesh, refine).WithContext("refine"));
+    HOLOCAP_RETURN_IF_ERROR(timer.Mark("refine"));
+  }
   if (options_.max_triangles > 0) {
     HOLOCAP_RETURN_IF_ERROR(atlas::SimplifyMesh(options_.max_triangles, mesh));
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("simplify"));

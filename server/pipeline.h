@@ -150,7 +150,7 @@ struct FrameReport {
   std::string key_event;          // "", "init", "rekey" or "reinit"
   std::string message;            // why tracking was lost
   std::map<std::string, double> stage_ms;  // views, track, residuals, fuse, warp, blend, mesh, key,
-                                           // simplify, atlas
+                                           // refine, simplify, atlas
   solver::MatchingReport matching;         // when tracked
   double alignment_error = 0;     // fraction of observed key vertices with residual ≥ replace_residual
   double mean_residual = 0;       // mean §8 residual of the observed key vertices
@@ -160,6 +160,7 @@ struct FrameReport {
   fusion::WarpFusionReport warp;
   fusion::IntegrateReport integrate;  // the current depth into the data (or new key) volume
   fusion::DetailReport detail;        // when the detail layer is on
+  atlas::RefineReport refine;         // the output mesh's photometric refinement (when on)
 };
 
 class Pipeline {

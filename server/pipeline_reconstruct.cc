@@ -98,7 +98,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
   ReconstructOptions o;
   HOLOCAP_RETURN_IF_ERROR(
       root.CheckKnownKeys({"fusion", "views", "graph", "tracking", "warp_fusion", "key_frame", "output", "atlas",
-                           "detail"}));
+                           "refine", "detail"}));
   if (root.Has("fusion")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode f, root.Child("fusion"));
     HOLOCAP_RETURN_IF_ERROR(
@@ -224,6 +224,24 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(t.discontinuity_tolerance_m,
                              a.GetOr<float>("discontinuity_tolerance_m", t.discontinuity_tolerance_m));
     HOLOCAP_ASSIGN_OR_RETURN(t.min_relative_weight, a.GetOr<float>("min_relative_weight", t.min_relative_weight));
+  }
+  if (root.Has("refine")) {
+    HOLOCAP_ASSIGN_OR_RETURN(ConfigNode f, root.Child("refine"));
+    HOLOCAP_RETURN_IF_ERROR(f.CheckKnownKeys({"enabled", "range_m", "steps", "patch_m", "min_contrast",
+                                              "min_distinctness", "min_normal_dot", "visibility_tolerance_m",
+                                              "min_views", "smooth_weight", "smooth_iterations"}));
+    atlas::RefineOptions& t = o.output.refine;
+    HOLOCAP_ASSIGN_OR_RETURN(t.enabled, f.GetOr<bool>("enabled", t.enabled));
+    HOLOCAP_ASSIGN_OR_RETURN(t.range_m, f.GetOr<float>("range_m", t.range_m));
+    HOLOCAP_ASSIGN_OR_RETURN(t.steps, f.GetOr<int>("steps", t.steps));
+    HOLOCAP_ASSIGN_OR_RETURN(t.patch_m, f.GetOr<float>("patch_m", t.patch_m));
+    HOLOCAP_ASSIGN_OR_RETURN(t.min_contrast, f.GetOr<float>("min_contrast", t.min_contrast));
+    HOLOCAP_ASSIGN_OR_RETURN(t.min_distinctness, f.GetOr<float>("min_distinctness", t.min_distinctness));
+    HOLOCAP_ASSIGN_OR_RETURN(t.min_normal_dot, f.GetOr<float>("min_normal_dot", t.min_normal_dot));
+    HOLOCAP_ASSIGN_OR_RETURN(t.visibility_tolerance_m, f.GetOr<float>("visibility_tolerance_m", t.visibility_tolerance_m));
+    HOLOCAP_ASSIGN_OR_RETURN(t.min_views, f.GetOr<int>("min_views", t.min_views));
+    HOLOCAP_ASSIGN_OR_RETURN(t.smooth_weight, f.GetOr<float>("smooth_weight", t.smooth_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(t.smooth_iterations, f.GetOr<int>("smooth_iterations", t.smooth_iterations));
   }
   if (root.Has("detail")) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode d, root.Child("detail"));
@@ -365,7 +383,7 @@ Result<FrameReport> Pipeline::ProcessFrame(const capture::FrameSet& frame_set, d
     HOLOCAP_RETURN_IF_ERROR(nonrigid_->detail->Apply(views_, mesh, &r.detail));
     r.stage_ms["detail"] += r.detail.apply_ms;
   }
-  HOLOCAP_RETURN_IF_ERROR(nonrigid_->output->Run(views_, rig_, mesh, &r.stage_ms));
+  HOLOCAP_RETURN_IF_ERROR(nonrigid_->output->Run(views_, rig_, mesh, &r.stage_ms, &r.refine));
   return r;
 }
 

@@ -2,24 +2,7 @@
 // pair square that blends, per texel, every colour camera which sees it. Host twin: atlas/atlas_baker.cc;
 // layout: atlas/atlas_layout.h; reference: tests/reference/atlas_reference.cc.
 
-// One depth + colour view (host twin AtlasView in atlas_baker.cc, 224 bytes).
-typedef struct {
-  float4 color_rows[3];    // world → colour camera (3×4, translation in .w)
-  float4 depth_rows[3];    // world → depth camera
-  float4 color_center;     // colour camera centre, world (xyz)
-  CameraParams color_cam;  // pinhole: BuildViews undistorted the colour image
-  CameraParams depth_cam;
-  int color_offset;        // first pixel of this view's RGBA words in the packed colour; −1 = no colour
-  int depth_offset;        // first float of this view's depth (metres, 0 invalid) in the packed depth
-  int pad0, pad1;
-} AtlasView;
-
-static inline float3 atlas_apply(const float4 r0, const float4 r1, const float4 r2, const float3 p) {
-  return (float3)(dot(r0.xyz, p) + r0.w, dot(r1.xyz, p) + r1.w, dot(r2.xyz, p) + r2.w);
-}
-
 #define ATLAS_INSET 0.125f
-#define ATLAS_MAX_VIEWS 32
 
 // Corner c of triangle t in texel units (AtlasLayout::CornerTexel).
 static inline float2 atlas_corner(const int t, const int c, const int square, const int per_row) {

@@ -71,6 +71,18 @@ output:
   max_triangles: 0               # > 0: OpenMesh decimation of each output mesh to this budget
                                  #   (the tracker's key mesh is never simplified)
   texture: true                  # per-triangle atlas for --format glb|obj (ply keeps vertex colour)
+refine:                          # photometric refinement of each output mesh (atlas/photometric_refine.h)
+  enabled: true                  # every format; export does not refine again unless --refine on
+  range_m: 0.006                 # search ±6 mm along the normal; also the largest move
+  steps: 6                       # offsets per side (13 in all, 1 mm apart)
+  patch_m: 0.002                 # the 5-point patch's tangent half-width
+  min_contrast: 5                # sRGB levels of colour step in the patch: textureless → no target
+  min_distinctness: 0.2          # (median − min) / median of the photo-consistency cost curve
+  min_normal_dot: 0.3            # views more oblique than ~73° are not compared
+  visibility_tolerance_m: 0.015  # |depth − z| within this: the view sees the vertex (as the atlas)
+  min_views: 2
+  smooth_weight: 2.0             # per mesh edge, against a target's confidence in (0, 1]
+  smooth_iterations: 30          # Jacobi sweeps on the device
 atlas:
   square_texels: 8               # S: a triangle pair's square (§14; 3DT-R 5 HQ / 16 LQ / 32 default)
   atlas_size: 0                  # 0: sized to the mesh (50k triangles → 2048×1024)

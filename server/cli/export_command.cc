@@ -1,9 +1,11 @@
 // `holocap export --sequence SEQ --meshes OUT --format glb|obj|ply --out DIR [--texture on|off]
-// [--max-triangles N] [--config FILE] [--set KEY=VALUE]`: converts a reconstruction output folder
-// to another format. The meshes (ply or obj) are read back, and the output stage of the pipeline
-// (server/output_stage.h: simplification, then the per-triangle atlas from the frame's views
-// rebuilt from SEQ) runs on them, so `reconstruct --format ply` followed by `export --format glb`
-// writes the same textured GLB as `reconstruct --format glb`. DIR gets mesh/NNNNNN.<ext> and
+// [--refine on|off] [--max-triangles N] [--config FILE] [--set KEY=VALUE]`: converts a
+// reconstruction output folder to another format. The meshes (ply or obj) are read back, and the
+// output stage of the pipeline (server/output_stage.h: simplification, then the per-triangle atlas
+// from the frame's views rebuilt from SEQ) runs on them, so `reconstruct --format ply` followed by
+// `export --format glb` writes the same textured GLB as `reconstruct --format glb`. The
+// photometric refinement is off unless --refine on: reconstruct already refined the meshes, and a
+// second pass would move them again. DIR gets mesh/NNNNNN.<ext> and
 // manifest.json; each file is replaced atomically, the manifest after every frame.
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
@@ -45,6 +47,11 @@ class ExportCommand final : public Command {
     subcommand_->add_option("--out", out_, "Folder to write (mesh/ and manifest.json)")->required();
     subcommand_->add_option("--texture", texture_, "Per-triangle atlas for glb and obj (on by default)")
         ->check(CLI::IsMember({"on", "off"}));
+    subcommand_->add_option("--refine", refine_,
+                            "Refine the vertices photometrically (atlas/photometric_refine.h) before texturing; off by "
+                            "default because reconstruct already refined its meshes (config refine.enabled)")
+        ->check(CLI::IsMember({"on", "off"}))
+        ->capture_default_str();
     subcommand_->add_option("--max-triangles", max_triangles_, "Simplify to at most this many triangles (0: keep all)");
     subcommand_->add_option("--config", config_, "Reconstruct config YAML (its views, output and atlas sections apply)");
     subcommand_->add_option("--set", overrides_, "Override a config key, e.g. --set atlas.square_texels=6");
@@ -62,6 +69,7 @@ class ExportCommand final : public Command {
         config->ApplyOverride(fmt::format("output.texture={}", format_ != "ply" && texture_ == "on" ? "true" : "false")));
     if (max_triangles_ >= 0)
       HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(fmt::format("output.max_triangles={}", max_triangles_)));
+    HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(fmt::format("refine.enabled={}", refine_ == "on" ? "true" : "false")));
     for (const std::string& o : overrides_) HOLOCAP_RETURN_IF_ERROR(config->ApplyOverride(o));
     HOLOCAP_ASSIGN_OR_RETURN(ReconstructOptions options, ParseReconstructOptions(config->root()));
 
@@ -91,7 +99,7 @@ class ExportCommand final : public Command {
       if (!mesh.ok()) return mesh.status().WithContext(fmt::format("{}: frames[{}].file", manifest_path.string(), i));
       mesh->corner_uvs.clear();
       mesh->texture = ColorImage();
-      if (stage.options().texture) {
+      if (stage.options().texture || stage.options().refine.enabled) {
         Result<capture::FrameSet> set = reader->ReadFrameSet(entry.frame);
         if (!set.ok())
           return set.status().WithContext(
@@ -117,7 +125,7 @@ class ExportCommand final : public Command {
   }
 
  private:
-  std::string sequence_, meshes_, format_, out_, texture_ = "on", config_;
+  std::string sequence_, meshes_, format_, out_, texture_ = "on", refine_ = "off", config_;
   int64_t max_triangles_ = -1;
   std::vector<std::string> overrides_;
 };

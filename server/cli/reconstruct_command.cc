@@ -127,6 +127,12 @@ json FrameJson(const FrameReport& r) {
                  {"warped_cubes", r.warp.warped_cubes},
                  {"bricks_in_use", r.integrate.bricks_in_use},
                  {"bricks_dropped", r.integrate.dropped_bricks}};
+  if (r.refine.vertices > 0)
+    j["refine"] = {{"vertices", r.refine.vertices},
+                   {"targets", r.refine.targets},
+                   {"mean_offset_mm", 1e3 * r.refine.mean_offset_m},
+                   {"max_offset_mm", 1e3 * r.refine.max_offset_m},
+                   {"ms", r.refine.ms}};
   if (r.detail.rays > 0)
     j["detail"] = {{"rays", r.detail.rays},
                    {"rays_dropped", r.detail.rays_dropped},

@@ -1,0 +1,63 @@
+// The frame's device views packed for the atlas module's kernels (atlas/kernels/atlas_view.clh):
+// one AtlasView per view (world → depth / colour transforms, pinhole intrinsics, offsets), every
+// view's filtered depth (metres) back to back in one buffer, and every view's undistorted colour
+// as RGBA words (pack_rgba) in another. Used by AtlasBaker and PhotometricRefiner; internal to atlas/.
+#pragma once
+
+#include <cstddef>
+
+#include "calib/rig.h"
+#include "core/cl/buffer.h"
+#include "core/cl/camera_params.h"
+#include "core/cl/context.h"
+#include "core/status.h"
+#include "fusion/device_views.h"
+
+namespace holocap::atlas {
+
+inline constexpr int kMaxAtlasViews = 32;  // ATLAS_MAX_VIEWS
+
+// Host twin of AtlasView in kernels/atlas_view.clh.
+struct AtlasView {
+  cl_float4 color_rows[3];
+  cl_float4 depth_rows[3];
+  cl_float4 color_center;
+  cl::CameraParams color_cam;
+  cl::CameraParams depth_cam;
+  cl_int color_offset;
+  cl_int depth_offset;
+  cl_int pad0, pad1;
+};
+static_assert(sizeof(AtlasView) == 224, "must match AtlasView in atlas_view.clh");
+static_assert(offsetof(AtlasView, color_cam) == 112 && offsetof(AtlasView, color_offset) == 208,
+              "must match AtlasView in atlas_view.clh");
+
+class PackedAtlasViews {
+ public:
+  // Packs `views` (at most kMaxAtlasViews) with `pack_rgba` (bake_atlas.cl), enqueued without a
+  // host wait. `who` prefixes the messages. kInvalidArgument (too many views, a sensor index
+  // outside the rig), kDeviceError.
+  Status Pack(const cl::Context& context, ::cl::Kernel& pack_rgba, const fusion::DeviceViews& views,
+              const calib::Rig& rig, const char* who);
+
+  int num_views() const { return num_views_; }
+  const cl::Buffer<cl_uchar>& views() const { return views_; }  // AtlasView[], as bytes
+  const cl::Buffer<cl_float>& depth() const { return depth_; }
+  const cl::Buffer<cl_uchar4>& rgba() const { return rgba_; }
+
+ private:
+  int num_views_ = 0;
+  cl::Buffer<cl_uchar> views_;
+  cl::Buffer<cl_float> depth_;
+  cl::Buffer<cl_uchar4> rgba_;
+};
+
+// Grows *b to hold n elements (at least 1); keeps it when it already does.
+template <class T>
+Status EnsureBuffer(const cl::Context& ctx, size_t n, cl::Buffer<T>* b, cl_mem_flags flags = CL_MEM_READ_WRITE) {
+  if (b->count() >= n && b->count() > 0) return OkStatus();
+  HOLOCAP_ASSIGN_OR_RETURN(*b, cl::Buffer<T>::Create(ctx, n > 0 ? n : 1, flags));
+  return OkStatus();
+}
+
+}  // namespace holocap::atlas

@@ -11,7 +11,8 @@
 // those views (bilinear RGB); the cost is the sum over the patch of the weighted variance of the
 // views' colours. A vertex gets a target when its patch shows texture (the largest colour step
 // from its centre to a patch point at t = 0 reaches min_contrast sRGB levels) and the cost minimum
-// is distinct, d = (median − min) / median ≥ min_distinctness: target = the minimum's offset,
+// lies inside the range (not at ±range_m, beyond which the curve is unknown) and is distinct,
+// d = (median − min) / median ≥ min_distinctness: target = the minimum's offset,
 // refined by a parabola through its neighbours, with confidence d. Where the surface is uniform in
 // colour the cost is flat and the vertex keeps its place.
 // Then (`smooth_offsets`, smooth_iterations Jacobi sweeps on the device, no host round trip) the

@@ -62,7 +62,9 @@ __kernel void photometric_offsets(__global const float4* vertices, __global cons
   float cost[2 * REFINE_MAX_STEPS + 1];
   float contrast = 0.0f;
   float3 cols[ATLAS_MAX_VIEWS];
-  for (int k = -steps; k <= steps; ++k) {
+  // t = 0 first: its patch gives the contrast, and a textureless vertex stops here (most of them).
+  for (int j = 0; j <= 2 * steps; ++j) {
+    const int k = j == 0 ? 0 : (j <= steps ? -j : j - steps);
     const float3 y = p + (range_m * (float)k / (float)steps) * n;
     float c = 0.0f;
     float3 centre = (float3)(0.0f);
@@ -94,8 +96,8 @@ __kernel void photometric_offsets(__global const float4* vertices, __global cons
       }
     }
     cost[k + steps] = c;
+    if (k == 0 && contrast < min_contrast) return;
   }
-  if (contrast < min_contrast) return;
   const int m = 2 * steps + 1;
   int best = 0;
   for (int k = 1; k < m; ++k)

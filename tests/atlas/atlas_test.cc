@@ -1,8 +1,10 @@
 // The per-triangle atlas (atlas/atlas_layout.h, atlas/atlas_baker.h): the layout's no-bleed
 // property, bake_atlas.cl against the plain C++ reference in tests/reference/atlas_reference.*, and
 // the texture's quality on a held-out camera against the simulator's ground-truth render.
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -11,6 +13,7 @@
 #include "atlas/atlas_kernels.h"
 #include "atlas/atlas_layout.h"
 #include "atlas/mesh_renderer.h"
+#include "atlas/photometric_refine.h"
 #include "capture/simulator/studio8_rig.h"
 #include "capture/simulator/studio_simulator.h"
 #include "capture/simulator/subject.h"
@@ -301,6 +304,156 @@ TEST_F(AtlasBakerTest, HeldOutViewMatchesTheGroundTruthTexture) {
   EXPECT_GT(pt.pixels, 5000);
   EXPECT_GE(pt.psnr_db, 28.0);
   EXPECT_GE(pt.psnr_db - pv.psnr_db, 3.0);
+}
+
+// The ground-truth mesh pushed out by 3 mm along its normals, as a fused surface misplaces texture.
+TriangleMesh Displaced(const TriangleMesh& mesh, float d) {
+  TriangleMesh out = mesh;
+  for (size_t i = 0; i < out.vertices.size(); ++i) out.vertices[i] += d * out.normals[i];
+  return out;
+}
+
+TEST_F(AtlasBakerTest, PhotometricRefineKernelsMatchTheReference) {
+  const TriangleMesh start = Displaced(frame_.ground_truth, 0.003f);
+  TriangleMesh mesh = start;
+  ASSERT_OK_AND_ASSIGN(PhotometricRefiner refiner, PhotometricRefiner::Create(*registry_, {}));
+  RefineReport report;
+  ASSERT_OK(refiner.Refine(views_, sim_->rig(), &mesh, &report));
+  ASSERT_OK_AND_ASSIGN(std::vector<cl_float2> device, refiner.DownloadTargets());
+  ASSERT_EQ(device.size(), start.vertices.size());
+  const std::vector<Eigen::Vector2d> ref = reference::ReferencePhotometricTargets(start, HostViews(), refiner.options());
+  // photometric_offsets: the same decision and the same offset (float against double: a cost or a
+  // contrast at a threshold can flip a few vertices).
+  int both = 0, same_decision = 0, close = 0, with_target = 0;
+  for (size_t i = 0; i < ref.size(); ++i) {
+    const bool d = device[i].s[1] > 0, r = ref[i].y() > 0;
+    with_target += r;
+    same_decision += d == r;
+    if (d && r) {
+      ++both;
+      close += std::abs(device[i].s[0] - ref[i].x()) <= 5e-5 && std::abs(device[i].s[1] - ref[i].y()) <= 1e-3;
+    }
+  }
+  std::printf("photometric_offsets vs reference: %zu vertices, %d with a target, same decision %d, offset within "
+              "0.05 mm %d of %d; report: %d targets, mean offset %.3f mm\n",
+              ref.size(), with_target, same_decision, close, both, report.targets, 1e3 * report.mean_offset_m);
+  EXPECT_GE(with_target, static_cast<int>(ref.size() / 10));  // the test exercises the targets
+  EXPECT_GE(same_decision, static_cast<int>(0.995 * ref.size()));
+  EXPECT_GE(close, static_cast<int>(0.99 * both));
+  EXPECT_EQ(report.targets, static_cast<int>(std::count_if(device.begin(), device.end(),
+                                                           [](const cl_float2& t) { return t.s[1] > 0; })));
+  // smooth_offsets + apply_offsets on the device's own targets: the reference sweeps agree.
+  std::vector<Eigen::Vector2d> targets(device.size());
+  for (size_t i = 0; i < device.size(); ++i) targets[i] = {device[i].s[0], device[i].s[1]};
+  const std::vector<double> offsets = reference::ReferenceRefineOffsets(start, targets, refiner.options());
+  double worst = 0;
+  for (size_t i = 0; i < offsets.size(); ++i) {
+    const Eigen::Vector3d expected = start.vertices[i].cast<double>() + offsets[i] * start.normals[i].cast<double>();
+    worst = std::max(worst, (mesh.vertices[i].cast<double>() - expected).norm());
+  }
+  std::printf("smooth + apply vs reference: worst %.3g m\n", worst);
+  EXPECT_LE(worst, 2e-6);
+}
+
+// The property the refinement is for, against the ground truth. The full studio8 rig (1280×720
+// colour: a millimetre is a fifth of a colour pixel at 2 m), ideal sensors, CesiumMan's own mesh
+// pushed along its normals by d; per vertex, the signed error along the normal against the truth.
+struct RefineOutcome {
+  int vertices = 0, targets = 0;
+  double target_error_m = 0;  // mean |target − (−d)| over the vertices with a target
+  double mean_target_m = 0;   // mean |error| after, over them
+  double mean_all_m = 0;      // over all vertices
+  double worst_m = 0;
+};
+RefineOutcome RefineDisplaced(float d) {
+  RefineOutcome out;
+  auto ctx = cl::Context::Create();
+  EXPECT_OK(ctx.status());
+  if (!ctx.ok()) return out;
+  auto registry =
+      cl::ProgramRegistry::Create(*ctx, {core_cl::EmbeddedKernels(), fusion::EmbeddedKernels(), EmbeddedKernels()});
+  EXPECT_OK(registry.status());
+  capture::StudioSimulatorOptions so;
+  so.sensor.enabled = false;
+  so.render_floor = false;
+  auto subject = capture::MakeSubject("cesiumman", testing::SourceDir());
+  EXPECT_OK(subject.status());
+  if (!registry.ok() || !subject.ok()) return out;
+  auto sim = capture::StudioSimulator::Create(capture::MakeStudio8Rig(capture::Studio8Size::kFull), std::move(*subject), so);
+  EXPECT_OK(sim.status());
+  if (!sim.ok()) return out;
+  auto frame = (*sim)->Render(0);
+  EXPECT_OK(frame.status());
+  if (!frame.ok()) return out;
+  fusion::DeviceViews views;
+  EXPECT_OK(fusion::BuildViews(**registry, frame->frame_set, (*sim)->rig(), {}, &views));
+  const TriangleMesh& truth = frame->ground_truth;
+  TriangleMesh mesh = Displaced(truth, d);
+  auto refiner = PhotometricRefiner::Create(**registry, {});
+  EXPECT_OK(refiner.status());
+  if (!refiner.ok()) return out;
+  EXPECT_OK(refiner->Refine(views, (*sim)->rig(), &mesh));
+  auto targets = refiner->DownloadTargets();
+  EXPECT_OK(targets.status());
+  if (!targets.ok()) return out;
+  out.vertices = static_cast<int>(mesh.vertices.size());
+  double sum_all = 0, sum_target = 0, target_error = 0;
+  for (size_t i = 0; i < mesh.vertices.size(); ++i) {
+    const double e = (mesh.vertices[i] - truth.vertices[i]).dot(truth.normals[i]);
+    sum_all += std::abs(e);
+    out.worst_m = std::max(out.worst_m, std::abs(e));
+    if ((*targets)[i].s[1] > 0) {
+      ++out.targets;
+      sum_target += std::abs(e);
+      target_error += std::abs((*targets)[i].s[0] + d);
+    }
+  }
+  out.mean_all_m = sum_all / std::max(out.vertices, 1);
+  out.mean_target_m = sum_target / std::max(out.targets, 1);
+  out.target_error_m = target_error / std::max(out.targets, 1);
+  std::printf("refine, surface displaced by %.1f mm: %d of %d vertices with a target (targets' mean |error| %.3f mm); "
+              "|error| after: %.3f mm over them, %.3f mm over all, worst %.3f mm\n",
+              1e3 * d, out.targets, out.vertices, 1e3 * out.target_error_m, 1e3 * out.mean_target_m,
+              1e3 * out.mean_all_m, 1e3 * out.worst_m);
+  return out;
+}
+
+// 3 mm off (a fused surface's texture edges are a millimetre or so off): it moves back towards the
+// truth where the views see texture, the rest follows through the smoothing, and nothing ends
+// further off than it started.
+TEST(PhotometricRefineTest, MovesADisplacedSurfaceBack) {
+  const float d = 0.003f;
+  const RefineOutcome r = RefineDisplaced(d);
+  EXPECT_GE(r.targets, r.vertices / 10);
+  EXPECT_LE(r.target_error_m, 0.4 * d);
+  EXPECT_LE(r.mean_target_m, 0.5 * d);
+  EXPECT_LE(r.mean_all_m, 0.7 * d);
+  EXPECT_LE(r.worst_m, d + 1e-5);
+}
+
+// On the exact surface the targets are not all zero: on this simulated take they lean inwards by
+// about half a millimetre (measured: most within −1.5 … +0.5 mm, a tail to −5 mm; the same lean
+// from ±3 mm and 1 mm off; cause not found), so the refinement costs an exact surface a few tenths
+// of a millimetre. The bound states that cost; on reconstructed surfaces, about 1 mm off, it
+// lowers the error (docs/benchmarks.md, "atlas").
+TEST(PhotometricRefineTest, LeavesAnExactSurfaceWithinHalfAMillimetre) {
+  const RefineOutcome r = RefineDisplaced(0.0f);
+  EXPECT_GE(r.targets, r.vertices / 10);
+  EXPECT_LE(r.mean_all_m, 0.5e-3);
+  EXPECT_LE(r.worst_m, 2.5e-3);
+}
+
+TEST(RefineOptionsTest, BadValuesAreRefusedByName) {
+  RefineOptions o;
+  EXPECT_OK(o.Validate());
+  o.steps = 0;
+  EXPECT_THAT(o.Validate().message(), ::testing::HasSubstr("refine.steps"));
+  o = {};
+  o.min_views = 1;
+  EXPECT_THAT(o.Validate().message(), ::testing::HasSubstr("refine.min_views"));
+  o = {};
+  o.range_m = std::nanf("");
+  EXPECT_THAT(o.Validate().message(), ::testing::HasSubstr("refine.range_m"));
 }
 
 }  // namespace

@@ -145,4 +145,121 @@ ColorImage ReferenceBakeAtlas(const TriangleMesh& mesh, const std::vector<RefAtl
   return out;
 }
 
+namespace {
+
+// Bilinear RGB at colour pixel (fu, fv) as refine_sample; false outside [0, w − 1] × [0, h − 1].
+bool SampleRgb(const RefAtlasView& view, double fu, double fv, Eigen::Vector3d* out) {
+  const int cw = view.color.width, ch = view.color.height;
+  if (!(fu >= 0 && fv >= 0 && fu <= cw - 1 && fv <= ch - 1)) return false;
+  const int u0 = std::clamp(static_cast<int>(fu), 0, cw - 2), v0 = std::clamp(static_cast<int>(fv), 0, ch - 2);
+  const double au = fu - u0, av = fv - v0;
+  auto px = [&](int uu, int vv) {
+    const uint8_t* p = &view.rgb[3 * (static_cast<size_t>(vv) * cw + uu)];
+    return Eigen::Vector3d(p[0], p[1], p[2]);
+  };
+  *out = (1 - av) * ((1 - au) * px(u0, v0) + au * px(u0 + 1, v0)) + av * ((1 - au) * px(u0, v0 + 1) + au * px(u0 + 1, v0 + 1));
+  return true;
+}
+
+}  // namespace
+
+std::vector<Eigen::Vector2d> ReferencePhotometricTargets(const TriangleMesh& mesh, const std::vector<RefAtlasView>& views,
+                                                         const atlas::RefineOptions& o) {
+  std::vector<Eigen::Vector2d> out(mesh.vertices.size(), Eigen::Vector2d::Zero());
+  for (size_t i = 0; i < mesh.vertices.size(); ++i) {
+    const Eigen::Vector3d p = mesh.vertices[i].cast<double>();
+    const Eigen::Vector3d n = mesh.normals[i].cast<double>();
+    std::vector<std::pair<size_t, double>> vis;  // view, weight (n·v)²
+    for (size_t v = 0; v < views.size(); ++v) {
+      const RefAtlasView& view = views[v];
+      if (view.rgb.empty()) continue;
+      const double d = n.dot((view.world_T_color.translation() - p).normalized());
+      if (!(d >= o.min_normal_dot)) continue;
+      int du, dv;
+      if (!NearestPixel(view.depth, view.world_T_depth.inverse() * p, &du, &dv)) continue;
+      const double dz = view.depth_m[static_cast<size_t>(dv) * view.depth.width + du];
+      const double z = (view.world_T_depth.inverse() * p).z();
+      if (!(dz > 0) || std::abs(dz - z) > o.visibility_tolerance_m) continue;
+      vis.push_back({v, d * d});
+    }
+    if (static_cast<int>(vis.size()) < o.min_views) continue;
+    Eigen::Vector3d t1 = std::abs(n.x()) > std::abs(n.z()) ? Eigen::Vector3d(-n.y(), n.x(), 0) : Eigen::Vector3d(0, -n.z(), n.y());
+    t1.normalize();
+    const Eigen::Vector3d t2 = n.cross(t1);
+    const Eigen::Vector3d patch[5] = {Eigen::Vector3d::Zero(), o.patch_m * t1, -o.patch_m * t1, o.patch_m * t2,
+                                      -o.patch_m * t2};
+    const int m = 2 * o.steps + 1;
+    std::vector<double> cost(m, 0);
+    double contrast = 0;
+    bool ok = true;
+    for (int k = -o.steps; k <= o.steps && ok; ++k) {
+      const Eigen::Vector3d y = p + (o.range_m * k / o.steps) * n;
+      Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+      for (int q = 0; q < 5 && ok; ++q) {
+        std::vector<Eigen::Vector3d> cols;
+        Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+        double ws = 0;
+        for (const auto& [v, w] : vis) {
+          const Eigen::Vector3d pc = views[v].world_T_color.inverse() * (y + patch[q]);
+          Eigen::Vector3d c;
+          if (!(pc.z() > 0) || !SampleRgb(views[v], views[v].color.fx * pc.x() / pc.z() + views[v].color.cx,
+                                          views[v].color.fy * pc.y() / pc.z() + views[v].color.cy, &c)) {
+            ok = false;
+            break;
+          }
+          cols.push_back(c);
+          sum += w * c;
+          ws += w;
+        }
+        if (!ok) break;
+        const Eigen::Vector3d mean = sum / ws;
+        double var = 0;
+        for (size_t a = 0; a < vis.size(); ++a) var += vis[a].second * (cols[a] - mean).squaredNorm();
+        cost[k + o.steps] += var / ws;
+        if (k == 0) {
+          if (q == 0) centre = mean;
+          else contrast = std::max(contrast, (mean - centre).norm());
+        }
+      }
+    }
+    if (!ok || contrast < o.min_contrast) continue;
+    const int best = static_cast<int>(std::min_element(cost.begin(), cost.end()) - cost.begin());
+    if (best == 0 || best == m - 1) continue;
+    std::vector<double> sorted = cost;
+    std::sort(sorted.begin(), sorted.end());
+    const double med = sorted[m / 2];
+    const double distinct = (med - cost[best]) / (med + 1e-3);
+    if (!(distinct >= o.min_distinctness)) continue;
+    double t = best - o.steps;
+    const double a = cost[best - 1], b = cost[best], c = cost[best + 1];
+    const double den = a - 2 * b + c;
+    if (den > 0) t += 0.5 * (a - c) / den;
+    out[i] = {o.range_m * t / o.steps, distinct};
+  }
+  return out;
+}
+
+std::vector<double> ReferenceRefineOffsets(const TriangleMesh& mesh, const std::vector<Eigen::Vector2d>& targets,
+                                           const atlas::RefineOptions& o) {
+  std::vector<int> start, nb;
+  atlas::MeshAdjacency(mesh, &start, &nb);
+  const size_t n = mesh.vertices.size();
+  std::vector<double> in(n, 0), out(n, 0);
+  const int iterations = std::max(o.smooth_iterations, 1);
+  const double lambda = o.smooth_iterations == 0 ? 0.0 : o.smooth_weight;
+  for (int it = 0; it < iterations; ++it) {
+    for (size_t v = 0; v < n; ++v) {
+      double num = targets[v].y() * targets[v].x(), den = targets[v].y();
+      for (int j = start[v]; j < start[v + 1]; ++j) {
+        num += lambda * in[nb[j]];
+        den += lambda;
+      }
+      out[v] = den > 0 ? num / den : 0;
+    }
+    std::swap(in, out);
+  }
+  for (double& x : in) x = std::clamp(x, -static_cast<double>(o.range_m), static_cast<double>(o.range_m));
+  return in;
+}
+
 }  // namespace holocap::reference

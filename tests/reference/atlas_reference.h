@@ -6,6 +6,7 @@
 
 #include "atlas/atlas_baker.h"
 #include "atlas/atlas_layout.h"
+#include "atlas/photometric_refine.h"
 #include "core/image.h"
 #include "core/mesh.h"
 #include "core/se3.h"
@@ -37,5 +38,15 @@ std::vector<Rgb8> ReferenceVertexColors(const TriangleMesh& mesh, const std::vec
 // The atlas image, as bake_texels (texels outside the used squares black).
 ColorImage ReferenceBakeAtlas(const TriangleMesh& mesh, const std::vector<RefAtlasView>& views,
                               const atlas::AtlasLayout& layout, const atlas::AtlasOptions& options);
+
+// photometric_offsets of atlas/kernels/photometric_refine.cl: per vertex (target offset in metres,
+// confidence), (0, 0) for none.
+std::vector<Eigen::Vector2d> ReferencePhotometricTargets(const TriangleMesh& mesh, const std::vector<RefAtlasView>& views,
+                                                         const atlas::RefineOptions& options);
+
+// smooth_offsets × iterations from zero (the targets themselves for 0 iterations), then the
+// apply_offsets clamp: the per-vertex offset each vertex moves by along its normal.
+std::vector<double> ReferenceRefineOffsets(const TriangleMesh& mesh, const std::vector<Eigen::Vector2d>& targets,
+                                           const atlas::RefineOptions& options);
 
 }  // namespace holocap::reference

@@ -21,8 +21,9 @@ Status RefineOptions::Validate() const {
   auto finite_in = [](float v, float lo, float hi) { return std::isfinite(v) && v >= lo && v <= hi; };
   if (!finite_in(range_m, 1e-5f, 0.05f) || range_m <= 0)
     return InvalidArgumentError(fmt::format("refine.range_m = {}: must be in (0, 0.05] metres (0.006 is the default)", range_m));
-  if (steps < 1 || steps > kMaxSteps)
-    return InvalidArgumentError(fmt::format("refine.steps = {}: must be in [1, {}]", steps, kMaxSteps));
+  if (steps < 2 || steps > kMaxSteps)
+    return InvalidArgumentError(fmt::format("refine.steps = {}: must be in [2, {}] (the coarse search takes every "
+                                            "second offset)", steps, kMaxSteps));
   if (!finite_in(patch_m, 0.0f, 0.05f))
     return InvalidArgumentError(fmt::format("refine.patch_m = {}: must be in [0, 0.05] metres", patch_m));
   if (!finite_in(min_contrast, 0.0f, 442.0f))
@@ -45,22 +46,37 @@ Status RefineOptions::Validate() const {
 }
 
 void MeshAdjacency(const TriangleMesh& mesh, std::vector<int>* start, std::vector<int>* neighbours) {
+  // Counting sort of the directed edges by their first vertex, then each vertex's run sorted and
+  // de-duplicated in place (an interior edge comes from both of its triangles).
   const size_t nv = mesh.vertices.size();
-  std::vector<std::vector<int>> nb(nv);
+  std::vector<int> count(nv + 1, 0);
+  auto valid = [nv](int a, int b) { return a != b && a >= 0 && b >= 0 && static_cast<size_t>(a) < nv && static_cast<size_t>(b) < nv; };
   for (const Eigen::Vector3i& f : mesh.triangles)
     for (int e = 0; e < 3; ++e) {
       const int a = f[e], b = f[(e + 1) % 3];
-      if (a == b || a < 0 || b < 0 || static_cast<size_t>(a) >= nv || static_cast<size_t>(b) >= nv) continue;
-      nb[a].push_back(b);
-      nb[b].push_back(a);
+      if (!valid(a, b)) continue;
+      ++count[a + 1];
+      ++count[b + 1];
+    }
+  for (size_t v = 0; v < nv; ++v) count[v + 1] += count[v];
+  std::vector<int> fill(count.begin(), count.end() - 1);
+  std::vector<int> raw(count[nv]);
+  for (const Eigen::Vector3i& f : mesh.triangles)
+    for (int e = 0; e < 3; ++e) {
+      const int a = f[e], b = f[(e + 1) % 3];
+      if (!valid(a, b)) continue;
+      raw[fill[a]++] = b;
+      raw[fill[b]++] = a;
     }
   start->assign(nv + 1, 0);
   neighbours->clear();
+  neighbours->reserve(raw.size() / 2 + nv);
   for (size_t v = 0; v < nv; ++v) {
-    std::sort(nb[v].begin(), nb[v].end());
-    nb[v].erase(std::unique(nb[v].begin(), nb[v].end()), nb[v].end());
+    auto first = raw.begin() + count[v], last = raw.begin() + count[v + 1];
+    std::sort(first, last);
     (*start)[v] = static_cast<int>(neighbours->size());
-    neighbours->insert(neighbours->end(), nb[v].begin(), nb[v].end());
+    for (auto it = first; it != last; ++it)
+      if (it == first || *it != *(it - 1)) neighbours->push_back(*it);
   }
   (*start)[nv] = static_cast<int>(neighbours->size());
 }

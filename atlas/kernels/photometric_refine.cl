@@ -22,8 +22,60 @@ static inline bool refine_sample(__global const uint* cm, const int cw, const in
   return true;
 }
 
+// The colour camera's rotation applied to a direction.
+static inline float3 refine_rotate(__constant const AtlasView* view, const float3 d) {
+  return (float3)(dot(view->color_rows[0].xyz, d), dot(view->color_rows[1].xyz, d), dot(view->color_rows[2].xyz, d));
+}
+
+// The photo-consistency cost at offset index k (t = k · range / steps along n̂): over the 5 patch
+// points, the weighted variance of the visible views' colours, summed. Per view the homogeneous
+// colour-pixel coordinates are affine in the point, so a point's are h0 + k·hn ± h1 or ± h2
+// (intrinsics folded in). −1 when a point is behind a colour camera or outside its image. With
+// contrast non-null: the largest step from the centre's mean colour to another patch point's.
+static float refine_cost(const int k, const int nvis, const int* vis, const float* vw, const float3* h0,
+                         const float3* hn, const float3* h1, const float3* h2, __constant const AtlasView* views,
+                         __global const uint* rgba, float* contrast) {
+  float c = 0.0f;
+  float3 centre = (float3)(0.0f);
+  float3 cols[ATLAS_MAX_VIEWS];
+  for (int q = 0; q < 5; ++q) {
+    // Patch point q: the centre, then ±patch_m along t1, then along t2.
+    const float sq = q == 0 ? 0.0f : ((q & 1) ? 1.0f : -1.0f);
+    const float3* hq = q <= 2 ? h1 : h2;
+    float3 sum = (float3)(0.0f);
+    float ws = 0.0f;
+    for (int a = 0; a < nvis; ++a) {
+      __constant const AtlasView* view = &views[vis[a]];
+      const float3 h = h0[a] + (float)k * hn[a] + sq * hq[a];
+      if (!(h.z > 0.0f)) return -1.0f;
+      const float iz = 1.0f / h.z;
+      if (!refine_sample(rgba + view->color_offset, view->color_cam.width, view->color_cam.height, h.x * iz, h.y * iz,
+                         &cols[a]))
+        return -1.0f;
+      sum += vw[a] * cols[a];
+      ws += vw[a];
+    }
+    const float3 mean = sum / ws;
+    float var = 0.0f;
+    for (int a = 0; a < nvis; ++a) {
+      const float3 e = cols[a] - mean;
+      var += vw[a] * dot(e, e);
+    }
+    c += var / ws;
+    if (contrast != 0) {
+      if (q == 0) centre = mean;
+      else *contrast = fmax(*contrast, length(mean - centre));
+    }
+  }
+  return c;
+}
+
 // One work-item per vertex: target[i] = (offset in metres, confidence), (0, 0) when the vertex has
-// no distinct photo-consistent offset (see the header for the rule). steps ≤ REFINE_MAX_STEPS.
+// no distinct photo-consistent offset (see the header for the rule). Coarse to fine: t = 0 first
+// (its patch gives the contrast, and a textureless vertex stops there: most of them), then every
+// second offset over the range; the minimum of those must be inside it and distinct against their
+// median; then its two neighbouring offsets and a parabola through the three. 2 ≤ steps ≤
+// REFINE_MAX_STEPS.
 __kernel void photometric_offsets(__global const float4* vertices, __global const float4* normals, const int num_vertices,
                                   __constant const AtlasView* views, const int num_views,
                                   __global const float* depth, __global const uint* rgba, const float vis_tol_m,
@@ -58,73 +110,58 @@ __kernel void photometric_offsets(__global const float4* vertices, __global cons
   float3 t1 = fabs(n.x) > fabs(n.z) ? (float3)(-n.y, n.x, 0.0f) : (float3)(0.0f, -n.z, n.y);
   t1 = normalize(t1);
   const float3 t2 = cross(n, t1);
-  const float3 patch[5] = {(float3)(0.0f), patch_m * t1, -patch_m * t1, patch_m * t2, -patch_m * t2};
+  float3 h0[ATLAS_MAX_VIEWS], hn[ATLAS_MAX_VIEWS], h1[ATLAS_MAX_VIEWS], h2[ATLAS_MAX_VIEWS];
+  const float step_m = range_m / (float)steps;
+  for (int a = 0; a < nvis; ++a) {
+    __constant const AtlasView* view = &views[vis[a]];
+    const float3 kc = (float3)(view->color_cam.fx, view->color_cam.fy, 1.0f);
+    const float3 oc = (float3)(view->color_cam.cx, view->color_cam.cy, 0.0f);
+    const float3 pc = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], p);
+    const float3 dn = refine_rotate(view, step_m * n), d1 = refine_rotate(view, patch_m * t1),
+                 d2 = refine_rotate(view, patch_m * t2);
+    h0[a] = kc * pc + oc * pc.z;
+    hn[a] = kc * dn + oc * dn.z;
+    h1[a] = kc * d1 + oc * d1.z;
+    h2[a] = kc * d2 + oc * d2.z;
+  }
   float cost[2 * REFINE_MAX_STEPS + 1];
   float contrast = 0.0f;
-  float3 cols[ATLAS_MAX_VIEWS];
-  // t = 0 first: its patch gives the contrast, and a textureless vertex stops here (most of them).
-  for (int j = 0; j <= 2 * steps; ++j) {
-    const int k = j == 0 ? 0 : (j <= steps ? -j : j - steps);
-    const float3 y = p + (range_m * (float)k / (float)steps) * n;
-    float c = 0.0f;
-    float3 centre = (float3)(0.0f);
-    for (int q = 0; q < 5; ++q) {
-      const float3 x = y + patch[q];
-      float3 sum = (float3)(0.0f);
-      float ws = 0.0f;
-      for (int a = 0; a < nvis; ++a) {
-        __constant const AtlasView* view = &views[vis[a]];
-        const float3 pc = atlas_apply(view->color_rows[0], view->color_rows[1], view->color_rows[2], x);
-        if (!(pc.z > 0.0f)) return;
-        const float fu = view->color_cam.fx * pc.x / pc.z + view->color_cam.cx;
-        const float fv = view->color_cam.fy * pc.y / pc.z + view->color_cam.cy;
-        if (!refine_sample(rgba + view->color_offset, view->color_cam.width, view->color_cam.height, fu, fv, &cols[a]))
-          return;  // a patch point leaves a view's image: no target
-        sum += vw[a] * cols[a];
-        ws += vw[a];
-      }
-      const float3 mean = sum / ws;
-      float var = 0.0f;
-      for (int a = 0; a < nvis; ++a) {
-        const float3 e = cols[a] - mean;
-        var += vw[a] * dot(e, e);
-      }
-      c += var / ws;
-      if (k == 0) {
-        if (q == 0) centre = mean;
-        else contrast = fmax(contrast, length(mean - centre));
-      }
-    }
-    cost[k + steps] = c;
-    if (k == 0 && contrast < min_contrast) return;
+  cost[steps] = refine_cost(0, nvis, vis, vw, h0, hn, h1, h2, views, rgba, &contrast);
+  if (cost[steps] < 0.0f || contrast < min_contrast) return;
+  const int kmax = steps & ~1;  // the largest even offset index in range
+  for (int k = 2; k <= kmax; k += 2) {
+    cost[steps + k] = refine_cost(k, nvis, vis, vw, h0, hn, h1, h2, views, rgba, 0);
+    cost[steps - k] = refine_cost(-k, nvis, vis, vw, h0, hn, h1, h2, views, rgba, 0);
+    if (cost[steps + k] < 0.0f || cost[steps - k] < 0.0f) return;
   }
-  const int m = 2 * steps + 1;
-  int best = 0;
-  for (int k = 1; k < m; ++k)
-    if (cost[k] < cost[best]) best = k;
-  // The median by counting: the value with m/2 costs below it (ties: the smallest such).
-  float med = cost[0];
-  for (int k = 0; k < m; ++k) {
+  int best = 0;  // an even offset index in [−kmax, kmax]
+  for (int k = -kmax; k <= kmax; k += 2)
+    if (cost[steps + k] < cost[steps + best]) best = k;
+  if (best == -kmax || best == kmax) return;  // the minimum at the end of the range: beyond it, unknown
+  // The median of the coarse costs by counting: the value with m/2 of them below it.
+  const int m = kmax + 1;
+  float med = cost[steps];
+  for (int k = -kmax; k <= kmax; k += 2) {
     int below = 0, equal = 0;
-    for (int j = 0; j < m; ++j) {
-      below += cost[j] < cost[k];
-      equal += cost[j] == cost[k];
+    for (int j = -kmax; j <= kmax; j += 2) {
+      below += cost[steps + j] < cost[steps + k];
+      equal += cost[steps + j] == cost[steps + k];
     }
     if (below <= m / 2 && below + equal > m / 2) {
-      med = cost[k];
+      med = cost[steps + k];
       break;
     }
   }
-  if (best == 0 || best == m - 1) return;  // the minimum at the end of the range: beyond it, unknown
-  const float distinct = (med - cost[best]) / (med + 1e-3f);
+  const float distinct = (med - cost[steps + best]) / (med + 1e-3f);
   if (!(distinct >= min_distinct)) return;
-  float t = (float)(best - steps);
-  if (best > 0 && best < m - 1) {
-    const float a = cost[best - 1], b = cost[best], c = cost[best + 1];
-    const float den = a - 2.0f * b + c;
-    if (den > 0.0f) t += 0.5f * (a - c) / den;
-  }
-  target[i] = (float2)(range_m * t / (float)steps, distinct);
+  const float a = refine_cost(best - 1, nvis, vis, vw, h0, hn, h1, h2, views, rgba, 0);
+  const float c = refine_cost(best + 1, nvis, vis, vw, h0, hn, h1, h2, views, rgba, 0);
+  if (a < 0.0f || c < 0.0f) return;
+  const float b = cost[steps + best];
+  float t = (float)best;
+  const float den = a - 2.0f * b + c;
+  if (den > 0.0f) t += clamp(0.5f * (a - c) / den, -1.0f, 1.0f);
+  target[i] = (float2)(step_m * t, distinct);
 }
 
 // One Jacobi sweep of min Σ c_v (o_v − t_v)² + λ Σ_edges (o_u − o_v)²:

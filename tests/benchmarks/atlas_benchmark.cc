@@ -3,6 +3,7 @@
 // ExtractMesh), simplified with OpenMesh to 50k / 100k triangles, then baked from the 8 views.
 // Issue #7's target: ≤ 50 ms per frame for 50k triangles on 2 CPU cores (PoCL). The time covers
 // the mesh upload, both kernels and the atlas read-back; PNG encoding is the writer's.
+// BM_PhotometricRefine times the refinement that runs before it on the unsimplified mesh.
 //   build/bench/atlas_benchmark --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 // (process_time: the CPU time of all threads, PoCL's included; the wall time is what the target
 // is about.)
@@ -14,6 +15,7 @@
 
 #include "atlas/atlas_baker.h"
 #include "atlas/atlas_kernels.h"
+#include "atlas/photometric_refine.h"
 #include "atlas/simplify_mesh.h"
 #include "capture/simulator/studio8_rig.h"
 #include "capture/simulator/studio_simulator.h"
@@ -104,6 +106,28 @@ void BM_BakeAtlas(benchmark::State& state) {
 }
 // Args: triangles, atlas.min_relative_weight × 100.
 BENCHMARK(BM_BakeAtlas)->Args({50000, 5})->Args({50000, 0})->Args({100000, 5})->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
+
+// The photometric refinement (atlas/photometric_refine.h) of the same fused mesh at full resolution
+// (the output stage refines before it simplifies); Arg: refine.min_contrast (5: the default; 400:
+// every vertex stops after the t = 0 patch, i.e. the cost without the offset search).
+void BM_PhotometricRefine(benchmark::State& state) {
+  Scene& s = GetScene();
+  atlas::RefineOptions ro;
+  ro.min_contrast = static_cast<float>(state.range(0));
+  auto refiner = atlas::PhotometricRefiner::Create(*s.registry, ro);
+  BENCH_CHECK(refiner.status());
+  TriangleMesh out = s.fused;
+  atlas::RefineReport report;
+  BENCH_CHECK(refiner->Refine(s.views, s.sim->rig(), &out, &report));  // warm-up
+  for (auto _ : state) {
+    out.vertices = s.fused.vertices;
+    BENCH_CHECK(refiner->Refine(s.views, s.sim->rig(), &out, &report));
+    benchmark::DoNotOptimize(out.vertices.data());
+  }
+  state.counters["vertices"] = report.vertices;
+  state.counters["targets"] = report.targets;
+}
+BENCHMARK(BM_PhotometricRefine)->Arg(5)->Arg(400)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
 
 }  // namespace
 }  // namespace holocap

@@ -188,53 +188,64 @@ std::vector<Eigen::Vector2d> ReferencePhotometricTargets(const TriangleMesh& mes
     const Eigen::Vector3d t2 = n.cross(t1);
     const Eigen::Vector3d patch[5] = {Eigen::Vector3d::Zero(), o.patch_m * t1, -o.patch_m * t1, o.patch_m * t2,
                                       -o.patch_m * t2};
-    const int m = 2 * o.steps + 1;
-    std::vector<double> cost(m, 0);
-    double contrast = 0;
-    bool ok = true;
-    for (int k = -o.steps; k <= o.steps && ok; ++k) {
-      const Eigen::Vector3d y = p + (o.range_m * k / o.steps) * n;
+    const double step = static_cast<double>(o.range_m) / o.steps;
+    // Cost at offset index k, as refine_cost; −1 when a point leaves a view; *contrast at k = 0.
+    auto cost_at = [&](int k, double* contrast) {
+      const Eigen::Vector3d y = p + (step * k) * n;
+      double c = 0;
       Eigen::Vector3d centre = Eigen::Vector3d::Zero();
-      for (int q = 0; q < 5 && ok; ++q) {
+      for (int q = 0; q < 5; ++q) {
         std::vector<Eigen::Vector3d> cols;
         Eigen::Vector3d sum = Eigen::Vector3d::Zero();
         double ws = 0;
         for (const auto& [v, w] : vis) {
           const Eigen::Vector3d pc = views[v].world_T_color.inverse() * (y + patch[q]);
-          Eigen::Vector3d c;
+          Eigen::Vector3d col;
           if (!(pc.z() > 0) || !SampleRgb(views[v], views[v].color.fx * pc.x() / pc.z() + views[v].color.cx,
-                                          views[v].color.fy * pc.y() / pc.z() + views[v].color.cy, &c)) {
-            ok = false;
-            break;
-          }
-          cols.push_back(c);
-          sum += w * c;
+                                          views[v].color.fy * pc.y() / pc.z() + views[v].color.cy, &col))
+            return -1.0;
+          cols.push_back(col);
+          sum += w * col;
           ws += w;
         }
-        if (!ok) break;
         const Eigen::Vector3d mean = sum / ws;
         double var = 0;
         for (size_t a = 0; a < vis.size(); ++a) var += vis[a].second * (cols[a] - mean).squaredNorm();
-        cost[k + o.steps] += var / ws;
-        if (k == 0) {
+        c += var / ws;
+        if (contrast != nullptr) {
           if (q == 0) centre = mean;
-          else contrast = std::max(contrast, (mean - centre).norm());
+          else *contrast = std::max(*contrast, (mean - centre).norm());
         }
       }
+      return c;
+    };
+    double contrast = 0;
+    const double c0 = cost_at(0, &contrast);
+    if (c0 < 0 || contrast < o.min_contrast) continue;
+    const int kmax = o.steps & ~1;
+    std::vector<double> coarse;  // k = −kmax, …, kmax in steps of 2
+    bool ok = true;
+    for (int k = -kmax; k <= kmax && ok; k += 2) {
+      const double c = k == 0 ? c0 : cost_at(k, nullptr);
+      ok = c >= 0;
+      coarse.push_back(c);
     }
-    if (!ok || contrast < o.min_contrast) continue;
-    const int best = static_cast<int>(std::min_element(cost.begin(), cost.end()) - cost.begin());
-    if (best == 0 || best == m - 1) continue;
-    std::vector<double> sorted = cost;
+    if (!ok) continue;
+    const int bi = static_cast<int>(std::min_element(coarse.begin(), coarse.end()) - coarse.begin());
+    const int best = -kmax + 2 * bi;
+    if (best == -kmax || best == kmax) continue;
+    std::vector<double> sorted = coarse;
     std::sort(sorted.begin(), sorted.end());
-    const double med = sorted[m / 2];
-    const double distinct = (med - cost[best]) / (med + 1e-3);
+    const double med = sorted[sorted.size() / 2];
+    const double distinct = (med - coarse[bi]) / (med + 1e-3);
     if (!(distinct >= o.min_distinctness)) continue;
-    double t = best - o.steps;
-    const double a = cost[best - 1], b = cost[best], c = cost[best + 1];
+    const double a = cost_at(best - 1, nullptr), c = cost_at(best + 1, nullptr);
+    if (a < 0 || c < 0) continue;
+    const double b = coarse[bi];
+    double t = best;
     const double den = a - 2 * b + c;
-    if (den > 0) t += 0.5 * (a - c) / den;
-    out[i] = {o.range_m * t / o.steps, distinct};
+    if (den > 0) t += std::clamp(0.5 * (a - c) / den, -1.0, 1.0);
+    out[i] = {step * t, distinct};
   }
   return out;
 }

@@ -1,4 +1,4 @@
-# atlas_test (TinyGLTF before draco: libdraco exports its own tinygltf, atlas/README.md): the layout, bake_atlas.cl against tests/reference/atlas_reference.*, the writers.
+# atlas_test (TinyGLTF before draco: libdraco exports its own tinygltf, atlas/README.md): the layout, bake_atlas.cl and photometric_refine.cl against tests/reference/atlas_reference.*, the writers.
 set(ATLAS_BAKE_TESTS
   atlas_test.cc ../reference/atlas_reference.cc)
 set(ATLAS_WRITER_TESTS

@@ -75,7 +75,9 @@ static float refine_cost(const int k, const int nvis, const int* vis, const floa
 // (its patch gives the contrast, and a textureless vertex stops there: most of them), then every
 // second offset over the range; the minimum of those must be inside it and distinct against their
 // median; then its two neighbouring offsets and a parabola through the three. 2 ≤ steps ≤
-// REFINE_MAX_STEPS.
+// REFINE_MAX_STEPS. The per-view private arrays (ATLAS_MAX_VIEWS entries, about 2.8 KB per
+// work-item) suit PoCL; on a GPU they would spill, and a cap at the rig's 8 visible views is the
+// natural form there (no GPU has been lent to measure it).
 __kernel void photometric_offsets(__global const float4* vertices, __global const float4* normals, const int num_vertices,
                                   __constant const AtlasView* views, const int num_views,
                                   __global const float* depth, __global const uint* rgba, const float vis_tol_m,

@@ -61,6 +61,35 @@ void ExpectValidOutput(const fs::path& out, size_t* frames) {
   *frames = m.frames.size();
 }
 
+// The shipped config's refine section states RefineOptions{}'s values (atlas/photometric_refine.h);
+// `refine.*` overrides reach them, and a bad value is refused naming its key.
+TEST(ReconstructTest, ShippedConfigStatesTheRefineDefaults) {
+  ASSERT_OK_AND_ASSIGN(Config config, Config::Load((testing::SourceDir() / "configs/pipeline/reconstruct.yaml").string()));
+  ASSERT_OK_AND_ASSIGN(server::ReconstructOptions parsed, server::ParseReconstructOptions(config.root()));
+  const atlas::RefineOptions d;
+  const atlas::RefineOptions& r = parsed.output.refine;
+  EXPECT_EQ(r.enabled, d.enabled);
+  EXPECT_EQ(r.range_m, d.range_m);
+  EXPECT_EQ(r.steps, d.steps);
+  EXPECT_EQ(r.patch_m, d.patch_m);
+  EXPECT_EQ(r.min_contrast, d.min_contrast);
+  EXPECT_EQ(r.min_distinctness, d.min_distinctness);
+  EXPECT_EQ(r.min_normal_dot, d.min_normal_dot);
+  EXPECT_EQ(r.visibility_tolerance_m, d.visibility_tolerance_m);
+  EXPECT_EQ(r.min_views, d.min_views);
+  EXPECT_EQ(r.smooth_weight, d.smooth_weight);
+  EXPECT_EQ(r.smooth_iterations, d.smooth_iterations);
+  ASSERT_OK(config.ApplyOverride("refine.enabled=false"));
+  ASSERT_OK(config.ApplyOverride("refine.smooth_iterations=10"));
+  ASSERT_OK_AND_ASSIGN(parsed, server::ParseReconstructOptions(config.root()));
+  EXPECT_FALSE(parsed.output.refine.enabled);
+  EXPECT_EQ(parsed.output.refine.smooth_iterations, 10);
+  ASSERT_OK(config.ApplyOverride("refine.steps=1"));
+  const Result<server::ReconstructOptions> bad = server::ParseReconstructOptions(config.root());
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("refine.steps")) << bad.status().message();
+}
+
 // The shipped configs/pipeline/reconstruct.yaml states the defaults: parsed, the tracking keys
 // (the source's weight and the learned source's run-time matching) equal ReconstructOptions{}.
 // Overrides reach the options; a value out of range or an unknown key is an error that names it.

@@ -67,29 +67,17 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
   if (mesh == nullptr) return InvalidArgumentError("AtlasBaker::Bake: `mesh` is null");
   const size_t nv = mesh->vertices.size(), nf = mesh->triangles.size();
   if (nf == 0) return InvalidArgumentError("AtlasBaker::Bake: the mesh has no triangles");
-  if (mesh->normals.size() != nv)
-    return InvalidArgumentError(fmt::format("AtlasBaker::Bake: the mesh has {} normals for {} vertices; the atlas "
-                                            "weights need one unit normal per vertex",
-                                            mesh->normals.size(), nv));
   HOLOCAP_ASSIGN_OR_RETURN(AtlasLayout layout, AtlasLayout::For(static_cast<int64_t>(nf), options_.layout));
   const auto t0 = Clock::now();
 
   // Mesh upload.
-  std::vector<cl_float4> v4(nv), n4(nv);
-  for (size_t i = 0; i < nv; ++i) {
-    const Eigen::Vector3f& p = mesh->vertices[i];
-    const Eigen::Vector3f& n = mesh->normals[i];
-    v4[i] = {{p.x(), p.y(), p.z(), 1.0f}};
-    n4[i] = {{n.x(), n.y(), n.z(), 0.0f}};
-  }
+  std::vector<cl_float4> v4, n4;
+  HOLOCAP_RETURN_IF_ERROR(
+      PackMeshVertices(*mesh, "AtlasBaker::Bake", "the atlas weights need one unit normal per vertex", &v4, &n4));
   std::vector<cl_int> tri(3 * nf);
   for (size_t f = 0; f < nf; ++f) {
     for (int c = 0; c < 3; ++c) {
-      const int k = mesh->triangles[f][c];
-      if (k < 0 || static_cast<size_t>(k) >= nv)
-        return InvalidArgumentError(fmt::format("AtlasBaker::Bake: triangle {} has vertex index {} outside [0, {})", f,
-                                                k, nv));
-      tri[3 * f + c] = k;
+      tri[3 * f + c] = mesh->triangles[f][c];  // checked by PackMeshVertices
     }
   }
   std::vector<cl_uint> col(nv, 0u);

@@ -71,4 +71,27 @@ Status PackedAtlasViews::Pack(const cl::Context& context, ::cl::Kernel& pack_rgb
   return OkStatus();
 }
 
+Status PackMeshVertices(const TriangleMesh& mesh, const char* who, const char* need, std::vector<cl_float4>* v4,
+                        std::vector<cl_float4>* n4) {
+  const size_t nv = mesh.vertices.size();
+  if (mesh.normals.size() != nv)
+    return InvalidArgumentError(fmt::format("{}: the mesh has {} normals for {} vertices; {}", who, mesh.normals.size(),
+                                            nv, need));
+  for (size_t f = 0; f < mesh.triangles.size(); ++f)
+    for (int c = 0; c < 3; ++c) {
+      const int k = mesh.triangles[f][c];
+      if (k < 0 || static_cast<size_t>(k) >= nv)
+        return InvalidArgumentError(fmt::format("{}: triangle {} has vertex index {} outside [0, {})", who, f, k, nv));
+    }
+  v4->resize(nv);
+  n4->resize(nv);
+  for (size_t i = 0; i < nv; ++i) {
+    const Eigen::Vector3f& p = mesh.vertices[i];
+    const Eigen::Vector3f& n = mesh.normals[i];
+    (*v4)[i] = {{p.x(), p.y(), p.z(), 1.0f}};
+    (*n4)[i] = {{n.x(), n.y(), n.z(), 0.0f}};
+  }
+  return OkStatus();
+}
+
 }  // namespace holocap::atlas

@@ -5,11 +5,13 @@
 #pragma once
 
 #include <cstddef>
+#include <vector>
 
 #include "calib/rig.h"
 #include "core/cl/buffer.h"
 #include "core/cl/camera_params.h"
 #include "core/cl/context.h"
+#include "core/mesh.h"
 #include "core/status.h"
 #include "fusion/device_views.h"
 
@@ -51,6 +53,12 @@ class PackedAtlasViews {
   cl::Buffer<cl_float> depth_;
   cl::Buffer<cl_uchar4> rgba_;
 };
+
+// The checks both kernels' launchers make on a frame's mesh: one normal per vertex and every
+// triangle's indices in range (kInvalidArgument prefixed with `who`, naming what is wrong and
+// `need`, what the normals are for); then positions (w = 1) and normals (w = 0) as float4s.
+Status PackMeshVertices(const TriangleMesh& mesh, const char* who, const char* need, std::vector<cl_float4>* v4,
+                        std::vector<cl_float4>* n4);
 
 // Grows *b to hold n elements (at least 1); keeps it when it already does.
 template <class T>

@@ -102,26 +102,10 @@ Status PhotometricRefiner::Refine(const fusion::DeviceViews& views, const calib:
   local.vertices = static_cast<int>(nv);
   if (report != nullptr) *report = local;
   if (mesh->triangles.empty() || views.views.empty()) return OkStatus();
-  if (mesh->normals.size() != nv)
-    return InvalidArgumentError(fmt::format("PhotometricRefiner::Refine: the mesh has {} normals for {} vertices; "
-                                            "the refinement moves vertices along one unit normal each",
-                                            mesh->normals.size(), nv));
-  for (size_t f = 0; f < mesh->triangles.size(); ++f)
-    for (int c = 0; c < 3; ++c) {
-      const int k = mesh->triangles[f][c];
-      if (k < 0 || static_cast<size_t>(k) >= nv)
-        return InvalidArgumentError(
-            fmt::format("PhotometricRefiner::Refine: triangle {} has vertex index {} outside [0, {})", f, k, nv));
-    }
+  std::vector<cl_float4> v4, n4;
+  HOLOCAP_RETURN_IF_ERROR(PackMeshVertices(*mesh, "PhotometricRefiner::Refine",
+                                           "the refinement moves vertices along one unit normal each", &v4, &n4));
   HOLOCAP_RETURN_IF_ERROR(packed_.Pack(context_, pack_, views, rig, "PhotometricRefiner::Refine"));
-
-  std::vector<cl_float4> v4(nv), n4(nv);
-  for (size_t i = 0; i < nv; ++i) {
-    const Eigen::Vector3f& p = mesh->vertices[i];
-    const Eigen::Vector3f& n = mesh->normals[i];
-    v4[i] = {{p.x(), p.y(), p.z(), 1.0f}};
-    n4[i] = {{n.x(), n.y(), n.z(), 0.0f}};
-  }
   std::vector<int> start, neighbours;
   MeshAdjacency(*mesh, &start, &neighbours);
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &vertices_));

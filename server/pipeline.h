@@ -19,8 +19,9 @@
 //   → key-frame policy: error ≥ rekey_error (DEGRADED): the data volume becomes the key volume;
 //     tracking failed or error ≥ lost_error (LOST): the output is the current depth alone and the
 //     key is re-initialised from it; the next frame, tracked against that key, reports REINIT.
-//   → output stage (output_stage.h) on whichever mesh is the output: SimplifyMesh to
-//     output.max_triangles, then the per-triangle atlas from this frame's views (§14).
+//   → output stage (output_stage.h) on whichever mesh is the output: the photometric refinement
+//     (refine.*), SimplifyMesh to output.max_triangles, then the per-triangle atlas from this
+//     frame's views (§14).
 //
 // Example usage:
 //   HOLOCAP_ASSIGN_OR_RETURN(auto pipeline, Pipeline::CreateScan(*registry, reader->rig(), options));

@@ -520,22 +520,26 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
     if ((vx.color >> 24) == 0u) colored = 0;
     if (fabs(vx.tsdf) < 1.0f) band = 1;
   }
-  if (!band) return 0;
-  const float voxel_m = vp->voxel_m;
+  // Modes 1 and 2 run only on the cubes mode 0 listed, which passed the band, edge and flip tests
+  // below on these same corners: they are not repeated.
+  if (mode == 0) {
+    if (!band) return 0;
+    const float voxel_m = vp->voxel_m;
   const float lo2 = edge_min * edge_min * voxel_m * voxel_m, hi2 = edge_max * edge_max * voxel_m * voxel_m;
-  for (int c = 0; c < 8; ++c) {
-    for (int a = 0; a < 3; ++a) {
-      const int n = c | (1 << a);
-      if (n == c) continue;
-      const float3 e = p[n] - p[c];
-      const float l2 = dot(e, e);
-      if (l2 < lo2 || l2 > hi2) return 0;
+    for (int c = 0; c < 8; ++c) {
+      for (int a = 0; a < 3; ++a) {
+        const int n = c | (1 << a);
+        if (n == c) continue;
+        const float3 e = p[n] - p[c];
+        const float l2 = dot(e, e);
+        if (l2 < lo2 || l2 > hi2) return 0;
+      }
     }
-  }
-  for (int k = 0; k < 6; ++k) {
-    const float3 a = p[kTets[k][0]];
-    if (dot(cross(p[kTets[k][1]] - a, p[kTets[k][2]] - a), p[kTets[k][3]] - a) * kTetSign[k] <= 0.0f)
-      return 0;
+    for (int k = 0; k < 6; ++k) {
+      const float3 a = p[kTets[k][0]];
+      if (dot(cross(p[kTets[k][1]] - a, p[kTets[k][2]] - a), p[kTets[k][3]] - a) * kTetSign[k] <= 0.0f)
+        return 0;
+    }
   }
   float3 lo = p[0], hi = p[0];
   for (int c = 1; c < 8; ++c) {
@@ -559,6 +563,14 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
   // 10 bits of x, y, z: unique among the cubes that reach one data voxel unless two of them lie a
   // multiple of 2048 (x, y) or 1024 (z) voxels apart in the key volume (10 m / 5 m at 5 mm).
   const uint cube_id = ((uint)g.x & 0x7FFu) | (((uint)g.y & 0x7FFu) << 11) | (((uint)g.z & 0x3FFu) << 22);
+  // Per tetrahedron, what does not depend on the lattice point: e2 × e3 and the determinant.
+  float3 n23[6];
+  float dets[6];
+  for (int k = 0; k < 6; ++k) {
+    const float3 a = p[kTets[k][0]];
+    n23[k] = cross(p[kTets[k][2]] - a, p[kTets[k][3]] - a);
+    dets[k] = dot(p[kTets[k][1]] - a, n23[k]);
+  }
   for (int jz = j0.z; jz <= j1.z; ++jz) {
     for (int jy = j0.y; jy <= j1.y; ++jy) {
       for (int jx = j0.x; jx <= j1.x; ++jx) {
@@ -567,9 +579,9 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
         for (int k = 0; k < 6; ++k) {
           const int c0 = kTets[k][0], c1 = kTets[k][1], c2 = kTets[k][2], c3 = kTets[k][3];
           const float3 e1 = p[c1] - p[c0], e2 = p[c2] - p[c0], e3 = p[c3] - p[c0], r = q - p[c0];
-          const float det = dot(e1, cross(e2, e3));
+          const float det = dets[k];
           if (det == 0.0f) continue;
-          const float b1 = dot(r, cross(e2, e3)) / det;
+          const float b1 = dot(r, n23[k]) / det;
           const float b2 = dot(e1, cross(r, e3)) / det;
           const float b3 = dot(e1, cross(e2, r)) / det;
           const float b0 = 1.0f - b1 - b2 - b3;

@@ -106,20 +106,13 @@ Status PhotometricRefiner::Refine(const fusion::DeviceViews& views, const calib:
   HOLOCAP_RETURN_IF_ERROR(PackMeshVertices(*mesh, "PhotometricRefiner::Refine",
                                            "the refinement moves vertices along one unit normal each", &v4, &n4));
   HOLOCAP_RETURN_IF_ERROR(packed_.Pack(context_, pack_, views, rig, "PhotometricRefiner::Refine"));
-  std::vector<int> start, neighbours;
-  MeshAdjacency(*mesh, &start, &neighbours);
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &vertices_));
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &normals_));
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &targets_));
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &offsets_a_));
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &offsets_b_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv + 1, &adjacency_start_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, neighbours.size(), &adjacency_));
   HOLOCAP_RETURN_IF_ERROR(vertices_.Write(context_, v4));
   HOLOCAP_RETURN_IF_ERROR(normals_.Write(context_, n4));
-  HOLOCAP_RETURN_IF_ERROR(adjacency_start_.Write(context_, std::span<const cl_int>(start.data(), start.size())));
-  if (!neighbours.empty())
-    HOLOCAP_RETURN_IF_ERROR(adjacency_.Write(context_, std::span<const cl_int>(neighbours.data(), neighbours.size())));
   num_vertices_ = nv;
 
   const cl_int n = static_cast<cl_int>(nv);
@@ -131,6 +124,16 @@ Status PhotometricRefiner::Refine(const fusion::DeviceViews& views, const calib:
       targets_.get()));
   HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, offsets_, nv));
   const ::cl::CommandQueue& q = context_.queue();
+  // The mesh's edges are gathered on the host while the device searches the offsets (the queue is
+  // in order: the adjacency's upload waits for the search, the sweeps for the upload).
+  HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.flush()));
+  std::vector<int> start, neighbours;
+  MeshAdjacency(*mesh, &start, &neighbours);
+  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv + 1, &adjacency_start_));
+  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, neighbours.size(), &adjacency_));
+  HOLOCAP_RETURN_IF_ERROR(adjacency_start_.Write(context_, std::span<const cl_int>(start.data(), start.size())));
+  if (!neighbours.empty())
+    HOLOCAP_RETURN_IF_ERROR(adjacency_.Write(context_, std::span<const cl_int>(neighbours.data(), neighbours.size())));
   const cl_float zero = 0.0f;
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.enqueueFillBuffer(offsets_a_.get(), zero, 0, sizeof(cl_float) * nv)));
   cl::Buffer<cl_float>* in = &offsets_a_;

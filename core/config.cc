@@ -96,6 +96,31 @@ std::string ConfigNode::Where() const {
   return fmt::format("{}:{}:{}", file(), mark.line + 1, mark.column + 1);
 }
 
+Status ConfigNode::Locate(const Status& status) const {
+  if (status.ok()) return status;
+  const std::string& m = status.message();
+  // The key path the message starts with ("refine.steps = 99: …"), relative to this node or not.
+  const size_t end = m.find_first_of(" :=");
+  const std::string key = m.substr(0, end);
+  if (!key.empty() && key.find('.') != std::string::npos) {
+    std::string relative = key;
+    if (!path_.empty() && key.rfind(path_ + ".", 0) == 0) relative = key.substr(path_.size() + 1);
+    if (Has(relative)) {
+      if (Result<ConfigNode> child = Child(relative); child.ok())
+        return Status(status.code(), fmt::format("{}: {}", child->Where(), m));
+    }
+  }
+  // Not a key of this config (a default, or a field named by its struct): the --set keys under
+  // this node when there are any (the value may be one of them), else this node's place.
+  std::string overrides;
+  if (source_)
+    for (const std::string& k : source_->overridden)
+      if (path_.empty() || k.rfind(path_ + ".", 0) == 0) overrides += (overrides.empty() ? "" : ", ") + k;
+  if (!overrides.empty()) return Status(status.code(), fmt::format("{} (with --set {}): {}", file(), overrides, m));
+  if (path_.empty()) return Status(status.code(), fmt::format("{}: {}", file(), m));
+  return Error(m, status.code());
+}
+
 Status ConfigNode::Error(std::string_view message, StatusCode code) const {
   if (path_.empty()) return Status(code, fmt::format("{}: {}", Where(), message));
   return Status(code, fmt::format("{}: key '{}': {}", Where(), path_, message));
@@ -159,9 +184,12 @@ Status ConfigNode::CheckKnownKeys(const std::vector<std::string_view>& allowed) 
     if (!known) {
       std::string list;
       for (std::string_view a : allowed) list += (list.empty() ? "" : ", ") + std::string(a);
+      const std::string full = JoinPath(path_, key);
       const YAML::Mark mark = kv.first.Mark();
-      return InvalidArgumentError(fmt::format("{}:{}:{}: unknown key '{}' (expected one of: {})", file(),
-                                              mark.line + 1, mark.column + 1, JoinPath(path_, key), list));
+      const std::string where = source_ && source_->overridden.count(full) ? "--set " + full
+                                : mark.is_null() ? file()
+                                                 : fmt::format("{}:{}:{}", file(), mark.line + 1, mark.column + 1);
+      return InvalidArgumentError(fmt::format("{}: unknown key '{}' (expected one of: {})", where, full, list));
     }
   }
   return OkStatus();

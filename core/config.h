@@ -63,6 +63,11 @@ class ConfigNode {
   const std::string& path() const { return path_; }
   const std::string& file() const;
 
+  // An error from validating options read under this node, placed where it came from: when the
+  // message starts with a key path of the config ("refine.steps = 99: must be in [2, 16]"), that
+  // key's Where() ("--set refine.steps: …", "reconstruct.yaml:12:10: …"); otherwise the file and
+  // the --set keys applied. OK stays OK.
+  Status Locate(const Status& status) const;
   // An error for this node: "<where>: key '<path>': <message>".
   Status Error(std::string_view message, StatusCode code = StatusCode::kInvalidArgument) const;
 

@@ -89,7 +89,7 @@ Result<ScanOptions> ParseScanOptions(const ConfigNode& root, const calib::Rig& r
     HOLOCAP_ASSIGN_OR_RETURN(o.stream.reload_distance_m,
                              st.GetOr<float>("reload_distance_m", o.stream.reload_distance_m));
   }
-  HOLOCAP_RETURN_IF_ERROR(o.Validate().WithContext(root.file()));
+  HOLOCAP_RETURN_IF_ERROR(root.Locate(o.Validate()));
   return o;
 }
 

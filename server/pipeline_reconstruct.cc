@@ -158,7 +158,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
       HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.forward, r.GetOr<int>("forward", m.recovery_schedule.forward));
       HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.backward, r.GetOr<int>("backward", m.recovery_schedule.backward));
       HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.final, r.GetOr<int>("final", m.recovery_schedule.final));
-      if (Status s = m.Validate(); !s.ok()) return r.Error(s.message(), s.code());
+      HOLOCAP_RETURN_IF_ERROR(r.Locate(m.Validate()));
     }
     if (t.Has("learned")) {
       HOLOCAP_ASSIGN_OR_RETURN(ConfigNode l, t.Child("learned"));
@@ -174,7 +174,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
       HOLOCAP_ASSIGN_OR_RETURN(o.learned.consistency_rel, l.GetOr<float>("consistency_rel", o.learned.consistency_rel));
       HOLOCAP_ASSIGN_OR_RETURN(o.learned.consistency_support,
                                l.GetOr<int>("consistency_support", o.learned.consistency_support));
-      if (Status s = o.learned.Validate(); !s.ok()) return l.Error(s.message(), s.code());
+      HOLOCAP_RETURN_IF_ERROR(l.Locate(o.learned.Validate()));
     }
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.rigid_iterations, t.GetOr<int>("rigid_iterations", o.matching.rigid_iterations));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.pcg_iterations,
@@ -266,7 +266,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(t.edge_radius_px, d.GetOr<int>("edge_radius_px", t.edge_radius_px));
     HOLOCAP_ASSIGN_OR_RETURN(t.edge_step_m, d.GetOr<float>("edge_step_m", t.edge_step_m));
   }
-  if (Status s = o.Validate(); !s.ok()) return root.Error(s.message(), s.code());
+  if (Status s = o.Validate(); !s.ok()) return root.Locate(s);
   return o;
 }
 

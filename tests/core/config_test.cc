@@ -117,6 +117,35 @@ TEST(ConfigTest, UnknownKeyIsReportedWithAlternatives) {
   EXPECT_EQ(s.message(), "seq.yaml:2:1: unknown key 'fsp' (expected one of: fps, name)");
 }
 
+// An unknown key that came from --set is named as such, not by a line of the file.
+TEST(ConfigTest, UnknownOverriddenKeyNamesTheOverride) {
+  ASSERT_OK_AND_ASSIGN(Config c, Config::Parse("fps: 30\n", "seq.yaml"));
+  ASSERT_OK(c.ApplyOverride("fsp=31"));
+  EXPECT_EQ(c.root().CheckKnownKeys({"fps", "name"}).message(),
+            "--set fsp: unknown key 'fsp' (expected one of: fps, name)");
+}
+
+// A validation message that starts with a key path is placed at that key: its line in the file,
+// or the --set that gave it; one naming no key of the config gets the file and the overrides
+// under the node (never the line of the document's first key), or the node's own place.
+TEST(ConfigTest, LocatePlacesAValidationErrorAtItsKey) {
+  ASSERT_OK_AND_ASSIGN(Config c, Config::Parse("# comment\nrefine:\n  steps: 40\n  range_m: 0.006\n", "r.yaml"));
+  const Status bad_steps = InvalidArgumentError("refine.steps = 40: must be in [2, 16]");
+  EXPECT_EQ(c.root().Locate(bad_steps).message(), "r.yaml:3:10: refine.steps = 40: must be in [2, 16]");
+  EXPECT_EQ(c.root().Locate(bad_steps).code(), StatusCode::kInvalidArgument);
+  ASSERT_OK_AND_ASSIGN(ConfigNode refine, c.root().Child("refine"));
+  EXPECT_EQ(refine.Locate(bad_steps).message(), "r.yaml:3:10: refine.steps = 40: must be in [2, 16]");
+  const Status unnamed = InvalidArgumentError("RefineOptions.x = 1: out of range");
+  EXPECT_EQ(c.root().Locate(unnamed).message(), "r.yaml: RefineOptions.x = 1: out of range");
+  EXPECT_EQ(refine.Locate(unnamed).message(), "r.yaml:3:3: key 'refine': RefineOptions.x = 1: out of range");
+  EXPECT_OK(c.root().Locate(OkStatus()));
+
+  ASSERT_OK(c.ApplyOverride("refine.steps=99"));
+  const Status over = InvalidArgumentError("refine.steps = 99: must be in [2, 16]");
+  EXPECT_EQ(c.root().Locate(over).message(), "--set refine.steps: refine.steps = 99: must be in [2, 16]");
+  EXPECT_EQ(c.root().Locate(unnamed).message(), "r.yaml (with --set refine.steps): RefineOptions.x = 1: out of range");
+}
+
 TEST(ConfigTest, NonFiniteNumberIsRejected) {
   ASSERT_OK_AND_ASSIGN(Config c, Config::Parse("x: .nan\n", "a.yaml"));
   EXPECT_FALSE(c.root().Get<double>("x").ok());

@@ -87,7 +87,8 @@ TEST(ReconstructTest, ShippedConfigStatesTheRefineDefaults) {
   ASSERT_OK(config.ApplyOverride("refine.steps=1"));
   const Result<server::ReconstructOptions> bad = server::ParseReconstructOptions(config.root());
   ASSERT_FALSE(bad.ok());
-  EXPECT_THAT(bad.status().message(), ::testing::HasSubstr("refine.steps")) << bad.status().message();
+  // Placed at the override that gave the value, not at a line of the file.
+  EXPECT_THAT(bad.status().message(), ::testing::StartsWith("--set refine.steps: refine.steps = 1: ")) << bad.status().message();
 }
 
 // The shipped configs/pipeline/reconstruct.yaml states the defaults: parsed, the tracking keys

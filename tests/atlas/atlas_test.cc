@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <random>
 
 #include "atlas/atlas_baker.h"
@@ -433,14 +434,95 @@ TEST(PhotometricRefineTest, MovesADisplacedSurfaceBack) {
 
 // On the exact surface the targets are not all zero: on this simulated take they lean inwards by
 // about half a millimetre (measured: most within −1.5 … +0.5 mm, a tail to −5 mm; the same lean
-// from ±3 mm and 1 mm off; cause not found), so the refinement costs an exact surface a few tenths
-// of a millimetre. The bound states that cost; on reconstructed surfaces, about 1 mm off, it
+// from ±3 mm and 1 mm off), mostly because the low-poly GT mesh is a cone of facets at each vertex
+// (TargetsAreCentredWhereTheSurfaceIsPlanar), so the refinement costs this exact surface a few
+// tenths of a millimetre. The bound states that cost; on reconstructed surfaces, about 1 mm off, it
 // lowers the error (docs/benchmarks.md, "atlas").
 TEST(PhotometricRefineTest, LeavesAnExactSurfaceWithinHalfAMillimetre) {
   const RefineOutcome r = RefineDisplaced(0.0f);
   EXPECT_GE(r.targets, r.vertices / 10);
   EXPECT_LE(r.mean_all_m, 0.5e-3);
   EXPECT_LE(r.worst_m, 2.5e-3);
+}
+
+// One 1-to-4 midpoint subdivision (the surface unchanged: the new vertices lie on the triangles).
+TriangleMesh SubdivideMidpoints(const TriangleMesh& mesh) {
+  TriangleMesh out;
+  out.vertices = mesh.vertices;
+  std::map<std::pair<int, int>, int> midpoint;
+  auto mid = [&](int a, int b) {
+    auto [it, inserted] = midpoint.try_emplace({std::min(a, b), std::max(a, b)}, static_cast<int>(out.vertices.size()));
+    if (inserted) out.vertices.push_back(0.5f * (mesh.vertices[a] + mesh.vertices[b]));
+    return it->second;
+  };
+  for (const Eigen::Vector3i& t : mesh.triangles) {
+    const int ab = mid(t[0], t[1]), bc = mid(t[1], t[2]), ca = mid(t[2], t[0]);
+    out.triangles.emplace_back(t[0], ab, ca);
+    out.triangles.emplace_back(ab, t[1], bc);
+    out.triangles.emplace_back(ca, bc, t[2]);
+    out.triangles.emplace_back(ab, bc, ca);
+  }
+  return out;
+}
+
+// Why the exact GT surface gets inward targets: CesiumMan's mesh is low-poly (3 273 vertices), so
+// at a vertex the surface is a cone of flat facets, which on a convex body lies below the
+// tangent-plane patch (±2 mm along the smoothed normal's tangents) that the cost samples; the
+// photo-consistent offset moves the patch onto the facets, inwards. Where the surface is planar
+// around the vertex the targets are centred on zero. The GT mesh midpoint-subdivided twice (the
+// same surface; 41 154 vertices), area-weighted normals; "planar": every adjacent face normal
+// within 0.5° of the vertex normal (the vertices inside the original faces). Measured: planar
+// median −0.05 mm (mean −0.24), the others −0.37 mm (−0.57).
+TEST(PhotometricRefineTest, TargetsAreCentredWhereTheSurfaceIsPlanar) {
+  ASSERT_OK_AND_ASSIGN(cl::Context ctx, cl::Context::Create());
+  ASSERT_OK_AND_ASSIGN(auto registry, cl::ProgramRegistry::Create(
+                                          ctx, {core_cl::EmbeddedKernels(), fusion::EmbeddedKernels(), EmbeddedKernels()}));
+  capture::StudioSimulatorOptions so;
+  so.sensor.enabled = false;
+  so.render_floor = false;
+  ASSERT_OK_AND_ASSIGN(auto subject, capture::MakeSubject("cesiumman", testing::SourceDir()));
+  ASSERT_OK_AND_ASSIGN(auto sim, capture::StudioSimulator::Create(capture::MakeStudio8Rig(capture::Studio8Size::kFull),
+                                                                  std::move(subject), so));
+  ASSERT_OK_AND_ASSIGN(auto frame, sim->Render(0));
+  fusion::DeviceViews views;
+  ASSERT_OK(fusion::BuildViews(*registry, frame.frame_set, sim->rig(), {}, &views));
+  TriangleMesh mesh = SubdivideMidpoints(SubdivideMidpoints(frame.ground_truth));
+  const size_t nv = mesh.vertices.size();
+  std::vector<Eigen::Vector3f> normals(nv, Eigen::Vector3f::Zero());
+  std::vector<std::vector<Eigen::Vector3f>> faces(nv);
+  for (const Eigen::Vector3i& t : mesh.triangles) {
+    const Eigen::Vector3f area_n = (mesh.vertices[t[1]] - mesh.vertices[t[0]]).cross(mesh.vertices[t[2]] - mesh.vertices[t[0]]);
+    if (area_n.squaredNorm() == 0) continue;
+    for (int k = 0; k < 3; ++k) {
+      normals[t[k]] += area_n;
+      faces[t[k]].push_back(area_n.normalized());
+    }
+  }
+  std::vector<bool> planar(nv, false);
+  for (size_t i = 0; i < nv; ++i) {
+    normals[i] = normals[i].squaredNorm() > 0 ? normals[i].normalized() : Eigen::Vector3f::UnitY();
+    planar[i] = !faces[i].empty() && std::all_of(faces[i].begin(), faces[i].end(), [&](const Eigen::Vector3f& f) {
+      return f.dot(normals[i]) > std::cos(0.5f * static_cast<float>(M_PI) / 180.0f);
+    });
+  }
+  mesh.normals = normals;
+  ASSERT_OK_AND_ASSIGN(PhotometricRefiner refiner, PhotometricRefiner::Create(*registry, {}));
+  ASSERT_OK(refiner.Refine(views, sim->rig(), &mesh));
+  ASSERT_OK_AND_ASSIGN(std::vector<cl_float2> targets, refiner.DownloadTargets());
+  std::vector<double> flat, other;
+  for (size_t i = 0; i < nv; ++i)
+    if (targets[i].s[1] > 0) (planar[i] ? flat : other).push_back(targets[i].s[0]);
+  ASSERT_GE(flat.size(), 1000u);
+  ASSERT_GE(other.size(), 1000u);
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  const double flat_median = median(flat), other_median = median(other);
+  std::printf("targets: planar %zu, median %.3f mm; non-planar %zu, median %.3f mm\n", flat.size(), 1e3 * flat_median,
+              other.size(), 1e3 * other_median);
+  EXPECT_LE(std::abs(flat_median), 0.1e-3);
+  EXPECT_LE(other_median, flat_median - 0.2e-3);  // the cone vertices' lean
 }
 
 TEST(RefineOptionsTest, BadValuesAreRefusedByName) {

@@ -58,12 +58,23 @@ Result<AtlasBaker> AtlasBaker::Create(cl::ProgramRegistry& registry, const Atlas
   b.options_ = options;
   HOLOCAP_ASSIGN_OR_RETURN(b.weights_, registry.GetKernel("bake_atlas", "vertex_view_weights", {}));
   HOLOCAP_ASSIGN_OR_RETURN(b.texels_, registry.GetKernel("bake_atlas", "bake_squares", {}));
-  HOLOCAP_ASSIGN_OR_RETURN(b.pack_, registry.GetKernel("bake_atlas", "pack_rgba", {}));
+  HOLOCAP_ASSIGN_OR_RETURN(b.packed_, PackedAtlasViews::Create(registry));
   return b;
 }
 
 Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig, TriangleMesh* mesh,
                         AtlasTimings* timings) {
+  if (mesh == nullptr) return InvalidArgumentError("AtlasBaker::Bake: `mesh` is null");
+  if (mesh->triangles.empty()) return InvalidArgumentError("AtlasBaker::Bake: the mesh has no triangles");
+  const auto t0 = Clock::now();
+  HOLOCAP_RETURN_IF_ERROR(packed_.Pack(views, rig, "AtlasBaker::Bake"));
+  const auto t1 = Clock::now();
+  HOLOCAP_RETURN_IF_ERROR(Bake(packed_, mesh, timings));
+  if (timings != nullptr) timings->upload_ms += Ms(t0, t1);
+  return OkStatus();
+}
+
+Status AtlasBaker::Bake(const PackedAtlasViews& packed, TriangleMesh* mesh, AtlasTimings* timings) {
   if (mesh == nullptr) return InvalidArgumentError("AtlasBaker::Bake: `mesh` is null");
   const size_t nv = mesh->vertices.size(), nf = mesh->triangles.size();
   if (nf == 0) return InvalidArgumentError("AtlasBaker::Bake: the mesh has no triangles");
@@ -85,9 +96,7 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
     for (size_t i = 0; i < nv; ++i)
       col[i] = mesh->colors[i].r | (mesh->colors[i].g << 8) | (mesh->colors[i].b << 16) | (255u << 24);
 
-  // Views: parameters and the packed depth / colour.
-  HOLOCAP_RETURN_IF_ERROR(packed_.Pack(context_, pack_, views, rig, "AtlasBaker::Bake"));
-  const int num_views = packed_.num_views();
+  const int num_views = packed.num_views();
   const size_t atlas_bytes = 3 * static_cast<size_t>(layout.width) * layout.height;
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &vertices_));
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &normals_));
@@ -103,14 +112,14 @@ Status AtlasBaker::Bake(const fusion::DeviceViews& views, const calib::Rig& rig,
   const auto t1 = Clock::now();
 
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
-      weights_, vertices_.get(), normals_.get(), static_cast<cl_int>(nv), packed_.views().get(), static_cast<cl_int>(num_views),
-      packed_.depth().get(), options_.min_normal_dot, options_.normal_exponent, static_cast<cl_int>(options_.discontinuity_radius_px),
+      weights_, vertices_.get(), normals_.get(), static_cast<cl_int>(nv), packed.views().get(), static_cast<cl_int>(num_views),
+      packed.depth().get(), options_.min_normal_dot, options_.normal_exponent, static_cast<cl_int>(options_.discontinuity_radius_px),
       static_cast<cl_int>(options_.discontinuity_step_px), options_.discontinuity_tolerance_m, weights_buffer_.get()));
   HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, weights_, nv));
   const int64_t num_squares = static_cast<int64_t>(layout.rows_used()) * layout.squares_per_row;
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
       texels_, vertices_.get(), triangles_.get(), colors_.get(), static_cast<cl_int>(nf), weights_buffer_.get(),
-      packed_.views().get(), static_cast<cl_int>(num_views), packed_.depth().get(), packed_.rgba().get(),
+      packed.views().get(), static_cast<cl_int>(num_views), packed.depth().get(), packed.rgba().get(),
       static_cast<cl_int>(layout.square),
       static_cast<cl_int>(layout.squares_per_row), static_cast<cl_int>(layout.width), options_.visibility_tolerance_m,
       options_.min_weight, options_.min_relative_weight, static_cast<cl_int>(num_squares), atlas_.get()));

@@ -71,13 +71,15 @@ class AtlasBaker {
   // kDeviceError.
   [[nodiscard]] Status Bake(const fusion::DeviceViews& views, const calib::Rig& rig, TriangleMesh* mesh,
                             AtlasTimings* timings = nullptr);
+  // The same from views the caller packed (once per frame for the refiner and the baker).
+  [[nodiscard]] Status Bake(const PackedAtlasViews& views, TriangleMesh* mesh, AtlasTimings* timings = nullptr);
 
   const AtlasOptions& options() const { return options_; }
 
  private:
   cl::Context context_;
   AtlasOptions options_;
-  ::cl::Kernel weights_, texels_, pack_;
+  ::cl::Kernel weights_, texels_;
   cl::Buffer<cl_float4> vertices_, normals_;
   cl::Buffer<cl_int> triangles_;
   cl::Buffer<cl_uint> colors_;

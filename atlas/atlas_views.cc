@@ -13,8 +13,18 @@
 
 namespace holocap::atlas {
 
-Status PackedAtlasViews::Pack(const cl::Context& context, ::cl::Kernel& pack_rgba, const fusion::DeviceViews& views,
-                              const calib::Rig& rig, const char* who) {
+Result<PackedAtlasViews> PackedAtlasViews::Create(cl::ProgramRegistry& registry) {
+  PackedAtlasViews p;
+  p.context_ = registry.context();
+  HOLOCAP_ASSIGN_OR_RETURN(p.pack_rgba_, registry.GetKernel("bake_atlas", "pack_rgba", {}));
+  p.created_ = true;
+  return p;
+}
+
+Status PackedAtlasViews::Pack(const fusion::DeviceViews& views, const calib::Rig& rig, const char* who) {
+  if (!created_) return InvalidArgumentError(fmt::format("{}: PackedAtlasViews used without Create", who));
+  const cl::Context& context = context_;
+  ::cl::Kernel& pack_rgba = pack_rgba_;
   if (views.views.size() > static_cast<size_t>(kMaxAtlasViews))
     return InvalidArgumentError(
         fmt::format("{}: {} views; at most {} are supported", who, views.views.size(), kMaxAtlasViews));

@@ -1,7 +1,8 @@
 // The frame's device views packed for the atlas module's kernels (atlas/kernels/atlas_view.clh):
 // one AtlasView per view (world → depth / colour transforms, pinhole intrinsics, offsets), every
 // view's filtered depth (metres) back to back in one buffer, and every view's undistorted colour
-// as RGBA words (pack_rgba) in another. Used by AtlasBaker and PhotometricRefiner; internal to atlas/.
+// as RGBA words (pack_rgba) in another. Used by AtlasBaker and PhotometricRefiner; server's
+// OutputStage packs a frame once for both.
 #pragma once
 
 #include <cstddef>
@@ -11,6 +12,7 @@
 #include "core/cl/buffer.h"
 #include "core/cl/camera_params.h"
 #include "core/cl/context.h"
+#include "core/cl/program_registry.h"
 #include "core/mesh.h"
 #include "core/status.h"
 #include "fusion/device_views.h"
@@ -36,11 +38,14 @@ static_assert(offsetof(AtlasView, color_cam) == 112 && offsetof(AtlasView, color
 
 class PackedAtlasViews {
  public:
-  // Packs `views` (at most kMaxAtlasViews) with `pack_rgba` (bake_atlas.cl), enqueued without a
-  // host wait. `who` prefixes the messages. kInvalidArgument (too many views, a sensor index
-  // outside the rig), kDeviceError.
-  Status Pack(const cl::Context& context, ::cl::Kernel& pack_rgba, const fusion::DeviceViews& views,
-              const calib::Rig& rig, const char* who);
+  PackedAtlasViews() = default;
+  // kNotFound when the registry lacks atlas::EmbeddedKernels() (pack_rgba of bake_atlas.cl).
+  static Result<PackedAtlasViews> Create(cl::ProgramRegistry& registry);
+
+  // Packs `views` (at most kMaxAtlasViews), enqueued without a host wait. `who` prefixes the
+  // messages. kInvalidArgument (too many views, a sensor index outside the rig, not created),
+  // kDeviceError.
+  Status Pack(const fusion::DeviceViews& views, const calib::Rig& rig, const char* who);
 
   int num_views() const { return num_views_; }
   const cl::Buffer<cl_uchar>& views() const { return views_; }  // AtlasView[], as bytes
@@ -48,6 +53,9 @@ class PackedAtlasViews {
   const cl::Buffer<cl_uchar4>& rgba() const { return rgba_; }
 
  private:
+  cl::Context context_;
+  ::cl::Kernel pack_rgba_;
+  bool created_ = false;
   int num_views_ = 0;
   cl::Buffer<cl_uchar> views_;
   cl::Buffer<cl_float> depth_;

@@ -89,23 +89,33 @@ Result<PhotometricRefiner> PhotometricRefiner::Create(cl::ProgramRegistry& regis
   HOLOCAP_ASSIGN_OR_RETURN(r.offsets_, registry.GetKernel("photometric_refine", "photometric_offsets", {}));
   HOLOCAP_ASSIGN_OR_RETURN(r.smooth_, registry.GetKernel("photometric_refine", "smooth_offsets", {}));
   HOLOCAP_ASSIGN_OR_RETURN(r.apply_, registry.GetKernel("photometric_refine", "apply_offsets", {}));
-  HOLOCAP_ASSIGN_OR_RETURN(r.pack_, registry.GetKernel("bake_atlas", "pack_rgba", {}));
+  HOLOCAP_ASSIGN_OR_RETURN(r.packed_, PackedAtlasViews::Create(registry));
   return r;
 }
 
 Status PhotometricRefiner::Refine(const fusion::DeviceViews& views, const calib::Rig& rig, TriangleMesh* mesh,
                                   RefineReport* report) {
   if (mesh == nullptr) return InvalidArgumentError("PhotometricRefiner::Refine: `mesh` is null");
+  if (report != nullptr) *report = RefineReport{.vertices = static_cast<int>(mesh->vertices.size())};
+  if (mesh->triangles.empty() || views.views.empty()) return OkStatus();
+  const auto t0 = std::chrono::steady_clock::now();
+  HOLOCAP_RETURN_IF_ERROR(packed_.Pack(views, rig, "PhotometricRefiner::Refine"));
+  HOLOCAP_RETURN_IF_ERROR(Refine(packed_, mesh, report));
+  if (report != nullptr) report->ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return OkStatus();
+}
+
+Status PhotometricRefiner::Refine(const PackedAtlasViews& packed, TriangleMesh* mesh, RefineReport* report) {
+  if (mesh == nullptr) return InvalidArgumentError("PhotometricRefiner::Refine: `mesh` is null");
   const auto t0 = std::chrono::steady_clock::now();
   const size_t nv = mesh->vertices.size();
   RefineReport local;
   local.vertices = static_cast<int>(nv);
   if (report != nullptr) *report = local;
-  if (mesh->triangles.empty() || views.views.empty()) return OkStatus();
+  if (mesh->triangles.empty() || packed.num_views() == 0) return OkStatus();
   std::vector<cl_float4> v4, n4;
   HOLOCAP_RETURN_IF_ERROR(PackMeshVertices(*mesh, "PhotometricRefiner::Refine",
                                            "the refinement moves vertices along one unit normal each", &v4, &n4));
-  HOLOCAP_RETURN_IF_ERROR(packed_.Pack(context_, pack_, views, rig, "PhotometricRefiner::Refine"));
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &vertices_));
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &normals_));
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &targets_));
@@ -118,8 +128,8 @@ Status PhotometricRefiner::Refine(const fusion::DeviceViews& views, const calib:
   const cl_int n = static_cast<cl_int>(nv);
   const RefineOptions& o = options_;
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(
-      offsets_, vertices_.get(), normals_.get(), n, packed_.views().get(), static_cast<cl_int>(packed_.num_views()),
-      packed_.depth().get(), packed_.rgba().get(), o.visibility_tolerance_m, o.min_normal_dot, o.range_m,
+      offsets_, vertices_.get(), normals_.get(), n, packed.views().get(), static_cast<cl_int>(packed.num_views()),
+      packed.depth().get(), packed.rgba().get(), o.visibility_tolerance_m, o.min_normal_dot, o.range_m,
       static_cast<cl_int>(o.steps), o.patch_m, o.min_contrast, o.min_distinctness, static_cast<cl_int>(o.min_views),
       targets_.get()));
   HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, offsets_, nv));

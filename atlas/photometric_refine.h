@@ -76,6 +76,8 @@ class PhotometricRefiner {
   // of range, a view's sensor not in the rig, more than 32 views), kDeviceError.
   [[nodiscard]] Status Refine(const fusion::DeviceViews& views, const calib::Rig& rig, TriangleMesh* mesh,
                               RefineReport* report = nullptr);
+  // The same from views the caller packed (once per frame for the refiner and the baker).
+  [[nodiscard]] Status Refine(const PackedAtlasViews& views, TriangleMesh* mesh, RefineReport* report = nullptr);
 
   // The per-vertex (target offset, confidence) of the last Refine, for tests (confidence 0: none).
   Result<std::vector<cl_float2>> DownloadTargets() const;
@@ -85,7 +87,7 @@ class PhotometricRefiner {
  private:
   cl::Context context_;
   RefineOptions options_;
-  ::cl::Kernel offsets_, smooth_, apply_, pack_;
+  ::cl::Kernel offsets_, smooth_, apply_;
   cl::Buffer<cl_float4> vertices_, normals_;
   cl::Buffer<cl_float2> targets_;
   cl::Buffer<cl_float> offsets_a_, offsets_b_;

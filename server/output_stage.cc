@@ -28,6 +28,9 @@ Result<OutputStage> OutputStage::Create(cl::ProgramRegistry& registry, const Out
     HOLOCAP_ASSIGN_OR_RETURN(atlas::PhotometricRefiner refiner, atlas::PhotometricRefiner::Create(registry, options.refine));
     s.refiner_ = std::move(refiner);
   }
+  if (s.baker_ || s.refiner_) {
+    HOLOCAP_ASSIGN_OR_RETURN(s.packed_, atlas::PackedAtlasViews::Create(registry));
+  }
   return s;
 }
 
@@ -37,8 +40,11 @@ Status OutputStage::Run(const fusion::DeviceViews& views, const calib::Rig& rig,
   if (mesh->triangles.empty()) return OkStatus();
   std::map<std::string, double> local;
   StageTimer timer(*context_, stage_ms != nullptr ? stage_ms : &local);
+  // The views are packed once (depth and RGBA colour on the device) for both the refiner and the baker.
+  if (refiner_ || baker_)
+    HOLOCAP_RETURN_IF_ERROR(packed_.Pack(views, rig, "OutputStage::Run").WithContext(refiner_ ? "refine" : "atlas"));
   if (refiner_) {
-    HOLOCAP_RETURN_IF_ERROR(refiner_->Refine(views, rig, mesh, refine).WithContext("refine"));
+    HOLOCAP_RETURN_IF_ERROR(refiner_->Refine(packed_, mesh, refine).WithContext("refine"));
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("refine"));
   }
   if (options_.max_triangles > 0) {
@@ -50,7 +56,7 @@ Status OutputStage::Run(const fusion::DeviceViews& views, const calib::Rig& rig,
   atlas::DropCollapsedTriangles(mesh);
   if (mesh->triangles.empty()) return OkStatus();
   if (baker_) {
-    HOLOCAP_RETURN_IF_ERROR(baker_->Bake(views, rig, mesh).WithContext("atlas"));
+    HOLOCAP_RETURN_IF_ERROR(baker_->Bake(packed_, mesh).WithContext("atlas"));
     HOLOCAP_RETURN_IF_ERROR(timer.Mark("atlas"));
   }
   return OkStatus();

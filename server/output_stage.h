@@ -51,6 +51,7 @@ class OutputStage {
   OutputOptions options_;
   std::optional<atlas::AtlasBaker> baker_;
   std::optional<atlas::PhotometricRefiner> refiner_;
+  atlas::PackedAtlasViews packed_;  // the frame's views, packed once for the refiner and the baker
 };
 
 }  // namespace holocap::server

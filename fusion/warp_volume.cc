@@ -14,6 +14,20 @@
 #include "core/option_check.h"
 
 namespace holocap::fusion {
+namespace {
+
+constexpr size_t kWarpCandidates = 2;  // WARP_CANDIDATES in warp_volume.cl
+
+// Grows *b to hold n elements (at least 1); keeps it when it already does.
+template <class T>
+Status GrowBuffer(const cl::Context& ctx, size_t n, cl::Buffer<T>* b) {
+  if (b->count() >= n && b->count() > 0) return OkStatus();
+  HOLOCAP_ASSIGN_OR_RETURN(*b, cl::Buffer<T>::Create(ctx, std::max<size_t>(n, 1)));
+  return OkStatus();
+}
+
+}  // namespace
+
 Status WarpFusionOptions::Validate() const {
   HOLOCAP_RETURN_IF_ERROR(CheckInRange(same_surface_min, "WarpFusionOptions.same_surface_min", 0.0f, 1.0f));
   HOLOCAP_RETURN_IF_ERROR(CheckInRange(association_m, "WarpFusionOptions.association_m", 0.0f, 1.0f));
@@ -111,6 +125,8 @@ Result<WarpFusion> WarpFusion::Create(cl::ProgramRegistry& registry, const TsdfV
   HOLOCAP_ASSIGN_OR_RETURN(
       w.votes_, cl::Buffer<cl_ulong>::Create(w.context_, static_cast<size_t>(data.options().max_bricks) * kBrickVoxels));
   HOLOCAP_ASSIGN_OR_RETURN(w.cube_count_, cl::Buffer<cl_int>::Create(w.context_, 1));
+  HOLOCAP_RETURN_IF_ERROR(GrowBuffer(w.context_, kWarpCandidates, &w.candidates_));
+  HOLOCAP_RETURN_IF_ERROR(GrowBuffer(w.context_, 1, &w.candidate_counts_));
   return w;
 }
 
@@ -285,7 +301,7 @@ Status WarpFusion::WarpToData(const TsdfVolume& key, TsdfVolume* data, WarpFusio
           key.params_buffer().get(), voxel_warped_.get(), static_cast<cl_int>(key_bricks_), options_.edge_min,
           options_.edge_max, mode, data->hash_keys().get(), data->hash_values().get(), data->brick_coords().get(),
           data->counters().get(), data->voxels().get(), data->params_buffer().get(), votes_.get(),
-          options_.warped_weight_scale, cubes_.get(), cube_count_.get()));
+          options_.warped_weight_scale, cubes_.get(), cube_count_.get(), candidates_.get(), candidate_counts_.get()));
       HOLOCAP_RETURN_IF_ERROR(cl::EnqueueRange(context_, warp_cubes_, items));
       if (mode == 0) {
         // One int between the passes (not inside a solver iteration): sizes passes 1 and 2, and
@@ -294,6 +310,11 @@ Status WarpFusion::WarpToData(const TsdfVolume& key, TsdfVolume* data, WarpFusio
         HOLOCAP_RETURN_IF_ERROR(cube_count_.Read(context_, std::span<cl_int>(&n, 1)));
         r.warped_cubes = n;
         items = static_cast<size_t>(n);
+        // Passes 1 → 2: the data voxels each cube covers, with their values (kWarpCandidates per
+        // cube, warp_volume.cl's WARP_CANDIDATES), so pass 2 writes the winners without
+        // rasterising again.
+        HOLOCAP_RETURN_IF_ERROR(GrowBuffer(context_, kWarpCandidates * items, &candidates_));
+        HOLOCAP_RETURN_IF_ERROR(GrowBuffer(context_, items, &candidate_counts_));
         HOLOCAP_ASSIGN_OR_RETURN(const int used, data->NumBricks());
         if (used > 0)
           HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(context_.queue().enqueueFillBuffer(

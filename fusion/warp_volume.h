@@ -148,6 +148,10 @@ class WarpFusion {
   std::vector<PixelSkin> pixels_;
   cl::Buffer<cl_ulong> votes_;
   cl::Buffer<cl_int> cubes_, cube_count_;  // §11 cubes that pass the tests (mode 0's list)
+  // Per listed cube, the data voxels mode 1 rasterised with their values (data voxel index, tsdf,
+  // weight, colour as int bits; 2 per cube) and how many (−1: more than 2, mode 2 rasterises again).
+  cl::Buffer<cl_int4> candidates_;
+  cl::Buffer<cl_int> candidate_counts_;
 };
 
 }  // namespace holocap::fusion

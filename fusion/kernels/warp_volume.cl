@@ -464,6 +464,10 @@ static inline int cube_corner(__global const long* keys, __global const int* val
   return 1;
 }
 
+// Data-voxel candidates a cube keeps in mode 1 for mode 2 (a warped cube about one voxel across
+// covers one or two lattice points); a cube with more is rasterised again in mode 2.
+#define WARP_CANDIDATES 2
+
 // The 6 tetrahedra of the cube split along its 0–7 diagonal (corner bits x = 1, y = 2, z = 4).
 // kTetSign: the sign of each one's (e1, e2, e3) determinant in the unwarped cube.
 __constant int kTets[6][4] = {{0, 1, 3, 7}, {0, 1, 5, 7}, {0, 2, 3, 7}, {0, 2, 6, 7}, {0, 4, 5, 7}, {0, 4, 6, 7}};
@@ -481,7 +485,9 @@ __constant float kTetSign[6] = {1.0f, -1.0f, -1.0f, 1.0f, 1.0f, -1.0f};
 //   mode 1: one work-item per listed cube: atom_min(votes[j], (bits of |tsdf| << 32) | cube id):
 //           the smaller |d| wins, ties the smaller cube id, packed from the key voxel's coordinate
 //           (independent of work-item order and of pool-slot order);
-//   mode 2: the same cubes: the winner writes its value into the data voxel, weight × weight_scale.
+//   mode 2: the same cubes: the winner writes its value into the data voxel, weight × weight_scale
+//           (the values mode 1 kept per cube, or for a cube that covered more than WARP_CANDIDATES
+//           lattice points, rasterised again).
 // The cube at key voxel i (pool index): mode 0 returns 1 when the cube is used (its data bricks
 // inserted), modes 1 and 2 vote and write; see warp_cubes.
 static int warp_cube(__global const long* keys, __global const int* values, __global const Voxel* voxels,
@@ -489,11 +495,32 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
                      const float edge_min, const float edge_max, const int mode, __global long* dkeys,
                      __global int* dvalues, __global int* dcoords, __global int* dcounters, __global Voxel* dvoxels,
                      __constant const VolumeParams* dvp, __global ulong* votes, const float weight_scale,
-                     const int i) {
+                     const int i, __global int4* cand, __global int* cand_n, const int listed) {
   const int slot = i / BRICK_VOXELS;
   const int3 g = slot_voxel(brick_coords, slot, i % BRICK_VOXELS);
   const int hash_mask = vp->hash_mask;
   const int lv = i % BRICK_VOXELS;
+  if (mode == 1) cand_n[listed] = -1;  // until this pass has kept its candidates (the end)
+  if (mode == 2) {
+    const uint early_id = ((uint)g.x & 0x7FFu) | (((uint)g.y & 0x7FFu) << 11) | (((uint)g.z & 0x3FFu) << 22);
+    // The candidates mode 1 kept for this cube (data voxel, tsdf, weight, colour): the winners
+    // write them. A cube that had more than WARP_CANDIDATES is rasterised again below.
+    const int n = cand_n[listed];
+    if (n >= 0) {
+      for (int c = 0; c < n; ++c) {
+        const int4 e = cand[WARP_CANDIDATES * listed + c];
+        const float tsdf = as_float(e.y);
+        if (votes[e.x] == (((ulong)as_uint(fabs(tsdf)) << 32) | (ulong)early_id)) {
+          Voxel out;
+          out.tsdf = tsdf;
+          out.weight = as_float(e.z);
+          out.color = (uint)e.w;
+          dvoxels[e.x] = out;
+        }
+      }
+      return 0;
+    }
+  }
   // Corners inside the cube's own brick are indexed directly; the others go through the hash.
   const int interior = (lv & 7) < 7 && ((lv >> 3) & 7) < 7 && (lv >> 6) < 7;
   if (warped[i].w != 1.0f || !(voxels[i].weight > 0.0f)) return 0;  // corner 0 unusable
@@ -571,6 +598,7 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
     n23[k] = cross(p[kTets[k][2]] - a, p[kTets[k][3]] - a);
     dets[k] = dot(p[kTets[k][1]] - a, n23[k]);
   }
+  int kept = 0;
   for (int jz = j0.z; jz <= j1.z; ++jz) {
     for (int jy = j0.y; jy <= j1.y; ++jy) {
       for (int jx = j0.x; jx <= j1.x; ++jx) {
@@ -594,6 +622,13 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
           const ulong vote = ((ulong)as_uint(fabs(tsdf)) << 32) | (ulong)cube_id;
           if (mode == 1) {
             if (vote < votes[didx]) atom_min(&votes[didx], vote);  // test first: votes only decrease
+            if (kept < WARP_CANDIDATES) {
+              const float weight =
+                  fmin((b0 * wt[c0] + b1 * wt[c1] + b2 * wt[c2] + b3 * wt[c3]) * weight_scale, dvp->max_weight);
+              const uint color = colored ? pack_color(b0 * col[c0] + b1 * col[c1] + b2 * col[c2] + b3 * col[c3]) : 0u;
+              cand[WARP_CANDIDATES * listed + kept] = (int4)((int)didx, as_int(tsdf), as_int(weight), (int)color);
+            }
+            ++kept;
           } else if (votes[didx] == vote) {
             Voxel out;
             out.tsdf = tsdf;
@@ -606,6 +641,7 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
       }
     }
   }
+  if (mode == 1) cand_n[listed] = kept <= WARP_CANDIDATES ? kept : -1;
   return 0;
 }
 
@@ -615,7 +651,7 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
                          const float edge_max, const int mode, __global long* dkeys, __global int* dvalues,
                          __global int* dcoords, __global int* dcounters, __global Voxel* dvoxels,
                          __constant const VolumeParams* dvp, __global ulong* votes, const float weight_scale,
-                         __global int* cubes, __global int* cube_count) {
+                         __global int* cubes, __global int* cube_count, __global int4* cand, __global int* cand_n) {
   const int gid = get_global_id(0);
   if (mode == 0) {
     // One work-item per 8-voxel x-row of the key bricks, and one atomic per row for the row's used
@@ -628,7 +664,7 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
     int n = 0;
     for (int k = 0; k < 8; ++k)
       if (warp_cube(keys, values, voxels, brick_coords, vp, warped, edge_min, edge_max, mode, dkeys, dvalues, dcoords,
-                    dcounters, dvoxels, dvp, votes, weight_scale, first + k))
+                    dcounters, dvoxels, dvp, votes, weight_scale, first + k, cand, cand_n, 0))
         used[n++] = first + k;
     if (n == 0) return;
     const int base = atomic_add(&cube_count[0], n);
@@ -637,5 +673,5 @@ __kernel void warp_cubes(__global const long* keys, __global const int* values, 
   }
   if (gid >= cube_count[0]) return;
   warp_cube(keys, values, voxels, brick_coords, vp, warped, edge_min, edge_max, mode, dkeys, dvalues, dcoords, dcounters,
-            dvoxels, dvp, votes, weight_scale, cubes[gid]);
+            dvoxels, dvp, votes, weight_scale, cubes[gid], cand, cand_n, gid);
 }

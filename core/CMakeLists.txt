@@ -1,7 +1,7 @@
 # holocap::core: status, logging, config, camera model and maths. No OpenCL.
 holocap_add_module(core
   SOURCES status.cc check.cc log.cc config.cc se3.cc camera_model.cc ply_io.cc
-          mesh_sampling.cc mesh_distance.cc surface_metrics.cc winding_number.cc part_metrics.cc trajectory.cc mesh_manifest.cc progress.cc file_io.cc option_check.cc
+          mesh_sampling.cc mesh_subdivide.cc mesh_distance.cc surface_metrics.cc winding_number.cc part_metrics.cc trajectory.cc mesh_manifest.cc progress.cc file_io.cc option_check.cc
   DEPS Eigen3::Eigen fmt::fmt spdlog::spdlog
   PRIVATE_DEPS yaml-cpp nlohmann_json::nlohmann_json)
 

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "capture/sequence.h"
+#include "core/mesh_subdivide.h"
 #include "core/ply_io.h"
 #include "core/surface_metrics.h"
 #include "core_cl/core_cl_kernels.h"
@@ -38,49 +39,6 @@ using nlohmann::json;
 
 double MillisecondsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
-// One 1-to-4 midpoint subdivision: every edge gets its midpoint (colour of its first end), every
-// triangle four. The surface is unchanged (the new vertices lie on the old triangles) and the new
-// vertices are numbered by first use in triangle order, so two meshes with the same triangles
-// (a simulated take's GT frames) keep one vertex order. Normals are recomputed by the caller.
-// Written by hand: OpenMesh's uniform subdividers (Loop, √3, …) move the vertices.
-TriangleMesh SubdivideMidpoints(const TriangleMesh& mesh) {
-  TriangleMesh out;
-  out.vertices = mesh.vertices;
-  if (mesh.colors.size() == mesh.vertices.size()) out.colors = mesh.colors;
-  std::unordered_map<uint64_t, int> midpoint;
-  midpoint.reserve(mesh.triangles.size() * 2);
-  auto mid = [&](int a, int b) {
-    const uint64_t key = (static_cast<uint64_t>(std::min(a, b)) << 32) | static_cast<uint32_t>(std::max(a, b));
-    auto [it, inserted] = midpoint.try_emplace(key, static_cast<int>(out.vertices.size()));
-    if (inserted) {
-      out.vertices.push_back(0.5f * (mesh.vertices[a] + mesh.vertices[b]));
-      if (!out.colors.empty()) out.colors.push_back(mesh.colors[a]);
-    }
-    return it->second;
-  };
-  out.triangles.reserve(4 * mesh.triangles.size());
-  for (const Eigen::Vector3i& t : mesh.triangles) {
-    const int ab = mid(t[0], t[1]), bc = mid(t[1], t[2]), ca = mid(t[2], t[0]);
-    out.triangles.emplace_back(t[0], ab, ca);
-    out.triangles.emplace_back(ab, t[1], bc);
-    out.triangles.emplace_back(ca, bc, t[2]);
-    out.triangles.emplace_back(ab, bc, ca);
-  }
-  return out;
-}
-
-// Area-weighted vertex normals (a vertex without a non-degenerate triangle keeps +y).
-std::vector<Eigen::Vector3f> VertexNormals(const TriangleMesh& mesh) {
-  std::vector<Eigen::Vector3f> n(mesh.vertices.size(), Eigen::Vector3f::Zero());
-  for (const Eigen::Vector3i& t : mesh.triangles) {
-    const Eigen::Vector3f a = mesh.vertices[t[0]], b = mesh.vertices[t[1]], c = mesh.vertices[t[2]];
-    const Eigen::Vector3f area_n = (b - a).cross(c - a);
-    for (int k = 0; k < 3; ++k) n[t[k]] += area_n;
-  }
-  for (Eigen::Vector3f& x : n) x = x.squaredNorm() > 0 ? x.normalized() : Eigen::Vector3f::UnitY();
-  return n;
 }
 
 struct Errors {
@@ -309,7 +267,7 @@ class AlignCommand final : public Command {
       *key = SubdivideMidpoints(*key);
       *target = SubdivideMidpoints(*target);
     }
-    if (subdivide_ > 0 || key->normals.size() != key->vertices.size()) key->normals = VertexNormals(*key);
+    if (subdivide_ > 0 || key->normals.size() != key->vertices.size()) key->normals = AreaWeightedNormals(*key);
 
     // The source's weight and the learned source's gates are reconstruct's (server/pipeline.h).
     const ReconstructOptions defaults;

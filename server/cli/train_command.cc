@@ -27,6 +27,7 @@
 
 #include "capture/image_io.h"
 #include "capture/sequence.h"
+#include "core/mesh_subdivide.h"
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/device_views.h"
 #include "fusion/fusion_kernels.h"
@@ -52,14 +53,7 @@ double MsSince(std::chrono::steady_clock::time_point t0) {
 
 std::vector<Eigen::Vector3f> MeshNormals(const TriangleMesh& mesh) {
   if (mesh.normals.size() == mesh.vertices.size()) return mesh.normals;
-  std::vector<Eigen::Vector3f> n(mesh.vertices.size(), Eigen::Vector3f::Zero());
-  for (const Eigen::Vector3i& t : mesh.triangles) {
-    const Eigen::Vector3f a = mesh.vertices[t[0]], b = mesh.vertices[t[1]], c = mesh.vertices[t[2]];
-    const Eigen::Vector3f area_n = (b - a).cross(c - a);
-    for (int k = 0; k < 3; ++k) n[t[k]] += area_n;
-  }
-  for (Eigen::Vector3f& x : n) x = x.squaredNorm() > 0 ? x.normalized() : Eigen::Vector3f::UnitY();
-  return n;
+  return AreaWeightedNormals(mesh);
 }
 
 // Surface points of a ground-truth mesh, fixed by barycentric coordinates so they exist in every

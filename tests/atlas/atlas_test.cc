@@ -7,7 +7,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <map>
 #include <random>
 
 #include "atlas/atlas_baker.h"
@@ -18,6 +17,7 @@
 #include "capture/simulator/studio8_rig.h"
 #include "capture/simulator/studio_simulator.h"
 #include "capture/simulator/subject.h"
+#include "core/mesh_subdivide.h"
 #include "core_cl/core_cl_kernels.h"
 #include "fusion/device_views.h"
 #include "fusion/fusion_kernels.h"
@@ -445,26 +445,6 @@ TEST(PhotometricRefineTest, LeavesAnExactSurfaceWithinHalfAMillimetre) {
   EXPECT_LE(r.worst_m, 2.5e-3);
 }
 
-// One 1-to-4 midpoint subdivision (the surface unchanged: the new vertices lie on the triangles).
-TriangleMesh SubdivideMidpoints(const TriangleMesh& mesh) {
-  TriangleMesh out;
-  out.vertices = mesh.vertices;
-  std::map<std::pair<int, int>, int> midpoint;
-  auto mid = [&](int a, int b) {
-    auto [it, inserted] = midpoint.try_emplace({std::min(a, b), std::max(a, b)}, static_cast<int>(out.vertices.size()));
-    if (inserted) out.vertices.push_back(0.5f * (mesh.vertices[a] + mesh.vertices[b]));
-    return it->second;
-  };
-  for (const Eigen::Vector3i& t : mesh.triangles) {
-    const int ab = mid(t[0], t[1]), bc = mid(t[1], t[2]), ca = mid(t[2], t[0]);
-    out.triangles.emplace_back(t[0], ab, ca);
-    out.triangles.emplace_back(ab, t[1], bc);
-    out.triangles.emplace_back(ca, bc, t[2]);
-    out.triangles.emplace_back(ab, bc, ca);
-  }
-  return out;
-}
-
 // Why the exact GT surface gets inward targets: CesiumMan's mesh is low-poly (3 273 vertices), so
 // at a vertex the surface is a cone of flat facets, which on a convex body lies below the
 // tangent-plane patch (±2 mm along the smoothed normal's tangents) that the cost samples; the
@@ -488,24 +468,19 @@ TEST(PhotometricRefineTest, TargetsAreCentredWhereTheSurfaceIsPlanar) {
   ASSERT_OK(fusion::BuildViews(*registry, frame.frame_set, sim->rig(), {}, &views));
   TriangleMesh mesh = SubdivideMidpoints(SubdivideMidpoints(frame.ground_truth));
   const size_t nv = mesh.vertices.size();
-  std::vector<Eigen::Vector3f> normals(nv, Eigen::Vector3f::Zero());
-  std::vector<std::vector<Eigen::Vector3f>> faces(nv);
+  mesh.normals = AreaWeightedNormals(mesh);
+  // Planar: every adjacent face normal within 0.5° of the vertex normal.
+  std::vector<bool> planar(nv, true), touched(nv, false);
   for (const Eigen::Vector3i& t : mesh.triangles) {
     const Eigen::Vector3f area_n = (mesh.vertices[t[1]] - mesh.vertices[t[0]]).cross(mesh.vertices[t[2]] - mesh.vertices[t[0]]);
     if (area_n.squaredNorm() == 0) continue;
     for (int k = 0; k < 3; ++k) {
-      normals[t[k]] += area_n;
-      faces[t[k]].push_back(area_n.normalized());
+      touched[t[k]] = true;
+      if (area_n.normalized().dot(mesh.normals[t[k]]) <= std::cos(0.5f * static_cast<float>(M_PI) / 180.0f))
+        planar[t[k]] = false;
     }
   }
-  std::vector<bool> planar(nv, false);
-  for (size_t i = 0; i < nv; ++i) {
-    normals[i] = normals[i].squaredNorm() > 0 ? normals[i].normalized() : Eigen::Vector3f::UnitY();
-    planar[i] = !faces[i].empty() && std::all_of(faces[i].begin(), faces[i].end(), [&](const Eigen::Vector3f& f) {
-      return f.dot(normals[i]) > std::cos(0.5f * static_cast<float>(M_PI) / 180.0f);
-    });
-  }
-  mesh.normals = normals;
+  for (size_t i = 0; i < nv; ++i) planar[i] = planar[i] && touched[i];
   ASSERT_OK_AND_ASSIGN(PhotometricRefiner refiner, PhotometricRefiner::Create(*registry, {}));
   ASSERT_OK(refiner.Refine(views, sim->rig(), &mesh));
   ASSERT_OK_AND_ASSIGN(std::vector<cl_float2> targets, refiner.DownloadTargets());

@@ -500,9 +500,14 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
   const int3 g = slot_voxel(brick_coords, slot, i % BRICK_VOXELS);
   const int hash_mask = vp->hash_mask;
   const int lv = i % BRICK_VOXELS;
+  // The tie-break id: the cube's key voxel coordinate, not its pool index (pool slots follow the
+  // order the allocating work-items ran in, so a pool-index tie-break would make the data volume
+  // differ run to run wherever two cubes give the same |tsdf|, e.g. both truncated at 1). 11 + 11 +
+  // 10 bits of x, y, z: unique among the cubes that reach one data voxel unless two of them lie a
+  // multiple of 2048 (x, y) or 1024 (z) voxels apart in the key volume (10 m / 5 m at 5 mm).
+  const uint cube_id = ((uint)g.x & 0x7FFu) | (((uint)g.y & 0x7FFu) << 11) | (((uint)g.z & 0x3FFu) << 22);
   if (mode == 1) cand_n[listed] = -1;  // until this pass has kept its candidates (the end)
   if (mode == 2) {
-    const uint early_id = ((uint)g.x & 0x7FFu) | (((uint)g.y & 0x7FFu) << 11) | (((uint)g.z & 0x3FFu) << 22);
     // The candidates mode 1 kept for this cube (data voxel, tsdf, weight, colour): the winners
     // write them. A cube that had more than WARP_CANDIDATES is rasterised again below.
     const int n = cand_n[listed];
@@ -510,7 +515,7 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
       for (int c = 0; c < n; ++c) {
         const int4 e = cand[WARP_CANDIDATES * listed + c];
         const float tsdf = as_float(e.y);
-        if (votes[e.x] == (((ulong)as_uint(fabs(tsdf)) << 32) | (ulong)early_id)) {
+        if (votes[e.x] == (((ulong)as_uint(fabs(tsdf)) << 32) | (ulong)cube_id)) {
           Voxel out;
           out.tsdf = tsdf;
           out.weight = as_float(e.z);
@@ -552,7 +557,7 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
   if (mode == 0) {
     if (!band) return 0;
     const float voxel_m = vp->voxel_m;
-  const float lo2 = edge_min * edge_min * voxel_m * voxel_m, hi2 = edge_max * edge_max * voxel_m * voxel_m;
+    const float lo2 = edge_min * edge_min * voxel_m * voxel_m, hi2 = edge_max * edge_max * voxel_m * voxel_m;
     for (int c = 0; c < 8; ++c) {
       for (int a = 0; a < 3; ++a) {
         const int n = c | (1 << a);
@@ -584,12 +589,6 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
           insert_brick(dkeys, dvalues, dcoords, dcounters, dvp->capacity, dvp->hash_mask, (int3)(bx, by, bz));
     return 1;
   }
-  // The tie-break id: the cube's key voxel coordinate, not its pool index (pool slots follow the
-  // order the allocating work-items ran in, so a pool-index tie-break would make the data volume
-  // differ run to run wherever two cubes give the same |tsdf|, e.g. both truncated at 1). 11 + 11 +
-  // 10 bits of x, y, z: unique among the cubes that reach one data voxel unless two of them lie a
-  // multiple of 2048 (x, y) or 1024 (z) voxels apart in the key volume (10 m / 5 m at 5 mm).
-  const uint cube_id = ((uint)g.x & 0x7FFu) | (((uint)g.y & 0x7FFu) << 11) | (((uint)g.z & 0x3FFu) << 22);
   // Per tetrahedron, what does not depend on the lattice point: e2 × e3 and the determinant.
   float3 n23[6];
   float dets[6];

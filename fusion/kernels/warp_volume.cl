@@ -245,13 +245,19 @@ __kernel void skin_pixels(__global const float* depth_m, __constant const Camera
 // The TSDF gradient of key voxel g by central differences (one-sided where a neighbour is not
 // observed), in voxel units; returns 0 when no axis has an observed neighbour pair.
 static inline int voxel_gradient(__global const long* keys, __global const int* values,
-                                 __global const Voxel* voxels, int hash_mask, int3 g, float centre, float3* grad) {
+                                 __global const Voxel* voxels, int hash_mask, int3 g, int slot, float centre,
+                                 float3* grad) {
   float gr[3];
   int ok = 1;
+  const int lv = local_index(g);
+  __global const Voxel* own = voxels + (long)slot * BRICK_VOXELS;
   for (int a = 0; a < 3; ++a) {
     const int3 e = (int3)(a == 0, a == 1, a == 2);
-    __global const Voxel* p = find_voxel(keys, values, voxels, hash_mask, g + e);
-    __global const Voxel* m = find_voxel(keys, values, voxels, hash_mask, g - e);
+    // Neighbours inside the voxel's own brick (slot) are indexed directly; the others go through the hash.
+    const int coord = a == 0 ? (g.x & 7) : (a == 1 ? (g.y & 7) : (g.z & 7));
+    const int step = a == 0 ? 1 : (a == 1 ? BRICK_SIZE : BRICK_SIZE * BRICK_SIZE);
+    __global const Voxel* p = coord < 7 ? own + lv + step : find_voxel(keys, values, voxels, hash_mask, g + e);
+    __global const Voxel* m = coord > 0 ? own + lv - step : find_voxel(keys, values, voxels, hash_mask, g - e);
     const int hp = p != 0 && p->weight > 0.0f;
     const int hm = m != 0 && m->weight > 0.0f;
     if (hp && hm) gr[a] = 0.5f * (p->tsdf - m->tsdf);
@@ -319,7 +325,7 @@ __kernel void warp_key_voxels(__global const long* keys, __global const int* val
   warped[i] = (float4)(rows_apply(g0, g1, g2, blend_warp(nodes, ids, w, x)), replace ? 2.0f : 1.0f);
   const Voxel vx = voxels[i];
   float3 grad;
-  if (vx.weight > 0.0f && voxel_gradient(keys, values, voxels, vp->hash_mask, g, vx.tsdf, &grad)) {
+  if (vx.weight > 0.0f && voxel_gradient(keys, values, voxels, vp->hash_mask, g, slot, vx.tsdf, &grad)) {
     const float3 n = rows_rotate(g0, g1, g2, blend_rotate(nodes, ids, w, normalize(grad)));
     warped_normal[i] = (float4)(normalize(n), 1.0f);
   } else {

@@ -23,8 +23,6 @@ Result<PackedAtlasViews> PackedAtlasViews::Create(cl::ProgramRegistry& registry)
 
 Status PackedAtlasViews::Pack(const fusion::DeviceViews& views, const calib::Rig& rig, const char* who) {
   if (!created_) return InvalidArgumentError(fmt::format("{}: PackedAtlasViews used without Create", who));
-  const cl::Context& context = context_;
-  ::cl::Kernel& pack_rgba = pack_rgba_;
   if (views.views.size() > static_cast<size_t>(kMaxAtlasViews))
     return InvalidArgumentError(
         fmt::format("{}: {} views; at most {} are supported", who, views.views.size(), kMaxAtlasViews));
@@ -59,13 +57,13 @@ Status PackedAtlasViews::Pack(const fusion::DeviceViews& views, const calib::Rig
     }
   }
   num_views_ = static_cast<int>(av.size());
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context, depth_floats, &depth_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context, rgba_pixels, &rgba_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context, sizeof(AtlasView) * av.size(), &views_));
+  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, depth_floats, &depth_));
+  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, rgba_pixels, &rgba_));
+  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, sizeof(AtlasView) * av.size(), &views_));
   if (num_views_ > 0)
     HOLOCAP_RETURN_IF_ERROR(views_.Write(
-        context, std::span<const cl_uchar>(reinterpret_cast<const cl_uchar*>(av.data()), sizeof(AtlasView) * av.size())));
-  const ::cl::CommandQueue& q = context.queue();
+        context_, std::span<const cl_uchar>(reinterpret_cast<const cl_uchar*>(av.data()), sizeof(AtlasView) * av.size())));
+  const ::cl::CommandQueue& q = context_.queue();
   for (size_t v = 0; v < av.size(); ++v) {
     const fusion::DeviceView& dv = views.views[v];
     const size_t dbytes = sizeof(cl_float) * static_cast<size_t>(av[v].depth_cam.width) * av[v].depth_cam.height;
@@ -73,9 +71,9 @@ Status PackedAtlasViews::Pack(const fusion::DeviceViews& views, const calib::Rig
         q.enqueueCopyBuffer(dv.levels[0].depth_m.get(), depth_.get(), 0, sizeof(cl_float) * av[v].depth_offset, dbytes)));
     if (av[v].color_offset >= 0) {  // RGB bytes → RGBA words
       const cl_int pixels = av[v].color_cam.width * av[v].color_cam.height;
-      HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(pack_rgba, dv.staging.rgb.get(), pixels, rgba_.get(), av[v].color_offset));
+      HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(pack_rgba_, dv.staging.rgb.get(), pixels, rgba_.get(), av[v].color_offset));
       HOLOCAP_RETURN_IF_ERROR(
-          HOLOCAP_CL(q.enqueueNDRangeKernel(pack_rgba, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(pixels)))));
+          HOLOCAP_CL(q.enqueueNDRangeKernel(pack_rgba_, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(pixels)))));
     }
   }
   return OkStatus();

@@ -125,6 +125,10 @@ Status NonRigidOptions::Validate() const {
   if (pcg_fused_max_nodes < 0)
     return InvalidArgumentError(
         fmt::format("NonRigidOptions.pcg_fused_max_nodes = {}: must be >= 0 (0: never fuse)", pcg_fused_max_nodes));
+  if (assemble_group < 0 || assemble_group > 256 || (assemble_group & (assemble_group - 1)) != 0)
+    return InvalidArgumentError(fmt::format(
+        "NonRigidOptions.assemble_group = {}: must be a power of two in [1, 256], or 0 to choose by device type",
+        assemble_group));
   return OkStatus();
 }
 

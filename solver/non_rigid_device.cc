@@ -27,7 +27,13 @@
 namespace holocap::solver {
 namespace {
 
-constexpr int kAssembleGroup = 64;  // NR_WG: nr_assemble's work-group, one per 6×6 block
+// nr_assemble's work-group when NonRigidOptions::assemble_group is 0 (see there), halved while the
+// device allows less.
+int DefaultAssembleGroup(const cl::Context& ctx) {
+  int group = ctx.info().type == "CPU" ? 16 : 64;
+  while (group > 1 && static_cast<size_t>(group) > ctx.info().max_work_group_size) group /= 2;
+  return group;
+}
 constexpr int kReduceGroup = 256;   // NR_REDUCE
 constexpr int kGroup = 64;          // 1-D launches
 constexpr int kLmSize = 16, kStStride = 8;
@@ -181,6 +187,7 @@ struct NonRigidDevice::State {
   NrParams params{};
   int num_nodes = 0, num_vertices = 0, num_edges = 0, num_blocks = 0, pcg_iterations = 0, max_iterations = 0;
   int pcg_fused_max_nodes = 0;
+  int assemble_group = 64;
   bool fixed = false;  // this solve's data term uses the fixed pairs
   // Static: key surface, skinning, graph, structure.
   cl::Buffer<cl::Float4> key_vertex, key_normal, node_pos;
@@ -296,6 +303,7 @@ Status Prepare(const NonRigidProblem& problem, const fusion::DeviceViews* views,
     return InvalidArgumentError("NonRigidDevice: pass the views, or fixed data pairs");
   d->pcg_iterations = o.pcg_iterations;
   d->pcg_fused_max_nodes = o.pcg_fused_max_nodes;
+  d->assemble_group = o.assemble_group > 0 ? o.assemble_group : DefaultAssembleGroup(*d->ctx);
   d->max_iterations = o.max_iterations;
   d->fixed = fixed_data != nullptr;
 
@@ -432,14 +440,14 @@ Status EnqueueEvaluate(State& d, const NodeState& s, const EvalSet& set, int slo
 
 Status EnqueueAssemble(State& d) {
   Kernels& k = d.k;
+  const int group = d.assemble_group;
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.assemble, d.block_row.get(), d.block_col.get(), d.vertex_offsets.get(),
                                             d.vertex_entries.get(), d.edge_offsets.get(), d.edge_entries.get(),
                                             d.skin_weights.get(), d.cur_set.arms.get(), d.cur_set.vmet.get(),
                                             d.cur_set.edge_out.get(), d.jtj.get(), d.jtr.get(), d.lm.buffer.get(),
-                                            d.params));
+                                            d.params, ::cl::Local(sizeof(cl_float) * 42 * group)));
   return HOLOCAP_CL(d.ctx->queue().enqueueNDRangeKernel(
-      k.assemble, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(d.num_blocks) * kAssembleGroup),
-      ::cl::NDRange(kAssembleGroup)));
+      k.assemble, ::cl::NullRange, ::cl::NDRange(static_cast<size_t>(d.num_blocks) * group), ::cl::NDRange(group)));
 }
 
 // D, preconditioner and `iterations` PCG iterations on the current jtj/jtr: the step in d.x.

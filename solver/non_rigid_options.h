@@ -72,6 +72,11 @@ struct NonRigidOptions {
   // kernel (pcg_fused) instead of 6 launches per iteration; the same arithmetic (tested bit for
   // bit), for problems where the launches cost more than the work [measured, docs/benchmarks.md].
   int pcg_fused_max_nodes = 256;
+  // Device backend: nr_assemble's work-group (one per 6×6 block; a power of two, 1 … 256). 0 picks
+  // by device type: 64 work-items on a GPU; 16 on a CPU, where PoCL runs a group's work-items as a
+  // loop and the 42-float tree reduction over idle ones cost more than it saved [measured,
+  // docs/benchmarks.md "Where `track` goes"]. Any size gives the same sums up to float rounding.
+  int assemble_group = 0;
 
   // kInvalidArgument naming the field.
   Status Validate() const;

@@ -27,7 +27,6 @@ typedef double real;
 typedef float real;
 #endif
 
-#define NR_WG 64       // work-group size of nr_assemble (a power of two)
 #define NR_REDUCE 256  // work-group size of the single-group reductions
 
 // LM state (real array).
@@ -370,22 +369,23 @@ static inline void add_block(float* acc, float c, const float* TL, const float* 
     }
 }
 
-// One work-group per block (a, b). Blocks < num_nodes are node a's diagonal and also produce Jᵀr.
+// One work-group per block (a, b), of the size the host chooses (a power of two); scratch: 42 floats
+// per work-item. Blocks < num_nodes are node a's diagonal and also produce Jᵀr.
 __kernel void nr_assemble(__global const int* block_row, __global const int* block_col,
                           __global const int* vertex_offsets, __global const int* vertex_entries,
                           __global const int* edge_offsets, __global const int* edge_entries,
                           __global const float* skin_weights, __global const float4* arms, __global const float* vmet,
                           __global const float* edge_out, __global float* jtj, __global float* jtr,
-                          __global const real* lm, const NrParams p) {
+                          __global const real* lm, const NrParams p, __local float* scratch) {
   if (nr_stopped(lm)) return;
   const int blk = get_group_id(0);
   const int lid = get_local_id(0);
+  const int wg = get_local_size(0);
   const int diagonal = blk < p.num_nodes;
-  __local float scratch[42 * NR_WG];
   float acc[42];
   for (int k = 0; k < 42; ++k) acc[k] = 0.0f;
   float X[9], Y[9], Z[9];
-  for (int e = vertex_offsets[blk] + lid; e < vertex_offsets[blk + 1]; e += NR_WG) {
+  for (int e = vertex_offsets[blk] + lid; e < vertex_offsets[blk + 1]; e += wg) {
     const int packed = vertex_entries[e];
     const int v = packed >> 4, sa = (packed >> 2) & 3, sb = packed & 3;
     const float wab = skin_weights[4 * v + sa] * skin_weights[4 * v + sb];
@@ -416,7 +416,7 @@ __kernel void nr_assemble(__global const int* block_row, __global const int* blo
   }
   const float I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   const float mI3[9] = {-1, 0, 0, 0, -1, 0, 0, 0, -1};
-  for (int e = edge_offsets[blk] + lid; e < edge_offsets[blk + 1]; e += NR_WG) {
+  for (int e = edge_offsets[blk] + lid; e < edge_offsets[blk + 1]; e += wg) {
     const int packed = edge_entries[e];
     const int edge = packed >> 2, role = packed & 3;
     __global const float* eo = edge_out + ED_STRIDE * edge;
@@ -451,13 +451,14 @@ __kernel void nr_assemble(__global const int* block_row, __global const int* blo
   }
   for (int k = 0; k < 42; ++k) scratch[42 * lid + k] = acc[k];
   barrier(CLK_LOCAL_MEM_FENCE);
-  for (int stride = NR_WG / 2; stride > 0; stride >>= 1) {
+  for (int stride = wg / 2; stride > 0; stride >>= 1) {
     if (lid < stride)
       for (int k = 0; k < 42; ++k) scratch[42 * lid + k] += scratch[42 * (lid + stride) + k];
     barrier(CLK_LOCAL_MEM_FENCE);
   }
-  if (lid < 36) jtj[36 * blk + lid] = scratch[lid];
-  if (diagonal && lid < 6) jtr[6 * blk + lid] = scratch[36 + lid];
+  for (int k = lid; k < 36; k += wg) jtj[36 * blk + k] = scratch[k];
+  if (diagonal)
+    for (int k = lid; k < 6; k += wg) jtr[6 * blk + k] = scratch[36 + k];
 }
 
 // ---------------------------------------------------------------------------------------------

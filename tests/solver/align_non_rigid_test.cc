@@ -163,24 +163,37 @@ TEST_F(AlignNonRigidTest, DeviceNormalEquationsMatchHostReference) {
   std::vector<Matrix6d> host_h;
   Eigen::VectorXd host_g;
   ASSERT_OK(AssembleNormalEquations(structure, blocks, &host_h, &host_g));
-  ASSERT_OK_AND_ASSIGN(DeviceNormalEquations dev, AssembleNormalEquationsOnDevice(*registry_, problem, structure, views_, warp));
-  double dh = 0, nh = 0;
-  for (int b = 0; b < structure.num_blocks(); ++b) {
-    dh += (dev.jtj[b] - host_h[b]).squaredNorm();
-    nh += host_h[b].squaredNorm();
-  }
-  const double rel_h = std::sqrt(dh / nh), rel_g = (dev.jtr - host_g).norm() / host_g.norm();
-  std::printf("  %d blocks, %zu data pairs; relative difference JᵀJ %.2e, Jᵀr %.2e; E host %.6g device %.6g\n",
-              structure.num_blocks(), pairs.size(), rel_h, rel_g, host_e.total, dev.energy.total);
   EXPECT_GT(pairs.size(), 1000u);
   EXPECT_GT(host_e.corr, 0.0);
   EXPECT_GT(host_e.reg, 0.0);
-  EXPECT_EQ(dev.energy.data_residuals, static_cast<int>(pairs.size()));
-  EXPECT_LT(rel_h, 1e-4);
-  EXPECT_LT(rel_g, 1e-4);
-  EXPECT_NEAR(dev.energy.data, host_e.data, 1e-4 * host_e.data);
-  EXPECT_NEAR(dev.energy.corr, host_e.corr, 1e-4 * host_e.corr);
-  EXPECT_NEAR(dev.energy.reg, host_e.reg, 1e-4 * host_e.reg);
+  // Every work-group size of nr_assemble (0: the device type's default; 64 is the GPU's, 16 the
+  // CPU's; 1 and 8 leave fewer work-items than the 36 JᵀJ entries each group writes).
+  for (const int group : {0, 1, 8, 16, 64}) {
+    SCOPED_TRACE(::testing::Message() << "assemble_group " << group);
+    problem.options.assemble_group = group;
+    ASSERT_OK(problem.options.Validate());
+    ASSERT_OK_AND_ASSIGN(DeviceNormalEquations dev, AssembleNormalEquationsOnDevice(*registry_, problem, structure, views_, warp));
+    double dh = 0, nh = 0;
+    for (int b = 0; b < structure.num_blocks(); ++b) {
+      dh += (dev.jtj[b] - host_h[b]).squaredNorm();
+      nh += host_h[b].squaredNorm();
+    }
+    const double rel_h = std::sqrt(dh / nh), rel_g = (dev.jtr - host_g).norm() / host_g.norm();
+    std::printf("  group %d: %d blocks, %zu data pairs; relative difference JᵀJ %.2e, Jᵀr %.2e; E host %.6g device %.6g\n",
+                group, structure.num_blocks(), pairs.size(), rel_h, rel_g, host_e.total, dev.energy.total);
+    EXPECT_EQ(dev.energy.data_residuals, static_cast<int>(pairs.size()));
+    EXPECT_LT(rel_h, 1e-4);
+    EXPECT_LT(rel_g, 1e-4);
+    EXPECT_NEAR(dev.energy.data, host_e.data, 1e-4 * host_e.data);
+    EXPECT_NEAR(dev.energy.corr, host_e.corr, 1e-4 * host_e.corr);
+    EXPECT_NEAR(dev.energy.reg, host_e.reg, 1e-4 * host_e.reg);
+  }
+  for (const int bad : {-1, 3, 48, 512}) {
+    problem.options.assemble_group = bad;
+    const Status s = problem.options.Validate();
+    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument) << bad;
+    EXPECT_NE(s.message().find("assemble_group"), std::string::npos) << s.message();
+  }
 }
 
 // The device block-Jacobi PCG against CHOLMOD on (H + μD)x = −g, H from the cylinder problem and a

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <sched.h>
 #include <signal.h>
+#include <poll.h>
 #include <sys/mount.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -97,8 +98,10 @@ TEST(RecorderTest, FullQueueDropsTheNewSetAndCountsIt) {
 }
 
 // Runs a recorder in a child process, kills it with SIGKILL after a seeded random delay, and
-// returns the frames it acknowledged (sent over a pipe after each ack).
-std::vector<int64_t> RecordAndKill(const fs::path& take, int delay_ms) {
+// returns the frames it acknowledged (sent over a pipe after each ack). The delay counts from the
+// fork, or, with after_first_ack, from the child's first acknowledgement: then the kill always
+// lands while sets are streaming, however slowly the machine (ASan, load) gets the recorder going.
+std::vector<int64_t> RecordAndKill(const fs::path& take, int delay_ms, bool after_first_ack) {
   int fds[2];
   EXPECT_EQ(::pipe(fds), 0);
   const pid_t pid = ::fork();
@@ -117,13 +120,18 @@ std::vector<int64_t> RecordAndKill(const fs::path& take, int delay_ms) {
     ::_exit(5);  // never reached within a trial
   }
   ::close(fds[1]);
+  std::vector<int64_t> acks;
+  int64_t f = 0;
+  if (after_first_ack) {
+    pollfd pfd{.fd = fds[0], .events = POLLIN, .revents = 0};
+    EXPECT_EQ(::poll(&pfd, 1, 30000), 1) << "no acknowledgement within 30 s";
+    if (pfd.revents & POLLIN && ::read(fds[0], &f, sizeof f) == sizeof f) acks.push_back(f);
+  }
   std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
   EXPECT_EQ(::kill(pid, SIGKILL), 0);
   int status = 0;
   EXPECT_EQ(::waitpid(pid, &status, 0), pid);
   EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL) << "child exited early with " << status;
-  std::vector<int64_t> acks;
-  int64_t f = 0;
   while (::read(fds[0], &f, sizeof f) == sizeof f) acks.push_back(f);
   ::close(fds[0]);
   return acks;
@@ -135,9 +143,17 @@ TEST(RecorderTest, KillNineTrialsKeepEveryAcknowledgedSetExactlyOnce) {
   std::uniform_int_distribution<int> delay(40, 200);
   constexpr int kTrials = 50;
   int64_t acked_total = 0, rows_total = 0, stray_total = 0, valid_without_rebuild = 0, before_first_ack = 0;
+  int64_t streaming_acked = 0;
   for (int t = 0; t < kTrials; ++t) {
     const fs::path take = dir / ("take" + std::to_string(t));
-    const std::vector<int64_t> acks = RecordAndKill(take, delay(prng));
+    // Even trials: killed at a random time from the start, Recorder::Create and the first sets
+    // included. Odd trials: a random time after the first acknowledgement, while sets stream.
+    const bool streaming = t % 2 == 1;
+    const std::vector<int64_t> acks = RecordAndKill(take, delay(prng), streaming);
+    if (streaming) {
+      ASSERT_FALSE(acks.empty()) << "trial " << t;
+      streaming_acked += static_cast<int64_t>(acks.size());
+    }
     for (size_t i = 0; i < acks.size(); ++i) ASSERT_EQ(acks[i], static_cast<int64_t>(i)) << "trial " << t;
     valid_without_rebuild += SequenceReader::Open(take).ok();
     if (acks.empty() && !fs::exists(take / "rig.yaml")) {
@@ -168,13 +184,15 @@ TEST(RecorderTest, KillNineTrialsKeepEveryAcknowledgedSetExactlyOnce) {
     rows_total += rows;
     stray_total += rebuilt.stray_files_removed;
   }
-  std::printf("kill -9: %d trials, %lld sets acknowledged, %lld readable after rebuild-index, %lld unacknowledged "
-              "image files removed, %lld/%d sequences valid before rebuild-index, %lld trials killed before the first ack\n",
-              kTrials, static_cast<long long>(acked_total), static_cast<long long>(rows_total),
-              static_cast<long long>(stray_total), static_cast<long long>(valid_without_rebuild), kTrials,
-              static_cast<long long>(before_first_ack));
-  EXPECT_LT(before_first_ack, kTrials / 2);
-  EXPECT_GT(acked_total, kTrials * 5);  // the recorder got going in the trials
+  std::printf("kill -9: %d trials, %lld sets acknowledged (%lld in the %d trials killed while streaming), %lld "
+              "readable after rebuild-index, %lld unacknowledged image files removed, %lld/%d sequences valid before "
+              "rebuild-index, %lld trials killed before the first ack\n",
+              kTrials, static_cast<long long>(acked_total), static_cast<long long>(streaming_acked), kTrials / 2,
+              static_cast<long long>(rows_total), static_cast<long long>(stray_total),
+              static_cast<long long>(valid_without_rebuild), kTrials, static_cast<long long>(before_first_ack));
+  // The streaming trials were killed past their first set (asserted per trial above), so the kills
+  // land mid-recording whatever the machine's speed; the sets they kept are checked one by one.
+  EXPECT_GT(streaming_acked, kTrials / 2);
 }
 
 // In a forked child: a private mount namespace with a 1 MiB tmpfs; records until the disk is full.

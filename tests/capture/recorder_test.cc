@@ -2,9 +2,9 @@
 // none duplicated), disk full on a small tmpfs in a private mount namespace, index rebuild.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <poll.h>
 #include <sched.h>
 #include <signal.h>
-#include <poll.h>
 #include <sys/mount.h>
 #include <sys/wait.h>
 #include <unistd.h>

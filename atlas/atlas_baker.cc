@@ -98,12 +98,12 @@ Status AtlasBaker::Bake(const PackedAtlasViews& packed, TriangleMesh* mesh, Atla
 
   const int num_views = packed.num_views();
   const size_t atlas_bytes = 3 * static_cast<size_t>(layout.width) * layout.height;
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &vertices_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &normals_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, 3 * nf, &triangles_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &colors_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv * std::max(num_views, 1), &weights_buffer_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, atlas_bytes, &atlas_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv, &vertices_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv, &normals_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, 3 * nf, &triangles_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv, &colors_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv * std::max(num_views, 1), &weights_buffer_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, atlas_bytes, &atlas_));
   HOLOCAP_RETURN_IF_ERROR(vertices_.Write(context_, v4));
   HOLOCAP_RETURN_IF_ERROR(normals_.Write(context_, n4));
   HOLOCAP_RETURN_IF_ERROR(triangles_.Write(context_, tri));

@@ -57,9 +57,9 @@ Status PackedAtlasViews::Pack(const fusion::DeviceViews& views, const calib::Rig
     }
   }
   num_views_ = static_cast<int>(av.size());
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, depth_floats, &depth_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, rgba_pixels, &rgba_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, sizeof(AtlasView) * av.size(), &views_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, depth_floats, &depth_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, rgba_pixels, &rgba_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, sizeof(AtlasView) * av.size(), &views_));
   if (num_views_ > 0)
     HOLOCAP_RETURN_IF_ERROR(views_.Write(
         context_, std::span<const cl_uchar>(reinterpret_cast<const cl_uchar*>(av.data()), sizeof(AtlasView) * av.size())));

@@ -68,12 +68,4 @@ class PackedAtlasViews {
 Status PackMeshVertices(const TriangleMesh& mesh, const char* who, const char* need, std::vector<cl_float4>* v4,
                         std::vector<cl_float4>* n4);
 
-// Grows *b to hold n elements (at least 1); keeps it when it already does.
-template <class T>
-Status EnsureBuffer(const cl::Context& ctx, size_t n, cl::Buffer<T>* b, cl_mem_flags flags = CL_MEM_READ_WRITE) {
-  if (b->count() >= n && b->count() > 0) return OkStatus();
-  HOLOCAP_ASSIGN_OR_RETURN(*b, cl::Buffer<T>::Create(ctx, n > 0 ? n : 1, flags));
-  return OkStatus();
-}
-
 }  // namespace holocap::atlas

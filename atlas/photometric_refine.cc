@@ -116,11 +116,11 @@ Status PhotometricRefiner::Refine(const PackedAtlasViews& packed, TriangleMesh* 
   std::vector<cl_float4> v4, n4;
   HOLOCAP_RETURN_IF_ERROR(PackMeshVertices(*mesh, "PhotometricRefiner::Refine",
                                            "the refinement moves vertices along one unit normal each", &v4, &n4));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &vertices_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &normals_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &targets_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &offsets_a_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv, &offsets_b_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv, &vertices_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv, &normals_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv, &targets_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv, &offsets_a_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv, &offsets_b_));
   HOLOCAP_RETURN_IF_ERROR(vertices_.Write(context_, v4));
   HOLOCAP_RETURN_IF_ERROR(normals_.Write(context_, n4));
   num_vertices_ = nv;
@@ -139,8 +139,8 @@ Status PhotometricRefiner::Refine(const PackedAtlasViews& packed, TriangleMesh* 
   HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(q.flush()));
   std::vector<int> start, neighbours;
   MeshAdjacency(*mesh, &start, &neighbours);
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, nv + 1, &adjacency_start_));
-  HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(context_, neighbours.size(), &adjacency_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, nv + 1, &adjacency_start_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, neighbours.size(), &adjacency_));
   HOLOCAP_RETURN_IF_ERROR(adjacency_start_.Write(context_, std::span<const cl_int>(start.data(), start.size())));
   if (!neighbours.empty())
     HOLOCAP_RETURN_IF_ERROR(adjacency_.Write(context_, std::span<const cl_int>(neighbours.data(), neighbours.size())));

@@ -18,14 +18,6 @@ namespace {
 
 constexpr size_t kWarpCandidates = 2;  // WARP_CANDIDATES in warp_volume.cl
 
-// Grows *b to hold n elements (at least 1); keeps it when it already does.
-template <class T>
-Status GrowBuffer(const cl::Context& ctx, size_t n, cl::Buffer<T>* b) {
-  if (b->count() >= n && b->count() > 0) return OkStatus();
-  HOLOCAP_ASSIGN_OR_RETURN(*b, cl::Buffer<T>::Create(ctx, std::max<size_t>(n, 1)));
-  return OkStatus();
-}
-
 }  // namespace
 
 Status WarpFusionOptions::Validate() const {
@@ -125,8 +117,8 @@ Result<WarpFusion> WarpFusion::Create(cl::ProgramRegistry& registry, const TsdfV
   HOLOCAP_ASSIGN_OR_RETURN(
       w.votes_, cl::Buffer<cl_ulong>::Create(w.context_, static_cast<size_t>(data.options().max_bricks) * kBrickVoxels));
   HOLOCAP_ASSIGN_OR_RETURN(w.cube_count_, cl::Buffer<cl_int>::Create(w.context_, 1));
-  HOLOCAP_RETURN_IF_ERROR(GrowBuffer(w.context_, kWarpCandidates, &w.candidates_));
-  HOLOCAP_RETURN_IF_ERROR(GrowBuffer(w.context_, 1, &w.candidate_counts_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(w.context_, kWarpCandidates, &w.candidates_));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(w.context_, 1, &w.candidate_counts_));
   return w;
 }
 
@@ -313,8 +305,8 @@ Status WarpFusion::WarpToData(const TsdfVolume& key, TsdfVolume* data, WarpFusio
         // Passes 1 → 2: the data voxels each cube covers, with their values (kWarpCandidates per
         // cube, warp_volume.cl's WARP_CANDIDATES), so pass 2 writes the winners without
         // rasterising again.
-        HOLOCAP_RETURN_IF_ERROR(GrowBuffer(context_, kWarpCandidates * items, &candidates_));
-        HOLOCAP_RETURN_IF_ERROR(GrowBuffer(context_, items, &candidate_counts_));
+        HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, kWarpCandidates * items, &candidates_));
+        HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(context_, items, &candidate_counts_));
         HOLOCAP_ASSIGN_OR_RETURN(const int used, data->NumBricks());
         if (used > 0)
           HOLOCAP_RETURN_IF_ERROR(HOLOCAP_CL(context_.queue().enqueueFillBuffer(

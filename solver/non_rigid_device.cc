@@ -128,18 +128,10 @@ Status CreateEvalSet(const cl::Context& ctx, int nv, int ne, EvalSet* s) {
   return OkStatus();
 }
 
-// A buffer of at least `count` elements: `*b` is kept when large enough, else replaced.
-template <class T>
-Status Reserve(const cl::Context& ctx, size_t count, cl::Buffer<T>* b) {
-  count = std::max<size_t>(1, count);
-  if (b->count() >= count) return OkStatus();
-  HOLOCAP_ASSIGN_OR_RETURN(*b, cl::Buffer<T>::Create(ctx, count));
-  return OkStatus();
-}
-// Writes `v` (possibly shorter than the buffer) into a buffer reserved for it.
+// Writes `v` (possibly shorter than the buffer) into a buffer grown for it (cl::GrowBuffer).
 template <class T>
 Status ReserveAndWrite(const cl::Context& ctx, const std::vector<T>& v, cl::Buffer<T>* b) {
-  HOLOCAP_RETURN_IF_ERROR(Reserve(ctx, v.size(), b));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, v.size(), b));
   if (v.empty()) return OkStatus();
   return b->Write(ctx, v);
 }
@@ -354,11 +346,11 @@ Status Prepare(const NonRigidProblem& problem, const fusion::DeviceViews* views,
       const fusion::DeviceView& view = views->views[i];
       ViewBuffers& vb = d->views[i];
       vb.level = &view.levels[o.data_level];
-      HOLOCAP_RETURN_IF_ERROR(Reserve(ctx, 12, &vb.depth_T_world));
-      HOLOCAP_RETURN_IF_ERROR(Reserve(ctx, 12, &vb.world_T_depth));
+      HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, 12, &vb.depth_T_world));
+      HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, 12, &vb.world_T_depth));
       HOLOCAP_RETURN_IF_ERROR(vb.depth_T_world.Write(ctx, Rows34(view.world_T_depth.inverse())));
       HOLOCAP_RETURN_IF_ERROR(vb.world_T_depth.Write(ctx, Rows34(view.world_T_depth)));
-      HOLOCAP_RETURN_IF_ERROR(Reserve(ctx, static_cast<size_t>(vb.level->width) * vb.level->height, &vb.zbuf));
+      HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, static_cast<size_t>(vb.level->width) * vb.level->height, &vb.zbuf));
     }
     d->active_views = views->views.size();
   }

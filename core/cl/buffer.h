@@ -69,4 +69,13 @@ class Buffer {
   size_t count_ = 0;
 };
 
+// Grows *b to hold n elements (at least 1); keeps it, contents and all, when it already does. For
+// work buffers that are reused across frames and only ever need to get larger.
+template <class T>
+Status GrowBuffer(const Context& ctx, size_t n, Buffer<T>* b, cl_mem_flags flags = CL_MEM_READ_WRITE) {
+  if (b->count() >= n && b->count() > 0) return OkStatus();
+  HOLOCAP_ASSIGN_OR_RETURN(*b, Buffer<T>::Create(ctx, n > 0 ? n : 1, flags));
+  return OkStatus();
+}
+
 }  // namespace holocap::cl

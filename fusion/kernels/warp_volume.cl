@@ -625,22 +625,21 @@ static int warp_cube(__global const long* keys, __global const int* values, __gl
           if (dslot < 0) break;
           const long didx = (long)dslot * BRICK_VOXELS + local_index(j);
           const ulong vote = ((ulong)as_uint(fabs(tsdf)) << 32) | (ulong)cube_id;
-          if (mode == 1) {
-            if (vote < votes[didx]) atom_min(&votes[didx], vote);  // test first: votes only decrease
-            if (kept < WARP_CANDIDATES) {
-              const float weight =
-                  fmin((b0 * wt[c0] + b1 * wt[c1] + b2 * wt[c2] + b3 * wt[c3]) * weight_scale, dvp->max_weight);
-              const uint color = colored ? pack_color(b0 * col[c0] + b1 * col[c1] + b2 * col[c2] + b3 * col[c3]) : 0u;
-              cand[WARP_CANDIDATES * listed + kept] = (int4)((int)didx, as_int(tsdf), as_int(weight), (int)color);
-            }
-            ++kept;
-          } else if (votes[didx] == vote) {
+          // Mode 1 votes and keeps the value for mode 2 (its first WARP_CANDIDATES); mode 2, for a
+          // cube rasterised again, writes it where the vote was won.
+          if (mode == 1 && vote < votes[didx]) atom_min(&votes[didx], vote);  // test first: votes only decrease
+          if (mode == 1 ? kept < WARP_CANDIDATES : votes[didx] == vote) {
             Voxel out;
             out.tsdf = tsdf;
             out.weight = fmin((b0 * wt[c0] + b1 * wt[c1] + b2 * wt[c2] + b3 * wt[c3]) * weight_scale, dvp->max_weight);
             out.color = colored ? pack_color(b0 * col[c0] + b1 * col[c1] + b2 * col[c2] + b3 * col[c3]) : 0u;
-            dvoxels[didx] = out;
+            if (mode == 1)
+              cand[WARP_CANDIDATES * listed + kept] =
+                  (int4)((int)didx, as_int(out.tsdf), as_int(out.weight), (int)out.color);
+            else
+              dvoxels[didx] = out;
           }
+          if (mode == 1) ++kept;
           break;
         }
       }

@@ -132,7 +132,8 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(ConfigNode t, root.Child("tracking"));
     HOLOCAP_RETURN_IF_ERROR(t.CheckKnownKeys({"correspondences", "forward", "backward", "final", "solver_vertex_stride",
                                               "data_stride_px", "reg_weight", "data_weight", "source_weight", "refresh_source",
-                                              "learned", "recovery", "rigid_iterations", "pcg_iterations", "backward_distance_gate_m"}));
+                                              "learned", "recovery", "rigid_iterations", "pcg_iterations", "backward_distance_gate_m",
+                                              "hull_weight", "hull_radius_px"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.correspondences, t.GetOr<std::string>("correspondences", o.correspondences));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.forward, t.GetOr<int>("forward", o.matching.schedule.forward));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.backward, t.GetOr<int>("backward", o.matching.schedule.backward));
@@ -141,6 +142,9 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.data_stride_px, t.GetOr<int>("data_stride_px", o.matching.data_stride_px));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.reg_weight, t.GetOr<float>("reg_weight", o.matching.solve.reg_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.data_weight, t.GetOr<float>("data_weight", o.matching.solve.data_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.hull_weight, t.GetOr<float>("hull_weight", o.matching.solve.hull_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.hull_radius_px,
+                             t.GetOr<int>("hull_radius_px", o.matching.solve.hull_radius_px));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.source_weight,
                              t.GetOr<float>("source_weight", o.matching.source_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.refresh_source, t.GetOr<bool>("refresh_source", o.matching.refresh_source));

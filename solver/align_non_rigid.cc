@@ -95,9 +95,18 @@ Status NonRigidOptions::Validate() const {
   if (!nonneg(data_weight) || !nonneg(corr_weight) || !nonneg(reg_weight))
     return InvalidArgumentError(fmt::format("NonRigidOptions: data_weight ({}), corr_weight ({}) and reg_weight ({}) must "
                                             "be finite and >= 0", data_weight, corr_weight, reg_weight));
-  if (hull_weight != 0.0f || color_weight != 0.0f)
-    return InvalidArgumentError("NonRigidOptions.hull_weight and color_weight must be 0: E_hull and E_color are not "
-                                "implemented yet");
+  if (!nonneg(hull_weight))
+    return InvalidArgumentError(fmt::format("NonRigidOptions.hull_weight = {}: must be finite and >= 0 (0 turns E_hull off)",
+                                            hull_weight));
+  if (hull_radius_px < 1 || hull_radius_px > 7)
+    return InvalidArgumentError(fmt::format("NonRigidOptions.hull_radius_px = {}: must be in [1, 7] (the box filter's "
+                                            "integer sums must stay exact in float)", hull_radius_px));
+  if (!positive(hull_step_m) || !nonneg(hull_carve_margin_m) || !positive(hull_carve_ramp_m))
+    return InvalidArgumentError(fmt::format("NonRigidOptions: hull_step_m ({}) and hull_carve_ramp_m ({}) must be > 0 and "
+                                            "hull_carve_margin_m ({}) >= 0, in metres", hull_step_m, hull_carve_ramp_m,
+                                            hull_carve_margin_m));
+  if (color_weight != 0.0f)
+    return InvalidArgumentError("NonRigidOptions.color_weight must be 0: E_color is not implemented yet");
   if (!positive(corr_tau_m) || !positive(reg_tau_m) || !positive(reg_sigma_m))
     return InvalidArgumentError("NonRigidOptions.corr_tau_m, reg_tau_m and reg_sigma_m must be positive lengths in metres");
   if (data_level < 0 || data_level >= fusion::kPyramidLevels)

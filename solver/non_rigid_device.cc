@@ -36,14 +36,16 @@ int DefaultAssembleGroup(const cl::Context& ctx) {
 }
 constexpr int kReduceGroup = 256;   // NR_REDUCE
 constexpr int kGroup = 64;          // 1-D launches
-constexpr int kLmSize = 16, kStStride = 8;
+constexpr int kLmSize = 16, kStStride = 9;  // LM_SIZE, ST_STRIDE
+constexpr int kVmStride = 13, kCoStride = 5;  // VM_STRIDE, CO_STRIDE
 constexpr int kLmMu = 1, kLmTermination = 5, kLmIterations = 6;  // LM_* in the kernel file
 
 struct NrParams {
   cl_float data_weight, corr_tau, reg_tau, min_depth_m, gate2, normal_gate, rel_tol, initial_mu;
-  cl_int slack_um, splat_r, num_vertices, num_edges, num_nodes, num_corr, max_rejections, pad0;
+  cl_int slack_um, splat_r, num_vertices, num_edges, num_nodes, num_corr, max_rejections, hull_views;
+  cl_float hull_weight, hull_step, hull_margin, hull_inv_ramp;
 };
-static_assert(sizeof(NrParams) == 64, "must match NrParams in non_rigid_device.cl");
+static_assert(sizeof(NrParams) == 80, "must match NrParams in non_rigid_device.cl");
 
 using cl::RealBuffer;  // core/cl/real_buffer.h
 
@@ -67,6 +69,7 @@ struct Kernels {
   ::cl::Kernel warp, splat, data_view, data_fixed, corr, edges, reduce_cost, assemble, damping, precond;
   ::cl::Kernel pcg_init, pcg_precond, pcg_dot, pcg_spmv, pcg_update_x, pcg_update_p, pcg_fused;
   ::cl::Kernel predict, candidate, lm_init, lm_decide, commit;
+  ::cl::Kernel hull;
   bool fp64 = false;
 };
 
@@ -97,6 +100,7 @@ Result<Kernels> GetKernels(cl::ProgramRegistry& registry) {
   HOLOCAP_ASSIGN_OR_RETURN(k.lm_init, registry.GetKernel(p, "nr_lm_init", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.lm_decide, registry.GetKernel(p, "nr_lm_decide", o));
   HOLOCAP_ASSIGN_OR_RETURN(k.commit, registry.GetKernel(p, "nr_commit", o));
+  HOLOCAP_ASSIGN_OR_RETURN(k.hull, registry.GetKernel(p, "nr_hull", o));
   return k;
 }
 
@@ -123,7 +127,7 @@ Status CreateEvalSet(const cl::Context& ctx, int nv, int ne, EvalSet* s) {
   HOLOCAP_ASSIGN_OR_RETURN(s->warped, cl::Buffer<cl::Float4>::Create(ctx, nv));
   HOLOCAP_ASSIGN_OR_RETURN(s->warped_n, cl::Buffer<cl::Float4>::Create(ctx, nv));
   HOLOCAP_ASSIGN_OR_RETURN(s->arms, cl::Buffer<cl::Float4>::Create(ctx, 4 * nv));
-  HOLOCAP_ASSIGN_OR_RETURN(s->vmet, cl::Buffer<cl_float>::Create(ctx, 12 * static_cast<size_t>(nv)));
+  HOLOCAP_ASSIGN_OR_RETURN(s->vmet, cl::Buffer<cl_float>::Create(ctx, kVmStride * static_cast<size_t>(nv)));
   HOLOCAP_ASSIGN_OR_RETURN(s->edge_out, cl::Buffer<cl_float>::Create(ctx, 8 * static_cast<size_t>(std::max(1, ne))));
   return OkStatus();
 }
@@ -181,6 +185,7 @@ struct NonRigidDevice::State {
   int pcg_fused_max_nodes = 0;
   int assemble_group = 64;
   bool fixed = false;  // this solve's data term uses the fixed pairs
+  const DeviceHullFields* hull = nullptr;  // this solve's E_hull images (null: no E_hull)
   // Static: key surface, skinning, graph, structure.
   cl::Buffer<cl::Float4> key_vertex, key_normal, node_pos;
   cl::Buffer<cl_int> skin_nodes;
@@ -269,7 +274,7 @@ Status CreateStatic(const NonRigidProblem& problem, const BlockSparseStructure& 
   HOLOCAP_RETURN_IF_ERROR(CreateNodeState(ctx, graph.num_nodes(), &d->cand));
   HOLOCAP_RETURN_IF_ERROR(CreateEvalSet(ctx, d->num_vertices, d->num_edges, &d->cur_set));
   HOLOCAP_RETURN_IF_ERROR(CreateEvalSet(ctx, d->num_vertices, d->num_edges, &d->cand_set));
-  HOLOCAP_ASSIGN_OR_RETURN(d->costs, RealBuffer::Create(ctx, 8, d->k.fp64));
+  HOLOCAP_ASSIGN_OR_RETURN(d->costs, RealBuffer::Create(ctx, 2 * kCoStride, d->k.fp64));
   HOLOCAP_ASSIGN_OR_RETURN(d->lm, RealBuffer::Create(ctx, kLmSize, d->k.fp64));
   return OkStatus();
 }
@@ -278,7 +283,8 @@ Status CreateStatic(const NonRigidProblem& problem, const BlockSparseStructure& 
 // fixed data pairs (CSR by vertex, view order kept) or the views' poses and z-buffers, the start
 // warp, the LM scalars and the parameters.
 Status Prepare(const NonRigidProblem& problem, const fusion::DeviceViews* views,
-               const std::vector<DataPair>* fixed_data, const fusion::WarpField& warp, State* d) {
+               const std::vector<DataPair>* fixed_data, const fusion::WarpField& warp, const DeviceHullFields* hull,
+               State* d) {
   const cl::Context& ctx = *d->ctx;
   const NonRigidOptions& o = problem.options;
   if (problem.graph == nullptr || static_cast<int>(problem.vertices.size()) != d->num_vertices ||
@@ -378,6 +384,12 @@ Status Prepare(const NonRigidProblem& problem, const fusion::DeviceViews* views,
   p.num_nodes = d->num_nodes;
   p.num_corr = static_cast<int>(used.size());
   p.max_rejections = o.max_consecutive_rejections;
+  d->hull = o.hull_weight > 0 && hull != nullptr && hull->num_views > 0 ? hull : nullptr;
+  p.hull_views = d->hull != nullptr ? d->hull->num_views : 0;
+  p.hull_weight = o.hull_weight;
+  p.hull_step = o.hull_step_m;
+  p.hull_margin = o.hull_carve_margin_m;
+  p.hull_inv_ramp = 1.0f / o.hull_carve_ramp_m;
   return OkStatus();
 }
 
@@ -415,6 +427,12 @@ Status EnqueueEvaluate(State& d, const NodeState& s, const EvalSet& set, int slo
                                               vb.world_T_depth.get(), vb.zbuf.get(), vb.level->vertex.get(),
                                               vb.level->normal.get(), d.global_rt.get(), lm, p));
     HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.data_view, d.num_vertices));
+  }
+  if (d.hull != nullptr) {
+    const DeviceHullFields& h = *d.hull;
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.hull, set.warped.get(), set.vmet.get(), h.texels.get(), h.info.get(),
+                                              h.cameras.get(), h.depth_T_world.get(), d.global_rt.get(), lm, p));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.hull, d.num_vertices));
   }
   HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.corr, set.warped.get(), set.vmet.get(), d.corr_offsets.get(),
                                             d.corr_targets.get(), d.global_rt.get(), lm, p));
@@ -495,11 +513,12 @@ Status EnqueueSolve(State& d, int iterations) {
 
 TermEnergies Energies(const std::vector<double>& c, int slot) {
   TermEnergies e;
-  e.data = c[4 * slot];
-  e.corr = c[4 * slot + 1];
-  e.reg = c[4 * slot + 2];
-  e.total = e.data + e.corr + e.reg;
-  e.data_residuals = static_cast<int>(c[4 * slot + 3]);
+  e.data = c[kCoStride * slot];
+  e.corr = c[kCoStride * slot + 1];
+  e.reg = c[kCoStride * slot + 2];
+  e.hull = c[kCoStride * slot + 4];
+  e.total = ((e.data + e.corr) + e.reg) + e.hull;
+  e.data_residuals = static_cast<int>(c[kCoStride * slot + 3]);
   return e;
 }
 
@@ -526,12 +545,13 @@ Result<std::unique_ptr<NonRigidDevice>> NonRigidDevice::Create(cl::ProgramRegist
 }
 
 Status NonRigidDevice::Solve(const NonRigidProblem& problem, const fusion::DeviceViews* views,
-                             const std::vector<DataPair>* fixed_data, fusion::WarpField* warp, SolveReport* report) {
+                             const std::vector<DataPair>* fixed_data, fusion::WarpField* warp, SolveReport* report,
+                             const DeviceHullFields* hull) {
   if (warp == nullptr || report == nullptr) return InvalidArgumentError("NonRigidDevice::Solve: null warp or report");
   State& d = *state_;
   Kernels& k = d.k;
   const cl::Context& ctx = *d.ctx;
-  HOLOCAP_RETURN_IF_ERROR(Prepare(problem, views, fixed_data, *warp, &d));
+  HOLOCAP_RETURN_IF_ERROR(Prepare(problem, views, fixed_data, *warp, hull, &d));
   const ::cl::Buffer& lm = d.lm.buffer.get();
   // Start: evaluate, then the LM state on the device.
   HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(d, d.cur, d.cur_set, 0));
@@ -577,6 +597,7 @@ Status NonRigidDevice::Solve(const NonRigidProblem& problem, const fusion::Devic
     rec.mu = st[5];
     rec.predicted_decrease = st[6];
     rec.accepted = st[7] != 0;
+    rec.energy.hull = st[8];
     if (rec.accepted) report->final = rec.energy;
     report->per_iteration.push_back(rec);
   }
@@ -620,10 +641,11 @@ Status NonRigidDevice::Solve(const NonRigidProblem& problem, const fusion::Devic
 Result<DeviceNormalEquations> NonRigidDevice::Assemble(const NonRigidProblem& problem,
                                                        const fusion::DeviceViews* views,
                                                        const std::vector<DataPair>* fixed_data,
-                                                       const fusion::WarpField& warp) {
+                                                       const fusion::WarpField& warp,
+                                                       const DeviceHullFields* hull) {
   State& d = *state_;
   const cl::Context& ctx = *d.ctx;
-  HOLOCAP_RETURN_IF_ERROR(Prepare(problem, views, fixed_data, warp, &d));
+  HOLOCAP_RETURN_IF_ERROR(Prepare(problem, views, fixed_data, warp, hull, &d));
   HOLOCAP_RETURN_IF_ERROR(EnqueueEvaluate(d, d.cur, d.cur_set, 0));
   HOLOCAP_RETURN_IF_ERROR(EnqueueAssemble(d));
   HOLOCAP_ASSIGN_OR_RETURN(std::vector<float> jtj, d.jtj.Download(ctx));
@@ -637,6 +659,64 @@ Result<DeviceNormalEquations> NonRigidDevice::Assemble(const NonRigidProblem& pr
   out.jtr = Eigen::Map<const Eigen::VectorXf>(jtr.data(), 6 * d.num_nodes).cast<double>();
   out.energy = Energies(costs, 0);
   return out;
+}
+
+Status BuildDeviceHullFields(cl::ProgramRegistry& registry, const fusion::DeviceViews& views, int level,
+                             int radius_px, DeviceHullFields* fields) {
+  if (fields == nullptr || level < 0 || level >= fusion::kPyramidLevels || radius_px < 1 || radius_px > 7)
+    return InvalidArgumentError(fmt::format("BuildDeviceHullFields: level {} must be in [0, {}), radius_px {} in [1, 7] "
+                                            "and fields not null", level, fusion::kPyramidLevels, radius_px));
+  const cl::Context& ctx = registry.context();
+  const cl::BuildOptions bo;
+  const char* prog = "non_rigid_device";
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel indicator, registry.GetKernel(prog, "hull_indicator", bo));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel rows, registry.GetKernel(prog, "hull_box_rows", bo));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel cols, registry.GetKernel(prog, "hull_box_cols", bo));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel pack, registry.GetKernel(prog, "hull_pack", bo));
+  std::vector<cl_int4> info;
+  std::vector<cl::CameraParams> cams;
+  std::vector<cl_float> poses;
+  size_t total = 0, largest = 0;
+  for (size_t i = 0; i < views.views.size(); ++i) {
+    const fusion::ViewLevel& l = views.views[i].levels[level];
+    const size_t n = static_cast<size_t>(std::max(0, l.width)) * std::max(0, l.height);
+    if (n == 0 || l.vertex.count() < n)
+      return InvalidArgumentError(fmt::format("BuildDeviceHullFields: view {} level {} is empty; build the views with "
+                                              "fusion::BuildViews", i, level));
+    info.push_back({{static_cast<cl_int>(total), l.width, l.height, 0}});
+    cams.push_back(l.camera);
+    const std::vector<float> m = Rows34(views.views[i].world_T_depth.inverse());
+    poses.insert(poses.end(), m.begin(), m.end());
+    total += n;
+    largest = std::max(largest, n);
+  }
+  fields->num_views = static_cast<int>(views.views.size());
+  if (fields->num_views == 0) return OkStatus();
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, total, &fields->texels));
+  HOLOCAP_RETURN_IF_ERROR(ReserveAndWrite(ctx, info, &fields->info));
+  HOLOCAP_RETURN_IF_ERROR(ReserveAndWrite(ctx, cams, &fields->cameras));
+  HOLOCAP_RETURN_IF_ERROR(ReserveAndWrite(ctx, poses, &fields->depth_T_world));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, largest, &fields->scratch_a));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, largest, &fields->scratch_b));
+  const cl_int r = radius_px;
+  float norm = 1.0f;
+  for (int i = 0; i < 6; ++i) norm *= static_cast<float>(2 * r + 1);
+  for (size_t i = 0; i < views.views.size(); ++i) {
+    const fusion::ViewLevel& l = views.views[i].levels[level];
+    const cl_int w = l.width, h = l.height, n = w * h;
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(indicator, l.vertex.get(), fields->scratch_a.get(), n));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, indicator, n));
+    for (int round = 0; round < 3; ++round) {
+      HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(rows, fields->scratch_a.get(), fields->scratch_b.get(), w, h, r));
+      HOLOCAP_RETURN_IF_ERROR(Launch(ctx, rows, h));
+      HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(cols, fields->scratch_b.get(), fields->scratch_a.get(), w, h, r));
+      HOLOCAP_RETURN_IF_ERROR(Launch(ctx, cols, w));
+    }
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(pack, fields->scratch_a.get(), l.vertex.get(), fields->texels.get(),
+                                              info[i].s[0], n, norm));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, pack, n));
+  }
+  return OkStatus();
 }
 
 Status SolveNonRigidOnDevice(cl::ProgramRegistry& registry, const NonRigidProblem& problem,

@@ -43,6 +43,22 @@ struct DeviceNormalEquations {
   TermEnergies energy;
 };
 
+// E_hull's images of one frame set on the device (the hull_* kernels; host twin ComputeHullFields in
+// solver/non_rigid_problem.h), built once and read by every solve of that frame set.
+struct DeviceHullFields {
+  int num_views = 0;
+  cl::Buffer<cl_float2> texels;                // (S, depth) per pixel, the views one after another
+  cl::Buffer<cl_int4> info;                    // per view: texel offset, width, height, 0
+  cl::Buffer<cl::CameraParams> cameras;        // per view, at the level built
+  cl::Buffer<cl_float> depth_T_world;          // per view, 12 floats (row-major 3×4)
+  cl::Buffer<cl_int> scratch_a, scratch_b;     // the filter's ping-pong images (largest view)
+};
+
+// Builds `fields` from level `level` of every view (enqueued; no host wait). radius_px in [1, 7].
+// The registry must hold solver::EmbeddedKernels(). Errors: kInvalidArgument, kNotFound, kDeviceError.
+[[nodiscard]] Status BuildDeviceHullFields(cl::ProgramRegistry& registry, const fusion::DeviceViews& views, int level,
+                                           int radius_px, DeviceHullFields* fields);
+
 class NonRigidDevice {
  public:
   // `problem` supplies the graph and the key surface (its correspondences, views, edge weights and
@@ -60,13 +76,17 @@ class NonRigidDevice {
   // size) and supplies correspondences, edge weights (problem.edge_weights, structure order) and
   // options; its host views are not used. `views` (level options.data_level) are read unless
   // `fixed_data` is given (then `views` may be null). Report semantics of AlignNonRigid.
+  // E_hull runs when options.hull_weight > 0 and `hull` is given (the caller builds it once per
+  // frame set with BuildDeviceHullFields; NonRigidSolver does).
   [[nodiscard]] Status Solve(const NonRigidProblem& problem, const fusion::DeviceViews* views,
-                             const std::vector<DataPair>* fixed_data, fusion::WarpField* warp, SolveReport* report);
+                             const std::vector<DataPair>* fixed_data, fusion::WarpField* warp, SolveReport* report,
+                             const DeviceHullFields* hull = nullptr);
 
   // One evaluation and assembly at `warp`, read back (tests).
   [[nodiscard]] Result<DeviceNormalEquations> Assemble(const NonRigidProblem& problem, const fusion::DeviceViews* views,
                                                        const std::vector<DataPair>* fixed_data,
-                                                       const fusion::WarpField& warp);
+                                                       const fusion::WarpField& warp,
+                                                       const DeviceHullFields* hull = nullptr);
 
   struct State;  // the device buffers (non_rigid_device.cc)
 

@@ -350,6 +350,10 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
   if (solver != nullptr && (solver->problem().vertices.size() != key_vertices.size() ||
                             solver->graph().num_nodes() != graph.num_nodes()))
     solver.reset();  // made for another key surface
+  // E_hull's images, built by the first solve that uses the term and shared by the frame's others
+  // (every pass's options derive from options.solve: the same data level and filter radius).
+  DeviceHullFields hull_fields;
+  bool hull_built = false;
   auto align = [&](const Correspondences& pairs, const NonRigidOptions& o, fusion::WarpField* w,
                    SolveReport* r) -> Status {
     const auto ts = std::chrono::steady_clock::now();
@@ -358,7 +362,13 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     if (solver == nullptr) {
       HOLOCAP_ASSIGN_OR_RETURN(solver, NonRigidSolver::Create(registry, key_vertices, key_normals, graph));
     }
-    HOLOCAP_RETURN_IF_ERROR(solver->Solve(views, pairs, o, w, r));
+    const DeviceHullFields* hull = nullptr;
+    if (o.hull_weight > 0 && o.backend == NonRigidBackend::kDevicePcg) {
+      if (!hull_built) HOLOCAP_RETURN_IF_ERROR(solver->BuildHullFields(views, o, &hull_fields));
+      hull_built = true;
+      hull = &hull_fields;
+    }
+    HOLOCAP_RETURN_IF_ERROR(solver->Solve(views, pairs, o, w, r, hull));
     r->ms = MillisecondsSince(ts);
     return OkStatus();
   };
@@ -438,6 +448,8 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
       NonRigidOptions o = solve;
       o.max_iterations = 1;
       o.data_weight = options.backward_data_weight;
+      // Without a data term every vertex would count as unobserved; E_hull only joins with it.
+      if (!(o.data_weight > 0)) o.hull_weight = 0;
       for (int it = 0; it < schedule.backward; ++it) {
         const BackwardMatches m = MatchBackward(problem, backward_warp, data, options);
         const Correspondences pairs =

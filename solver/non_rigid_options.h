@@ -6,8 +6,12 @@
 //   E = λ_d Σ_(m,view) (n_dᵀ(p − ṽ_m))²                          E_data, gated (§5.1)
 //     + λ_c Σ_pairs c_m φ(‖ṽ_m − q_m‖², τ_c)                     E_corr, point-to-point (§5.1, §5.3)
 //     + λ_r Σ_(i→j) w_ij φ(‖f_ij‖², τ_r)                         E_reg, both directions (§5.5)
-// φ(s, τ) = s(1 − s/(2τ²)) for s < τ², else τ²/2 (§5.9). E_hull (§5.2) and E_color (§5.4) are
-// extension points: their weights must be 0 until they are written.
+//     + λ_h Σ_(m without a data residual) H(ṽ_m)²                 E_hull (§2.2, §5.2)
+// φ(s, τ) = s(1 − s/(2τ²)) for s < τ², else τ²/2 (§5.9). H is the soft visual hull of the views,
+// evaluated in image space (solver/kernels/non_rigid_device.cl, "E_hull"): 0 inside every view's
+// silhouette and behind its observed depth, rising towards 1 outside; its gradient is taken by
+// central differences, as F4D does on its 1 cm grid. E_color (§5.4) is an extension point: its
+// weight must be 0 until it is written.
 //
 // Weights (§5.8). F4D's weights are per cm² of squared distance; in metres every distance term's
 // weight is multiplied by 10⁴ (§5.8 "Changing units"). Only ratios matter to the minimiser and the
@@ -45,7 +49,14 @@ struct NonRigidOptions {
   float reg_weight = 4.0e3f;
   float reg_sigma_m = 0.05f;  // σ_n of w_ij = exp(−‖(g_i+t_i⁰) − (g_j+t_j⁰)‖²/(2σ_n²)): 5 cm key→data
   float reg_tau_m = 0.02f;    // τ_reg: 2 cm
-  float hull_weight = 0.0f;   // E_hull (§5.2): not implemented; must be 0
+  // λ_h: H is unitless, so F4D's w_hull = w_data = 0.039 (per cm² for the data term) stays 0.039:
+  // H = 1 weighs like a 1 cm point-to-plane residual (§5.8 "Changing units"). 0 turns E_hull off
+  // (and nothing of it runs). [F4D, the default measured in docs/benchmarks.md "#5 visual hull"]
+  float hull_weight = 0.0f;
+  int hull_radius_px = 4;            // box radius of the 3 filter rounds at data_level (1 … 7)
+  float hull_step_m = 0.01f;         // central-difference step of ∇H: F4D's 1 cm hull grid
+  float hull_carve_margin_m = 0.03f; // space this far in front of the observed depth is free …
+  float hull_carve_ramp_m = 0.03f;   // … fully over this length ([proposal]: ~3σ of the noise at 2.5 m)
   float color_weight = 0.0f;  // E_color (§5.4): not implemented; must be 0
 
   // --- Data association gates (§5.1, F4D values in metres) ---

@@ -8,6 +8,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <climits>
 #include <cmath>
 
@@ -192,6 +193,102 @@ std::vector<DataPair> AssociateData(const NonRigidProblem& problem, const fusion
   return pairs;
 }
 
+std::vector<HostHullView> ComputeHullFields(const std::vector<HostView>& views, int radius_px) {
+  std::vector<HostHullView> out;
+  const int r = radius_px;
+  int norm = 1;
+  for (int i = 0; i < 6; ++i) norm *= 2 * r + 1;
+  for (const HostView& hv : views) {
+    const int w = hv.camera.width, h = hv.camera.height;
+    const size_t n = static_cast<size_t>(w) * h;
+    std::vector<int> a(n), b(n);
+    for (size_t i = 0; i < n; ++i) a[i] = hv.vertex[i].w > 0.0f ? 0 : 1;
+    for (int round = 0; round < 3; ++round) {
+      for (int y = 0; y < h; ++y) {  // hull_box_rows
+        const int* row = a.data() + static_cast<size_t>(y) * w;
+        int* o = b.data() + static_cast<size_t>(y) * w;
+        int s = 0;
+        for (int k = -r; k <= r; ++k) s += row[std::clamp(k, 0, w - 1)];
+        for (int x = 0; x < w; ++x) {
+          o[x] = s;
+          s += row[std::min(x + r + 1, w - 1)] - row[std::max(x - r, 0)];
+        }
+      }
+      for (int x = 0; x < w; ++x) {  // hull_box_cols
+        int s = 0;
+        for (int k = -r; k <= r; ++k) s += b[static_cast<size_t>(std::clamp(k, 0, h - 1)) * w + x];
+        for (int y = 0; y < h; ++y) {
+          a[static_cast<size_t>(y) * w + x] = s;
+          s += b[static_cast<size_t>(std::min(y + r + 1, h - 1)) * w + x] - b[static_cast<size_t>(std::max(y - r, 0)) * w + x];
+        }
+      }
+    }
+    HostHullView out_view;
+    out_view.camera = hv.camera;
+    const Rows34 T(hv.world_T_depth.inverse());
+    std::copy(T.m, T.m + 12, out_view.depth_T_world.begin());
+    out_view.texels.resize(n);
+    for (size_t i = 0; i < n; ++i)
+      out_view.texels[i] = Eigen::Vector2f(static_cast<float>(a[i]) / static_cast<float>(norm),
+                                           hv.vertex[i].w > 0.0f ? hv.vertex[i].z : 0.0f);
+    out.push_back(std::move(out_view));
+  }
+  return out;
+}
+
+namespace {
+
+constexpr float kHullLevel = 0.7f;  // HULL_LEVEL of the kernel file
+
+// hull_view_free of the kernel file.
+float HullViewFree(const HostHullView& hv, const Eigen::Vector3f& X, const NonRigidOptions& o, float inv_ramp) {
+  Rows34 T(Transform::Identity());
+  std::copy(hv.depth_T_world.begin(), hv.depth_T_world.end(), T.m);
+  const Eigen::Vector3f pc = T.Apply(X);
+  if (!(pc.z() > o.min_camera_depth_m)) return 0.0f;
+  const cl::CameraParams& cam = hv.camera;
+  const float u = cam.fx * pc.x() / pc.z() + cam.cx;
+  const float v = cam.fy * pc.y() / pc.z() + cam.cy;
+  const int w = cam.width, h = cam.height;
+  if (!(u >= 0.0f) || !(v >= 0.0f) || !(u <= static_cast<float>(w - 1)) || !(v <= static_cast<float>(h - 1)))
+    return 0.0f;
+  const int x0 = static_cast<int>(u), y0 = static_cast<int>(v);
+  const int x1 = std::min(x0 + 1, w - 1), y1 = std::min(y0 + 1, h - 1);
+  const float ax = u - static_cast<float>(x0), ay = v - static_cast<float>(y0);
+  auto at = [&](int x, int y) { return hv.texels[static_cast<size_t>(y) * w + x]; };
+  const float s00 = at(x0, y0).x(), s10 = at(x1, y0).x(), s01 = at(x0, y1).x(), s11 = at(x1, y1).x();
+  const float s0 = s00 + ax * (s10 - s00);
+  const float s1 = s01 + ax * (s11 - s01);
+  const float s = s0 + ay * (s1 - s0);
+  float f = std::clamp((s - kHullLevel) * (1.0f / (1.0f - kHullLevel)), 0.0f, 1.0f);
+  const int xn = std::min(static_cast<int>(u + 0.5f), w - 1), yn = std::min(static_cast<int>(v + 0.5f), h - 1);
+  const float d = at(xn, yn).y();
+  if (d > 0.0f) f = std::max(f, std::clamp(((d - o.hull_carve_margin_m) - pc.z()) * inv_ramp, 0.0f, 1.0f));
+  return f;
+}
+
+}  // namespace
+
+float HullValue(const std::vector<HostHullView>& hull, const Eigen::Vector3f& X, const NonRigidOptions& o) {
+  const float inv_ramp = 1.0f / o.hull_carve_ramp_m;
+  float keep = 1.0f;
+  for (const HostHullView& hv : hull) keep = keep * (1.0f - HullViewFree(hv, X, o, inv_ramp));
+  return 1.0f - keep;
+}
+
+Eigen::Vector3f HullGradient(const std::vector<HostHullView>& hull, const Eigen::Vector3f& X, const NonRigidOptions& o) {
+  const float e = o.hull_step_m;
+  const float inv = 1.0f / (2.0f * e);
+  Eigen::Vector3f g;
+  for (int c = 0; c < 3; ++c) {
+    Eigen::Vector3f plus = X, minus = X;
+    plus(c) = X(c) + e;
+    minus(c) = X(c) - e;
+    g(c) = (HullValue(hull, plus, o) - HullValue(hull, minus, o)) * inv;
+  }
+  return g;
+}
+
 std::vector<ResidualBlock> BuildResidualBlocks(const NonRigidProblem& problem, const BlockSparseStructure& structure,
                                                const fusion::WarpField& warp, const std::vector<DataPair>& pairs) {
   const fusion::DeformationGraph& graph = *problem.graph;
@@ -253,6 +350,33 @@ std::vector<ResidualBlock> BuildResidualBlocks(const NonRigidProblem& problem, c
       blocks.push_back(rb);
     }
   }
+  if (o.hull_weight > 0 && !problem.hull.empty()) {
+    // The vertices without a data residual, at the float warp the association used (the device's).
+    std::vector<char> associated(problem.vertices.size(), 0);
+    if (o.data_weight > 0)
+      for (const DataPair& p : pairs) associated[p.vertex] = 1;
+    std::vector<Eigen::Vector3f> warped, warped_n;
+    WarpKeySurface(problem, warp, &warped, &warped_n);
+    for (size_t v = 0; v < problem.vertices.size(); ++v) {
+      if (associated[v]) continue;
+      const float h = HullValue(problem.hull, warped[v], o);
+      const Eigen::Vector3f g = HullGradient(problem.hull, warped[v], o);
+      if (h == 0.0f && g.isZero(0.0f)) continue;
+      ResidualBlock rb;
+      rb.term = Term::kHull;
+      rb.rows = 1;
+      vertex_jacobian(static_cast<int>(v), &rb);
+      rb.f = Eigen::Vector3d(h, 0, 0);
+      for (int s = 0; s < rb.num_nodes; ++s) {
+        const Eigen::Matrix<double, 1, 6> row = g.cast<double>().transpose() * rb.jacobian[s];
+        rb.jacobian[s].setZero();
+        rb.jacobian[s].row(0) = row;
+      }
+      rb.weight = o.hull_weight;
+      rb.tau = 0;
+      blocks.push_back(rb);
+    }
+  }
   if (o.reg_weight > 0) {
     for (int e = 0; e < structure.num_edges(); ++e) {
       const int i = structure.edge_source[e], j = structure.edge_target[e];
@@ -286,6 +410,7 @@ TermEnergies EvaluateEnergies(const std::vector<ResidualBlock>& blocks, int data
       case Term::kData: e.data += c; break;
       case Term::kCorr: e.corr += c; break;
       case Term::kReg: e.reg += c; break;
+      case Term::kHull: e.hull += c; break;
     }
   }
   e.total = e.data + e.corr + e.reg + e.hull + e.color;

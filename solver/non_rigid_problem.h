@@ -62,7 +62,29 @@ struct DataPair {
   Eigen::Vector3d normal = Eigen::Vector3d::Zero();
 };
 
-enum class Term { kData, kCorr, kReg };
+enum class Term { kData, kCorr, kReg, kHull };
+
+// E_hull's soft free-space image of one view (§2.2 in image space; the maths is at "E_hull" in
+// solver/kernels/non_rigid_device.cl): texels are (S, depth) per pixel, row-major, S the box-filtered
+// fraction of pixels without valid depth, depth the vertex map's z (0 where invalid).
+struct HostHullView {
+  cl::CameraParams camera{};
+  std::array<float, 12> depth_T_world{};  // row-major 3×4, as the device receives it
+  std::vector<Eigen::Vector2f> texels;
+};
+
+// The hull image of every view from its host vertex map: 3 rounds of a (2r+1)-pixel box filter in
+// rows then columns, edges replicated, in exact integer sums (the device's hull_* kernels give the
+// same bits). radius_px in [1, 7].
+std::vector<HostHullView> ComputeHullFields(const std::vector<HostView>& views, int radius_px);
+
+// H(X) ∈ [0, 1), the soft union of the views' free space at world point X, in float, operation for
+// operation as the device's hull_value (options: min_camera_depth_m, hull_carve_margin_m,
+// hull_carve_ramp_m).
+float HullValue(const std::vector<HostHullView>& hull, const Eigen::Vector3f& X, const NonRigidOptions& options);
+// ∇H by central differences with step options.hull_step_m (the device's nr_hull).
+Eigen::Vector3f HullGradient(const std::vector<HostHullView>& hull, const Eigen::Vector3f& X,
+                             const NonRigidOptions& options);
 
 // One residual with its Jacobian blocks: f has `rows` (1 or 3) entries; jacobian[s] is ∂f/∂x_node
 // (rows × 6 used) for nodes[s], s < num_nodes.
@@ -88,6 +110,7 @@ struct NonRigidProblem {
   std::vector<HostView> views;
   Correspondences correspondences;        // vertices in [0, #V)
   std::vector<float> edge_weights;        // w_ij per directed edge (BlockSparseStructure order)
+  std::vector<HostHullView> hull;         // E_hull's images (ComputeHullFields); none: no E_hull
   NonRigidOptions options;
 };
 
@@ -104,7 +127,8 @@ void WarpKeySurface(const NonRigidProblem& problem, const fusion::WarpField& war
 // min over a (2r+1)² splat), then the depth, visibility, distance and normal gates.
 std::vector<DataPair> AssociateData(const NonRigidProblem& problem, const fusion::WarpField& warp);
 
-// Every residual block (data for `pairs`, correspondences, both directions of every edge).
+// Every residual block (data for `pairs`, correspondences, both directions of every edge, and with
+// options.hull_weight > 0 and problem.hull given, E_hull for every vertex without a data pair).
 std::vector<ResidualBlock> BuildResidualBlocks(const NonRigidProblem& problem, const BlockSparseStructure& structure,
                                                const fusion::WarpField& warp, const std::vector<DataPair>& pairs);
 

@@ -80,8 +80,15 @@ Status NonRigidSolver::CheckFrame(const fusion::DeviceViews* views, const Corres
 }
 
 Status NonRigidSolver::Solve(const fusion::DeviceViews& views, const Correspondences& correspondences,
-                             const NonRigidOptions& options, fusion::WarpField* warp, SolveReport* report) {
-  return Run(&views, nullptr, correspondences, options, warp, report);
+                             const NonRigidOptions& options, fusion::WarpField* warp, SolveReport* report,
+                             const DeviceHullFields* hull) {
+  return Run(&views, nullptr, correspondences, options, warp, report, hull);
+}
+
+Status NonRigidSolver::BuildHullFields(const fusion::DeviceViews& views, const NonRigidOptions& options,
+                                       DeviceHullFields* fields) {
+  HOLOCAP_RETURN_IF_ERROR(options.Validate());
+  return BuildDeviceHullFields(*registry_, views, options.data_level, options.hull_radius_px, fields);
 }
 
 Status NonRigidSolver::SolveFixedData(const std::vector<DataPair>& pairs, const Correspondences& correspondences,
@@ -91,12 +98,12 @@ Status NonRigidSolver::SolveFixedData(const std::vector<DataPair>& pairs, const 
     if (pairs[i].vertex < 0 || pairs[i].vertex >= nv || !pairs[i].point.allFinite() || !pairs[i].normal.allFinite())
       return InvalidArgumentError(fmt::format("NonRigidSolver::SolveFixedData: pairs[{}] (vertex {}) must name a key "
                                               "vertex in [0, {}) with a finite point and normal", i, pairs[i].vertex, nv));
-  return Run(nullptr, &pairs, correspondences, options, warp, report);
+  return Run(nullptr, &pairs, correspondences, options, warp, report, nullptr);
 }
 
 Status NonRigidSolver::Run(const fusion::DeviceViews* views, const std::vector<DataPair>* pairs,
                            const Correspondences& correspondences, const NonRigidOptions& options,
-                           fusion::WarpField* warp, SolveReport* report) {
+                           fusion::WarpField* warp, SolveReport* report, const DeviceHullFields* hull) {
   const auto t0 = std::chrono::steady_clock::now();
   if (warp == nullptr || report == nullptr) return InvalidArgumentError("AlignNonRigid: warp and report must not be null");
   HOLOCAP_RETURN_IF_ERROR(options.Validate());
@@ -117,16 +124,23 @@ Status NonRigidSolver::Run(const fusion::DeviceViews* views, const std::vector<D
   problem_.edge_weights = RegularizerEdgeWeights(graph_, structure_, *warp, options.reg_sigma_m);
   problem_.options = options;
   problem_.views.clear();
+  problem_.hull.clear();
+  const bool use_hull = options.hull_weight > 0 && views != nullptr;  // E_hull needs the views' silhouettes
   if (options.backend == NonRigidBackend::kHostCholmod) {
     if (views != nullptr) {
       HOLOCAP_ASSIGN_OR_RETURN(problem_.views, DownloadViews(registry_->context(), *views, options.data_level));
     }
+    if (use_hull) problem_.hull = ComputeHullFields(problem_.views, options.hull_radius_px);
     HOLOCAP_RETURN_IF_ERROR(SolveNonRigidOnHost(problem_, structure_, pairs, warp, report));
   } else {
     if (device_ == nullptr) {
       HOLOCAP_ASSIGN_OR_RETURN(device_, NonRigidDevice::Create(*registry_, problem_, structure_));
     }
-    HOLOCAP_RETURN_IF_ERROR(device_->Solve(problem_, views, pairs, warp, report));
+    if (use_hull && hull == nullptr) {
+      HOLOCAP_RETURN_IF_ERROR(BuildHullFields(*views, options, &own_hull_));
+      hull = &own_hull_;
+    }
+    HOLOCAP_RETURN_IF_ERROR(device_->Solve(problem_, views, pairs, warp, report, use_hull ? hull : nullptr));
   }
   report->ms = MillisecondsSince(t0);
   return OkStatus();

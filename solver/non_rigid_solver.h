@@ -49,9 +49,16 @@ class NonRigidSolver {
                                                                       std::span<const Eigen::Vector3f> key_normals,
                                                                       const fusion::DeformationGraph& graph);
 
-  // One frame: the contract, errors and report semantics of AlignNonRigid.
+  // One frame: the contract, errors and report semantics of AlignNonRigid. With
+  // options.hull_weight > 0, E_hull reads `hull` when given (BuildHullFields of these views, once
+  // per frame set for all its solves); otherwise this call builds the images itself.
   [[nodiscard]] Status Solve(const fusion::DeviceViews& views, const Correspondences& correspondences,
-                             const NonRigidOptions& options, fusion::WarpField* warp, SolveReport* report);
+                             const NonRigidOptions& options, fusion::WarpField* warp, SolveReport* report,
+                             const DeviceHullFields* hull = nullptr);
+  // E_hull's images of `views` at options.data_level and options.hull_radius_px (device backend;
+  // the host backend builds its own from the downloaded views).
+  [[nodiscard]] Status BuildHullFields(const fusion::DeviceViews& views, const NonRigidOptions& options,
+                                       DeviceHullFields* fields);
 
   // One frame with a fixed data term: `pairs` (world-frame points and data normals; vertex in
   // [0, #V), finite) at every evaluation, no projective search, no views. Same report semantics
@@ -79,13 +86,14 @@ class NonRigidSolver {
                     const NonRigidOptions& options, const fusion::WarpField& warp) const;
   Status Run(const fusion::DeviceViews* views, const std::vector<DataPair>* pairs,
              const Correspondences& correspondences, const NonRigidOptions& options, fusion::WarpField* warp,
-             SolveReport* report);
+             SolveReport* report, const DeviceHullFields* hull);
 
   cl::ProgramRegistry* registry_;
   fusion::DeformationGraph graph_;
   BlockSparseStructure structure_;
   NonRigidProblem problem_;                 // problem_.graph points at graph_
   std::unique_ptr<NonRigidDevice> device_;  // created on the first device solve
+  DeviceHullFields own_hull_;               // built by a Solve that was given no hull images
 };
 
 }  // namespace holocap::solver

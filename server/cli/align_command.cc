@@ -112,6 +112,11 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "distance_gate_m") floats = &o->solve.distance_gate_m;
   else if (name == "normal_gate") floats = &o->solve.normal_gate;
   else if (name == "data_level") ints = &o->solve.data_level;
+  else if (name == "hull_weight") floats = &o->solve.hull_weight;
+  else if (name == "hull_radius_px") ints = &o->solve.hull_radius_px;
+  else if (name == "hull_step_m") floats = &o->solve.hull_step_m;
+  else if (name == "hull_carve_margin_m") floats = &o->solve.hull_carve_margin_m;
+  else if (name == "hull_carve_ramp_m") floats = &o->solve.hull_carve_ramp_m;
   else if (name == "data_stride_px") ints = &o->data_stride_px;
   else if (name == "rigid_iterations") ints = &o->rigid_iterations;
   else if (name == "forward_confidence") floats = &o->forward_confidence;
@@ -146,7 +151,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else
     return InvalidArgumentError(fmt::format(
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
-        "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
+        "hull_weight, hull_radius_px, hull_step_m, hull_carve_margin_m, hull_carve_ramp_m, data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
         "fit_gate_m, fit_distance_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_corr_tau_m, recovery_refresh_source, recovery_continue, recovery_learned_ratio, wide_reach_m, recovery_forward, recovery_backward, geodesic_ratio, "
         "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "

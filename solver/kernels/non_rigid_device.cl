@@ -1,8 +1,10 @@
 // The non-rigid LM solve on the device (solver/non_rigid_device.cc; maths in
 // solver/non_rigid_problem.h). One LM iteration is a fixed sequence of launches with no host wait:
 //   evaluate(x)    nr_warp → per view: fill z-buffer, nr_splat, nr_data_view (or, with fixed data
-//                  pairs, one nr_data_fixed) → nr_corr → nr_edges
+//                  pairs, one nr_data_fixed) → nr_hull (when λ_h > 0) → nr_corr → nr_edges
 //                  → nr_reduce_cost                      (per-vertex M_v, h_v; per-edge f, κ, d; costs)
+// Once per frame set, before the solves that use E_hull: hull_indicator → hull_box_rows /
+// hull_box_cols (3 rounds) → hull_pack, per view (the soft free-space images of §2.2).
 //   assemble       nr_assemble (one work-group per 6×6 block, bucketed, local-memory reduction)
 //   damp + solve   nr_damping (D = mean diagonal) → nr_precond (6×6 Cholesky inverse of H_kk + μD)
 //                  → PCG: pcg_init, pcg_precond, pcg_dot, pcg_spmv, pcg_update_x, pcg_update_p
@@ -40,10 +42,13 @@ typedef float real;
 #define LM_ACCEPTED 7
 #define LM_PRED 8
 #define LM_SIZE 16
-// Per-iteration record (real): data, corr, reg, total, data residuals, μ, predicted, accepted.
-#define ST_STRIDE 8
-// Per-vertex metric (float × 12): M xx xy xz yy yz zz, h x y z, data cost, corr cost, data count.
-#define VM_STRIDE 12
+// Per-iteration record (real): data, corr, reg, total, data residuals, μ, predicted, accepted, hull.
+#define ST_STRIDE 9
+// Per-vertex metric (float × 13): M xx xy xz yy yz zz, h x y z, data cost, corr cost, data count,
+// hull cost.
+#define VM_STRIDE 13
+// Costs per evaluation slot (real): data, corr, reg, data count, hull.
+#define CO_STRIDE 5
 // Per directed edge (float × 8): f xyz, κ = λ_r w_ij ρ′, d xyz, cost.
 #define ED_STRIDE 8
 
@@ -63,7 +68,11 @@ typedef struct {
   int num_nodes;
   int num_corr;       // correspondences with confidence > 0
   int max_rejections;
-  int pad0;
+  int hull_views;     // views in the hull fields (0: no E_hull)
+  float hull_weight;  // λ_h
+  float hull_step;    // central-difference step of ∇H, m
+  float hull_margin;  // depth carving starts this far in front of the observed depth, m
+  float hull_inv_ramp;  // 1 / the carving ramp length, 1/m
 } NrParams;
 
 static inline int nr_stopped(__global const real* lm) { return lm[LM_STOPPED] != (real)0; }
@@ -260,6 +269,136 @@ __kernel void nr_data_fixed(__global const float4* warped, __global float* vmet,
   }
 }
 
+// ---------------------------------------------------------------------------------------------
+// E_hull (§2.2, §5.2): the visual hull in image space. Per view, S(u) ∈ [0, 1] is the fraction of
+// pixels without valid depth (background, or no return) under three rounds of a (2r+1)-pixel box
+// filter, edge pixels replicated: integer running sums, so the host reference
+// (solver/hull_field.cc) gets the same bits. A point X that projects into a view at pixel u is free
+// in that view by f = max(clamp((S(u) − 0.7)/0.3, 0, 1), carve): the silhouette term is 0 inside
+// the silhouette and on its edge (S ≈ 0.5 there; the level 0.7 keeps the soft union below from
+// adding up the edge values of the views that see a point at grazing angle: on the test cylinder
+// p95 of H on the surface 0.42 at level 0.5, 0 at 0.7) and rises to 1 over the filter's
+// half-width outside it; carve = clamp((d − margin −
+// z)/ramp, 0, 1) when the nearest pixel has depth d, i.e. X lies in front of the observed surface
+// (F4D's "in front of valid depth" rule). H(X) = 1 − Π_views (1 − f), the soft union of free space,
+// 0 inside the visual hull; views X does not project into (or lies behind) give no vote.
+
+#define HULL_LEVEL 0.7f  // kHullLevel in solver/non_rigid_problem.cc
+
+// One work-item per pixel: 1 where the data level's vertex map is invalid, else 0.
+__kernel void hull_indicator(__global const float4* vertex, __global int* out, const int n) {
+  const int i = get_global_id(0);
+  if (i >= n) return;
+  out[i] = vertex[i].w > 0.0f ? 0 : 1;
+}
+
+// Box sums of radius r along rows, one work-item per row, edges replicated (exact in int).
+__kernel void hull_box_rows(__global const int* in, __global int* out, const int width, const int height,
+                            const int r) {
+  const int y = get_global_id(0);
+  if (y >= height) return;
+  __global const int* row = in + y * width;
+  __global int* o = out + y * width;
+  int s = 0;
+  for (int k = -r; k <= r; ++k) s += row[clamp(k, 0, width - 1)];
+  for (int x = 0; x < width; ++x) {
+    o[x] = s;
+    s += row[min(x + r + 1, width - 1)] - row[max(x - r, 0)];
+  }
+}
+
+// The same along columns, one work-item per column.
+__kernel void hull_box_cols(__global const int* in, __global int* out, const int width, const int height,
+                            const int r) {
+  const int x = get_global_id(0);
+  if (x >= width) return;
+  int s = 0;
+  for (int k = -r; k <= r; ++k) s += in[clamp(k, 0, height - 1) * width + x];
+  for (int y = 0; y < height; ++y) {
+    out[y * width + x] = s;
+    s += in[min(y + r + 1, height - 1) * width + x] - in[max(y - r, 0) * width + x];
+  }
+}
+
+// texels[offset + i] = (S, depth): S = sum / (2r+1)⁶ (exact in float for r ≤ 7), depth = the
+// vertex map's z where valid, else 0.
+__kernel void hull_pack(__global const int* sums, __global const float4* vertex, __global float2* texels,
+                        const int offset, const int n, const float norm) {
+  const int i = get_global_id(0);
+  if (i >= n) return;
+  const float4 v = vertex[i];
+  texels[offset + i] = (float2)((float)sums[i] / norm, v.w > 0.0f ? v.z : 0.0f);
+}
+
+// f of one view (the comment above); info = (texel offset, width, height, unused), T the view's
+// depth_T_world rows. The host mirrors this operation for operation (HullValue).
+static inline float hull_view_free(__global const float2* texels, const int4 info, __global const CameraParams* cam,
+                                   __global const float* T, const float3 X, const NrParams p) {
+  const float3 pc = apply34(T, X);
+  if (!(pc.z > p.min_depth_m)) return 0.0f;
+  const float u = cam->fx * pc.x / pc.z + cam->cx;
+  const float v = cam->fy * pc.y / pc.z + cam->cy;
+  const int w = info.y, h = info.z;
+  if (!(u >= 0.0f) || !(v >= 0.0f) || !(u <= (float)(w - 1)) || !(v <= (float)(h - 1))) return 0.0f;
+  const int x0 = (int)u, y0 = (int)v;
+  const int x1 = min(x0 + 1, w - 1), y1 = min(y0 + 1, h - 1);
+  const float ax = u - (float)x0, ay = v - (float)y0;
+  __global const float2* t = texels + info.x;
+  const float s00 = t[y0 * w + x0].x, s10 = t[y0 * w + x1].x, s01 = t[y1 * w + x0].x, s11 = t[y1 * w + x1].x;
+  const float s0 = s00 + ax * (s10 - s00);
+  const float s1 = s01 + ax * (s11 - s01);
+  const float s = s0 + ay * (s1 - s0);
+  float f = clamp((s - HULL_LEVEL) * (1.0f / (1.0f - HULL_LEVEL)), 0.0f, 1.0f);
+  const int xn = min((int)(u + 0.5f), w - 1), yn = min((int)(v + 0.5f), h - 1);
+  const float d = t[yn * w + xn].y;
+  if (d > 0.0f) f = fmax(f, clamp(((d - p.hull_margin) - pc.z) * p.hull_inv_ramp, 0.0f, 1.0f));
+  return f;
+}
+
+static inline float hull_value(__global const float2* texels, __global const int4* info,
+                               __global const CameraParams* cams, __global const float* T, const float3 X,
+                               const NrParams p) {
+  float keep = 1.0f;
+  for (int n = 0; n < p.hull_views; ++n) keep = keep * (1.0f - hull_view_free(texels, info[n], cams + n, T + 12 * n, X, p));
+  return 1.0f - keep;
+}
+
+// One work-item per vertex, after the data term: a vertex with no data residual in any view gets
+// r = H(ṽ) with ∂r/∂ṽ = ∇H by central differences (step hull_step): M += λ_h m mᵀ, h += λ_h r m,
+// cost += λ_h r², m = G_Rᵀ ∇H.
+__kernel void nr_hull(__global const float4* warped, __global float* vmet, __global const float2* texels,
+                      __global const int4* info, __global const CameraParams* cams, __global const float* T,
+                      __global const float* global_rt, __global const real* lm, const NrParams p) {
+  const int v = get_global_id(0);
+  if (v >= p.num_vertices || nr_stopped(lm) || !(p.hull_weight > 0.0f) || p.hull_views <= 0) return;
+  __global float* o = vmet + VM_STRIDE * v;
+  if (o[11] > 0.0f) return;
+  const float3 X = warped[v].xyz;
+  const float r = hull_value(texels, info, cams, T, X, p);
+  const float e = p.hull_step;
+  const float inv = 1.0f / (2.0f * e);
+  float3 g;
+  g.x = (hull_value(texels, info, cams, T, X + (float3)(e, 0.0f, 0.0f), p) -
+         hull_value(texels, info, cams, T, X - (float3)(e, 0.0f, 0.0f), p)) * inv;
+  g.y = (hull_value(texels, info, cams, T, X + (float3)(0.0f, e, 0.0f), p) -
+         hull_value(texels, info, cams, T, X - (float3)(0.0f, e, 0.0f), p)) * inv;
+  g.z = (hull_value(texels, info, cams, T, X + (float3)(0.0f, 0.0f, e), p) -
+         hull_value(texels, info, cams, T, X - (float3)(0.0f, 0.0f, e), p)) * inv;
+  if (r == 0.0f && g.x == 0.0f && g.y == 0.0f && g.z == 0.0f) return;
+  const float3 m = rotate34_t(global_rt, g);
+  const float lam = p.hull_weight;
+  o[0] += lam * m.x * m.x;
+  o[1] += lam * m.x * m.y;
+  o[2] += lam * m.x * m.z;
+  o[3] += lam * m.y * m.y;
+  o[4] += lam * m.y * m.z;
+  o[5] += lam * m.z * m.z;
+  o[6] += lam * r * m.x;
+  o[7] += lam * r * m.y;
+  o[8] += lam * r * m.z;
+  o[12] += lam * r * r;
+}
+
 // One work-item per vertex: its correspondences (CSR, host-sorted by vertex; target.w = λ_c·c).
 // f = ṽ − q, K = ρ′I: M += κI, h += κ G_Rᵀ f, cost += λ_c c φ(‖f‖²).
 __kernel void nr_corr(__global const float4* warped, __global float* vmet, __global const int* corr_offsets,
@@ -311,27 +450,28 @@ __kernel void nr_edges(__global const float4* node_pos, __global const float* ro
   o[7] = w * robust_rho(s, p.reg_tau);
 }
 
-// One work-group of NR_REDUCE: costs[4·slot + (data, corr, reg, data count)].
+// One work-group of NR_REDUCE: costs[CO_STRIDE·slot + (data, corr, reg, data count, hull)].
 __kernel void nr_reduce_cost(__global const float* vmet, __global const float* edge_out, __global real* costs,
                              const int slot, __global const real* lm, const NrParams p) {
   if (nr_stopped(lm)) return;
-  __local real scratch[4 * NR_REDUCE];
+  __local real scratch[CO_STRIDE * NR_REDUCE];
   const int lid = get_local_id(0);
-  real acc[4] = {0, 0, 0, 0};
+  real acc[CO_STRIDE] = {0, 0, 0, 0, 0};
   for (int v = lid; v < p.num_vertices; v += NR_REDUCE) {
     acc[0] += vmet[VM_STRIDE * v + 9];
     acc[1] += vmet[VM_STRIDE * v + 10];
     acc[3] += vmet[VM_STRIDE * v + 11];
+    acc[4] += vmet[VM_STRIDE * v + 12];
   }
   for (int e = lid; e < p.num_edges; e += NR_REDUCE) acc[2] += edge_out[ED_STRIDE * e + 7];
-  for (int k = 0; k < 4; ++k) scratch[4 * lid + k] = acc[k];
+  for (int k = 0; k < CO_STRIDE; ++k) scratch[CO_STRIDE * lid + k] = acc[k];
   barrier(CLK_LOCAL_MEM_FENCE);
   for (int stride = NR_REDUCE / 2; stride > 0; stride >>= 1) {
     if (lid < stride)
-      for (int k = 0; k < 4; ++k) scratch[4 * lid + k] += scratch[4 * (lid + stride) + k];
+      for (int k = 0; k < CO_STRIDE; ++k) scratch[CO_STRIDE * lid + k] += scratch[CO_STRIDE * (lid + stride) + k];
     barrier(CLK_LOCAL_MEM_FENCE);
   }
-  if (lid < 4) costs[4 * slot + lid] = scratch[lid];
+  if (lid < CO_STRIDE) costs[CO_STRIDE * slot + lid] = scratch[lid];
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -760,7 +900,7 @@ __kernel void nr_candidate(__global const float* rotations, __global const float
 // One work-item, after the start evaluation (costs slot 0).
 __kernel void nr_lm_init(__global const real* costs, __global real* lm, const NrParams p) {
   for (int i = 0; i < LM_SIZE; ++i) lm[i] = 0;
-  const real total = costs[0] + costs[1] + costs[2];
+  const real total = ((costs[0] + costs[1]) + costs[2]) + costs[4];
   lm[LM_COST] = total;
   lm[LM_MU] = p.initial_mu;
   lm[LM_NU] = 2;
@@ -785,15 +925,16 @@ __kernel void nr_lm_decide(__global const real* costs, __global real* lm, __glob
     return;
   }
   const real E = lm[LM_COST];
-  const real En = costs[4] + costs[5] + costs[6];
+  const real En = ((costs[CO_STRIDE] + costs[CO_STRIDE + 1]) + costs[CO_STRIDE + 2]) + costs[CO_STRIDE + 4];
   const real pred = lm[LM_PRED];
   const real mu = lm[LM_MU];
   __global real* st = stats + ST_STRIDE * iteration;
-  st[0] = costs[4];
-  st[1] = costs[5];
-  st[2] = costs[6];
+  st[0] = costs[CO_STRIDE];
+  st[1] = costs[CO_STRIDE + 1];
+  st[2] = costs[CO_STRIDE + 2];
   st[3] = En;
-  st[4] = costs[7];
+  st[4] = costs[CO_STRIDE + 3];
+  st[8] = costs[CO_STRIDE + 4];
   st[5] = mu;
   st[6] = pred;
   lm[LM_ITERATIONS] = iteration + 1;

@@ -196,6 +196,99 @@ TEST_F(AlignNonRigidTest, DeviceNormalEquationsMatchHostReference) {
   }
 }
 
+// E_hull's images: the device's integer box filter gives the host reference's bits, and the field
+// is 0 on the observed surface and near 1 well outside it.
+TEST_F(AlignNonRigidTest, HullFieldsMatchTheHostReferenceAndBoundTheSurface) {
+  Render(gt_, 6);
+  NonRigidOptions options;
+  DeviceHullFields dev;
+  ASSERT_OK(BuildDeviceHullFields(*registry_, views_, options.data_level, options.hull_radius_px, &dev));
+  ASSERT_OK_AND_ASSIGN(std::vector<HostView> host_views, DownloadViews(registry_->context(), views_, options.data_level));
+  const std::vector<HostHullView> host = ComputeHullFields(host_views, options.hull_radius_px);
+  ASSERT_EQ(dev.num_views, 6);
+  ASSERT_EQ(host.size(), 6u);
+  ASSERT_OK_AND_ASSIGN(std::vector<cl_float2> texels, dev.texels.Download(registry_->context()));
+  size_t at = 0, background = 0, inside = 0, differ = 0;
+  for (const HostHullView& hv : host)
+    for (const Eigen::Vector2f& t : hv.texels) {
+      const cl_float2 d = texels[at++];
+      differ += d.s[0] != t.x() || d.s[1] != t.y();
+      background += t.x() == 1.0f;
+      inside += t.x() == 0.0f;
+    }
+  std::printf("  %zu texels: %zu fully background, %zu fully foreground, %zu differ from the host\n", at, background,
+              inside, differ);
+  EXPECT_EQ(differ, 0u);
+  EXPECT_GT(background, at / 2);
+  EXPECT_GT(inside, 200u);  // the cylinder is ~28 px wide, the filter ±12 px
+  // On the rendered (bent) surface H is 0 almost everywhere (silhouette edges aside); 8 cm out
+  // along the normal it is near 1, and 1 cm out its gradient points away from the surface.
+  int zero = 0, high = 0, outward = 0;
+  for (size_t v = 0; v < gt_.vertices.size(); ++v) {
+    const Eigen::Vector3f& p = gt_.vertices[v];
+    const Eigen::Vector3f& n = gt_.normals[v];
+    zero += HullValue(host, p, options) < 0.05f;
+    high += HullValue(host, p + 0.08f * n, options) > 0.9f;
+    outward += HullGradient(host, p + 0.01f * n, options).dot(n) > 0.0f;
+  }
+  const double nv = static_cast<double>(gt_.vertices.size());
+  {
+    std::vector<float> hs;
+    for (size_t v = 0; v < gt_.vertices.size(); ++v) hs.push_back(HullValue(host, gt_.vertices[v], options));
+    std::sort(hs.begin(), hs.end());
+    std::printf("  H on the surface: p50 %.4f p85 %.4f p95 %.4f p99 %.4f max %.4f\n", hs[hs.size() / 2],
+                hs[hs.size() * 85 / 100], hs[hs.size() * 95 / 100], hs[hs.size() * 99 / 100], hs.back());
+  }
+  std::printf("  of %zu surface vertices: H < 0.05 at %.1f %%, H > 0.9 8 cm out at %.1f %%, ∇H outward 1 cm out at "
+              "%.1f %%\n", gt_.vertices.size(), 100 * zero / nv, 100 * high / nv, 100 * outward / nv);
+  EXPECT_GT(zero, 0.97 * nv);
+  EXPECT_GT(high, 0.9 * nv);
+  EXPECT_GT(outward, 0.9 * nv);
+}
+
+// With E_hull on, at a warp that leaves part of the key off the data (the straight cylinder against
+// the bent views): the device's JᵀJ, Jᵀr and energies against the host reference.
+TEST_F(AlignNonRigidTest, DeviceHullTermMatchesHostReference) {
+  Render(gt_, 6);
+  const WarpField warp = WarpField::Identity(graph_.num_nodes());
+  NonRigidOptions options;
+  options.hull_weight = 39.0f;
+  NonRigidProblem problem;
+  BlockSparseStructure structure;
+  MakeProblem(warp, {}, options, &problem, &structure);
+  problem.hull = ComputeHullFields(problem.views, options.hull_radius_px);
+  const std::vector<DataPair> pairs = AssociateData(problem, warp);
+  const std::vector<ResidualBlock> blocks = BuildResidualBlocks(problem, structure, warp, pairs);
+  const TermEnergies host_e = EvaluateEnergies(blocks, static_cast<int>(pairs.size()));
+  const int hull_blocks = static_cast<int>(
+      std::count_if(blocks.begin(), blocks.end(), [](const ResidualBlock& b) { return b.term == Term::kHull; }));
+  std::vector<Matrix6d> host_h;
+  Eigen::VectorXd host_g;
+  ASSERT_OK(AssembleNormalEquations(structure, blocks, &host_h, &host_g));
+  DeviceHullFields fields;
+  ASSERT_OK(BuildDeviceHullFields(*registry_, views_, options.data_level, options.hull_radius_px, &fields));
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<NonRigidDevice> device, NonRigidDevice::Create(*registry_, problem, structure));
+  ASSERT_OK_AND_ASSIGN(DeviceNormalEquations dev, device->Assemble(problem, &views_, nullptr, warp, &fields));
+  double dh = 0, nh = 0;
+  for (int b = 0; b < structure.num_blocks(); ++b) {
+    dh += (dev.jtj[b] - host_h[b]).squaredNorm();
+    nh += host_h[b].squaredNorm();
+  }
+  const double rel_h = std::sqrt(dh / nh), rel_g = (dev.jtr - host_g).norm() / host_g.norm();
+  std::printf("  %zu data pairs, %d hull residuals; E_hull host %.6g device %.6g; relative difference JᵀJ %.2e, "
+              "Jᵀr %.2e\n", pairs.size(), hull_blocks, host_e.hull, dev.energy.hull, rel_h, rel_g);
+  EXPECT_GT(hull_blocks, 50);
+  EXPECT_GT(host_e.hull, 0.0);
+  EXPECT_NEAR(dev.energy.hull, host_e.hull, 1e-4 * host_e.hull);
+  EXPECT_NEAR(dev.energy.total, host_e.total, 1e-4 * host_e.total);
+  EXPECT_LT(rel_h, 1e-4);
+  EXPECT_LT(rel_g, 1e-4);
+  // Without the images, or at weight 0, the device adds nothing.
+  problem.options.hull_weight = 0.0f;
+  ASSERT_OK_AND_ASSIGN(DeviceNormalEquations off, device->Assemble(problem, &views_, nullptr, warp, &fields));
+  EXPECT_EQ(off.energy.hull, 0.0);
+}
+
 // The device block-Jacobi PCG against CHOLMOD on (H + μD)x = −g, H from the cylinder problem and a
 // damping that makes it well conditioned.
 TEST_F(AlignNonRigidTest, DevicePcgMatchesCholmodOnAWellConditionedSystem) {
@@ -300,7 +393,13 @@ TEST_F(AlignNonRigidTest, EmptyInputsGiveFailedReportsNotCrashes) {
     Correspondences bad = {{static_cast<int32_t>(key_.vertices.size()), Eigen::Vector3f::Zero(), 1.0f}};
     EXPECT_EQ(Solve(options, &warp, &report, bad).code(), StatusCode::kInvalidArgument);
     NonRigidOptions bad_options = options;
-    bad_options.hull_weight = 1.0f;
+    bad_options.color_weight = 1.0f;  // E_color is not written yet
+    EXPECT_EQ(Solve(bad_options, &warp, &report).code(), StatusCode::kInvalidArgument);
+    bad_options = options;
+    bad_options.hull_weight = -1.0f;
+    EXPECT_EQ(Solve(bad_options, &warp, &report).code(), StatusCode::kInvalidArgument);
+    bad_options = options;
+    bad_options.hull_radius_px = 8;  // (2r+1)⁶ would no longer be exact in float
     EXPECT_EQ(Solve(bad_options, &warp, &report).code(), StatusCode::kInvalidArgument);
   }
 }

@@ -105,16 +105,26 @@ Eigen::Matrix3d CameraModel::K() const {
   return k;
 }
 
-DepthImage RemapDepthNearest(const DepthImage& depth, const UndistortMap& map) {
-  DepthImage out{Image<uint16_t>(map.map_x.width(), map.map_x.height()), depth.unit_m};
+namespace {
+// out(x, y) = in(round(map(x, y))), 0 where the source pixel is outside the image.
+template <class T>
+Image<T> RemapNearest(const Image<T>& in, const UndistortMap& map) {
+  Image<T> out(map.map_x.width(), map.map_x.height());
   for (int y = 0; y < out.height(); ++y) {
     for (int x = 0; x < out.width(); ++x) {
       const int sx = static_cast<int>(std::lround(map.map_x.at(x, y)));
       const int sy = static_cast<int>(std::lround(map.map_y.at(x, y)));
-      if (depth.counts.InBounds(sx, sy)) out.counts.at(x, y) = depth.counts.at(sx, sy);
+      if (in.InBounds(sx, sy)) out.at(x, y) = in.at(sx, sy);
     }
   }
   return out;
 }
+}  // namespace
+
+DepthImage RemapDepthNearest(const DepthImage& depth, const UndistortMap& map) {
+  return DepthImage{RemapNearest(depth.counts, map), depth.unit_m};
+}
+
+Mask RemapMaskNearest(const Mask& mask, const UndistortMap& map) { return RemapNearest(mask, map); }
 
 }  // namespace holocap

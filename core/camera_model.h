@@ -79,5 +79,7 @@ class CameraModel {
 
 // Nearest-neighbour remap of depth through `map` (depth must never be interpolated across edges).
 DepthImage RemapDepthNearest(const DepthImage& depth, const UndistortMap& map);
+// The same lookup for a foreground mask (pixels mapped from outside the image are background).
+Mask RemapMaskNearest(const Mask& mask, const UndistortMap& map);
 
 }  // namespace holocap

@@ -128,6 +128,13 @@ Status PrepareView(const cl::Context& ctx, const capture::Frame& frame, const ca
       if (mask[i] == 0) counts[i] = 0;
     upload = &staging.host_depth;
   }
+  const bool silhouette = options.use_masks && !frame.mask.empty();
+  if (silhouette) {
+    staging.host_silhouette = Mask(frame.mask.width(), frame.mask.height());
+    const std::vector<uint8_t>& mask = frame.mask.pixels();
+    std::vector<uint8_t>& out = staging.host_silhouette.pixels();
+    for (size_t i = 0; i < mask.size(); ++i) out[i] = mask[i] != 0 ? 1 : 0;
+  }
   if (!sensor.depth.distortion.IsNone()) {
     if (!SameCamera(staging.depth_map_camera, sensor.depth)) {
       staging.depth_map = sensor.depth.BuildUndistortMap();
@@ -135,6 +142,7 @@ Status PrepareView(const cl::Context& ctx, const capture::Frame& frame, const ca
     }
     staging.host_depth = RemapDepthNearest(*upload, staging.depth_map);
     upload = &staging.host_depth;
+    if (silhouette) staging.host_silhouette = RemapMaskNearest(staging.host_silhouette, staging.depth_map);
   }
 
   const size_t n = depth.counts.size();
@@ -142,6 +150,11 @@ Status PrepareView(const cl::Context& ctx, const capture::Frame& frame, const ca
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(ctx, n, CL_MEM_READ_ONLY, &staging.counts));
   HOLOCAP_RETURN_IF_ERROR(staging.counts.Write(ctx, upload->counts.pixels()));
   HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(ctx, n, CL_MEM_READ_WRITE, &view->color));
+  view->has_silhouette = silhouette;
+  if (silhouette) {
+    HOLOCAP_RETURN_IF_ERROR(EnsureBuffer(ctx, n, CL_MEM_READ_ONLY, &view->silhouette));
+    HOLOCAP_RETURN_IF_ERROR(view->silhouette.Write(ctx, staging.host_silhouette.pixels()));
+  }
 
   cl::CameraParams params = cl::MakeCameraParams(sensor.depth.WithoutDistortion(), depth.unit_m,
                                                  sensor.min_depth_m, sensor.max_depth_m);

@@ -51,6 +51,7 @@ struct ViewStaging {
   CameraModel color_map_camera;
   UndistortMap color_map;
   DepthImage host_depth;                      // masked / undistorted depth before upload
+  Mask host_silhouette;                       // the mask as 0/1, undistorted, before upload
   ColorImage host_color;                      // undistorted colour before upload
 };
 
@@ -59,6 +60,12 @@ struct DeviceView {
   Transform world_T_depth = Transform::Identity();
   bool has_color = false;                      // the frame carried a colour image
   cl::Buffer<cl_uint> color;                   // level-0 colour registered to depth: 0xAABBGGRR (R in the low byte); A = 255 valid, 0 none
+  // Level-0 foreground silhouette, 1 where the frame's mask marks the subject (undistorted as the
+  // depth is), 0 elsewhere. Only when the frame carried a mask and options.use_masks: it tells
+  // background from missing returns on the subject (dropouts, grazing incidence), which depth
+  // alone cannot; solver's visual-hull term reads it.
+  bool has_silhouette = false;
+  cl::Buffer<cl_uchar> silhouette;
   std::array<ViewLevel, kPyramidLevels> levels;
   ViewStaging staging;
 };

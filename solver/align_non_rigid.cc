@@ -152,6 +152,17 @@ Result<std::vector<HostView>> DownloadViews(const cl::Context& ctx, const fusion
     HOLOCAP_ASSIGN_OR_RETURN(hv.normal, l.normal.Download(ctx));
     hv.vertex.resize(static_cast<size_t>(l.width) * l.height);
     hv.normal.resize(static_cast<size_t>(l.width) * l.height);
+    const int w0 = view.levels[0].width, h0 = view.levels[0].height, scale = 1 << level;
+    if (view.has_silhouette && view.silhouette.count() >= static_cast<size_t>(w0) * h0) {
+      HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_uchar> s0, view.silhouette.Download(ctx));
+      hv.silhouette.assign(static_cast<size_t>(l.width) * l.height, 0);
+      for (int y = 0; y < l.height; ++y)
+        for (int x = 0; x < l.width; ++x)
+          for (int dy = 0; dy < scale; ++dy)
+            for (int dx = 0; dx < scale; ++dx)
+              if (s0[static_cast<size_t>(y * scale + dy) * w0 + x * scale + dx] != 0)
+                hv.silhouette[static_cast<size_t>(y) * l.width + x] = 1;
+    }
     out.push_back(std::move(hv));
   }
   return out;

@@ -673,6 +673,8 @@ Status BuildDeviceHullFields(cl::ProgramRegistry& registry, const fusion::Device
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel rows, registry.GetKernel(prog, "hull_box_rows", bo));
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel cols, registry.GetKernel(prog, "hull_box_cols", bo));
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel pack, registry.GetKernel(prog, "hull_pack", bo));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel min_rows, registry.GetKernel(prog, "hull_min_rows", bo));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel min_cols, registry.GetKernel(prog, "hull_min_cols", bo));
   std::vector<cl_int4> info;
   std::vector<cl::CameraParams> cams;
   std::vector<cl_float> poses;
@@ -698,21 +700,34 @@ Status BuildDeviceHullFields(cl::ProgramRegistry& registry, const fusion::Device
   HOLOCAP_RETURN_IF_ERROR(ReserveAndWrite(ctx, poses, &fields->depth_T_world));
   HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, largest, &fields->scratch_a));
   HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, largest, &fields->scratch_b));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, largest, &fields->depth_a));
+  HOLOCAP_RETURN_IF_ERROR(cl::GrowBuffer(ctx, largest, &fields->depth_b));
   const cl_int r = radius_px;
   float norm = 1.0f;
   for (int i = 0; i < 6; ++i) norm *= static_cast<float>(2 * r + 1);
   for (size_t i = 0; i < views.views.size(); ++i) {
-    const fusion::ViewLevel& l = views.views[i].levels[level];
+    const fusion::DeviceView& view = views.views[i];
+    const fusion::ViewLevel& l = view.levels[level];
     const cl_int w = l.width, h = l.height, n = w * h;
-    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(indicator, l.vertex.get(), fields->scratch_a.get(), n));
+    const bool sil = view.has_silhouette &&
+                     view.silhouette.count() >= static_cast<size_t>(view.levels[0].width) * view.levels[0].height;
+    // Without a silhouette any buffer stands in for the unused argument.
+    const ::cl::Buffer& sil_buffer = sil ? view.silhouette.get() : fields->scratch_b.get();
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(indicator, l.vertex.get(), sil_buffer, cl_int{sil ? 1 : 0}, w, h,
+                                              cl_int{view.levels[0].width}, cl_int{1 << level},
+                                              fields->scratch_a.get(), fields->depth_a.get()));
     HOLOCAP_RETURN_IF_ERROR(Launch(ctx, indicator, n));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(min_rows, fields->depth_a.get(), fields->depth_b.get(), w, h));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, min_rows, n));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(min_cols, fields->depth_b.get(), fields->depth_a.get(), w, h));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, min_cols, n));
     for (int round = 0; round < 3; ++round) {
       HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(rows, fields->scratch_a.get(), fields->scratch_b.get(), w, h, r));
       HOLOCAP_RETURN_IF_ERROR(Launch(ctx, rows, h));
       HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(cols, fields->scratch_b.get(), fields->scratch_a.get(), w, h, r));
       HOLOCAP_RETURN_IF_ERROR(Launch(ctx, cols, w));
     }
-    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(pack, fields->scratch_a.get(), l.vertex.get(), fields->texels.get(),
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(pack, fields->scratch_a.get(), fields->depth_a.get(), fields->texels.get(),
                                               info[i].s[0], n, norm));
     HOLOCAP_RETURN_IF_ERROR(Launch(ctx, pack, n));
   }

@@ -52,6 +52,7 @@ struct DeviceHullFields {
   cl::Buffer<cl::CameraParams> cameras;        // per view, at the level built
   cl::Buffer<cl_float> depth_T_world;          // per view, 12 floats (row-major 3×4)
   cl::Buffer<cl_int> scratch_a, scratch_b;     // the filter's ping-pong images (largest view)
+  cl::Buffer<cl_float> depth_a, depth_b;       // the carving depth's
 };
 
 // Builds `fields` from level `level` of every view (enqueued; no host wait). radius_px in [1, 7].

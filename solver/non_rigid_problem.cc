@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <climits>
 #include <cmath>
+#include <limits>
 
 namespace holocap::solver {
 namespace {
@@ -202,7 +203,27 @@ std::vector<HostHullView> ComputeHullFields(const std::vector<HostView>& views, 
     const int w = hv.camera.width, h = hv.camera.height;
     const size_t n = static_cast<size_t>(w) * h;
     std::vector<int> a(n), b(n);
-    for (size_t i = 0; i < n; ++i) a[i] = hv.vertex[i].w > 0.0f ? 0 : 1;
+    const bool sil = hv.silhouette.size() == n;
+    for (size_t i = 0; i < n; ++i) a[i] = sil ? (hv.silhouette[i] != 0 ? 0 : 1) : (hv.vertex[i].w > 0.0f ? 0 : 1);
+    // The carving depth: the minimum valid depth within ±kCarveRadius (hull_min_rows, hull_min_cols).
+    constexpr int kCarveRadius = 2;
+    constexpr float kInf = std::numeric_limits<float>::infinity();
+    std::vector<float> za(n), zb(n);
+    for (size_t i = 0; i < n; ++i) za[i] = hv.vertex[i].w > 0.0f ? hv.vertex[i].z : kInf;
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        float m = kInf;
+        for (int k = std::max(x - kCarveRadius, 0); k <= std::min(x + kCarveRadius, w - 1); ++k)
+          m = std::min(m, za[static_cast<size_t>(y) * w + k]);
+        zb[static_cast<size_t>(y) * w + x] = m;
+      }
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        float m = kInf;
+        for (int k = std::max(y - kCarveRadius, 0); k <= std::min(y + kCarveRadius, h - 1); ++k)
+          m = std::min(m, zb[static_cast<size_t>(k) * w + x]);
+        za[static_cast<size_t>(y) * w + x] = m;
+      }
     for (int round = 0; round < 3; ++round) {
       for (int y = 0; y < h; ++y) {  // hull_box_rows
         const int* row = a.data() + static_cast<size_t>(y) * w;
@@ -230,7 +251,7 @@ std::vector<HostHullView> ComputeHullFields(const std::vector<HostView>& views, 
     out_view.texels.resize(n);
     for (size_t i = 0; i < n; ++i)
       out_view.texels[i] = Eigen::Vector2f(static_cast<float>(a[i]) / static_cast<float>(norm),
-                                           hv.vertex[i].w > 0.0f ? hv.vertex[i].z : 0.0f);
+                                           std::isfinite(za[i]) ? za[i] : 0.0f);
     out.push_back(std::move(out_view));
   }
   return out;

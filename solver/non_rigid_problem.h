@@ -51,6 +51,9 @@ struct HostView {
   Transform world_T_depth = Transform::Identity();
   std::vector<cl::Float4> vertex;
   std::vector<cl::Float4> normal;
+  // The foreground silhouette at this level (1 where any level-0 pixel of the block is the subject),
+  // from fusion::DeviceView::silhouette; empty when the frame had no mask.
+  std::vector<uint8_t> silhouette;
 };
 
 // A data association: key vertex `vertex` seen in view `view` at data point `point` with data
@@ -73,9 +76,10 @@ struct HostHullView {
   std::vector<Eigen::Vector2f> texels;
 };
 
-// The hull image of every view from its host vertex map: 3 rounds of a (2r+1)-pixel box filter in
-// rows then columns, edges replicated, in exact integer sums (the device's hull_* kernels give the
-// same bits). radius_px in [1, 7].
+// The hull image of every view from its host silhouette (or, without one, its vertex map's
+// validity): 3 rounds of a (2r+1)-pixel box filter in rows then columns, edges replicated, in
+// exact integer sums, and the carving depth as the minimum valid depth within ±2 pixels (the
+// device's hull_* kernels give the same bits). radius_px in [1, 7].
 std::vector<HostHullView> ComputeHullFields(const std::vector<HostView>& views, int radius_px);
 
 // H(X) ∈ [0, 1), the soft union of the views' free space at world point X, in float, operation for

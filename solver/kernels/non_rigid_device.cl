@@ -271,7 +271,8 @@ __kernel void nr_data_fixed(__global const float4* warped, __global float* vmet,
 
 // ---------------------------------------------------------------------------------------------
 // E_hull (§2.2, §5.2): the visual hull in image space. Per view, S(u) ∈ [0, 1] is the fraction of
-// pixels without valid depth (background, or no return) under three rounds of a (2r+1)-pixel box
+// background pixels (outside the frame's foreground mask; without a mask, pixels without valid
+// depth) under three rounds of a (2r+1)-pixel box
 // filter, edge pixels replicated: integer running sums, so the host reference
 // (solver/hull_field.cc) gets the same bits. A point X that projects into a view at pixel u is free
 // in that view by f = max(clamp((S(u) − 0.7)/0.3, 0, 1), carve): the silhouette term is 0 inside
@@ -279,17 +280,53 @@ __kernel void nr_data_fixed(__global const float4* warped, __global float* vmet,
 // adding up the edge values of the views that see a point at grazing angle: on the test cylinder
 // p95 of H on the surface 0.42 at level 0.5, 0 at 0.7) and rises to 1 over the filter's
 // half-width outside it; carve = clamp((d − margin −
-// z)/ramp, 0, 1) when the nearest pixel has depth d, i.e. X lies in front of the observed surface
+// z)/ramp, 0, 1) with d the nearest depth around the pixel, i.e. X lies in front of the observed surface
 // (F4D's "in front of valid depth" rule). H(X) = 1 − Π_views (1 − f), the soft union of free space,
 // 0 inside the visual hull; views X does not project into (or lies behind) give no vote.
 
 #define HULL_LEVEL 0.7f  // kHullLevel in solver/non_rigid_problem.cc
 
-// One work-item per pixel: 1 where the data level's vertex map is invalid, else 0.
-__kernel void hull_indicator(__global const float4* vertex, __global int* out, const int n) {
+#define HULL_CARVE_RADIUS 2  // the depth carving reads the nearest depth within ±2 pixels
+
+// One work-item per pixel of the data level (width × height): 1 for background, else 0. With a
+// silhouette (level 0, width0 wide, `scale` = 2^level level-0 pixels per data pixel) a pixel is
+// background when no level-0 pixel of its block is the subject; without one (the frame had no
+// mask), when its vertex is invalid. Also the carving depth: z where the vertex is valid, else +∞.
+__kernel void hull_indicator(__global const float4* vertex, __global const uchar* silhouette, const int has_silhouette,
+                             const int width, const int height, const int width0, const int scale,
+                             __global int* out, __global float* depth) {
   const int i = get_global_id(0);
-  if (i >= n) return;
-  out[i] = vertex[i].w > 0.0f ? 0 : 1;
+  if (i >= width * height) return;
+  const float4 v = vertex[i];
+  int background = v.w > 0.0f ? 0 : 1;
+  if (has_silhouette) {
+    const int x = i % width, y = i / width;
+    background = 1;
+    for (int dy = 0; dy < scale; ++dy)
+      for (int dx = 0; dx < scale; ++dx)
+        if (silhouette[(y * scale + dy) * width0 + x * scale + dx] != 0) background = 0;
+  }
+  out[i] = background;
+  depth[i] = v.w > 0.0f ? v.z : INFINITY;
+}
+
+// Minimum along rows over ±HULL_CARVE_RADIUS (edges clipped), one work-item per pixel; and along
+// columns. Exact, so the host gets the same values.
+__kernel void hull_min_rows(__global const float* in, __global float* out, const int width, const int height) {
+  const int i = get_global_id(0);
+  if (i >= width * height) return;
+  const int x = i % width, y = i / width;
+  float m = INFINITY;
+  for (int k = max(x - HULL_CARVE_RADIUS, 0); k <= min(x + HULL_CARVE_RADIUS, width - 1); ++k) m = fmin(m, in[y * width + k]);
+  out[i] = m;
+}
+__kernel void hull_min_cols(__global const float* in, __global float* out, const int width, const int height) {
+  const int i = get_global_id(0);
+  if (i >= width * height) return;
+  const int x = i % width, y = i / width;
+  float m = INFINITY;
+  for (int k = max(y - HULL_CARVE_RADIUS, 0); k <= min(y + HULL_CARVE_RADIUS, height - 1); ++k) m = fmin(m, in[k * width + x]);
+  out[i] = m;
 }
 
 // Box sums of radius r along rows, one work-item per row, edges replicated (exact in int).
@@ -320,14 +357,16 @@ __kernel void hull_box_cols(__global const int* in, __global int* out, const int
   }
 }
 
-// texels[offset + i] = (S, depth): S = sum / (2r+1)⁶ (exact in float for r ≤ 7), depth = the
-// vertex map's z where valid, else 0.
-__kernel void hull_pack(__global const int* sums, __global const float4* vertex, __global float2* texels,
+// texels[offset + i] = (S, depth): S = sum / (2r+1)⁶ (exact in float for r ≤ 7), depth the
+// nearest valid depth within ±HULL_CARVE_RADIUS pixels (0 when none): a point counts as in front of
+// the surface only when it is in front of every depth near its pixel, so the rounding to a pixel
+// beside a depth edge (an arm's contour over the torso) does not carve the arm.
+__kernel void hull_pack(__global const int* sums, __global const float* near_depth, __global float2* texels,
                         const int offset, const int n, const float norm) {
   const int i = get_global_id(0);
   if (i >= n) return;
-  const float4 v = vertex[i];
-  texels[offset + i] = (float2)((float)sums[i] / norm, v.w > 0.0f ? v.z : 0.0f);
+  const float d = near_depth[i];
+  texels[offset + i] = (float2)((float)sums[i] / norm, isfinite(d) ? d : 0.0f);
 }
 
 // f of one view (the comment above); info = (texel offset, width, height, unused), T the view's

@@ -373,6 +373,48 @@ TEST_F(BuildViewsTest, MaskZeroesDepthOutsideItBeforeFiltering) {
   ExpectMatchesReference(sensor, frame, frame.depth, {}, ignore);
 }
 
+// The silhouette is the mask as 0/1 on the depth grid, undistorted with the depth's own nearest
+// lookup; no mask (or use_masks off) gives none.
+TEST_F(BuildViewsTest, SilhouetteIsTheMaskOnTheUndistortedDepthGrid) {
+  const CameraModel plain = CameraModel::Pinhole(160, 120, 150.0, 150.0, 79.5, 59.5);
+  const CameraModel distorted =
+      CameraModel::Pinhole(160, 120, 150.0, 150.0, 80.5, 58.5, Distortion::BrownConrady(-0.25, 0.08, 0.001, -0.0008, 0.0));
+  for (const CameraModel& cam : {plain, distorted}) {
+    SCOPED_TRACE(cam.distortion.IsNone() ? "pinhole" : "distorted");
+    const calib::Sensor sensor = MakeSensor(cam, cam.WithoutDistortion());
+    const Scene scene;
+    capture::Frame frame;
+    frame.depth = RenderDepth(scene, cam, 0.001);
+    frame.mask = Mask(160, 120, 0);
+    for (int y = 20; y < 100; ++y)
+      for (int x = 30 + y / 4; x < 130; ++x) frame.mask.at(x, y) = 200;
+    Mask expected(160, 120, 0);
+    for (size_t i = 0; i < expected.size(); ++i) expected.pixels()[i] = frame.mask.pixels()[i] != 0;
+    if (!cam.distortion.IsNone()) expected = RemapMaskNearest(expected, cam.BuildUndistortMap());
+    DeviceViews views;
+    Downloaded dev;
+    ASSERT_NO_FATAL_FAILURE(BuildOne(sensor, frame, {}, &dev, &views));
+    ASSERT_TRUE(views.views[0].has_silhouette);
+    ASSERT_OK_AND_ASSIGN(std::vector<cl_uchar> sil, views.views[0].silhouette.Download(ctx()));
+    ASSERT_EQ(sil.size(), expected.size());
+    size_t ones = 0, differ = 0;
+    for (size_t i = 0; i < sil.size(); ++i) {
+      ones += sil[i] == 1;
+      differ += sil[i] != expected.pixels()[i];
+    }
+    EXPECT_EQ(differ, 0u);
+    EXPECT_GT(ones, 5000u);
+    EXPECT_LT(ones, sil.size() / 2);
+    BuildViewsOptions ignore;
+    ignore.use_masks = false;
+    ASSERT_NO_FATAL_FAILURE(BuildOne(sensor, frame, ignore, &dev, &views));
+    EXPECT_FALSE(views.views[0].has_silhouette);
+    frame.mask = Mask();
+    ASSERT_NO_FATAL_FAILURE(BuildOne(sensor, frame, {}, &dev, &views));
+    EXPECT_FALSE(views.views[0].has_silhouette);
+  }
+}
+
 TEST_F(BuildViewsTest, PlaneNormalsEqualTheTrueNormal) {
   // Depth counts quantise the plane; the normal's error from it is about unit·f/z (the rounding of
   // two points over a tangent of 2z/f), at least f/65535 with 16-bit counts. Fine counts (10 µm)

@@ -246,6 +246,52 @@ TEST_F(AlignNonRigidTest, HullFieldsMatchTheHostReferenceAndBoundTheSurface) {
   EXPECT_GT(outward, 0.9 * nv);
 }
 
+// Missing returns on the subject (dropouts, grazing incidence) are not background: with each
+// frame's foreground mask the hull ignores them; from depth alone it carves the surface there.
+TEST_F(AlignNonRigidTest, HullUsesTheMaskNotMissingDepth) {
+  testing::RenderRing(gt_, 6, 0.7, 160, 200.0, &rig_, &set_);
+  for (capture::Frame& f : set_.frames) {
+    f.mask = Mask(f.depth.width(), f.depth.height(), 0);
+    for (size_t i = 0; i < f.mask.size(); ++i) f.mask.pixels()[i] = f.depth.counts.pixels()[i] != 0 ? 255 : 0;
+    // Drop every other column of returns on the subject's left half, as grazing incidence does.
+    for (int y = 0; y < f.depth.height(); ++y) {
+      int first = -1, last = -1;
+      for (int x = 0; x < f.depth.width(); ++x)
+        if (f.mask.at(x, y) != 0) {
+          if (first < 0) first = x;
+          last = x;
+        }
+      for (int x = first; first >= 0 && x < (first + last) / 2; x += 2) f.depth.counts.at(x, y) = 0;
+    }
+  }
+  NonRigidOptions options;
+  double high[2] = {0, 0};
+  for (const bool masks : {true, false}) {
+    fusion::BuildViewsOptions vo;
+    vo.use_masks = masks;
+    ASSERT_OK(fusion::BuildViews(*registry_, set_, rig_, vo, &views_));
+    ASSERT_OK_AND_ASSIGN(std::vector<HostView> hv, DownloadViews(registry_->context(), views_, options.data_level));
+    const std::vector<HostHullView> host = ComputeHullFields(hv, options.hull_radius_px);
+    DeviceHullFields dev;
+    ASSERT_OK(BuildDeviceHullFields(*registry_, views_, options.data_level, options.hull_radius_px, &dev));
+    ASSERT_OK_AND_ASSIGN(std::vector<cl_float2> texels, dev.texels.Download(registry_->context()));
+    size_t at = 0, differ = 0;
+    for (const HostHullView& v : host)
+      for (const Eigen::Vector2f& t : v.texels) {
+        differ += texels[at].s[0] != t.x() || texels[at].s[1] != t.y();
+        ++at;
+      }
+    EXPECT_EQ(differ, 0u) << (masks ? "with" : "without") << " masks";
+    int n = 0;
+    for (const Eigen::Vector3f& p : gt_.vertices) n += HullValue(host, p, options) > 0.05f;
+    high[masks ? 0 : 1] = static_cast<double>(n) / gt_.vertices.size();
+  }
+  std::printf("  surface vertices with H > 0.05: %.1f %% with the masks, %.1f %% from depth alone\n", 100 * high[0],
+              100 * high[1]);
+  EXPECT_LT(high[0], 0.01);
+  EXPECT_GT(high[1], 0.1);
+}
+
 // With E_hull on, at a warp that leaves part of the key off the data (the straight cylinder against
 // the bent views): the device's JᵀJ, Jᵀr and energies against the host reference.
 TEST_F(AlignNonRigidTest, DeviceHullTermMatchesHostReference) {

@@ -158,6 +158,61 @@ TEST_F(MatchingTest, ScheduleRunsAndRecoversTheBentCylinder) {
   EXPECT_LT(short_run.mean_mm, 0.5 * before.mean_mm);
 }
 
+// E_hull on vertices the depth does not reach: the bent cylinder's top 5 cm gives no returns in any
+// view (as a dark or specular part would), but the foreground masks still show it. Tracked from
+// the identity, the top is then held only by ARAP without the hull term, and also pulled into the
+// silhouettes with it.
+TEST_F(MatchingTest, HullTermPullsAPartWithoutDepthIntoTheSilhouettes) {
+  UseBentCylinder();
+  testing::RenderRing(gt_, 6, 0.7, 160, 200.0, &rig_, &set_);
+  for (capture::Frame& f : set_.frames) {
+    const calib::Sensor& sensor = rig_.sensors[f.sensor_index];
+    f.mask = Mask(f.depth.width(), f.depth.height(), 0);
+    for (int y = 0; y < f.depth.height(); ++y)
+      for (int x = 0; x < f.depth.width(); ++x) {
+        uint16_t& c = f.depth.counts.at(x, y);
+        if (c == 0) continue;
+        f.mask.at(x, y) = 255;
+        const double z = c * f.depth.unit_m;
+        const Eigen::Vector3d pc((x - sensor.depth.cx) / sensor.depth.fx * z, (y - sensor.depth.cy) / sensor.depth.fy * z, z);
+        if ((sensor.world_T_depth * pc).y() > 0.10) c = 0;
+      }
+  }
+  ASSERT_OK(fusion::BuildViews(*registry_, set_, rig_, {}, &views_));
+  ASSERT_OK_AND_ASSIGN(MeshDistance gt, MeshDistance::Build(gt_));
+  // The key vertices whose bent position lies in the part without depth.
+  TriangleMesh top_key, top_gt;
+  std::vector<int> top;
+  for (size_t v = 0; v < gt_.vertices.size(); ++v)
+    if (gt_.vertices[v].y() > 0.10f) top.push_back(static_cast<int>(v));
+  ASSERT_GT(top.size(), 200u);
+  auto top_error = [&](const WarpField& w) {
+    double sum = 0;
+    for (int v : top) {
+      const Eigen::Vector3f p = fusion::WarpPoint(graph_, w, graph_.vertex_nodes[v], graph_.vertex_weights[v], key_.vertices[v]);
+      sum += 1000.0 * gt.Distance(p.cast<double>());
+    }
+    return sum / top.size();
+  };
+  double error[2] = {0, 0};
+  for (const float weight : {0.0f, 0.39f}) {
+    MatchingOptions options;
+    options.schedule = {12, 2, 4};
+    options.solve.hull_weight = weight;
+    WarpField warp = WarpField::Identity(graph_.num_nodes());
+    MatchingReport report;
+    ASSERT_OK(TrackNonRigid(*registry_, key_.vertices, key_.normals, graph_, views_, nullptr, options, &warp, &report));
+    ASSERT_TRUE(report.failure.empty()) << report.failure;
+    error[weight > 0] = top_error(warp);
+    const Errors all = SurfaceErrors(key_, graph_, warp, gt);
+    std::printf("  hull_weight %.3f: top (no depth) mean %.2f mm; all mean %.3f p95 %.3f mm; final E_hull %.4g\n", weight,
+                error[weight > 0], all.mean_mm, all.p95_mm, report.final.final.hull);
+    if (weight > 0) EXPECT_GT(report.forward.initial.hull, 0.0);
+    else EXPECT_EQ(report.forward.initial.hull, 0.0);
+  }
+  EXPECT_LT(error[1], 0.8 * error[0]);
+}
+
 // At the bend's own warp, every backward match is a key vertex whose true (bent) position is next
 // to the data point — the nearest bent vertex in most cases — and the reversed targets (means of
 // the claiming data points) lie within a few millimetres of the bent vertices.

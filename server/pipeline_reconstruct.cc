@@ -48,6 +48,7 @@ struct Pipeline::NonRigidState {
   fusion::DeformationGraph graph;         // on every key-mesh vertex
   fusion::DeformationGraph solver_graph;  // the same nodes, skinning of the solver's vertex subset
   std::vector<Eigen::Vector3f> solver_vertices, solver_normals;
+  std::vector<float> solver_intensity;  // E_color's key luminances (empty when the key mesh has no colour)
   std::unique_ptr<solver::NonRigidSolver> nonrigid_solver;  // of this key's solver surface, reused per frame
   solver::DeviceGraph device_graph;
   solver::DeviceWarpField device_warp;
@@ -133,7 +134,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_RETURN_IF_ERROR(t.CheckKnownKeys({"correspondences", "forward", "backward", "final", "solver_vertex_stride",
                                               "data_stride_px", "reg_weight", "data_weight", "source_weight", "refresh_source",
                                               "learned", "recovery", "rigid_iterations", "pcg_iterations", "backward_distance_gate_m",
-                                              "hull_weight", "hull_radius_px"}));
+                                              "hull_weight", "hull_radius_px", "color_weight", "color_tau"}));
     HOLOCAP_ASSIGN_OR_RETURN(o.correspondences, t.GetOr<std::string>("correspondences", o.correspondences));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.forward, t.GetOr<int>("forward", o.matching.schedule.forward));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.schedule.backward, t.GetOr<int>("backward", o.matching.schedule.backward));
@@ -145,6 +146,8 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.hull_weight, t.GetOr<float>("hull_weight", o.matching.solve.hull_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.hull_radius_px,
                              t.GetOr<int>("hull_radius_px", o.matching.solve.hull_radius_px));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.color_weight, t.GetOr<float>("color_weight", o.matching.solve.color_weight));
+    HOLOCAP_ASSIGN_OR_RETURN(o.matching.solve.color_tau, t.GetOr<float>("color_tau", o.matching.solve.color_tau));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.source_weight,
                              t.GetOr<float>("source_weight", o.matching.source_weight));
     HOLOCAP_ASSIGN_OR_RETURN(o.matching.refresh_source, t.GetOr<bool>("refresh_source", o.matching.refresh_source));
@@ -341,9 +344,12 @@ Status Pipeline::SetKeyFromMesh(TriangleMesh key_mesh, FrameReport* report) {
   st.solver_graph.vertex_weights.clear();
   st.solver_vertices.clear();
   st.solver_normals.clear();
+  st.solver_intensity.clear();
+  const std::vector<float> luminance = solver::KeyLuminance(key_mesh.colors);
   for (size_t i = 0; i < key_mesh.vertices.size(); i += o.solver_vertex_stride) {
     st.solver_vertices.push_back(key_mesh.vertices[i]);
     st.solver_normals.push_back(key_mesh.normals[i]);
+    if (!luminance.empty()) st.solver_intensity.push_back(luminance[i]);
     st.solver_graph.vertex_nodes.push_back(st.graph.vertex_nodes[i]);
     st.solver_graph.vertex_weights.push_back(st.graph.vertex_weights[i]);
   }
@@ -431,7 +437,7 @@ Result<FrameReport> Pipeline::TrackAndFuse(const capture::FrameSet& frame_set, d
   fusion::WarpField warp = st.warp;
   HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(registry_, st.solver_vertices, st.solver_normals, st.solver_graph,
                                                 views_, st.source.get(), o.matching, &warp, &r.matching,
-                                                &st.nonrigid_solver));
+                                                &st.nonrigid_solver, nullptr, st.solver_intensity));
   HOLOCAP_RETURN_IF_ERROR(timer.Mark("track"));
   std::string failure = r.matching.failure;
 

@@ -105,8 +105,9 @@ Status NonRigidOptions::Validate() const {
     return InvalidArgumentError(fmt::format("NonRigidOptions: hull_step_m ({}) and hull_carve_ramp_m ({}) must be > 0 and "
                                             "hull_carve_margin_m ({}) >= 0, in metres", hull_step_m, hull_carve_ramp_m,
                                             hull_carve_margin_m));
-  if (color_weight != 0.0f)
-    return InvalidArgumentError("NonRigidOptions.color_weight must be 0: E_color is not implemented yet");
+  if (!nonneg(color_weight) || !positive(color_tau))
+    return InvalidArgumentError(fmt::format("NonRigidOptions: color_weight ({}) must be finite and >= 0 (0 turns E_color "
+                                            "off) and color_tau ({}) > 0, in luminance", color_weight, color_tau));
   if (!positive(corr_tau_m) || !positive(reg_tau_m) || !positive(reg_sigma_m))
     return InvalidArgumentError("NonRigidOptions.corr_tau_m, reg_tau_m and reg_sigma_m must be positive lengths in metres");
   if (data_level < 0 || data_level >= fusion::kPyramidLevels)
@@ -141,7 +142,8 @@ Status NonRigidOptions::Validate() const {
   return OkStatus();
 }
 
-Result<std::vector<HostView>> DownloadViews(const cl::Context& ctx, const fusion::DeviceViews& views, int level) {
+Result<std::vector<HostView>> DownloadViews(const cl::Context& ctx, const fusion::DeviceViews& views, int level,
+                                            bool with_color) {
   std::vector<HostView> out;
   for (const fusion::DeviceView& view : views.views) {
     const fusion::ViewLevel& l = view.levels[level];
@@ -152,6 +154,12 @@ Result<std::vector<HostView>> DownloadViews(const cl::Context& ctx, const fusion
     HOLOCAP_ASSIGN_OR_RETURN(hv.normal, l.normal.Download(ctx));
     hv.vertex.resize(static_cast<size_t>(l.width) * l.height);
     hv.normal.resize(static_cast<size_t>(l.width) * l.height);
+    if (with_color) {
+      HOLOCAP_ASSIGN_OR_RETURN(hv.intensity, l.intensity.Download(ctx));
+      HOLOCAP_ASSIGN_OR_RETURN(hv.gradient, l.gradient.Download(ctx));
+      hv.intensity.resize(static_cast<size_t>(l.width) * l.height);
+      hv.gradient.resize(2 * static_cast<size_t>(l.width) * l.height);
+    }
     const int w0 = view.levels[0].width, h0 = view.levels[0].height, scale = 1 << level;
     if (view.has_silhouette && view.silhouette.count() >= static_cast<size_t>(w0) * h0) {
       HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_uchar> s0, view.silhouette.Download(ctx));

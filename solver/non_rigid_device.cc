@@ -36,16 +36,18 @@ int DefaultAssembleGroup(const cl::Context& ctx) {
 }
 constexpr int kReduceGroup = 256;   // NR_REDUCE
 constexpr int kGroup = 64;          // 1-D launches
-constexpr int kLmSize = 16, kStStride = 9;  // LM_SIZE, ST_STRIDE
-constexpr int kVmStride = 13, kCoStride = 5;  // VM_STRIDE, CO_STRIDE
+constexpr int kLmSize = 16, kStStride = 10;  // LM_SIZE, ST_STRIDE
+constexpr int kVmStride = 14, kCoStride = 6;  // VM_STRIDE, CO_STRIDE
 constexpr int kLmMu = 1, kLmTermination = 5, kLmIterations = 6;  // LM_* in the kernel file
 
 struct NrParams {
   cl_float data_weight, corr_tau, reg_tau, min_depth_m, gate2, normal_gate, rel_tol, initial_mu;
   cl_int slack_um, splat_r, num_vertices, num_edges, num_nodes, num_corr, max_rejections, hull_views;
   cl_float hull_weight, hull_step, hull_margin, hull_inv_ramp;
+  cl_float color_weight, color_tau;
+  cl_int pad1, pad2;
 };
-static_assert(sizeof(NrParams) == 80, "must match NrParams in non_rigid_device.cl");
+static_assert(sizeof(NrParams) == 96, "must match NrParams in non_rigid_device.cl");
 
 using cl::RealBuffer;  // core/cl/real_buffer.h
 
@@ -188,6 +190,8 @@ struct NonRigidDevice::State {
   const DeviceHullFields* hull = nullptr;  // this solve's E_hull images (null: no E_hull)
   // Static: key surface, skinning, graph, structure.
   cl::Buffer<cl::Float4> key_vertex, key_normal, node_pos;
+  cl::Buffer<cl_float> key_intensity;  // #V luminances for E_color (zeros when the key has none)
+  bool has_intensity = false;
   cl::Buffer<cl_int> skin_nodes;
   cl::Buffer<cl_float> skin_weights;
   cl::Buffer<cl_int> edge_source, edge_target;
@@ -260,6 +264,9 @@ Status CreateStatic(const NonRigidProblem& problem, const BlockSparseStructure& 
     np[k] = {g.x(), g.y(), g.z(), 1.0f};
   }
   HOLOCAP_ASSIGN_OR_RETURN(d->key_vertex, Upload(ctx, kv));
+  d->has_intensity = problem.intensities.size() == problem.vertices.size();
+  HOLOCAP_ASSIGN_OR_RETURN(d->key_intensity,
+                           Upload(ctx, d->has_intensity ? problem.intensities : std::vector<float>(d->num_vertices, 0.0f)));
   HOLOCAP_ASSIGN_OR_RETURN(d->key_normal, Upload(ctx, kn));
   HOLOCAP_ASSIGN_OR_RETURN(d->node_pos, Upload(ctx, np));
   HOLOCAP_ASSIGN_OR_RETURN(d->skin_nodes, Upload(ctx, sn));
@@ -390,6 +397,8 @@ Status Prepare(const NonRigidProblem& problem, const fusion::DeviceViews* views,
   p.hull_step = o.hull_step_m;
   p.hull_margin = o.hull_carve_margin_m;
   p.hull_inv_ramp = 1.0f / o.hull_carve_ramp_m;
+  p.color_weight = d->has_intensity ? o.color_weight : 0.0f;
+  p.color_tau = o.color_tau;
   return OkStatus();
 }
 
@@ -425,7 +434,8 @@ Status EnqueueEvaluate(State& d, const NodeState& s, const EvalSet& set, int slo
     HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(k.data_view, set.warped.get(), set.warped_n.get(), set.vmet.get(),
                                               vb.level->camera_buffer.get(), vb.depth_T_world.get(),
                                               vb.world_T_depth.get(), vb.zbuf.get(), vb.level->vertex.get(),
-                                              vb.level->normal.get(), d.global_rt.get(), lm, p));
+                                              vb.level->normal.get(), d.global_rt.get(), d.key_intensity.get(),
+                                              vb.level->intensity.get(), vb.level->gradient.get(), lm, p));
     HOLOCAP_RETURN_IF_ERROR(Launch(ctx, k.data_view, d.num_vertices));
   }
   if (d.hull != nullptr) {
@@ -517,7 +527,8 @@ TermEnergies Energies(const std::vector<double>& c, int slot) {
   e.corr = c[kCoStride * slot + 1];
   e.reg = c[kCoStride * slot + 2];
   e.hull = c[kCoStride * slot + 4];
-  e.total = ((e.data + e.corr) + e.reg) + e.hull;
+  e.color = c[kCoStride * slot + 5];
+  e.total = (((e.data + e.corr) + e.reg) + e.hull) + e.color;
   e.data_residuals = static_cast<int>(c[kCoStride * slot + 3]);
   return e;
 }
@@ -598,6 +609,7 @@ Status NonRigidDevice::Solve(const NonRigidProblem& problem, const fusion::Devic
     rec.predicted_decrease = st[6];
     rec.accepted = st[7] != 0;
     rec.energy.hull = st[8];
+    rec.energy.color = st[9];
     if (rec.accepted) report->final = rec.energy;
     report->per_iteration.push_back(rec);
   }

@@ -316,7 +316,8 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
                      std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
                      const fusion::DeviceViews& views, const CorrespondenceSource* source,
                      const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report,
-                     std::unique_ptr<NonRigidSolver>* solver_cache, const CorrespondenceSource* recovery_source) {
+                     std::unique_ptr<NonRigidSolver>* solver_cache, const CorrespondenceSource* recovery_source,
+                     std::span<const float> key_intensity) {
   const auto t0 = std::chrono::steady_clock::now();
   HOLOCAP_RETURN_IF_ERROR(options.Validate());
   if (report == nullptr) return InvalidArgumentError("TrackNonRigid: report must not be null");
@@ -360,7 +361,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     HOLOCAP_RETURN_IF_ERROR(o.Validate());
     *r = SolveReport{};
     if (solver == nullptr) {
-      HOLOCAP_ASSIGN_OR_RETURN(solver, NonRigidSolver::Create(registry, key_vertices, key_normals, graph));
+      HOLOCAP_ASSIGN_OR_RETURN(solver, NonRigidSolver::Create(registry, key_vertices, key_normals, graph, key_intensity));
     }
     const DeviceHullFields* hull = nullptr;
     if (o.hull_weight > 0 && o.backend == NonRigidBackend::kDevicePcg) {
@@ -523,6 +524,16 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
     }
   }
   return finish("");
+}
+
+std::vector<float> KeyLuminance(std::span<const Rgb8> colors) {
+  std::vector<float> out(colors.size());
+  for (size_t i = 0; i < colors.size(); ++i) {
+    const Rgb8& c = colors[i];
+    const float r = static_cast<float>(c.r), g = static_cast<float>(c.g), b = static_cast<float>(c.b);
+    out[i] = (0.299f * r + 0.587f * g + 0.114f * b) * (1.0f / 255.0f);
+  }
+  return out;
 }
 
 }  // namespace holocap::solver

@@ -65,6 +65,7 @@
 #include <vector>
 
 #include "core/cl/program_registry.h"
+#include "core/image.h"
 #include "fusion/deformation_graph.h"
 #include "fusion/device_views.h"
 #include "fusion/warp_field.h"
@@ -226,12 +227,18 @@ Correspondences ReverseBackwardMatchesToPlane(const NonRigidProblem& problem, co
 // caller resets it when the key surface or graph changes (one whose vertex or node count differs
 // is replaced here). `recovery_source` (optional) gives step 6's pairs: queried at the retry's
 // start and, with recovery_refresh_source, before each of its forward iterations; null: the
-// retry reuses step 2's pairs of `source` (and re-queries `source`).
+// retry reuses step 2's pairs of `source` (and re-queries `source`). `key_intensity` (optional):
+// #V key luminances for E_color (options.solve.color_weight; KeyLuminance makes them from colours).
 [[nodiscard]] Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vector3f> key_vertices,
                                    std::span<const Eigen::Vector3f> key_normals, const fusion::DeformationGraph& graph,
                                    const fusion::DeviceViews& views, const CorrespondenceSource* source,
                                    const MatchingOptions& options, fusion::WarpField* warp, MatchingReport* report,
                                    std::unique_ptr<NonRigidSolver>* solver_cache = nullptr,
-                                   const CorrespondenceSource* recovery_source = nullptr);
+                                   const CorrespondenceSource* recovery_source = nullptr,
+                                   std::span<const float> key_intensity = {});
+
+// The luminance E_color compares, 0.299 R + 0.587 G + 0.114 B in [0, 1] as the views' intensity
+// (fusion's color_to_intensity), of each colour; empty when `colors` is.
+std::vector<float> KeyLuminance(std::span<const Rgb8> colors);
 
 }  // namespace holocap::solver

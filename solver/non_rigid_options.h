@@ -7,11 +7,14 @@
 //     + λ_c Σ_pairs c_m φ(‖ṽ_m − q_m‖², τ_c)                     E_corr, point-to-point (§5.1, §5.3)
 //     + λ_r Σ_(i→j) w_ij φ(‖f_ij‖², τ_r)                         E_reg, both directions (§5.5)
 //     + λ_h Σ_(m without a data residual) H(ṽ_m)²                 E_hull (§2.2, §5.2)
+//     + λ_col Σ_(m,view) φ((I(π(ṽ_m)) − c_m)², τ_col)              E_color (§5.4), where E_data matched
 // φ(s, τ) = s(1 − s/(2τ²)) for s < τ², else τ²/2 (§5.9). H is the soft visual hull of the views,
 // evaluated in image space (solver/kernels/non_rigid_device.cl, "E_hull"): 0 inside every view's
 // silhouette and behind its observed depth, rising towards 1 outside; its gradient is taken by
-// central differences, as F4D does on its 1 cm grid. E_color (§5.4) is an extension point: its
-// weight must be 0 until it is written.
+// central differences, as F4D does on its 1 cm grid. E_color compares the view's luminance at the
+// pixel the data term associated with the key vertex's own (fused) luminance c_m, with the
+// Jacobian from the view's intensity gradient (∂I/∂u · ∂π/∂X, §5.4 [lit]); only vertices that
+// carry a luminance (NonRigidProblem::intensities) and pixels with colour take part.
 //
 // Weights (§5.8). F4D's weights are per cm² of squared distance; in metres every distance term's
 // weight is multiplied by 10⁴ (§5.8 "Changing units"). Only ratios matter to the minimiser and the
@@ -57,7 +60,11 @@ struct NonRigidOptions {
   float hull_step_m = 0.01f;         // central-difference step of ∇H: F4D's 1 cm hull grid
   float hull_carve_margin_m = 0.03f; // space this far in front of the observed depth is free …
   float hull_carve_ramp_m = 0.03f;   // … fully over this length ([proposal]: ~3σ of the noise at 2.5 m)
-  float color_weight = 0.0f;  // E_color (§5.4): not implemented; must be 0
+  // λ_col: [proposal, §5.4] the rigid tracker's photometric scale, 0.1 m per unit of luminance
+  // (Kintinuous), so λ_col = λ_d · 0.1² = 3.9; 0 turns E_color off (the default until measured,
+  // docs/benchmarks.md "#5 colour term").
+  float color_weight = 0.0f;
+  float color_tau = 0.1f;     // τ_col of φ, in luminance (0 … 1): a pixel off by more is an outlier
 
   // --- Data association gates (§5.1, F4D values in metres) ---
   int data_level = 0;                  // pyramid level of fusion::DeviceView::levels used

@@ -188,7 +188,7 @@ std::vector<DataPair> AssociateData(const NonRigidProblem& problem, const fusion
       const Eigen::Vector3f diff = pw - warped[v];
       if (!(Dot3(diff, diff) < gate2)) continue;
       if (!(Dot3(warped_n[v], nw) > o.normal_gate)) continue;
-      pairs.push_back({v, view, pw.cast<double>(), nw.cast<double>()});
+      pairs.push_back({v, view, pw.cast<double>(), nw.cast<double>(), static_cast<int32_t>(pix)});
     }
   }
   return pairs;
@@ -398,6 +398,37 @@ std::vector<ResidualBlock> BuildResidualBlocks(const NonRigidProblem& problem, c
       blocks.push_back(rb);
     }
   }
+  if (o.color_weight > 0 && problem.intensities.size() == problem.vertices.size()) {
+    for (const DataPair& p : pairs) {
+      if (p.pixel < 0 || p.view < 0 || p.view >= static_cast<int>(problem.views.size())) continue;
+      const HostView& hv = problem.views[p.view];
+      if (hv.intensity.empty()) continue;
+      const float I = hv.intensity[p.pixel], c = problem.intensities[p.vertex];
+      if (!(I > 0.0f) || !(c > 0.0f)) continue;
+      ResidualBlock rb;
+      rb.term = Term::kColor;
+      rb.rows = 1;
+      const Eigen::Vector3d vt = vertex_jacobian(p.vertex, &rb);
+      // ∂I/∂ṽ = (g_u ∂u/∂X + g_v ∂v/∂X) R_dw with X = T_dw ṽ (depth camera frame).
+      const Transform depth_T_world = hv.world_T_depth.inverse();
+      const Eigen::Vector3d X = depth_T_world * vt;
+      const cl::CameraParams& cam = hv.camera;
+      const double iz = 1.0 / X.z();
+      const Eigen::Vector3d du(cam.fx * iz, 0, -cam.fx * X.x() * iz * iz);
+      const Eigen::Vector3d dv(0, cam.fy * iz, -cam.fy * X.y() * iz * iz);
+      const double gu = hv.gradient[2 * static_cast<size_t>(p.pixel)], gv = hv.gradient[2 * static_cast<size_t>(p.pixel) + 1];
+      const Eigen::Vector3d g = depth_T_world.linear().transpose() * (gu * du + gv * dv);
+      rb.f = Eigen::Vector3d(double(I) - double(c), 0, 0);
+      for (int s = 0; s < rb.num_nodes; ++s) {
+        const Eigen::Matrix<double, 1, 6> row = g.transpose() * rb.jacobian[s];
+        rb.jacobian[s].setZero();
+        rb.jacobian[s].row(0) = row;
+      }
+      rb.weight = o.color_weight;
+      rb.tau = o.color_tau;
+      blocks.push_back(rb);
+    }
+  }
   if (o.reg_weight > 0) {
     for (int e = 0; e < structure.num_edges(); ++e) {
       const int i = structure.edge_source[e], j = structure.edge_target[e];
@@ -432,6 +463,7 @@ TermEnergies EvaluateEnergies(const std::vector<ResidualBlock>& blocks, int data
       case Term::kCorr: e.corr += c; break;
       case Term::kReg: e.reg += c; break;
       case Term::kHull: e.hull += c; break;
+      case Term::kColor: e.color += c; break;
     }
   }
   e.total = e.data + e.corr + e.reg + e.hull + e.color;

@@ -54,6 +54,10 @@ struct HostView {
   // The foreground silhouette at this level (1 where any level-0 pixel of the block is the subject),
   // from fusion::DeviceView::silhouette; empty when the frame had no mask.
   std::vector<uint8_t> silhouette;
+  // Luminance in [0, 1] (0: no colour) and its gradient (dI/du, dI/dv per pixel), as in
+  // fusion::ViewLevel; empty unless downloaded for E_color.
+  std::vector<float> intensity;
+  std::vector<float> gradient;
 };
 
 // A data association: key vertex `vertex` seen in view `view` at data point `point` with data
@@ -63,9 +67,10 @@ struct DataPair {
   int32_t view = 0;
   Eigen::Vector3d point = Eigen::Vector3d::Zero();
   Eigen::Vector3d normal = Eigen::Vector3d::Zero();
+  int32_t pixel = -1;  // the view pixel (y·width + x) AssociateData matched; -1 for given pairs
 };
 
-enum class Term { kData, kCorr, kReg, kHull };
+enum class Term { kData, kCorr, kReg, kHull, kColor };
 
 // E_hull's soft free-space image of one view (§2.2 in image space; the maths is at "E_hull" in
 // solver/kernels/non_rigid_device.cl): texels are (S, depth) per pixel, row-major, S the box-filtered
@@ -115,6 +120,7 @@ struct NonRigidProblem {
   Correspondences correspondences;        // vertices in [0, #V)
   std::vector<float> edge_weights;        // w_ij per directed edge (BlockSparseStructure order)
   std::vector<HostHullView> hull;         // E_hull's images (ComputeHullFields); none: no E_hull
+  std::vector<float> intensities;         // E_color: #V key luminances in [0, 1] (0: none); empty: no E_color
   NonRigidOptions options;
 };
 
@@ -132,7 +138,9 @@ void WarpKeySurface(const NonRigidProblem& problem, const fusion::WarpField& war
 std::vector<DataPair> AssociateData(const NonRigidProblem& problem, const fusion::WarpField& warp);
 
 // Every residual block (data for `pairs`, correspondences, both directions of every edge, and with
-// options.hull_weight > 0 and problem.hull given, E_hull for every vertex without a data pair).
+// options.hull_weight > 0 and problem.hull given, E_hull for every vertex without a data pair; with
+// options.color_weight > 0, problem.intensities and the views' intensity, E_color for every data
+// pair whose pixel and vertex both have a luminance).
 std::vector<ResidualBlock> BuildResidualBlocks(const NonRigidProblem& problem, const BlockSparseStructure& structure,
                                                const fusion::WarpField& warp, const std::vector<DataPair>& pairs);
 

@@ -38,7 +38,8 @@ NonRigidSolver::NonRigidSolver(cl::ProgramRegistry& registry, fusion::Deformatio
 Result<std::unique_ptr<NonRigidSolver>> NonRigidSolver::Create(cl::ProgramRegistry& registry,
                                                                std::span<const Eigen::Vector3f> key_vertices,
                                                                std::span<const Eigen::Vector3f> key_normals,
-                                                               const fusion::DeformationGraph& graph) {
+                                                               const fusion::DeformationGraph& graph,
+                                                               std::span<const float> key_intensity) {
   if (key_vertices.empty() || graph.num_nodes() == 0)
     return InvalidArgumentError("NonRigidSolver: the key surface needs vertices and the graph nodes");
   if (key_normals.size() != key_vertices.size() || graph.num_vertices() != static_cast<int>(key_vertices.size()))
@@ -53,6 +54,16 @@ Result<std::unique_ptr<NonRigidSolver>> NonRigidSolver::Create(cl::ProgramRegist
   s->problem_.graph = &s->graph_;
   s->problem_.vertices.assign(key_vertices.begin(), key_vertices.end());
   s->problem_.normals.assign(key_normals.begin(), key_normals.end());
+  if (!key_intensity.empty()) {
+    if (key_intensity.size() != key_vertices.size())
+      return InvalidArgumentError(fmt::format("NonRigidSolver: {} key intensities for {} key vertices: give one per vertex "
+                                              "or none", key_intensity.size(), key_vertices.size()));
+    for (size_t v = 0; v < key_intensity.size(); ++v)
+      if (!(key_intensity[v] >= 0.0f && key_intensity[v] <= 1.0f))
+        return InvalidArgumentError(fmt::format("NonRigidSolver: key intensity {} = {} is not a luminance in [0, 1]", v,
+                                                key_intensity[v]));
+    s->problem_.intensities.assign(key_intensity.begin(), key_intensity.end());
+  }
   return s;
 }
 
@@ -128,7 +139,8 @@ Status NonRigidSolver::Run(const fusion::DeviceViews* views, const std::vector<D
   const bool use_hull = options.hull_weight > 0 && views != nullptr;  // E_hull needs the views' silhouettes
   if (options.backend == NonRigidBackend::kHostCholmod) {
     if (views != nullptr) {
-      HOLOCAP_ASSIGN_OR_RETURN(problem_.views, DownloadViews(registry_->context(), *views, options.data_level));
+      HOLOCAP_ASSIGN_OR_RETURN(problem_.views, DownloadViews(registry_->context(), *views, options.data_level,
+                                                             options.color_weight > 0));
     }
     if (use_hull) problem_.hull = ComputeHullFields(problem_.views, options.hull_radius_px);
     HOLOCAP_RETURN_IF_ERROR(SolveNonRigidOnHost(problem_, structure_, pairs, warp, report));

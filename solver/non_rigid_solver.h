@@ -44,10 +44,12 @@ class NonRigidSolver {
   // `graph` skins (copied). The registry must hold solver::EmbeddedKernels() and outlive the
   // solver. Errors: kInvalidArgument (no vertices, no nodes, #V differing between vertices,
   // normals and graph, a non-finite vertex or normal, an inconsistent graph).
+  // key_intensity: empty, or #V luminances in [0, 1] (0: none) for E_color (NonRigidOptions::color_weight).
   [[nodiscard]] static Result<std::unique_ptr<NonRigidSolver>> Create(cl::ProgramRegistry& registry,
                                                                       std::span<const Eigen::Vector3f> key_vertices,
                                                                       std::span<const Eigen::Vector3f> key_normals,
-                                                                      const fusion::DeformationGraph& graph);
+                                                                      const fusion::DeformationGraph& graph,
+                                                                      std::span<const float> key_intensity = {});
 
   // One frame: the contract, errors and report semantics of AlignNonRigid. With
   // options.hull_weight > 0, E_hull reads `hull` when given (BuildHullFields of these views, once

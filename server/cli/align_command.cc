@@ -113,6 +113,8 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "normal_gate") floats = &o->solve.normal_gate;
   else if (name == "data_level") ints = &o->solve.data_level;
   else if (name == "hull_weight") floats = &o->solve.hull_weight;
+  else if (name == "color_weight") floats = &o->solve.color_weight;
+  else if (name == "color_tau") floats = &o->solve.color_tau;
   else if (name == "hull_radius_px") ints = &o->solve.hull_radius_px;
   else if (name == "hull_step_m") floats = &o->solve.hull_step_m;
   else if (name == "hull_carve_margin_m") floats = &o->solve.hull_carve_margin_m;
@@ -151,7 +153,8 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else
     return InvalidArgumentError(fmt::format(
         "--set {}: unknown name '{}' (data_weight, corr_weight, corr_tau_m, reg_weight, distance_gate_m, normal_gate, data_level, "
-        "hull_weight, hull_radius_px, hull_step_m, hull_carve_margin_m, hull_carve_ramp_m, data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
+        "hull_weight, hull_radius_px, hull_step_m, hull_carve_margin_m, hull_carve_ramp_m, color_weight, color_tau, "
+        "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
         "fit_gate_m, fit_distance_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_corr_tau_m, recovery_refresh_source, recovery_continue, recovery_learned_ratio, wide_reach_m, recovery_forward, recovery_backward, geodesic_ratio, "
         "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
@@ -361,6 +364,7 @@ class AlignCommand final : public Command {
     HOLOCAP_RETURN_IF_ERROR(registry->WarmUp());
     HOLOCAP_ASSIGN_OR_RETURN(const Errors before, Score(*key, *target, samples_));
     fusion::WarpField warp = fusion::WarpField::Identity(graph->num_nodes());
+    const std::vector<float> key_luminance = solver::KeyLuminance(key->colors);  // E_color's (the GT's colours)
     solver::MatchingReport report;
     fusion::DeviceViews views;
     double views_ms = 0, tracked_ms = 0;
@@ -391,7 +395,7 @@ class AlignCommand final : public Command {
       const fusion::WarpField start = warp;
       HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(*registry, key->vertices, key->normals, *graph, views,
                                                     source.get(), options, &warp, &report, nullptr,
-                                                    recovery_source.get()));
+                                                    recovery_source.get(), key_luminance));
       tracked_ms += report.ms;
       tracked_iterations += report.iterations;
       reach = {};
@@ -403,7 +407,7 @@ class AlignCommand final : public Command {
         solver::MatchingReport wide_report;
         HOLOCAP_RETURN_IF_ERROR(solver::TrackNonRigid(*registry, key->vertices, key->normals, *graph, views,
                                                       source.get(), wide, &wide_warp, &wide_report, nullptr,
-                                                      recovery_source.get()));
+                                                      recovery_source.get(), key_luminance));
         tracked_ms += wide_report.ms;
         tracked_iterations += wide_report.iterations;
         reach = {.tried = true, .first_fit = report.fit(), .fit = wide_report.fit(), .ms = wide_report.ms};

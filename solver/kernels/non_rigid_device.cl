@@ -42,13 +42,14 @@ typedef float real;
 #define LM_ACCEPTED 7
 #define LM_PRED 8
 #define LM_SIZE 16
-// Per-iteration record (real): data, corr, reg, total, data residuals, μ, predicted, accepted, hull.
-#define ST_STRIDE 9
-// Per-vertex metric (float × 13): M xx xy xz yy yz zz, h x y z, data cost, corr cost, data count,
-// hull cost.
-#define VM_STRIDE 13
-// Costs per evaluation slot (real): data, corr, reg, data count, hull.
-#define CO_STRIDE 5
+// Per-iteration record (real): data, corr, reg, total, data residuals, μ, predicted, accepted, hull,
+// colour.
+#define ST_STRIDE 10
+// Per-vertex metric (float × 14): M xx xy xz yy yz zz, h x y z, data cost, corr cost, data count,
+// hull cost, colour cost.
+#define VM_STRIDE 14
+// Costs per evaluation slot (real): data, corr, reg, data count, hull, colour.
+#define CO_STRIDE 6
 // Per directed edge (float × 8): f xyz, κ = λ_r w_ij ρ′, d xyz, cost.
 #define ED_STRIDE 8
 
@@ -73,6 +74,9 @@ typedef struct {
   float hull_step;    // central-difference step of ∇H, m
   float hull_margin;  // depth carving starts this far in front of the observed depth, m
   float hull_inv_ramp;  // 1 / the carving ramp length, 1/m
+  float color_weight;   // λ_col; 0: no E_color (also when the key has no luminances)
+  float color_tau;      // τ_col
+  int pad1, pad2;
 } NrParams;
 
 static inline int nr_stopped(__global const real* lm) { return lm[LM_STOPPED] != (real)0; }
@@ -196,12 +200,16 @@ __kernel void nr_splat(__global const float4* warped, __constant const CameraPar
 
 // One work-item per vertex, one launch per view: the §5.1 gates, then the point-to-plane residual
 // r = n_dᵀ(p − ṽ) added to the vertex metric in the pre-global frame (m = G_Rᵀ n_d):
-// M += λ m mᵀ, h += −λ r m, cost += λ r².
+// M += λ m mᵀ, h += −λ r m, cost += λ r². With E_color on, the same pixel's luminance against the
+// vertex's: r_c = I − c, ∂r_c/∂ṽ = g = R_dwᵀ (g_u ∂u/∂X + g_v ∂v/∂X), κ = λ_col ρ′(r_c²):
+// M += κ m mᵀ, h += κ r_c m (m = G_Rᵀ g), cost += λ_col φ(r_c², τ_col).
 __kernel void nr_data_view(__global const float4* warped, __global const float4* warped_n, __global float* vmet,
                            __constant const CameraParams* cam, __global const float* depth_T_world,
                            __global const float* world_T_depth, __global const int* zbuf,
                            __global const float4* view_vertex, __global const float4* view_normal,
-                           __global const float* global_rt, __global const real* lm, const NrParams p) {
+                           __global const float* global_rt, __global const float* key_intensity,
+                           __global const float* view_intensity, __global const float* view_gradient,
+                           __global const real* lm, const NrParams p) {
   const int v = get_global_id(0);
   if (v >= p.num_vertices || nr_stopped(lm) || !(p.data_weight > 0.0f)) return;
   const float3 vt = warped[v].xyz;
@@ -235,6 +243,29 @@ __kernel void nr_data_view(__global const float4* warped, __global const float4*
   o[8] -= lam * r * m.z;
   o[9] += lam * r * r;
   o[11] += 1.0f;
+  if (!(p.color_weight > 0.0f)) return;
+  const float I = view_intensity[pix], c = key_intensity[v];
+  if (!(I > 0.0f) || !(c > 0.0f)) return;
+  const float rc = I - c;
+  const float iz = 1.0f / pc.z;
+  const float gu = view_gradient[2 * pix], gv = view_gradient[2 * pix + 1];
+  // g_u ∂u/∂X + g_v ∂v/∂X in the depth frame, then to world by R_dwᵀ (depth_T_world's rotation).
+  const float3 gd = (float3)(gu * cam->fx * iz, gv * cam->fy * iz,
+                             -(gu * cam->fx * pc.x + gv * cam->fy * pc.y) * iz * iz);
+  const float3 gw = rotate34_t(depth_T_world, gd);
+  const float3 mc = rotate34_t(global_rt, gw);
+  const float s = rc * rc;
+  const float kappa = p.color_weight * robust_drho(s, p.color_tau);
+  o[0] += kappa * mc.x * mc.x;
+  o[1] += kappa * mc.x * mc.y;
+  o[2] += kappa * mc.x * mc.z;
+  o[3] += kappa * mc.y * mc.y;
+  o[4] += kappa * mc.y * mc.z;
+  o[5] += kappa * mc.z * mc.z;
+  o[6] += kappa * rc * mc.x;
+  o[7] += kappa * rc * mc.y;
+  o[8] += kappa * rc * mc.z;
+  o[13] += p.color_weight * robust_rho(s, p.color_tau);
 }
 
 // One work-item per vertex, the fixed-association form of nr_data_view: the vertex's (point,
@@ -489,18 +520,19 @@ __kernel void nr_edges(__global const float4* node_pos, __global const float* ro
   o[7] = w * robust_rho(s, p.reg_tau);
 }
 
-// One work-group of NR_REDUCE: costs[CO_STRIDE·slot + (data, corr, reg, data count, hull)].
+// One work-group of NR_REDUCE: costs[CO_STRIDE·slot + (data, corr, reg, data count, hull, colour)].
 __kernel void nr_reduce_cost(__global const float* vmet, __global const float* edge_out, __global real* costs,
                              const int slot, __global const real* lm, const NrParams p) {
   if (nr_stopped(lm)) return;
   __local real scratch[CO_STRIDE * NR_REDUCE];
   const int lid = get_local_id(0);
-  real acc[CO_STRIDE] = {0, 0, 0, 0, 0};
+  real acc[CO_STRIDE] = {0, 0, 0, 0, 0, 0};
   for (int v = lid; v < p.num_vertices; v += NR_REDUCE) {
     acc[0] += vmet[VM_STRIDE * v + 9];
     acc[1] += vmet[VM_STRIDE * v + 10];
     acc[3] += vmet[VM_STRIDE * v + 11];
     acc[4] += vmet[VM_STRIDE * v + 12];
+    acc[5] += vmet[VM_STRIDE * v + 13];
   }
   for (int e = lid; e < p.num_edges; e += NR_REDUCE) acc[2] += edge_out[ED_STRIDE * e + 7];
   for (int k = 0; k < CO_STRIDE; ++k) scratch[CO_STRIDE * lid + k] = acc[k];
@@ -939,7 +971,7 @@ __kernel void nr_candidate(__global const float* rotations, __global const float
 // One work-item, after the start evaluation (costs slot 0).
 __kernel void nr_lm_init(__global const real* costs, __global real* lm, const NrParams p) {
   for (int i = 0; i < LM_SIZE; ++i) lm[i] = 0;
-  const real total = ((costs[0] + costs[1]) + costs[2]) + costs[4];
+  const real total = (((costs[0] + costs[1]) + costs[2]) + costs[4]) + costs[5];
   lm[LM_COST] = total;
   lm[LM_MU] = p.initial_mu;
   lm[LM_NU] = 2;
@@ -964,7 +996,8 @@ __kernel void nr_lm_decide(__global const real* costs, __global real* lm, __glob
     return;
   }
   const real E = lm[LM_COST];
-  const real En = ((costs[CO_STRIDE] + costs[CO_STRIDE + 1]) + costs[CO_STRIDE + 2]) + costs[CO_STRIDE + 4];
+  const real En =
+      (((costs[CO_STRIDE] + costs[CO_STRIDE + 1]) + costs[CO_STRIDE + 2]) + costs[CO_STRIDE + 4]) + costs[CO_STRIDE + 5];
   const real pred = lm[LM_PRED];
   const real mu = lm[LM_MU];
   __global real* st = stats + ST_STRIDE * iteration;
@@ -974,6 +1007,7 @@ __kernel void nr_lm_decide(__global const real* costs, __global real* lm, __glob
   st[3] = En;
   st[4] = costs[CO_STRIDE + 3];
   st[8] = costs[CO_STRIDE + 4];
+  st[9] = costs[CO_STRIDE + 5];
   st[5] = mu;
   st[6] = pred;
   lm[LM_ITERATIONS] = iteration + 1;

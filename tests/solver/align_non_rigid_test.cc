@@ -78,7 +78,8 @@ class AlignNonRigidTest : public ::testing::Test {
     problem->correspondences = corr;
     problem->edge_weights = RegularizerEdgeWeights(graph_, *structure, start, options.reg_sigma_m);
     problem->options = options;
-    ASSERT_OK_AND_ASSIGN(problem->views, DownloadViews(registry_->context(), views_, options.data_level));
+    ASSERT_OK_AND_ASSIGN(problem->views, DownloadViews(registry_->context(), views_, options.data_level,
+                                                       /*with_color=*/true));
   }
   // A warp part of the way to the bend, with per-node noise, and correspondences near the truth.
   WarpField PartialBend(double fraction, uint32_t seed) const {
@@ -335,6 +336,60 @@ TEST_F(AlignNonRigidTest, DeviceHullTermMatchesHostReference) {
   EXPECT_EQ(off.energy.hull, 0.0);
 }
 
+// E_color on: the rendered views get a striped colour image, the key vertices luminances; the
+// device's JᵀJ, Jᵀr and energies against the host reference at a non-trivial warp.
+TEST_F(AlignNonRigidTest, DeviceColorTermMatchesHostReference) {
+  testing::RenderRing(gt_, 6, 0.7, 160, 200.0, &rig_, &set_);
+  for (capture::Frame& f : set_.frames) {
+    f.color = ColorImage(f.depth.width(), f.depth.height());
+    for (int y = 0; y < f.color.height(); ++y)
+      for (int x = 0; x < f.color.width(); ++x) {
+        const uint8_t g = static_cast<uint8_t>(128 + 100 * std::sin(x / 3.0) * std::cos(y / 5.0));
+        f.color.at(x, y) = {g, static_cast<uint8_t>(255 - g), g};
+      }
+  }
+  ASSERT_OK(fusion::BuildViews(*registry_, set_, rig_, {}, &views_));
+  const WarpField warp = PartialBend(0.6, 3);
+  NonRigidOptions options;
+  options.color_weight = 3.9f;
+  NonRigidProblem problem;
+  BlockSparseStructure structure;
+  MakeProblem(WarpField::Identity(graph_.num_nodes()), {}, options, &problem, &structure);
+  problem.intensities.resize(key_.vertices.size());
+  for (size_t v = 0; v < key_.vertices.size(); ++v) problem.intensities[v] = 0.5f + 0.3f * std::sin(0.7f * v);
+  const std::vector<DataPair> pairs = AssociateData(problem, warp);
+  const std::vector<ResidualBlock> blocks = BuildResidualBlocks(problem, structure, warp, pairs);
+  const TermEnergies host_e = EvaluateEnergies(blocks, static_cast<int>(pairs.size()));
+  const int color_blocks = static_cast<int>(
+      std::count_if(blocks.begin(), blocks.end(), [](const ResidualBlock& b) { return b.term == Term::kColor; }));
+  std::vector<Matrix6d> host_h;
+  Eigen::VectorXd host_g;
+  ASSERT_OK(AssembleNormalEquations(structure, blocks, &host_h, &host_g));
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<NonRigidDevice> device, NonRigidDevice::Create(*registry_, problem, structure));
+  ASSERT_OK_AND_ASSIGN(DeviceNormalEquations dev, device->Assemble(problem, &views_, nullptr, warp));
+  double dh = 0, nh = 0;
+  for (int b = 0; b < structure.num_blocks(); ++b) {
+    dh += (dev.jtj[b] - host_h[b]).squaredNorm();
+    nh += host_h[b].squaredNorm();
+  }
+  const double rel_h = std::sqrt(dh / nh), rel_g = (dev.jtr - host_g).norm() / host_g.norm();
+  std::printf("  %zu data pairs, %d colour residuals; E_color host %.6g device %.6g; relative difference JᵀJ %.2e, "
+              "Jᵀr %.2e\n", pairs.size(), color_blocks, host_e.color, dev.energy.color, rel_h, rel_g);
+  EXPECT_GT(color_blocks, static_cast<int>(pairs.size()) / 2);
+  EXPECT_GT(host_e.color, 0.0);
+  EXPECT_NEAR(dev.energy.color, host_e.color, 1e-4 * host_e.color);
+  EXPECT_NEAR(dev.energy.total, host_e.total, 1e-4 * host_e.total);
+  EXPECT_LT(rel_h, 1e-4);
+  EXPECT_LT(rel_g, 1e-4);
+  // The colour blocks' gradient against central differences of the luminance along the view ray's
+  // image motion is covered by the host Jacobian tests; here: without luminances, no E_color.
+  NonRigidProblem plain = problem;
+  plain.intensities.clear();
+  ASSERT_OK_AND_ASSIGN(std::unique_ptr<NonRigidDevice> plain_device, NonRigidDevice::Create(*registry_, plain, structure));
+  ASSERT_OK_AND_ASSIGN(DeviceNormalEquations off, plain_device->Assemble(plain, &views_, nullptr, warp));
+  EXPECT_EQ(off.energy.color, 0.0);
+}
+
 // The device block-Jacobi PCG against CHOLMOD on (H + μD)x = −g, H from the cylinder problem and a
 // damping that makes it well conditioned.
 TEST_F(AlignNonRigidTest, DevicePcgMatchesCholmodOnAWellConditionedSystem) {
@@ -439,7 +494,10 @@ TEST_F(AlignNonRigidTest, EmptyInputsGiveFailedReportsNotCrashes) {
     Correspondences bad = {{static_cast<int32_t>(key_.vertices.size()), Eigen::Vector3f::Zero(), 1.0f}};
     EXPECT_EQ(Solve(options, &warp, &report, bad).code(), StatusCode::kInvalidArgument);
     NonRigidOptions bad_options = options;
-    bad_options.color_weight = 1.0f;  // E_color is not written yet
+    bad_options.color_weight = -1.0f;
+    EXPECT_EQ(Solve(bad_options, &warp, &report).code(), StatusCode::kInvalidArgument);
+    bad_options = options;
+    bad_options.color_tau = 0.0f;
     EXPECT_EQ(Solve(bad_options, &warp, &report).code(), StatusCode::kInvalidArgument);
     bad_options = options;
     bad_options.hull_weight = -1.0f;

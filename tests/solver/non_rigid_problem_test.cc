@@ -12,6 +12,7 @@
 #include <numeric>
 #include <random>
 
+#include "core/se3.h"
 #include "solver/block_sparse_structure.h"
 #include "solver/sparse_cholesky.h"
 #include "support/test_env.h"
@@ -183,6 +184,62 @@ TEST_P(NonRigidJacobianTest, AnalyticJacobiansMatchCentralDifferences) {
     EXPECT_LT(err, 2e-4) << "term " << static_cast<int>(term) << ": relative Jacobian error " << err;
     EXPECT_GT(J.norm(), 1e-3);
   }
+}
+
+// E_color's Jacobian: on a view whose luminance is a linear ramp I(u, v) = I0 + a(u − cx) + b(v − cy)
+// (so its central-difference gradient image is exactly (a, b)), each colour row must equal the
+// central difference of the continuous I(π(ṽ(x))) over the parameters: this checks the chain
+// ∂I/∂u · ∂π/∂X · R_dw · ∂ṽ/∂x, which the pixel-fixed residual itself cannot.
+TEST_P(NonRigidJacobianTest, ColorJacobianIsTheRampsDerivativeThroughTheProjection) {
+  RandomProblem r;
+  MakeRandomProblem(GetParam(), &r);
+  const int n = r.graph.num_nodes();
+  HostView hv;
+  hv.camera = {.fx = 500, .fy = 480, .cx = 320, .cy = 240, .width = 640, .height = 480};
+  hv.world_T_depth = MakeTransform(Eigen::Vector3d(0.1, 0.25, -0.05), Eigen::Vector3d(0.1, -0.05, -1.6));
+  const float I0 = 0.5f, ga = 4e-4f, gb = -3e-4f;
+  hv.intensity.resize(640 * 480);
+  hv.gradient.resize(2 * 640 * 480);
+  for (int y = 0; y < 480; ++y)
+    for (int x = 0; x < 640; ++x) {
+      hv.intensity[y * 640 + x] = I0 + ga * (x - 320.0f) + gb * (y - 240.0f);
+      hv.gradient[2 * (y * 640 + x)] = ga;
+      hv.gradient[2 * (y * 640 + x) + 1] = gb;
+    }
+  r.problem.views = {hv};
+  r.problem.options.color_weight = 3.9f;
+  r.problem.intensities.assign(r.problem.vertices.size(), 0.45f);
+  const Transform depth_T_world = hv.world_T_depth.inverse();
+  auto ramp = [&](const WarpField& w, int v) {
+    const Eigen::Vector3d X =
+        depth_T_world * fusion::WarpPoint(r.graph, w, r.graph.vertex_nodes[v], r.graph.vertex_weights[v],
+                                          r.problem.vertices[v]).cast<double>();
+    const double u = hv.camera.fx * X.x() / X.z() + hv.camera.cx, vv = hv.camera.fy * X.y() / X.z() + hv.camera.cy;
+    return I0 + ga * (u - 320.0) + gb * (vv - 240.0);
+  };
+  for (DataPair& p : r.pairs) {
+    p.view = 0;
+    p.pixel = 240 * 640 + 320;  // the residual's value; its Jacobian comes from the gradient image
+  }
+  const std::vector<ResidualBlock> blocks = BuildResidualBlocks(r.problem, r.structure, r.warp, r.pairs);
+  Eigen::VectorXd f0;
+  Eigen::MatrixXd J;
+  std::vector<const ResidualBlock*> owners;
+  DenseSystem(blocks, Term::kColor, n, &f0, &J);
+  ASSERT_EQ(f0.size(), static_cast<int>(r.pairs.size()));
+  const double eps = 1e-4;
+  Eigen::MatrixXd numeric(J.rows(), J.cols());
+  for (int c = 0; c < 6 * n; ++c) {
+    Eigen::VectorXd dx = Eigen::VectorXd::Zero(6 * n);
+    dx(c) = eps;
+    const WarpField plus = ApplyIncrement(r.warp, dx), minus = ApplyIncrement(r.warp, -dx);
+    for (size_t i = 0; i < r.pairs.size(); ++i)
+      numeric(static_cast<int>(i), c) = (ramp(plus, r.pairs[i].vertex) - ramp(minus, r.pairs[i].vertex)) / (2 * eps);
+  }
+  const double err = (J - numeric).norm() / J.norm();
+  EXPECT_LT(err, 1e-3) << "relative colour Jacobian error " << err;
+  EXPECT_GT(J.norm(), 1e-4);
+  EXPECT_NEAR(f0(0), (I0 - 0.45f), 1e-6);
 }
 
 TEST_P(NonRigidJacobianTest, GradientMatchesCostDifferencesAndJtjIsDenseJtKJ) {

@@ -53,16 +53,17 @@ struct NonRigidOptions {
   float reg_sigma_m = 0.05f;  // σ_n of w_ij = exp(−‖(g_i+t_i⁰) − (g_j+t_j⁰)‖²/(2σ_n²)): 5 cm key→data
   float reg_tau_m = 0.02f;    // τ_reg: 2 cm
   // λ_h: H is unitless, so F4D's w_hull = w_data = 0.039 (per cm² for the data term) stays 0.039:
-  // H = 1 weighs like a 1 cm point-to-plane residual (§5.8 "Changing units"). 0 turns E_hull off
-  // (and nothing of it runs). [F4D, the default measured in docs/benchmarks.md "#5 visual hull"]
+  // H = 1 weighs like a 1 cm point-to-plane residual (§5.8 "Changing units"). 0 (the default)
+  // turns E_hull off and nothing of it runs: F4D's 0.039 helped the sparser rigs and hurt the full
+  // studio8 walk [measured, docs/benchmarks.md "solver: #5 visual hull and colour term"].
   float hull_weight = 0.0f;
   int hull_radius_px = 4;            // box radius of the 3 filter rounds at data_level (1 … 7)
   float hull_step_m = 0.01f;         // central-difference step of ∇H: F4D's 1 cm hull grid
   float hull_carve_margin_m = 0.03f; // space this far in front of the observed depth is free …
   float hull_carve_ramp_m = 0.03f;   // … fully over this length ([proposal]: ~3σ of the noise at 2.5 m)
   // λ_col: [proposal, §5.4] the rigid tracker's photometric scale, 0.1 m per unit of luminance
-  // (Kintinuous), so λ_col = λ_d · 0.1² = 3.9; 0 turns E_color off (the default until measured,
-  // docs/benchmarks.md "#5 colour term").
+  // (Kintinuous), so λ_col = λ_d · 0.1² = 3.9; 0 (the default) turns E_color off: neutral or worse
+  // at 0.39 and 3.9 [measured, docs/benchmarks.md "solver: #5 visual hull and colour term"].
   float color_weight = 0.0f;
   float color_tau = 0.1f;     // τ_col of φ, in luminance (0 … 1): a pixel off by more is an outlier
 

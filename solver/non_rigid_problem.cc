@@ -398,7 +398,9 @@ std::vector<ResidualBlock> BuildResidualBlocks(const NonRigidProblem& problem, c
       blocks.push_back(rb);
     }
   }
-  if (o.color_weight > 0 && problem.intensities.size() == problem.vertices.size()) {
+  // E_color rides on the data term's associations (the device computes it in nr_data_view), so
+  // it is off with the data term.
+  if (o.color_weight > 0 && o.data_weight > 0 && problem.intensities.size() == problem.vertices.size()) {
     for (const DataPair& p : pairs) {
       if (p.pixel < 0 || p.view < 0 || p.view >= static_cast<int>(problem.views.size())) continue;
       const HostView& hv = problem.views[p.view];

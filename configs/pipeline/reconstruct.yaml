@@ -50,9 +50,11 @@ tracking:
   pcg_iterations: 30             # PCG iterations per LM step on the device (10 before 2026-12-23:
                                  #   30 solves CesiumMan as well or better for +40 ms per frame)
   hull_weight: 0                 # λ_h of the visual-hull term for unobserved key vertices (§5.2; 0:
-                                 #   off; F4D's 0.039: −5 % mean on the demo take and 4 bars, +6 % on
-                                 #   the full-rig walk; docs/benchmarks.md "#5 visual hull and colour term")
-  hull_radius_px: 4              # the hull images' box-filter radius at the data level (1 … 7)
+                                 #   off). F4D's 0.039 with radius 7 halves the p99.9 error of the
+                                 #   full-rig walk but raises its p95 2 % and lowers completeness
+                                 #   0.2 points (docs/benchmarks.md "#5 visual hull and colour term")
+  hull_radius_px: 7              # the hull images' box-filter radius at the data level (1 … 7; 4 hurt
+                                 #   the full rig's 640×576 views, 4 and 7 did alike at 320×288)
   color_weight: 0                # λ_col of the dense colour term (§5.4; 0: off; 3.9 was neutral)
   color_tau: 0.1                 # its robust τ, in luminance
   backward_distance_gate_m: 0.05 # backward pass: a data point claims its nearest warped key vertex

@@ -71,6 +71,16 @@ float Dot3(const Eigen::Vector3f& a, const Eigen::Vector3f& b) {
 
 int DepthMicrons(float z) { return static_cast<int>(z * 1.0e6f); }
 
+// A scalar residual's Jacobian from ∂ṽ/∂x_k (rb->jacobian, 3×6 per node): row 0 = dᵀ ∂ṽ/∂x_k with
+// d = ∂r/∂ṽ, the other rows cleared.
+void ToScalarRow(const Eigen::Vector3d& d, ResidualBlock* rb) {
+  for (int s = 0; s < rb->num_nodes; ++s) {
+    const Eigen::Matrix<double, 1, 6> row = d.transpose() * rb->jacobian[s];
+    rb->jacobian[s].setZero();
+    rb->jacobian[s].row(0) = row;
+  }
+}
+
 }  // namespace
 
 double RobustRho(double s, double tau) {
@@ -348,11 +358,7 @@ std::vector<ResidualBlock> BuildResidualBlocks(const NonRigidProblem& problem, c
       rb.rows = 1;
       const Eigen::Vector3d vt = vertex_jacobian(p.vertex, &rb);
       rb.f = Eigen::Vector3d(p.normal.dot(p.point - vt), 0, 0);
-      for (int s = 0; s < rb.num_nodes; ++s) {
-        const Eigen::Matrix<double, 1, 6> row = -p.normal.transpose() * rb.jacobian[s];
-        rb.jacobian[s].setZero();
-        rb.jacobian[s].row(0) = row;
-      }
+      ToScalarRow(-p.normal, &rb);
       rb.weight = o.data_weight;
       rb.tau = 0;
       blocks.push_back(rb);
@@ -388,11 +394,7 @@ std::vector<ResidualBlock> BuildResidualBlocks(const NonRigidProblem& problem, c
       rb.rows = 1;
       vertex_jacobian(static_cast<int>(v), &rb);
       rb.f = Eigen::Vector3d(h, 0, 0);
-      for (int s = 0; s < rb.num_nodes; ++s) {
-        const Eigen::Matrix<double, 1, 6> row = g.cast<double>().transpose() * rb.jacobian[s];
-        rb.jacobian[s].setZero();
-        rb.jacobian[s].row(0) = row;
-      }
+      ToScalarRow(g.cast<double>(), &rb);
       rb.weight = o.hull_weight;
       rb.tau = 0;
       blocks.push_back(rb);
@@ -421,11 +423,7 @@ std::vector<ResidualBlock> BuildResidualBlocks(const NonRigidProblem& problem, c
       const double gu = hv.gradient[2 * static_cast<size_t>(p.pixel)], gv = hv.gradient[2 * static_cast<size_t>(p.pixel) + 1];
       const Eigen::Vector3d g = depth_T_world.linear().transpose() * (gu * du + gv * dv);
       rb.f = Eigen::Vector3d(double(I) - double(c), 0, 0);
-      for (int s = 0; s < rb.num_nodes; ++s) {
-        const Eigen::Matrix<double, 1, 6> row = g.transpose() * rb.jacobian[s];
-        rb.jacobian[s].setZero();
-        rb.jacobian[s].row(0) = row;
-      }
+      ToScalarRow(g, &rb);
       rb.weight = o.color_weight;
       rb.tau = o.color_tau;
       blocks.push_back(rb);

@@ -117,6 +117,20 @@ static inline float robust_drho(float s, float tau) {
   return s < t2 ? 1.0f - s / t2 : 0.0f;
 }
 
+// A scalar residual r with ∂r/∂ṽ = mᵀ G_Rᵀ (m in the pre-global frame) into a vertex metric:
+// M += w m mᵀ, h += w r m (the data term passes −r: its ∂r/∂ṽ is −n_dᵀ).
+static inline void add_scalar_residual(__global float* o, const float w, const float r, const float3 m) {
+  o[0] += w * m.x * m.x;
+  o[1] += w * m.x * m.y;
+  o[2] += w * m.x * m.z;
+  o[3] += w * m.y * m.y;
+  o[4] += w * m.y * m.z;
+  o[5] += w * m.z * m.z;
+  o[6] += w * r * m.x;
+  o[7] += w * r * m.y;
+  o[8] += w * r * m.z;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Evaluation
 
@@ -232,15 +246,7 @@ __kernel void nr_data_view(__global const float4* warped, __global const float4*
   const float3 m = rotate34_t(global_rt, nw);
   const float lam = p.data_weight;
   __global float* o = vmet + VM_STRIDE * v;
-  o[0] += lam * m.x * m.x;
-  o[1] += lam * m.x * m.y;
-  o[2] += lam * m.x * m.z;
-  o[3] += lam * m.y * m.y;
-  o[4] += lam * m.y * m.z;
-  o[5] += lam * m.z * m.z;
-  o[6] -= lam * r * m.x;
-  o[7] -= lam * r * m.y;
-  o[8] -= lam * r * m.z;
+  add_scalar_residual(o, lam, -r, m);
   o[9] += lam * r * r;
   o[11] += 1.0f;
   if (!(p.color_weight > 0.0f)) return;
@@ -256,15 +262,7 @@ __kernel void nr_data_view(__global const float4* warped, __global const float4*
   const float3 mc = rotate34_t(global_rt, gw);
   const float s = rc * rc;
   const float kappa = p.color_weight * robust_drho(s, p.color_tau);
-  o[0] += kappa * mc.x * mc.x;
-  o[1] += kappa * mc.x * mc.y;
-  o[2] += kappa * mc.x * mc.z;
-  o[3] += kappa * mc.y * mc.y;
-  o[4] += kappa * mc.y * mc.z;
-  o[5] += kappa * mc.z * mc.z;
-  o[6] += kappa * rc * mc.x;
-  o[7] += kappa * rc * mc.y;
-  o[8] += kappa * rc * mc.z;
+  add_scalar_residual(o, kappa, rc, mc);
   o[13] += p.color_weight * robust_rho(s, p.color_tau);
 }
 
@@ -286,15 +284,7 @@ __kernel void nr_data_fixed(__global const float4* warped, __global float* vmet,
     const float3 diff = pw - vt;
     const float r = dot3(nw, diff);
     const float3 m = rotate34_t(global_rt, nw);
-    o[0] += lam * m.x * m.x;
-    o[1] += lam * m.x * m.y;
-    o[2] += lam * m.x * m.z;
-    o[3] += lam * m.y * m.y;
-    o[4] += lam * m.y * m.z;
-    o[5] += lam * m.z * m.z;
-    o[6] -= lam * r * m.x;
-    o[7] -= lam * r * m.y;
-    o[8] -= lam * r * m.z;
+    add_scalar_residual(o, lam, -r, m);
     o[9] += lam * r * r;
     o[11] += 1.0f;
   }
@@ -457,15 +447,7 @@ __kernel void nr_hull(__global const float4* warped, __global float* vmet, __glo
   if (r == 0.0f && g.x == 0.0f && g.y == 0.0f && g.z == 0.0f) return;
   const float3 m = rotate34_t(global_rt, g);
   const float lam = p.hull_weight;
-  o[0] += lam * m.x * m.x;
-  o[1] += lam * m.x * m.y;
-  o[2] += lam * m.x * m.z;
-  o[3] += lam * m.y * m.y;
-  o[4] += lam * m.y * m.z;
-  o[5] += lam * m.z * m.z;
-  o[6] += lam * r * m.x;
-  o[7] += lam * r * m.y;
-  o[8] += lam * r * m.z;
+  add_scalar_residual(o, lam, r, m);
   o[12] += lam * r * r;
 }
 

@@ -13,6 +13,7 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <utility>
 
 #include "core/mesh_distance.h"
 #include "core/se3.h"
@@ -48,6 +49,17 @@ Errors SurfaceErrors(const TriangleMesh& key, const fusion::DeformationGraph& gr
   e.p95_mm = d[static_cast<size_t>(0.95 * (d.size() - 1))];
   e.max_mm = d.back();
   return e;
+}
+
+// Relative Frobenius difference of the device's JᵀJ blocks and Jᵀr from the host's.
+std::pair<double, double> RelativeDifference(const DeviceNormalEquations& dev, const std::vector<Matrix6d>& host_h,
+                                             const Eigen::VectorXd& host_g) {
+  double dh = 0, nh = 0;
+  for (size_t b = 0; b < host_h.size(); ++b) {
+    dh += (dev.jtj[b] - host_h[b]).squaredNorm();
+    nh += host_h[b].squaredNorm();
+  }
+  return {std::sqrt(dh / nh), (dev.jtr - host_g).norm() / host_g.norm()};
 }
 
 class AlignNonRigidTest : public ::testing::Test {
@@ -174,12 +186,7 @@ TEST_F(AlignNonRigidTest, DeviceNormalEquationsMatchHostReference) {
     problem.options.assemble_group = group;
     ASSERT_OK(problem.options.Validate());
     ASSERT_OK_AND_ASSIGN(DeviceNormalEquations dev, AssembleNormalEquationsOnDevice(*registry_, problem, structure, views_, warp));
-    double dh = 0, nh = 0;
-    for (int b = 0; b < structure.num_blocks(); ++b) {
-      dh += (dev.jtj[b] - host_h[b]).squaredNorm();
-      nh += host_h[b].squaredNorm();
-    }
-    const double rel_h = std::sqrt(dh / nh), rel_g = (dev.jtr - host_g).norm() / host_g.norm();
+    const auto [rel_h, rel_g] = RelativeDifference(dev, host_h, host_g);
     std::printf("  group %d: %d blocks, %zu data pairs; relative difference JᵀJ %.2e, Jᵀr %.2e; E host %.6g device %.6g\n",
                 group, structure.num_blocks(), pairs.size(), rel_h, rel_g, host_e.total, dev.energy.total);
     EXPECT_EQ(dev.energy.data_residuals, static_cast<int>(pairs.size()));
@@ -316,12 +323,7 @@ TEST_F(AlignNonRigidTest, DeviceHullTermMatchesHostReference) {
   ASSERT_OK(BuildDeviceHullFields(*registry_, views_, options.data_level, options.hull_radius_px, &fields));
   ASSERT_OK_AND_ASSIGN(std::unique_ptr<NonRigidDevice> device, NonRigidDevice::Create(*registry_, problem, structure));
   ASSERT_OK_AND_ASSIGN(DeviceNormalEquations dev, device->Assemble(problem, &views_, nullptr, warp, &fields));
-  double dh = 0, nh = 0;
-  for (int b = 0; b < structure.num_blocks(); ++b) {
-    dh += (dev.jtj[b] - host_h[b]).squaredNorm();
-    nh += host_h[b].squaredNorm();
-  }
-  const double rel_h = std::sqrt(dh / nh), rel_g = (dev.jtr - host_g).norm() / host_g.norm();
+  const auto [rel_h, rel_g] = RelativeDifference(dev, host_h, host_g);
   std::printf("  %zu data pairs, %d hull residuals; E_hull host %.6g device %.6g; relative difference JᵀJ %.2e, "
               "Jᵀr %.2e\n", pairs.size(), hull_blocks, host_e.hull, dev.energy.hull, rel_h, rel_g);
   EXPECT_GT(hull_blocks, 50);
@@ -367,12 +369,7 @@ TEST_F(AlignNonRigidTest, DeviceColorTermMatchesHostReference) {
   ASSERT_OK(AssembleNormalEquations(structure, blocks, &host_h, &host_g));
   ASSERT_OK_AND_ASSIGN(std::unique_ptr<NonRigidDevice> device, NonRigidDevice::Create(*registry_, problem, structure));
   ASSERT_OK_AND_ASSIGN(DeviceNormalEquations dev, device->Assemble(problem, &views_, nullptr, warp));
-  double dh = 0, nh = 0;
-  for (int b = 0; b < structure.num_blocks(); ++b) {
-    dh += (dev.jtj[b] - host_h[b]).squaredNorm();
-    nh += host_h[b].squaredNorm();
-  }
-  const double rel_h = std::sqrt(dh / nh), rel_g = (dev.jtr - host_g).norm() / host_g.norm();
+  const auto [rel_h, rel_g] = RelativeDifference(dev, host_h, host_g);
   std::printf("  %zu data pairs, %d colour residuals; E_color host %.6g device %.6g; relative difference JᵀJ %.2e, "
               "Jᵀr %.2e\n", pairs.size(), color_blocks, host_e.color, dev.energy.color, rel_h, rel_g);
   EXPECT_GT(color_blocks, static_cast<int>(pairs.size()) / 2);

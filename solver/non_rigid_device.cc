@@ -685,8 +685,7 @@ Status BuildDeviceHullFields(cl::ProgramRegistry& registry, const fusion::Device
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel rows, registry.GetKernel(prog, "hull_box_rows", bo));
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel cols, registry.GetKernel(prog, "hull_box_cols", bo));
   HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel pack, registry.GetKernel(prog, "hull_pack", bo));
-  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel min_rows, registry.GetKernel(prog, "hull_min_rows", bo));
-  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel min_cols, registry.GetKernel(prog, "hull_min_cols", bo));
+  HOLOCAP_ASSIGN_OR_RETURN(::cl::Kernel min_line, registry.GetKernel(prog, "hull_min_line", bo));
   std::vector<cl_int4> info;
   std::vector<cl::CameraParams> cams;
   std::vector<cl_float> poses;
@@ -729,10 +728,10 @@ Status BuildDeviceHullFields(cl::ProgramRegistry& registry, const fusion::Device
                                               cl_int{view.levels[0].width}, cl_int{1 << level},
                                               fields->scratch_a.get(), fields->depth_a.get()));
     HOLOCAP_RETURN_IF_ERROR(Launch(ctx, indicator, n));
-    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(min_rows, fields->depth_a.get(), fields->depth_b.get(), w, h));
-    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, min_rows, n));
-    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(min_cols, fields->depth_b.get(), fields->depth_a.get(), w, h));
-    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, min_cols, n));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(min_line, fields->depth_a.get(), fields->depth_b.get(), w, h, cl_int{0}));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, min_line, n));
+    HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(min_line, fields->depth_b.get(), fields->depth_a.get(), w, h, cl_int{1}));
+    HOLOCAP_RETURN_IF_ERROR(Launch(ctx, min_line, n));
     for (int round = 0; round < 3; ++round) {
       HOLOCAP_RETURN_IF_ERROR(cl::SetKernelArgs(rows, fields->scratch_a.get(), fields->scratch_b.get(), w, h, r));
       HOLOCAP_RETURN_IF_ERROR(Launch(ctx, rows, h));

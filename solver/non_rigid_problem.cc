@@ -215,25 +215,24 @@ std::vector<HostHullView> ComputeHullFields(const std::vector<HostView>& views, 
     std::vector<int> a(n), b(n);
     const bool sil = hv.silhouette.size() == n;
     for (size_t i = 0; i < n; ++i) a[i] = sil ? (hv.silhouette[i] != 0 ? 0 : 1) : (hv.vertex[i].w > 0.0f ? 0 : 1);
-    // The carving depth: the minimum valid depth within ±kCarveRadius (hull_min_rows, hull_min_cols).
+    // The carving depth: the minimum valid depth within ±kCarveRadius, rows then columns (hull_min_line).
     constexpr int kCarveRadius = 2;
     constexpr float kInf = std::numeric_limits<float>::infinity();
     std::vector<float> za(n), zb(n);
     for (size_t i = 0; i < n; ++i) za[i] = hv.vertex[i].w > 0.0f ? hv.vertex[i].z : kInf;
-    for (int y = 0; y < h; ++y)
-      for (int x = 0; x < w; ++x) {
-        float m = kInf;
-        for (int k = std::max(x - kCarveRadius, 0); k <= std::min(x + kCarveRadius, w - 1); ++k)
-          m = std::min(m, za[static_cast<size_t>(y) * w + k]);
-        zb[static_cast<size_t>(y) * w + x] = m;
-      }
-    for (int y = 0; y < h; ++y)
-      for (int x = 0; x < w; ++x) {
-        float m = kInf;
-        for (int k = std::max(y - kCarveRadius, 0); k <= std::min(y + kCarveRadius, h - 1); ++k)
-          m = std::min(m, zb[static_cast<size_t>(k) * w + x]);
-        za[static_cast<size_t>(y) * w + x] = m;
-      }
+    auto min_line = [&](const std::vector<float>& in, std::vector<float>* out, bool columns) {
+      const int length = columns ? h : w, step = columns ? w : 1;
+      for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x) {
+          const int at = columns ? y : x, i = y * w + x;
+          float m = kInf;
+          for (int k = std::max(at - kCarveRadius, 0); k <= std::min(at + kCarveRadius, length - 1); ++k)
+            m = std::min(m, in[i + (k - at) * step]);
+          (*out)[i] = m;
+        }
+    };
+    min_line(za, &zb, false);
+    min_line(zb, &za, true);
     for (int round = 0; round < 3; ++round) {
       for (int y = 0; y < h; ++y) {  // hull_box_rows
         const int* row = a.data() + static_cast<size_t>(y) * w;

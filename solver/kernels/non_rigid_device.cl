@@ -331,22 +331,17 @@ __kernel void hull_indicator(__global const float4* vertex, __global const uchar
   depth[i] = v.w > 0.0f ? v.z : INFINITY;
 }
 
-// Minimum along rows over ±HULL_CARVE_RADIUS (edges clipped), one work-item per pixel; and along
-// columns. Exact, so the host gets the same values.
-__kernel void hull_min_rows(__global const float* in, __global float* out, const int width, const int height) {
+// Minimum over ±HULL_CARVE_RADIUS along rows (columns = 0) or along columns (columns = 1), edges
+// clipped, one work-item per pixel. Exact, so the host gets the same values.
+__kernel void hull_min_line(__global const float* in, __global float* out, const int width, const int height,
+                            const int columns) {
   const int i = get_global_id(0);
   if (i >= width * height) return;
   const int x = i % width, y = i / width;
+  const int at = columns ? y : x, length = columns ? height : width, step = columns ? width : 1;
   float m = INFINITY;
-  for (int k = max(x - HULL_CARVE_RADIUS, 0); k <= min(x + HULL_CARVE_RADIUS, width - 1); ++k) m = fmin(m, in[y * width + k]);
-  out[i] = m;
-}
-__kernel void hull_min_cols(__global const float* in, __global float* out, const int width, const int height) {
-  const int i = get_global_id(0);
-  if (i >= width * height) return;
-  const int x = i % width, y = i / width;
-  float m = INFINITY;
-  for (int k = max(y - HULL_CARVE_RADIUS, 0); k <= min(y + HULL_CARVE_RADIUS, height - 1); ++k) m = fmin(m, in[k * width + x]);
+  for (int k = max(at - HULL_CARVE_RADIUS, 0); k <= min(at + HULL_CARVE_RADIUS, length - 1); ++k)
+    m = fmin(m, in[i + (k - at) * step]);
   out[i] = m;
 }
 

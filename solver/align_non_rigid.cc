@@ -143,7 +143,7 @@ Status NonRigidOptions::Validate() const {
 }
 
 Result<std::vector<HostView>> DownloadViews(const cl::Context& ctx, const fusion::DeviceViews& views, int level,
-                                            bool with_color) {
+                                            bool with_color, bool with_silhouette) {
   std::vector<HostView> out;
   for (const fusion::DeviceView& view : views.views) {
     const fusion::ViewLevel& l = view.levels[level];
@@ -161,7 +161,7 @@ Result<std::vector<HostView>> DownloadViews(const cl::Context& ctx, const fusion
       hv.gradient.resize(2 * static_cast<size_t>(l.width) * l.height);
     }
     const int w0 = view.levels[0].width, h0 = view.levels[0].height, scale = 1 << level;
-    if (view.has_silhouette && view.silhouette.count() >= static_cast<size_t>(w0) * h0) {
+    if (with_silhouette && view.has_silhouette && view.silhouette.count() >= static_cast<size_t>(w0) * h0) {
       HOLOCAP_ASSIGN_OR_RETURN(std::vector<cl_uchar> s0, view.silhouette.Download(ctx));
       hv.silhouette.assign(static_cast<size_t>(l.width) * l.height, 0);
       for (int y = 0; y < l.height; ++y)

@@ -69,10 +69,10 @@ namespace holocap::solver {
                                          const std::vector<DataPair>* fixed_data, fusion::WarpField* warp,
                                          SolveReport* report);
 
-// Downloads level `level` of every view (vertex and normal maps, the silhouette, and with
-// `with_color` the intensity and its gradient) into host views.
+// Downloads level `level` of every view (vertex and normal maps; with `with_color` the intensity
+// and its gradient, with `with_silhouette` the silhouette) into host views.
 [[nodiscard]] Result<std::vector<HostView>> DownloadViews(const cl::Context& context, const fusion::DeviceViews& views,
                                                           int level,
-                                                          bool with_color = false);
+                                                          bool with_color = false, bool with_silhouette = false);
 
 }  // namespace holocap::solver

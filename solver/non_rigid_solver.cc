@@ -140,7 +140,7 @@ Status NonRigidSolver::Run(const fusion::DeviceViews* views, const std::vector<D
   if (options.backend == NonRigidBackend::kHostCholmod) {
     if (views != nullptr) {
       HOLOCAP_ASSIGN_OR_RETURN(problem_.views, DownloadViews(registry_->context(), *views, options.data_level,
-                                                             options.color_weight > 0));
+                                                             options.color_weight > 0, use_hull));
     }
     if (use_hull) problem_.hull = ComputeHullFields(problem_.views, options.hull_radius_px);
     HOLOCAP_RETURN_IF_ERROR(SolveNonRigidOnHost(problem_, structure_, pairs, warp, report));

@@ -91,7 +91,7 @@ class AlignNonRigidTest : public ::testing::Test {
     problem->edge_weights = RegularizerEdgeWeights(graph_, *structure, start, options.reg_sigma_m);
     problem->options = options;
     ASSERT_OK_AND_ASSIGN(problem->views, DownloadViews(registry_->context(), views_, options.data_level,
-                                                       /*with_color=*/true));
+                                                       /*with_color=*/true, /*with_silhouette=*/true));
   }
   // A warp part of the way to the bend, with per-node noise, and correspondences near the truth.
   WarpField PartialBend(double fraction, uint32_t seed) const {
@@ -211,7 +211,8 @@ TEST_F(AlignNonRigidTest, HullFieldsMatchTheHostReferenceAndBoundTheSurface) {
   NonRigidOptions options;
   DeviceHullFields dev;
   ASSERT_OK(BuildDeviceHullFields(*registry_, views_, options.data_level, options.hull_radius_px, &dev));
-  ASSERT_OK_AND_ASSIGN(std::vector<HostView> host_views, DownloadViews(registry_->context(), views_, options.data_level));
+  ASSERT_OK_AND_ASSIGN(std::vector<HostView> host_views,
+                       DownloadViews(registry_->context(), views_, options.data_level, false, true));
   const std::vector<HostHullView> host = ComputeHullFields(host_views, options.hull_radius_px);
   ASSERT_EQ(dev.num_views, 6);
   ASSERT_EQ(host.size(), 6u);
@@ -278,7 +279,8 @@ TEST_F(AlignNonRigidTest, HullUsesTheMaskNotMissingDepth) {
     fusion::BuildViewsOptions vo;
     vo.use_masks = masks;
     ASSERT_OK(fusion::BuildViews(*registry_, set_, rig_, vo, &views_));
-    ASSERT_OK_AND_ASSIGN(std::vector<HostView> hv, DownloadViews(registry_->context(), views_, options.data_level));
+    ASSERT_OK_AND_ASSIGN(std::vector<HostView> hv,
+                         DownloadViews(registry_->context(), views_, options.data_level, false, true));
     const std::vector<HostHullView> host = ComputeHullFields(hv, options.hull_radius_px);
     DeviceHullFields dev;
     ASSERT_OK(BuildDeviceHullFields(*registry_, views_, options.data_level, options.hull_radius_px, &dev));

@@ -60,10 +60,11 @@ double NextCallMu(const SolveReport& r, double initial_mu) {
 }
 
 Status CheckSchedule(const MatchingSchedule& schedule, const char* field) {
-  if (schedule.forward < 0 || schedule.backward < 0 || schedule.final < 0 || schedule.forward > 1000 ||
-      schedule.backward > 1000 || schedule.final > 1000)
-    return InvalidArgumentError(fmt::format("MatchingOptions.{} = {{forward {}, backward {}, final {}}}: each must be "
-                                            "in [0, 1000]", field, schedule.forward, schedule.backward, schedule.final));
+  if (schedule.forward < 0 || schedule.backward < 0 || schedule.final < 0 || schedule.pairs < 0 ||
+      schedule.forward > 1000 || schedule.backward > 1000 || schedule.final > 1000 || schedule.pairs > 1000)
+    return InvalidArgumentError(fmt::format("MatchingOptions.{} = {{forward {}, backward {}, final {}, pairs {}}}: each "
+                                            "must be in [0, 1000]", field, schedule.forward, schedule.backward,
+                                            schedule.final, schedule.pairs));
   if (schedule.forward + schedule.final == 0)
     return InvalidArgumentError(
         fmt::format("MatchingOptions.{}: forward and final are both 0, so nothing would be solved", field));
@@ -401,6 +402,16 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
       src = source;
     }
     ScaleConfidence(source_weight, &weighted);
+    // 2b. The pairs and ARAP alone. Not fatal: a failed solve leaves *w where it was.
+    if (schedule.pairs > 0 && !weighted.empty()) {
+      NonRigidOptions o = solve;
+      o.data_weight = 0;
+      o.hull_weight = 0;
+      o.color_weight = 0;
+      o.max_iterations = schedule.pairs;
+      HOLOCAP_RETURN_IF_ERROR(align(weighted, o, w, &rep->pairs));
+      AddIterations(rep->pairs, rep);
+    }
     // 3. Forward.
     if (schedule.forward > 0) {
       NonRigidOptions o = solve;
@@ -512,6 +523,7 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
       report->recovery_fit = DataFit(problem, retry_warp, data, options);
       if (report->recovery_fit > report->data_fit + options.recovery_margin) {
         report->recovered = true;
+        report->pairs = std::move(retry.pairs);
         report->forward = std::move(retry.forward);
         report->forward_pairs = retry.forward_pairs;
         report->backward = std::move(retry.backward);

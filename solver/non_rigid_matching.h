@@ -8,6 +8,12 @@
 //                rigid_gate_start_m to rigid_gate_end_m, normal gate), on the host (§4: "solved
 //                first by rigid ICP against all views").
 //   2. source:   the CorrespondenceSource's pairs at the pre-aligned warp (solver/correspondence_source.h).
+//   2b. pairs:   with schedule.pairs > 0 and source pairs, that many LM iterations on the pairs and
+//                ARAP alone (no data, hull or colour term). A data term associated at a start far
+//                from the data (motion beyond its 5 cm gate) claims the wrong surface and holds the
+//                warp in that basin against correct pairs; solved first without it, the warp
+//                reaches the pairs' basin, where the forward pass's data term refines it (real
+//                DeepDeform take: docs/benchmarks.md, "#5 on real RGB-D"). Off by default.
 //   3. forward:  `schedule.forward` LM iterations of the key→data solve (data + source pairs + ARAP);
 //                with a source and refresh_source, one iteration per call and the source re-queried
 //                at each new estimate (non-rigid ICP), so closest-point pairs follow the surface.
@@ -80,11 +86,13 @@ namespace holocap::solver {
 class NonRigidSolver;
 
 // LM iterations per pass; M2F's 3 forward + 2 backward + 2 final [paper]. 0 skips a pass (the
-// final pass then returns the forward result).
+// final pass then returns the forward result). `pairs` (0 by default, not a pass of the paper):
+// LM iterations on the source pairs and ARAP alone, before forward (step 2b).
 struct MatchingSchedule {
   int forward = 3;
   int backward = 2;
   int final = 2;
+  int pairs = 0;
 };
 
 struct MatchingOptions {
@@ -168,6 +176,7 @@ struct MatchingReport {
   RigidPreAlignReport rigid;
   int data_points = 0;                  // the data cloud
   int source_pairs = 0;                 // from the CorrespondenceSource
+  SolveReport pairs;                    // step 2b (empty when schedule.pairs is 0 or there are no pairs)
   SolveReport forward;
   int forward_pairs = 0;                // |C_f|
   std::vector<SolveReport> backward;    // one per backward iteration

@@ -141,6 +141,8 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
   else if (name == "recovery_forward") ints = &o->recovery_schedule.forward;
   else if (name == "recovery_backward") ints = &o->recovery_schedule.backward;
   else if (name == "recovery_final") ints = &o->recovery_schedule.final;
+  else if (name == "pairs") ints = &o->schedule.pairs;
+  else if (name == "recovery_pairs") ints = &o->recovery_schedule.pairs;
   else if (name == "recovery_learned_ratio") floats = recovery_learned_ratio;
   else if (name == "wide_reach_m") floats = wide_reach_m;
   else if (name == "geodesic_ratio") floats = &graph->max_geodesic_ratio;
@@ -157,7 +159,7 @@ Status ApplySetting(const std::string& setting, solver::MatchingOptions* o, solv
         "data_stride_px, rigid_iterations, forward_confidence, backward_distance_gate_m, backward_normal_gate, "
         "backward_confidence, backward_data_weight, backward_point_to_plane, refresh_source, source_weight, "
         "fit_gate_m, fit_distance_gate_m, recovery_min_fit, recovery_source_weight, recovery_margin, recovery_reg_weight, recovery_corr_tau_m, recovery_refresh_source, recovery_continue, recovery_learned_ratio, wide_reach_m, recovery_forward, recovery_backward, geodesic_ratio, "
-        "recovery_final, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
+        "recovery_final, pairs, recovery_pairs, learned_ratio, learned_gate_m, learned_consistency_radius_m, learned_consistency_tol_m, "
         "learned_consistency_rel, learned_consistency_support)", setting, name));
   try {
     size_t used = 0;

@@ -504,25 +504,37 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
 
   // 6. Recovery: a poor fit is solved again (from the pre-aligned warp, or from the result with
   // recovery_continue) with the recovery schedule, source weight and, when given, recovery_source;
-  // the result that explains more data (by more than recovery_margin) is kept.
+  // a result that explains more data (by more than recovery_margin) than the best so far is kept.
+  // With recovery_schedule.pairs > 0 the retry runs twice, without and then with the pairs-first
+  // iterations (step 2b): on noisy learned pairs the correspondence-first solve sometimes drags a
+  // part the data held (the head, a shin) into a wrong basin, and the fit tells the two apart
+  // (docs/benchmarks.md, "#5 on real RGB-D").
   if (options.recovery_min_fit > 0 && report->data_fit < options.recovery_min_fit) {
     const auto tr = std::chrono::steady_clock::now();
-    fusion::WarpField retry_warp = options.recovery_continue ? *warp : pre_aligned;
-    MatchingReport retry;
-    std::string retry_failure;
+    const fusion::WarpField retry_start = options.recovery_continue ? *warp : pre_aligned;
     NonRigidOptions retry_solve = options.solve;
     if (options.recovery_reg_weight > 0) retry_solve.reg_weight = options.recovery_reg_weight;
     if (options.recovery_corr_tau_m > 0) retry_solve.corr_tau_m = options.recovery_corr_tau_m;
-    HOLOCAP_RETURN_IF_ERROR(run_passes(options.recovery_schedule, options.recovery_source_weight,
-                                       options.recovery_refresh_source, recovery_source, retry_solve, &retry_warp,
-                                       &retry, &retry_failure));
-    report->recovery_tried = true;
-    report->recovery_ms = MillisecondsSince(tr);
-    report->iterations += retry.iterations;
-    if (retry_failure.empty()) {
-      report->recovery_fit = DataFit(problem, retry_warp, data, options);
-      if (report->recovery_fit > report->data_fit + options.recovery_margin) {
+    double best_fit = report->data_fit, best_tried = -1;
+    const int variants = options.recovery_schedule.pairs > 0 ? 2 : 1;
+    for (int variant = 0; variant < variants; ++variant) {
+      MatchingSchedule schedule = options.recovery_schedule;
+      if (variant == 0) schedule.pairs = 0;
+      fusion::WarpField retry_warp = retry_start;
+      MatchingReport retry;
+      std::string retry_failure;
+      HOLOCAP_RETURN_IF_ERROR(run_passes(schedule, options.recovery_source_weight, options.recovery_refresh_source,
+                                         recovery_source, retry_solve, &retry_warp, &retry, &retry_failure));
+      report->recovery_tried = true;
+      report->iterations += retry.iterations;
+      if (!retry_failure.empty()) continue;
+      const double fit = DataFit(problem, retry_warp, data, options);
+      best_tried = std::max(best_tried, fit);
+      if (fit > best_fit + options.recovery_margin) {
+        best_fit = fit;
         report->recovered = true;
+        report->recovery_pairs_first = schedule.pairs > 0;
+        report->recovery_fit = fit;
         report->pairs = std::move(retry.pairs);
         report->forward = std::move(retry.forward);
         report->forward_pairs = retry.forward_pairs;
@@ -534,6 +546,8 @@ Status TrackNonRigid(cl::ProgramRegistry& registry, std::span<const Eigen::Vecto
         *warp = retry_warp;
       }
     }
+    if (!report->recovered) report->recovery_fit = best_tried;
+    report->recovery_ms = MillisecondsSince(tr);
   }
   return finish("");
 }

@@ -190,7 +190,8 @@ struct MatchingReport {
   double data_fit = -1;
   bool recovery_tried = false;          // step 6 ran (data_fit was below recovery_min_fit)
   bool recovered = false;               // and its warp was kept (the passes' fields are the retry's)
-  double recovery_fit = -1;             // the retry's DataFit
+  double recovery_fit = -1;             // the retry's DataFit (the kept one's, or the best)
+  bool recovery_pairs_first = false;    // the kept retry ran step 2b (recovery_schedule.pairs)
   double recovery_ms = 0;               // wall time of the retry
   // The fit of *warp: recovery_fit when recovered, otherwise data_fit.
   double fit() const { return recovered ? recovery_fit : data_fit; }

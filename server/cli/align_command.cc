@@ -452,6 +452,7 @@ class AlignCommand final : public Command {
                 {"converged", report.converged},
                 {"data_fit", report.data_fit},
                 {"recovery", {{"tried", report.recovery_tried}, {"kept", report.recovered},
+                              {"pairs_first", report.recovery_pairs_first},
                               {"fit", report.recovery_fit}, {"ms", report.recovery_ms}}},
                 {"reach", {{"tried", reach.tried}, {"kept", reach.kept}, {"gate_m", wide_reach_m},
                            {"first_fit", reach.first_fit}, {"fit", reach.fit}, {"other_ms", reach.ms}}},

@@ -721,6 +721,13 @@ TEST_F(MatchingTest, RecoveryKeepsTheRetryOnlyWhenItFitsBetter) {
   bad.recovery_reg_weight = -1;
   EXPECT_FALSE(bad.Validate().ok());
   bad = {};
+  bad.schedule.pairs = -1;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = {};
+  bad.recovery_min_fit = 0.9f;
+  bad.recovery_schedule.pairs = 1001;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = {};
   bad.recovery_corr_tau_m = std::numeric_limits<float>::infinity();
   EXPECT_FALSE(bad.Validate().ok());
 }

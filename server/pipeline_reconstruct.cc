@@ -156,7 +156,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
     if (t.Has("recovery")) {
       HOLOCAP_ASSIGN_OR_RETURN(ConfigNode r, t.Child("recovery"));
       HOLOCAP_RETURN_IF_ERROR(
-          r.CheckKnownKeys({"min_fit", "fit_gate_m", "margin", "source_weight", "forward", "backward", "final"}));
+          r.CheckKnownKeys({"min_fit", "fit_gate_m", "margin", "source_weight", "forward", "backward", "final", "pairs"}));
       solver::MatchingOptions& m = o.matching;
       HOLOCAP_ASSIGN_OR_RETURN(m.recovery_min_fit, r.GetOr<float>("min_fit", m.recovery_min_fit));
       HOLOCAP_ASSIGN_OR_RETURN(m.fit_gate_m, r.GetOr<float>("fit_gate_m", m.fit_gate_m));
@@ -165,6 +165,7 @@ Result<ReconstructOptions> ParseReconstructOptions(const ConfigNode& root) {
       HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.forward, r.GetOr<int>("forward", m.recovery_schedule.forward));
       HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.backward, r.GetOr<int>("backward", m.recovery_schedule.backward));
       HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.final, r.GetOr<int>("final", m.recovery_schedule.final));
+      HOLOCAP_ASSIGN_OR_RETURN(m.recovery_schedule.pairs, r.GetOr<int>("pairs", m.recovery_schedule.pairs));
       HOLOCAP_RETURN_IF_ERROR(r.Locate(m.Validate()));
     }
     if (t.Has("learned")) {

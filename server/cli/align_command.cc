@@ -473,6 +473,7 @@ class AlignCommand final : public Command {
                 {"tracked", {{"frames", track_ ? to_ - frame_ : 1}, {"iterations", tracked_iterations},
                              {"ms", tracked_ms}}},
                 {"total_ms", MillisecondsSince(t_start)}};
+    if (report.pairs.iterations > 0) out["passes"]["pairs"] = SolveJson(report.pairs);
     if (json_) {
       std::printf("%s\n", out.dump().c_str());
     } else {

@@ -116,7 +116,7 @@ json FrameJson(const FrameReport& r) {
                    {"data_points", m.data_points},
                    {"data_fit", m.data_fit}};
     if (m.recovery_tried)
-      j["solver"]["recovery"] = {{"kept", m.recovered}, {"fit", m.recovery_fit}, {"ms", m.recovery_ms}};
+      j["solver"]["recovery"] = {{"kept", m.recovered}, {"pairs_first", m.recovery_pairs_first}, {"fit", m.recovery_fit}, {"ms", m.recovery_ms}};
     double backward_ms = 0;
     for (const solver::SolveReport& b : m.backward) backward_ms += b.ms;
     j["solver"]["ms"] = {{"total", m.ms}, {"forward", m.forward.ms}, {"backward", backward_ms}, {"final", m.final.ms}};

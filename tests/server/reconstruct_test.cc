@@ -117,6 +117,7 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
   EXPECT_EQ(parsed.matching.recovery_schedule.forward, defaults.matching.recovery_schedule.forward);
   EXPECT_EQ(parsed.matching.recovery_schedule.backward, defaults.matching.recovery_schedule.backward);
   EXPECT_EQ(parsed.matching.recovery_schedule.final, defaults.matching.recovery_schedule.final);
+  EXPECT_EQ(parsed.matching.recovery_schedule.pairs, defaults.matching.recovery_schedule.pairs);
   EXPECT_EQ(parsed.matching.solve.pcg_iterations, defaults.matching.solve.pcg_iterations);
   EXPECT_EQ(parsed.graph.max_geodesic_ratio, defaults.graph.max_geodesic_ratio);
   EXPECT_EQ(parsed.matching.backward_distance_gate_m, defaults.matching.backward_distance_gate_m);
@@ -147,9 +148,12 @@ TEST(ReconstructTest, ShippedConfigStatesTheTrackingDefaults) {
                  "tracking.learned.consistency_radius_m=0");
   ASSERT_OK(config.ApplyOverride("tracking.recovery.min_fit=0.95"));
   ASSERT_OK(config.ApplyOverride("tracking.recovery.forward=10"));
+  ASSERT_OK(config.ApplyOverride("tracking.recovery.pairs=10"));
   ASSERT_OK_AND_ASSIGN(parsed, server::ParseReconstructOptions(config.root()));
   EXPECT_EQ(parsed.matching.recovery_min_fit, 0.95f);
   EXPECT_EQ(parsed.matching.recovery_schedule.forward, 10);
+  EXPECT_EQ(parsed.matching.recovery_schedule.pairs, 10);
+  expect_refused("tracking.recovery.pairs=-1", "pairs", "tracking.recovery.pairs=0");
   expect_refused("tracking.recovery.min_fit=2", "recovery_min_fit", "tracking.recovery.min_fit=0");
   ASSERT_OK(config.ApplyOverride("graph.geodesic_ratio=2"));
   ASSERT_OK_AND_ASSIGN(parsed, server::ParseReconstructOptions(config.root()));

@@ -37,8 +37,10 @@
 //                3–5 run again, from the pre-aligned warp or (recovery_continue) from the result,
 //                with a longer forward pass, the source pairs weighed harder and optionally
 //                re-queried (recovery_schedule, recovery_source_weight, recovery_refresh_source),
-//                and the result with the higher fit is kept. Large motion leaves limbs in a local
-//                minimum of the data term that only the source pairs pull out of; on small motion
+//                and the result with the higher fit is kept (with recovery_schedule.pairs > 0 the
+//                retry runs twice, without and with step 2b, and the best of the three is kept).
+//                Large motion leaves limbs in a local minimum of the data term that only the
+//                source pairs pull out of; on small motion
 //                the default run fits as well or better at half the cost (docs/benchmarks.md,
 //                "#5 recovery").
 // *warp receives the final estimate.

@@ -147,7 +147,8 @@ class RealDataAlignmentTest : public ::testing::Test {
     if (HasFatalFailure()) return;
     key_ = ShirtMesh(take_, &pixel_vertex_);
     ASSERT_GT(key_.vertices.size(), 5000u);
-    // Annotated key vertices: every 16th pixel in x and y carries a pair, the rest are held out.
+    // Annotated key vertices: every 16th pixel in x and y carries a pair (pairs_; every 32nd and
+    // 64th also pairs32_ and pairs64_), every other one is held out and scores the warps.
     const size_t plane = static_cast<size_t>(take_.width) * take_.height;
     for (int y = 0; y < take_.height; y += kStride)
       for (int x = 0; x < take_.width; x += kStride) {

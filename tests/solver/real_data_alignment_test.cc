@@ -210,8 +210,10 @@ class RealDataAlignmentTest : public ::testing::Test {
   }
 
   Epe Solve(const char* name, const Correspondences& pairs, float data_weight, SolveReport* report,
-            fusion::WarpField* out = nullptr, const fusion::WarpField* start = nullptr) {
+            fusion::WarpField* out = nullptr, const fusion::WarpField* start = nullptr,
+            NonRigidBackend backend = NonRigidBackend::kDevicePcg) {
     NonRigidOptions options;
+    options.backend = backend;
     options.data_weight = data_weight;
     options.max_iterations = 20;
     fusion::WarpField warp = start ? *start : fusion::WarpField::Identity(graph_.num_nodes());
@@ -260,6 +262,16 @@ TEST_F(RealDataAlignmentTest, SparsePairsThenTheDataTermRecoverTheHeldOutMotion)
   EXPECT_GT(r_data.final.data_residuals, 5000);
   EXPECT_LT(with_data.median_mm, 0.8 * pairs_only.median_mm);
   EXPECT_LT(with_data.mean_mm, pairs_only.mean_mm);
+
+  // The host backend (CHOLMOD) on the same real problem lands alike.
+  SolveReport h_pairs, h_data;
+  fusion::WarpField hw_pairs;
+  const Epe host_pairs = Solve("host: pairs and ARAP", pairs_, 0.0f, &h_pairs, &hw_pairs, nullptr,
+                               NonRigidBackend::kHostCholmod);
+  const Epe host_data = Solve("host: then + data term", pairs_, NonRigidOptions{}.data_weight, &h_data, nullptr,
+                              &hw_pairs, NonRigidBackend::kHostCholmod);
+  EXPECT_NEAR(host_pairs.median_mm, pairs_only.median_mm, 0.5);
+  EXPECT_NEAR(host_data.median_mm, with_data.median_mm, 0.5);
 }
 
 // TrackNonRigid with the retry on a poor fit (recovery_min_fit, as holocap align runs it), the pairs

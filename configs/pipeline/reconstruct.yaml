@@ -41,7 +41,7 @@ tracking:
     backward: 2
     final: 2
     pairs: 0                     # > 0: also a retry that first solves this many LM iterations on the
-                                 #   source pairs and ARAP alone; the better fit is kept (holocap align: 10)
+                                 #   source pairs and ARAP alone; the better fit is kept (holocap align: 4)
   forward: 3                     # LM iterations per pass (§7: 3 forward, 2 backward, 2 final)
   backward: 2
   final: 2

@@ -294,10 +294,11 @@ class AlignCommand final : public Command {
     // (docs/benchmarks.md, "#5 recovery"). reconstruct's fit sits lower (a reconstructed key at
     // solver stride 6: 0.96 on the fast take), so one absolute threshold does not serve both.
     options.recovery_min_fit = 0.975f;
-    // The retry also runs once with 10 correspondence-first iterations (step 2b) and keeps the
+    // The retry also runs once after 4 correspondence-first iterations (step 2b) and keeps the
     // better fit: the source pairs pull a limb out of the data term's basin before the data term
-    // joins (docs/benchmarks.md, "#5 on real RGB-D": 75 → 80 10.60 → 4.72 mm p95).
-    options.recovery_schedule = {10, 16, 2, 10};
+    // joins (docs/benchmarks.md, "#5 on real RGB-D": k+5 75 → 80 10.60 → 4.44 mm p95). 6 and 10
+    // iterations each ruined one step of the grid that the fit did not catch; 4 none measured.
+    options.recovery_schedule = {10, 16, 2, 4};
     options.recovery_source_weight = 10.0f;
     options.recovery_refresh_source = true;
     options.recovery_continue = true;

@@ -62,14 +62,14 @@ TEST_F(AlignCommandTest, JsonReportsTheSolveAndLandsWithinTheTargets) {
     const int iterations = j["iterations"].get<int>();
     EXPECT_GT(iterations, 0);
     // The default schedule, plus align's recovery retry when the fit is below 0.975, run twice:
-    // 10 + 16 + 2, and 10 correspondence-first iterations then the same. On this sparse GT key
+    // 10 + 16 + 2, and 4 correspondence-first iterations then the same. On this sparse GT key
     // (3 273 vertices) the fit reads ~0.92, the retries run and one is kept only if it fits better.
     const json& recovery = j["recovery"];
     const double fit = j["data_fit"].get<double>();
     EXPECT_GT(fit, 0.5);
     EXPECT_LE(fit, 1.0);
     EXPECT_EQ(recovery["tried"].get<bool>(), !host && fit < 0.975);
-    EXPECT_LE(iterations, 3 + 2 + 2 + (recovery["tried"].get<bool>() ? 2 * (10 + 16 + 2) + 10 : 0));
+    EXPECT_LE(iterations, 3 + 2 + 2 + (recovery["tried"].get<bool>() ? 2 * (10 + 16 + 2) + 4 : 0));
     if (recovery["kept"].get<bool>()) {
       EXPECT_GT(recovery["fit"].get<double>(), fit);
     } else {

@@ -278,12 +278,13 @@ TEST_F(RealDataAlignmentTest, SparsePairsThenTheDataTermRecoverTheHeldOutMotion)
 // as the source. A forward pass whose data term is associated at the start (24 cm from the data)
 // holds the shirt in the wrong basin against the pairs; the correspondence-first retry (step 2b,
 // recovery_schedule.pairs) reaches the pairs' basin first, and the data fit keeps it. Measured:
-// 200 / 48 / 12 pairs give 3.7 / 29.2 / 114.7 mm median EPE without it and 3.7 / 4.3 / 5.5 mm with
-// 10 iterations (with 200 the plain retry fits as well and is kept).
+// 200 / 48 / 12 pairs give 3.7 / 29.2 / 114.7 mm median EPE without it and 3.7 / 4.3 / 5.6 mm with
+// 4 iterations, align's setting (with 200 the plain retry fits as well and is kept; 2 iterations
+// leave 12 pairs at 37.9 mm).
 TEST_F(RealDataAlignmentTest, CorrespondenceFirstRetryTracksTheShirtFromFewPairs) {
   for (const Correspondences* pairs : {&pairs_, &pairs32_, &pairs64_}) {
     Epe e[2];
-    for (int pairs_first : {0, 10}) {
+    for (int pairs_first : {0, 4}) {
       FixedSource source(*pairs);
       MatchingOptions options;
       options.recovery_min_fit = 0.975f;  // below it the retry runs (the fit here is ~0.17: the
